@@ -1,0 +1,38 @@
+//! Ingest: from recorded sessions to catalog rows.
+//!
+//! ## Concepts
+//!
+//! ### Session files
+//! A session is one ROS 2 MCAP file, or a rosbag2 folder (`metadata.yaml` + `.mcap` files),
+//! holding for each node (`chest`, `hand`) JPEG images, camera info, IMU and VIO odometry,
+//! plus `/tf_static` (camera-to-IMU extrinsics) and the `mumi.session` metadata record
+//! (DESIGN.md §5). [`read_recording`] decodes one into a [`Recording`]; [`SessionWriter`]
+//! writes one, as the synthetic rig does.
+//!
+//! ### Bad input
+//! Reading keeps what is good: a file cut short keeps every message before the damage
+//! ([`Recording::damage`]); a missing topic, a wrong type, a malformed message or a missing
+//! extrinsic each become an [`Error`] in [`Recording::problems`], naming file and topic.
+//!
+//! ### Modules
+//! - [`msgs`]: the ROS 2 message types and their CDR encoding.
+//! - [`TopicNames`], [`Node`], [`Stream`]: which topic carries what.
+//! - [`SessionMeta`]: the metadata record.
+#![warn(missing_docs)]
+
+mod error;
+mod meta;
+pub mod msgs;
+mod read;
+mod recording;
+mod topics;
+mod write;
+
+pub use crate::{
+    error::{Error, Result},
+    meta::{BoardSpec, SESSION_RECORD, SessionMeta},
+    read::{SourceKind, find_sessions, read_recording, resolve_static, source_kind},
+    recording::{Damage, ImageFrame, ImuSample, Intrinsics, NodeRecording, OdomSample, Recording},
+    topics::{Node, Stream, TopicNames},
+    write::{ChunkCompression, SessionWriter},
+};

@@ -1,0 +1,429 @@
+//! Reading sessions: a single `.mcap` file or a rosbag2 folder (`metadata.yaml` + `.mcap`
+//! files), zstd or lz4 chunks, CDR messages. Reading never stops at the first bad piece: a
+//! file cut short keeps everything before the damage ([`Recording::damage`]), and each
+//! malformed or missing piece becomes an entry of [`Recording::problems`] naming file and topic.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use serde::Deserialize;
+
+use crate::meta::{SESSION_RECORD, SessionMeta};
+use crate::msgs::{self, RosMessage};
+use crate::recording::{Damage, ImageFrame, ImuSample, Intrinsics, NodeRecording, OdomSample, Recording};
+use crate::topics::{Node, Stream, TopicNames};
+use crate::{Error, Result};
+
+/// What a path holds, as far as sessions go.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SourceKind {
+    /// A single MCAP file.
+    McapFile,
+    /// A rosbag2 folder: `metadata.yaml` and its `.mcap` files.
+    Rosbag2,
+}
+
+/// Classifies a path: an `.mcap` file, a rosbag2 folder, or neither (`None`).
+pub fn source_kind(path: &Path) -> Option<SourceKind> {
+    if path.is_dir() {
+        path.join("metadata.yaml").is_file().then_some(SourceKind::Rosbag2)
+    } else if path.extension().is_some_and(|e| e == "mcap") && path.is_file() {
+        Some(SourceKind::McapFile)
+    } else {
+        None
+    }
+}
+
+/// Every session under `path`: the path itself if it is one, else every `.mcap` file and
+/// rosbag2 folder below it (recursively; a rosbag2 folder's own files are not listed again),
+/// sorted.
+pub fn find_sessions(path: &Path) -> Result<Vec<PathBuf>> {
+    if source_kind(path).is_some() {
+        return Ok(vec![path.to_path_buf()]);
+    }
+    if !path.is_dir() {
+        return Err(Error::NotASession { path: path.to_path_buf() });
+    }
+    let mut found = Vec::new();
+    let mut queue = VecDeque::from([path.to_path_buf()]);
+    while let Some(dir) = queue.pop_front() {
+        let entries = std::fs::read_dir(&dir).map_err(|source| Error::Io { source, path: dir.clone() })?;
+        for entry in entries {
+            let entry = entry.map_err(|source| Error::Io { source, path: dir.clone() })?;
+            let p = entry.path();
+            match source_kind(&p) {
+                Some(_) => found.push(p),
+                None if p.is_dir() => queue.push_back(p),
+                None => {}
+            }
+        }
+    }
+    found.sort();
+    Ok(found)
+}
+
+#[derive(Deserialize)]
+struct BagMetadata {
+    rosbag2_bagfile_information: BagInfo,
+}
+
+#[derive(Deserialize)]
+struct BagInfo {
+    storage_identifier: String,
+    relative_file_paths: Vec<String>,
+    #[serde(default)]
+    compression_mode: String,
+}
+
+/// The MCAP files of a session, in order.
+fn session_files(path: &Path) -> Result<Vec<PathBuf>> {
+    match source_kind(path) {
+        Some(SourceKind::McapFile) => Ok(vec![path.to_path_buf()]),
+        Some(SourceKind::Rosbag2) => {
+            let yaml_path = path.join("metadata.yaml");
+            let text = std::fs::read_to_string(&yaml_path).map_err(|source| Error::Io { source, path: yaml_path.clone() })?;
+            let bag: BagMetadata = serde_yaml_ng::from_str(&text)
+                .map_err(|e| Error::Rosbag2 { reason: e.to_string(), path: yaml_path.clone() })?;
+            let info = bag.rosbag2_bagfile_information;
+            if info.storage_identifier != "mcap" {
+                return Err(Error::Rosbag2 {
+                    reason: format!("storage {:?} is not mcap", info.storage_identifier),
+                    path: yaml_path,
+                });
+            }
+            if !info.compression_mode.is_empty() && !info.compression_mode.eq_ignore_ascii_case("none") {
+                return Err(Error::Rosbag2 {
+                    reason: format!("whole-file compression {:?} is not supported; record with chunk compression", info.compression_mode),
+                    path: yaml_path,
+                });
+            }
+            if info.relative_file_paths.is_empty() {
+                return Err(Error::Rosbag2 { reason: "lists no files".into(), path: yaml_path });
+            }
+            Ok(info.relative_file_paths.iter().map(|f| path.join(f)).collect())
+        }
+        None => Err(Error::NotASession { path: path.to_path_buf() }),
+    }
+}
+
+#[derive(Debug, Clone)]
+struct ChannelInfo {
+    topic: String,
+    schema_name: String,
+    encoding: String,
+}
+
+/// Per-read state that turns records into a [`Recording`].
+struct Builder<'a> {
+    topics: &'a TopicNames,
+    rec: Recording,
+    /// Channel ids are per file.
+    schemas: HashMap<u16, String>,
+    channels: HashMap<u16, ChannelInfo>,
+    /// Index of each message per topic (for errors).
+    seen: HashMap<String, usize>,
+    /// Topics already reported with a wrong type or encoding.
+    reported: Vec<String>,
+    static_tf: Vec<(String, String, Isometry3<f64>)>,
+    camera_frames: BTreeMap<Node, String>,
+    meta_record: Option<BTreeMap<String, String>>,
+}
+
+/// Reads a session: a `.mcap` file or a rosbag2 folder. Fails only when nothing can be read
+/// (no such file, not MCAP, a broken `metadata.yaml`); everything else lands in
+/// [`Recording::problems`] or [`Recording::damage`].
+pub fn read_recording(path: &Path, topics: &TopicNames) -> Result<Recording> {
+    let files = session_files(path)?;
+    let mut hasher = blake3::Hasher::new();
+    let mut builder = Builder {
+        topics,
+        rec: Recording {
+            source: path.to_path_buf(),
+            files: files.clone(),
+            content_hash: String::new(),
+            bytes: 0,
+            meta: None,
+            chest: NodeRecording::default(),
+            hand: NodeRecording::default(),
+            topic_counts: BTreeMap::new(),
+            ignored_topics: BTreeMap::new(),
+            damage: None,
+            problems: Vec::new(),
+        },
+        schemas: HashMap::new(),
+        channels: HashMap::new(),
+        seen: HashMap::new(),
+        reported: Vec::new(),
+        static_tf: Vec::new(),
+        camera_frames: BTreeMap::new(),
+        meta_record: None,
+    };
+    for file in &files {
+        let bytes = std::fs::read(file).map_err(|source| Error::Io { source, path: file.clone() })?;
+        hasher.update(&bytes);
+        builder.rec.bytes += bytes.len() as u64;
+        builder.read_file(file, &bytes)?;
+        if builder.rec.damage.is_some() {
+            break;
+        }
+    }
+    builder.rec.content_hash = hasher.finalize().to_hex().to_string();
+    Ok(builder.finish())
+}
+
+impl Builder<'_> {
+    fn read_file(&mut self, file: &Path, bytes: &[u8]) -> Result<()> {
+        if bytes.len() < mcap::MAGIC.len() || &bytes[..mcap::MAGIC.len()] != mcap::MAGIC {
+            return Err(Error::NotMcap { path: file.to_path_buf() });
+        }
+        self.schemas.clear();
+        self.channels.clear();
+        let options = mcap::read::Options::ValidateChunkCrcs.into();
+        let records = mcap::read::ChunkFlattener::new_with_options(bytes, options)
+            .map_err(|source| Error::Mcap { source, path: file.to_path_buf() })?;
+        let mut data_end = false;
+        for record in records {
+            let record = match record {
+                Ok(r) => r,
+                Err(e) => {
+                    self.rec.damage = Some(Damage { file: file.to_path_buf(), reason: e.to_string() });
+                    return Ok(());
+                }
+            };
+            match record {
+                Record::Schema { header, data } => {
+                    self.schemas.insert(header.id, header.name.clone());
+                    let _ = data;
+                }
+                Record::Channel(ch) => {
+                    let schema_name = self.schemas.get(&ch.schema_id).cloned().unwrap_or_default();
+                    self.channels.insert(
+                        ch.id,
+                        ChannelInfo { topic: ch.topic.clone(), schema_name, encoding: ch.message_encoding.clone() },
+                    );
+                }
+                Record::Message { header, data } => {
+                    let Some(channel) = self.channels.get(&header.channel_id).cloned() else {
+                        self.rec.problems.push(Error::UnknownChannel { channel_id: header.channel_id, path: file.to_path_buf() });
+                        continue;
+                    };
+                    self.message(file, &channel, header.log_time as i64, &data);
+                }
+                Record::Metadata(m) if m.name == SESSION_RECORD => {
+                    self.meta_record = Some(m.metadata.clone());
+                }
+                Record::DataEnd(_) => {
+                    data_end = true;
+                    break;
+                }
+                _ => {}
+            }
+        }
+        if !data_end {
+            self.rec.damage = Some(Damage { file: file.to_path_buf(), reason: "file ends before its data end record".into() });
+        }
+        Ok(())
+    }
+
+    fn message(&mut self, file: &Path, channel: &ChannelInfo, log_time_ns: i64, data: &[u8]) {
+        *self.rec.topic_counts.entry(channel.topic.clone()).or_default() += 1;
+        let Some(stream) = self.topics.stream_of(&channel.topic) else {
+            self.rec.ignored_topics.entry(channel.topic.clone()).or_insert_with(|| channel.schema_name.clone());
+            return;
+        };
+        if channel.schema_name != stream.type_name() || channel.encoding != "cdr" {
+            if !self.reported.contains(&channel.topic) {
+                self.reported.push(channel.topic.clone());
+                self.rec.problems.push(Error::WrongType {
+                    topic: channel.topic.clone(),
+                    expected: format!("{} (cdr)", stream.type_name()),
+                    found: format!("{} ({})", channel.schema_name, channel.encoding),
+                    path: file.to_path_buf(),
+                });
+            }
+            return;
+        }
+        let index = {
+            let n = self.seen.entry(channel.topic.clone()).or_default();
+            *n += 1;
+            *n - 1
+        };
+        if let Err(source) = self.decode(stream, log_time_ns, data) {
+            self.rec.problems.push(Error::Malformed { topic: channel.topic.clone(), index, source, path: file.to_path_buf() });
+        }
+    }
+
+    fn decode(&mut self, stream: Stream, log_time_ns: i64, data: &[u8]) -> std::result::Result<(), cdr::Error> {
+        match stream {
+            Stream::Image(node) => {
+                let m: msgs::CompressedImage = msgs::decode(data)?;
+                self.camera_frames.entry(node).or_insert_with(|| m.header.frame_id.clone());
+                self.rec.node_mut(node).images.push(ImageFrame {
+                    stamp_ns: m.header.stamp.as_nanos(),
+                    log_time_ns,
+                    format: m.format,
+                    data: m.data,
+                });
+            }
+            Stream::CameraInfo(node) => {
+                let m: msgs::CameraInfo = msgs::decode(data)?;
+                let n = self.rec.node_mut(node);
+                if n.intrinsics.is_none() {
+                    n.intrinsics = Some(Intrinsics::from_camera_info(&m));
+                }
+            }
+            Stream::Imu(node) => {
+                let m: msgs::Imu = msgs::decode(data)?;
+                self.rec.node_mut(node).imu.push(ImuSample {
+                    stamp_ns: m.header.stamp.as_nanos(),
+                    gyro_radps: vector(&m.angular_velocity),
+                    accel_mps2: vector(&m.linear_acceleration),
+                });
+            }
+            Stream::Odometry(node) => {
+                let m: msgs::Odometry = msgs::decode(data)?;
+                let n = self.rec.node_mut(node);
+                n.world_frame.get_or_insert_with(|| m.header.frame_id.clone());
+                n.imu_frame.get_or_insert_with(|| m.child_frame_id.clone());
+                n.odometry.push(OdomSample {
+                    stamp_ns: m.header.stamp.as_nanos(),
+                    world_from_imu: isometry(&m.pose.pose.position, &m.pose.pose.orientation),
+                    covariance: m.pose.covariance,
+                });
+            }
+            Stream::TfStatic => {
+                let m: msgs::TfMessage = msgs::decode(data)?;
+                for t in m.transforms {
+                    let pose = isometry(&t.transform.translation, &t.transform.rotation);
+                    self.static_tf.push((t.header.frame_id, t.child_frame_id, pose));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(mut self) -> Recording {
+        let source = self.rec.source.clone();
+        let first_file = self.rec.files.first().cloned().unwrap_or_else(|| source.clone());
+        for stream in Stream::all() {
+            let topic = self.topics.topic(stream);
+            let wrong = self.reported.contains(&topic);
+            if !wrong && self.seen.get(&topic).copied().unwrap_or(0) == 0 {
+                self.rec.problems.push(Error::MissingTopic { topic, path: source.clone() });
+            }
+        }
+        match self.meta_record.take() {
+            None => self.rec.problems.push(Error::Metadata {
+                field: SESSION_RECORD.into(),
+                reason: "no such metadata record".into(),
+                path: first_file,
+            }),
+            Some(map) => match SessionMeta::from_record(&map, &first_file) {
+                Ok(meta) => self.rec.meta = Some(meta),
+                Err(e) => self.rec.problems.push(e),
+            },
+        }
+        for node in Node::ALL {
+            let camera_frame = self
+                .rec
+                .node(node)
+                .intrinsics
+                .as_ref()
+                .map(|i| i.frame_id.clone())
+                .or_else(|| self.camera_frames.get(&node).cloned());
+            let imu_frame = self.rec.node(node).imu_frame.clone();
+            let (Some(camera_frame), Some(imu_frame)) = (camera_frame, imu_frame) else {
+                continue; // the missing topic is already reported
+            };
+            match resolve_static(&self.static_tf, &imu_frame, &camera_frame) {
+                Some(imu_from_camera) => self.rec.node_mut(node).imu_from_camera = Some(imu_from_camera),
+                None => self.rec.problems.push(Error::MissingExtrinsic {
+                    topic: self.topics.topic(Stream::TfStatic),
+                    parent: imu_frame,
+                    child: camera_frame,
+                    path: source.clone(),
+                }),
+            }
+        }
+        self.rec
+    }
+}
+
+fn vector(v: &msgs::Vector3) -> Vector3<f64> {
+    Vector3::new(v.x, v.y, v.z)
+}
+
+/// A ROS pose as an isometry; a zero quaternion becomes NaN so quality checks catch it.
+fn isometry(t: &msgs::Vector3, q: &msgs::Quaternion) -> Isometry3<f64> {
+    let quat = Quaternion::new(q.w, q.x, q.y, q.z);
+    let rotation = if quat.norm() > 1e-9 && quat.norm().is_finite() {
+        UnitQuaternion::from_quaternion(quat)
+    } else {
+        UnitQuaternion::new_unchecked(Quaternion::new(f64::NAN, f64::NAN, f64::NAN, f64::NAN))
+    };
+    Isometry3::from_parts(Translation3::new(t.x, t.y, t.z), rotation)
+}
+
+/// `target_from_source` through a chain of static transforms (either direction), if the two
+/// frames are connected.
+pub fn resolve_static(transforms: &[(String, String, Isometry3<f64>)], target: &str, source: &str) -> Option<Isometry3<f64>> {
+    // Breadth-first from the target: `target_from[f]` maps frame f into the target.
+    let mut target_from: HashMap<&str, Isometry3<f64>> = HashMap::from([(target, Isometry3::identity())]);
+    let mut queue = VecDeque::from([target]);
+    while let Some(frame) = queue.pop_front() {
+        if frame == source {
+            return target_from.get(source).copied();
+        }
+        let target_from_frame = target_from[frame];
+        for (parent, child, parent_from_child) in transforms {
+            let next = if parent == frame {
+                Some((child.as_str(), target_from_frame * parent_from_child))
+            } else if child == frame {
+                Some((parent.as_str(), target_from_frame * parent_from_child.inverse()))
+            } else {
+                None
+            };
+            if let Some((f, pose)) = next
+                && !target_from.contains_key(f)
+            {
+                target_from.insert(f, pose);
+                queue.push_back(f);
+            }
+        }
+    }
+    None
+}
+
+/// `ros2msg` schema of a stream, for writers.
+pub(crate) fn schema_of(stream: Stream) -> &'static str {
+    match stream {
+        Stream::Image(_) => msgs::CompressedImage::SCHEMA,
+        Stream::CameraInfo(_) => msgs::CameraInfo::SCHEMA,
+        Stream::Imu(_) => msgs::Imu::SCHEMA,
+        Stream::Odometry(_) => msgs::Odometry::SCHEMA,
+        Stream::TfStatic => msgs::TfMessage::SCHEMA,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn resolves_chains_both_ways() {
+        let a_from_b = Isometry3::translation(1.0, 0.0, 0.0);
+        let c_from_b = Isometry3::from_parts(
+            Translation3::new(0.0, 2.0, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3),
+        );
+        let tfs = vec![("a".to_string(), "b".to_string(), a_from_b), ("c".to_string(), "b".to_string(), c_from_b)];
+        let a_from_c = resolve_static(&tfs, "a", "c").unwrap();
+        let expect = a_from_b * c_from_b.inverse();
+        assert_relative_eq!(a_from_c.to_homogeneous(), expect.to_homogeneous(), epsilon = 1e-12);
+        assert!(resolve_static(&tfs, "a", "z").is_none());
+        assert_eq!(resolve_static(&tfs, "b", "b"), Some(Isometry3::identity()));
+    }
+}
