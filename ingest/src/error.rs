@@ -106,6 +106,27 @@ pub enum Error {
         /// The session.
         path: PathBuf,
     },
+    /// OpenCV failed.
+    #[error("OpenCV {what}")]
+    OpenCv {
+        /// What was being done.
+        what: &'static str,
+        /// The OpenCV error.
+        #[source]
+        source: opencv::Error,
+    },
+    /// A board dictionary name OpenCV does not predefine.
+    #[error("unknown ArUco dictionary {name:?}")]
+    UnknownDictionary {
+        /// The name.
+        name: String,
+    },
+    /// Image bytes that do not decode.
+    #[error("bad image: {reason}")]
+    BadImage {
+        /// What is wrong.
+        reason: String,
+    },
     /// A rig configuration that does not parse.
     #[error("rig config: {reason}: {path:?}")]
     Rig {

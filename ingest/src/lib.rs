@@ -20,6 +20,7 @@
 //! - [`SessionMeta`]: the metadata record.
 #![warn(missing_docs)]
 
+mod detect;
 mod error;
 mod meta;
 pub mod msgs;
@@ -29,6 +30,10 @@ mod topics;
 mod write;
 
 pub use crate::{
+    detect::{
+        BoardObservation, Detection, DetectConfig, Detector, FingerObservation, camera_matrices, charuco_board,
+        decode_gray, dictionary, isometry_from_rvec_tvec,
+    },
     error::{Error, Result},
     meta::{BoardSpec, SESSION_RECORD, SessionMeta},
     read::{SourceKind, find_sessions, read_recording, resolve_static, source_kind},
