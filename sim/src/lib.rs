@@ -1,1 +1,41 @@
-//! sim
+//! The world in software.
+//!
+//! ## Concepts
+//!
+//! ### The synthetic capture rig
+//! [`simulate`] plays an operator [`Task`] script through two camera+IMU nodes and writes each
+//! session exactly as the real rig does (DESIGN.md §5: same topics, types, rates, frame ids,
+//! metadata record, `/tf_static`), with the ground truth beside it:
+//!
+//! ```text
+//! DIR/<session>.mcap        the session (ROS 2 MCAP, CDR, zstd chunks)
+//! DIR/<session>.truth.csv   100 Hz truth on the chest clock, the fixtures' columns
+//! DIR/<session>.truth.json  fixed transforms (G ← board, W_i ← G, I_i ← C_i) and arguments
+//! ```
+//!
+//! ### Frames
+//! `G` is the generator's gravity-aligned world (z up); each node's VIO output lives in its own
+//! world `W_i`, a random yaw and offset from `G`. Truth poses are camera optical frames in `G`.
+//!
+//! ### Modules
+//! - [`render`]: an OpenCV renderer of textured planar quads.
+//! - [`world`]: the room, tables, board, switch and task objects.
+//! - [`motion`]: operator scripts compiled into smooth trajectories.
+//! - [`tasks`]: the paper's four tasks.
+//! - [`Fault`]: the ways recordings break, on request.
+#![warn(missing_docs)]
+
+mod error;
+mod fiducials;
+pub mod motion;
+pub mod render;
+mod rig;
+pub mod tasks;
+pub mod world;
+
+pub use crate::{
+    error::{Error, Result},
+    fiducials::{board_quad, marker_texture},
+    rig::{Fault, RigConfig, Scene, SessionOutput, SessionSpec, TRUTH_COLUMNS, VioNoise, plan, scene, session_seed, simulate, simulate_session},
+    tasks::Task,
+};

@@ -1,0 +1,26 @@
+//! One module per subcommand; each one's doc comment is its `--help` text.
+
+use clap::{Parser, Subcommand};
+
+mod progress;
+mod simulate;
+
+/// Mobile UMI: robot-free two-camera demonstrations to a mobile-manipulation policy.
+#[derive(Debug, Parser)]
+#[command(name = "mumi", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    Simulate(simulate::Args),
+}
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Simulate(args) => simulate::run(args),
+    }
+}

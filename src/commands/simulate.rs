@@ -1,0 +1,90 @@
+use std::path::PathBuf;
+
+use anyhow::bail;
+use mumi_sim::{Fault, RigConfig, Task};
+
+/// Write synthetic sessions: `DIR/<session>.mcap` as the real rig records them, with
+/// `DIR/<session>.truth.csv` (100 Hz ground truth, chest clock) and `.truth.json` beside each.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Folder to write into (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// Number of sessions.
+    #[arg(long, default_value_t = 1)]
+    sessions: usize,
+    /// Run seed; each session derives its own from it. Same seed, same files.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Task: tea_bag_placement, turn_off_the_light, book_placement or household_manipulation.
+    /// Without it, sessions cycle through the four.
+    #[arg(long)]
+    task: Option<String>,
+    /// Session length, s (the operator slows down or speeds up). Default: the task's own.
+    #[arg(long)]
+    seconds: Option<f64>,
+    /// Image width, px.
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    /// Image height, px.
+    #[arg(long, default_value_t = 400)]
+    height: u32,
+    /// Put a fault in every session: vio-diverged, no-board, truncated, time-jump or
+    /// dropped-frames.
+    #[arg(long)]
+    fault: Option<String>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.sessions == 0 {
+        bail!("--sessions must be at least 1");
+    }
+    if args.width < 64 || args.height < 64 || args.width > 4096 || args.height > 4096 {
+        bail!("--width and --height must lie in 64..=4096 px");
+    }
+    if let Some(s) = args.seconds
+        && !(s.is_finite() && (2.0..=3600.0).contains(&s))
+    {
+        bail!("--seconds must lie in 2..=3600");
+    }
+    let task = args.task.as_deref().map(Task::from_name).transpose()?;
+    let fault = args.fault.as_deref().map(Fault::from_name).transpose()?;
+    let cfg = RigConfig { width: args.width, height: args.height, ..RigConfig::default() };
+    let specs = mumi_sim::plan(args.sessions, args.seed, task, args.seconds, fault);
+    let bar = super::progress::bar("simulate", "frames");
+    let started = std::time::Instant::now();
+    let results = mumi_sim::simulate(&specs, &cfg, &args.out, &bar);
+    bar.finish_and_clear();
+    let elapsed = started.elapsed().as_secs_f64();
+    let mut failed = 0;
+    let mut frames = 0;
+    for (spec, result) in specs.iter().zip(results) {
+        match result {
+            Ok(out) => {
+                frames += out.frames;
+                println!(
+                    "{}  {:>5.1} s  {:>5} frames  {:>6.1} MB  {}",
+                    out.mcap.display(),
+                    out.seconds,
+                    out.frames,
+                    out.bytes as f64 / 1e6,
+                    spec.fault.map(|f| format!("fault: {}", f.name())).unwrap_or_else(|| spec.task.name().to_owned()),
+                );
+            }
+            Err(err) => {
+                failed += 1;
+                eprintln!("error: session {}: {:#}", spec.name, anyhow::Error::from(err));
+            }
+        }
+    }
+    println!(
+        "wrote {} session(s), {frames} frames in {elapsed:.1} s ({:.0} frames/s) to {}",
+        specs.len() - failed,
+        frames as f64 / elapsed.max(1e-9),
+        args.out.display()
+    );
+    if failed > 0 {
+        bail!("{failed} of {} sessions failed", specs.len());
+    }
+    Ok(())
+}
