@@ -12,7 +12,12 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn main() {
-    for var in ["LIBTORCH", "LIBTORCH_LIB", "LIBTORCH_USE_PYTORCH", "PYTHON_SYS_EXECUTABLE"] {
+    for var in [
+        "LIBTORCH",
+        "LIBTORCH_LIB",
+        "LIBTORCH_USE_PYTORCH",
+        "PYTHON_SYS_EXECUTABLE",
+    ] {
         println!("cargo:rerun-if-env-changed={var}");
     }
     if let Some(lib) = libtorch_lib_dir() {
@@ -27,7 +32,10 @@ fn libtorch_lib_dir() -> Option<PathBuf> {
     if std::env::var_os("LIBTORCH_USE_PYTORCH").is_some() {
         let python = std::env::var("PYTHON_SYS_EXECUTABLE").unwrap_or_else(|_| "python3".into());
         let out = Command::new(python)
-            .args(["-c", "import os, torch; print(os.path.join(os.path.dirname(torch.__file__), 'lib'))"])
+            .args([
+                "-c",
+                "import os, torch; print(os.path.join(os.path.dirname(torch.__file__), 'lib'))",
+            ])
             .output()
             .ok()?;
         let path = String::from_utf8(out.stdout).ok()?;

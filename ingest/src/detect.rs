@@ -27,7 +27,11 @@ pub struct DetectConfig {
 
 impl Default for DetectConfig {
     fn default() -> Self {
-        Self { min_board_corners: 6, max_reprojection_px: 2.0, min_marker_distance_rate: 0.03 }
+        Self {
+            min_board_corners: 6,
+            max_reprojection_px: 2.0,
+            min_marker_distance_rate: 0.03,
+        }
     }
 }
 
@@ -106,14 +110,24 @@ pub fn dictionary(name: &str) -> Result<Ptr<Dictionary>> {
 /// The OpenCV ChArUco board of a spec.
 pub fn charuco_board(spec: &BoardSpec) -> Result<Ptr<CharucoBoard>> {
     let dict = dictionary(&spec.dictionary)?;
-    CharucoBoard::create(spec.squares_x as i32, spec.squares_y as i32, spec.square_m as f32, spec.marker_m as f32, &dict)
-        .map_err(cv("ChArUco board"))
+    CharucoBoard::create(
+        spec.squares_x as i32,
+        spec.squares_y as i32,
+        spec.square_m as f32,
+        spec.marker_m as f32,
+        &dict,
+    )
+    .map_err(cv("ChArUco board"))
 }
 
 /// The camera matrix and distortion of intrinsics, as OpenCV wants them.
 pub fn camera_matrices(k: &Intrinsics) -> Result<(Mat, Mat)> {
-    let camera = Mat::from_slice_2d(&[[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]]).map_err(cv("camera matrix"))?;
-    let dist = Mat::from_slice(&k.distortion).map_err(cv("distortion"))?.try_clone().map_err(cv("distortion"))?;
+    let camera = Mat::from_slice_2d(&[[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+        .map_err(cv("camera matrix"))?;
+    let dist = Mat::from_slice(&k.distortion)
+        .map_err(cv("distortion"))?
+        .try_clone()
+        .map_err(cv("distortion"))?;
     Ok((camera, dist))
 }
 
@@ -127,7 +141,10 @@ fn vec3(m: &Mat) -> Result<[f64; 3]> {
     let v = m.data_typed::<f64>().map_err(cv("pose vector"))?;
     match v {
         [a, b, c] => Ok([*a, *b, *c]),
-        _ => Err(Error::OpenCv { what: "pose vector", source: opencv::Error::new(core::StsBadSize, "expected 3 values") }),
+        _ => Err(Error::OpenCv {
+            what: "pose vector",
+            source: opencv::Error::new(core::StsBadSize, "expected 3 values"),
+        }),
     }
 }
 
@@ -149,7 +166,12 @@ impl Detector {
     }
 
     /// Decodes a JPEG (to grey) and detects in it.
-    pub fn detect_jpeg(&self, jpeg: &[u8], intrinsics: &Intrinsics, fingers: bool) -> Result<Detection> {
+    pub fn detect_jpeg(
+        &self,
+        jpeg: &[u8],
+        intrinsics: &Intrinsics,
+        fingers: bool,
+    ) -> Result<Detection> {
         let gray = decode_gray(jpeg)?;
         self.detect(&gray, intrinsics, fingers)
     }
@@ -159,9 +181,19 @@ impl Detector {
         let mut corners: Vector<Vector<Point2f>> = Vector::new();
         let mut ids: Vector<i32> = Vector::new();
         let mut rejected: Vector<Vector<Point2f>> = Vector::new();
-        aruco::detect_markers(gray, &self.dictionary, &mut corners, &mut ids, &self.params, &mut rejected)
-            .map_err(cv("detect_markers"))?;
-        let mut detection = Detection { markers: ids.len(), ..Default::default() };
+        aruco::detect_markers(
+            gray,
+            &self.dictionary,
+            &mut corners,
+            &mut ids,
+            &self.params,
+            &mut rejected,
+        )
+        .map_err(cv("detect_markers"))?;
+        let mut detection = Detection {
+            markers: ids.len(),
+            ..Default::default()
+        };
         if ids.is_empty() {
             return Ok(detection);
         }
@@ -188,14 +220,27 @@ impl Detector {
         Ok(detection)
     }
 
-    fn fingers(&self, a: &Vector<Point2f>, b: &Vector<Point2f>, camera: &Mat, dist: &Mat) -> Result<Option<FingerObservation>> {
+    fn fingers(
+        &self,
+        a: &Vector<Point2f>,
+        b: &Vector<Point2f>,
+        camera: &Mat,
+        dist: &Mat,
+    ) -> Result<Option<FingerObservation>> {
         let mut quads: Vector<Vector<Point2f>> = Vector::new();
         quads.push(a.clone());
         quads.push(b.clone());
         let mut rvecs: Vector<core::Vec3d> = Vector::new();
         let mut tvecs: Vector<core::Vec3d> = Vector::new();
-        aruco::estimate_pose_single_markers_def(&quads, self.finger_marker_m as f32, camera, dist, &mut rvecs, &mut tvecs)
-            .map_err(cv("estimate_pose_single_markers"))?;
+        aruco::estimate_pose_single_markers_def(
+            &quads,
+            self.finger_marker_m as f32,
+            camera,
+            dist,
+            &mut rvecs,
+            &mut tvecs,
+        )
+        .map_err(cv("estimate_pose_single_markers"))?;
         if tvecs.len() != 2 {
             return Ok(None);
         }
@@ -205,7 +250,10 @@ impl Detector {
         };
         let tips = [t(0)?, t(1)?];
         let distance_m = (tips[0] - tips[1]).norm();
-        Ok(distance_m.is_finite().then_some(FingerObservation { tips_in_camera: tips, distance_m }))
+        Ok(distance_m.is_finite().then_some(FingerObservation {
+            tips_in_camera: tips,
+            distance_m,
+        }))
     }
 
     fn board_pose(
@@ -218,15 +266,34 @@ impl Detector {
     ) -> Result<Option<BoardObservation>> {
         let mut charuco_corners: Vector<Point2f> = Vector::new();
         let mut charuco_ids: Vector<i32> = Vector::new();
-        let n = aruco::interpolate_corners_charuco(corners, ids, gray, &self.board, &mut charuco_corners, &mut charuco_ids, camera, dist, 2)
-            .map_err(cv("interpolate_corners_charuco"))?;
+        let n = aruco::interpolate_corners_charuco(
+            corners,
+            ids,
+            gray,
+            &self.board,
+            &mut charuco_corners,
+            &mut charuco_ids,
+            camera,
+            dist,
+            2,
+        )
+        .map_err(cv("interpolate_corners_charuco"))?;
         if (n.max(0) as usize) < self.cfg.min_board_corners {
             return Ok(None);
         }
         let mut rvec = Mat::default();
         let mut tvec = Mat::default();
-        let ok = aruco::estimate_pose_charuco_board(&charuco_corners, &charuco_ids, &self.board, camera, dist, &mut rvec, &mut tvec, false)
-            .map_err(cv("estimate_pose_charuco_board"))?;
+        let ok = aruco::estimate_pose_charuco_board(
+            &charuco_corners,
+            &charuco_ids,
+            &self.board,
+            camera,
+            dist,
+            &mut rvec,
+            &mut tvec,
+            false,
+        )
+        .map_err(cv("estimate_pose_charuco_board"))?;
         if !ok {
             return Ok(None);
         }
@@ -236,29 +303,43 @@ impl Detector {
         let all = self.board.chessboard_corners();
         let mut object: Vector<Point3f> = Vector::new();
         for id in charuco_ids.iter() {
-            object.push(all.get(id.max(0) as usize).map_err(cv("chessboard corner"))?);
+            object.push(
+                all.get(id.max(0) as usize)
+                    .map_err(cv("chessboard corner"))?,
+            );
         }
         let mut projected: Vector<Point2f> = Vector::new();
-        opencv::calib3d::project_points_def(&object, &rvec, &tvec, camera, dist, &mut projected).map_err(cv("project_points"))?;
+        opencv::calib3d::project_points_def(&object, &rvec, &tvec, camera, dist, &mut projected)
+            .map_err(cv("project_points"))?;
         let sq: f64 = projected
             .iter()
             .zip(charuco_corners.iter())
             .map(|(p, q)| f64::from((p.x - q.x).powi(2) + (p.y - q.y).powi(2)))
             .sum();
         let rms = (sq / charuco_corners.len().max(1) as f64).sqrt();
-        if !(rms <= self.cfg.max_reprojection_px) || camera_from_board.translation.vector.z <= 0.0 {
+        let usable = rms.is_finite()
+            && rms <= self.cfg.max_reprojection_px
+            && camera_from_board.translation.vector.z > 0.0;
+        if !usable {
             return Ok(None);
         }
-        Ok(Some(BoardObservation { camera_from_board, corners: charuco_corners.len(), reprojection_rms_px: rms }))
+        Ok(Some(BoardObservation {
+            camera_from_board,
+            corners: charuco_corners.len(),
+            reprojection_rms_px: rms,
+        }))
     }
 }
 
 /// Decodes a JPEG straight to an 8-bit grey image.
 pub fn decode_gray(jpeg: &[u8]) -> Result<Mat> {
     let buf = Mat::from_slice(jpeg).map_err(cv("jpeg buffer"))?;
-    let img = opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_GRAYSCALE).map_err(cv("imdecode"))?;
+    let img = opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_GRAYSCALE)
+        .map_err(cv("imdecode"))?;
     if img.empty() {
-        return Err(Error::BadImage { reason: format!("{} bytes do not decode as an image", jpeg.len()) });
+        return Err(Error::BadImage {
+            reason: format!("{} bytes do not decode as an image", jpeg.len()),
+        });
     }
     Ok(img)
 }
@@ -298,7 +379,16 @@ mod tests {
         let mut drawn = Mat::default();
         board.draw(core::Size::new(w, h), &mut drawn, 0, 1).unwrap();
         // Board 1.2 m in front of a 640x400 camera, fronto-parallel, its origin up-left.
-        let k = Intrinsics { width: 640, height: 400, fx: 380.0, fy: 380.0, cx: 320.0, cy: 200.0, distortion: vec![0.0; 5], frame_id: "c".into() };
+        let k = Intrinsics {
+            width: 640,
+            height: 400,
+            fx: 380.0,
+            fy: 380.0,
+            cx: 320.0,
+            cy: 200.0,
+            distortion: vec![0.0; 5],
+            frame_id: "c".into(),
+        };
         let (tx, ty, tz) = (-0.25, -0.35, 1.2);
         // pixel = K (X/s·[1 0 0]ᵀ + Y/s·[0 1 0]ᵀ + t) for a texture pixel (X, Y).
         let s = 1.0 / px_per_m;
@@ -308,8 +398,19 @@ mod tests {
             [0.0, 0.0, tz],
         ])
         .unwrap();
-        let mut view = Mat::new_rows_cols_with_default(400, 640, core::CV_8UC1, core::Scalar::all(110.0)).unwrap();
-        imgproc::warp_perspective(&drawn, &mut view, &hmat, core::Size::new(640, 400), imgproc::INTER_LINEAR, core::BORDER_TRANSPARENT, core::Scalar::all(0.0)).unwrap();
+        let mut view =
+            Mat::new_rows_cols_with_default(400, 640, core::CV_8UC1, core::Scalar::all(110.0))
+                .unwrap();
+        imgproc::warp_perspective(
+            &drawn,
+            &mut view,
+            &hmat,
+            core::Size::new(640, 400),
+            imgproc::INTER_LINEAR,
+            core::BORDER_TRANSPARENT,
+            core::Scalar::all(0.0),
+        )
+        .unwrap();
         let det = Detector::new(&meta, &DetectConfig::default()).unwrap();
         let found = det.detect(&view, &k, false).unwrap();
         assert!(found.markers >= 15, "{} markers", found.markers);
@@ -323,7 +424,13 @@ mod tests {
 
     #[test]
     fn bad_jpeg_and_unknown_dictionary_are_errors() {
-        assert!(matches!(decode_gray(b"not a jpeg"), Err(Error::BadImage { .. })));
-        assert!(matches!(dictionary("DICT_9X9_1"), Err(Error::UnknownDictionary { .. })));
+        assert!(matches!(
+            decode_gray(b"not a jpeg"),
+            Err(Error::BadImage { .. })
+        ));
+        assert!(matches!(
+            dictionary("DICT_9X9_1"),
+            Err(Error::UnknownDictionary { .. })
+        ));
     }
 }

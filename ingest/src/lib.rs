@@ -31,8 +31,8 @@ mod write;
 
 pub use crate::{
     detect::{
-        BoardObservation, Detection, DetectConfig, Detector, FingerObservation, camera_matrices, charuco_board,
-        decode_gray, dictionary, isometry_from_rvec_tvec,
+        BoardObservation, DetectConfig, Detection, Detector, FingerObservation, camera_matrices,
+        charuco_board, decode_gray, dictionary, isometry_from_rvec_tvec,
     },
     error::{Error, Result},
     meta::{BoardSpec, SESSION_RECORD, SessionMeta},

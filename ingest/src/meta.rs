@@ -87,19 +87,36 @@ impl SessionMeta {
             marker_m: num("board_marker_m", take("board_marker_m")?)?,
         };
         if board.marker_m >= board.square_m {
-            return Err(bad("board_marker_m", &board.marker_m.to_string(), "must be smaller than board_square_m"));
+            return Err(bad(
+                "board_marker_m",
+                &board.marker_m.to_string(),
+                "must be smaller than board_square_m",
+            ));
         }
         let ids_text = take("finger_marker_ids")?;
-        let ids: Vec<i32> = ids_text.split(',').filter_map(|s| s.trim().parse().ok()).collect();
+        let ids: Vec<i32> = ids_text
+            .split(',')
+            .filter_map(|s| s.trim().parse().ok())
+            .collect();
         let finger_marker_ids = match ids.as_slice() {
             [a, b] if a != b && *a >= 0 && *b >= 0 => [*a, *b],
-            _ => return Err(bad("finger_marker_ids", &ids_text, "expected two distinct ids, e.g. \"40,41\"")),
+            _ => {
+                return Err(bad(
+                    "finger_marker_ids",
+                    &ids_text,
+                    "expected two distinct ids, e.g. \"40,41\"",
+                ));
+            }
         };
         let finger_marker_m = num("finger_marker_m", take("finger_marker_m")?)?;
         let gripper_open_m = num("gripper_open_m", take("gripper_open_m")?)?;
         let gripper_closed_m = num("gripper_closed_m", take("gripper_closed_m")?)?;
         if gripper_open_m <= gripper_closed_m {
-            return Err(bad("gripper_open_m", &gripper_open_m.to_string(), "must exceed gripper_closed_m"));
+            return Err(bad(
+                "gripper_open_m",
+                &gripper_open_m.to_string(),
+                "must exceed gripper_closed_m",
+            ));
         }
         let rig = take("rig").unwrap_or_default();
         Ok(Self {
@@ -128,7 +145,13 @@ impl SessionMeta {
         put("board_squares_y", self.board.squares_y.to_string());
         put("board_square_m", self.board.square_m.to_string());
         put("board_marker_m", self.board.marker_m.to_string());
-        put("finger_marker_ids", format!("{},{}", self.finger_marker_ids[0], self.finger_marker_ids[1]));
+        put(
+            "finger_marker_ids",
+            format!(
+                "{},{}",
+                self.finger_marker_ids[0], self.finger_marker_ids[1]
+            ),
+        );
         put("finger_marker_m", self.finger_marker_m.to_string());
         put("gripper_open_m", self.gripper_open_m.to_string());
         put("gripper_closed_m", self.gripper_closed_m.to_string());
@@ -139,13 +162,16 @@ impl SessionMeta {
     /// The gripper aperture in `[0, 1]` for a fingertip distance, m, by the session's linear
     /// open/closed calibration (clamped).
     pub fn aperture(&self, finger_distance_m: f64) -> f64 {
-        ((finger_distance_m - self.gripper_closed_m) / (self.gripper_open_m - self.gripper_closed_m)).clamp(0.0, 1.0)
+        ((finger_distance_m - self.gripper_closed_m)
+            / (self.gripper_open_m - self.gripper_closed_m))
+            .clamp(0.0, 1.0)
     }
 
     /// The fingertip distance, m, that gives an aperture in `[0, 1]` (inverse of
     /// [`aperture`](Self::aperture)).
     pub fn finger_distance_m(&self, aperture: f64) -> f64 {
-        self.gripper_closed_m + aperture.clamp(0.0, 1.0) * (self.gripper_open_m - self.gripper_closed_m)
+        self.gripper_closed_m
+            + aperture.clamp(0.0, 1.0) * (self.gripper_open_m - self.gripper_closed_m)
     }
 }
 
@@ -190,11 +216,18 @@ mod tests {
     fn names_the_bad_field_and_file() {
         let mut rec = fixture_record();
         rec.remove("board_square_m");
-        let err = SessionMeta::from_record(&rec, Path::new("x/s.mcap")).unwrap_err().to_string();
-        assert!(err.contains("board_square_m") && err.contains("missing") && err.contains("x/s.mcap"), "{err}");
+        let err = SessionMeta::from_record(&rec, Path::new("x/s.mcap"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("board_square_m") && err.contains("missing") && err.contains("x/s.mcap"),
+            "{err}"
+        );
         let mut rec = fixture_record();
         rec.insert("finger_marker_ids".into(), "40".into());
-        let err = SessionMeta::from_record(&rec, Path::new("s.mcap")).unwrap_err().to_string();
+        let err = SessionMeta::from_record(&rec, Path::new("s.mcap"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("finger_marker_ids"), "{err}");
         let mut rec = fixture_record();
         rec.insert("gripper_open_m".into(), "0.01".into());

@@ -46,7 +46,10 @@ impl Time {
     pub fn from_nanos(t_ns: i64) -> Self {
         let sec = t_ns.div_euclid(1_000_000_000);
         let nanosec = t_ns.rem_euclid(1_000_000_000) as u32;
-        Self { sec: sec.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32, nanosec }
+        Self {
+            sec: sec.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32,
+            nanosec,
+        }
     }
 }
 
@@ -85,7 +88,12 @@ pub struct Quaternion {
 
 impl Default for Quaternion {
     fn default() -> Self {
-        Self { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }
+        Self {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
     }
 }
 
@@ -129,13 +137,19 @@ pub struct TwistWithCovariance {
 
 impl Default for PoseWithCovariance {
     fn default() -> Self {
-        Self { pose: Pose::default(), covariance: [0.0; 36] }
+        Self {
+            pose: Pose::default(),
+            covariance: [0.0; 36],
+        }
     }
 }
 
 impl Default for TwistWithCovariance {
     fn default() -> Self {
-        Self { twist: Twist::default(), covariance: [0.0; 36] }
+        Self {
+            twist: Twist::default(),
+            covariance: [0.0; 36],
+        }
     }
 }
 
@@ -258,23 +272,62 @@ macro_rules! concat_schema {
     };
 }
 
-macro_rules! header_msg { () => { "std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n" }; }
-macro_rules! time_msg { () => { "builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n" }; }
-macro_rules! quaternion_msg { () => { "geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n" }; }
-macro_rules! vector3_msg { () => { "geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n" }; }
-macro_rules! point_msg { () => { "geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n" }; }
+macro_rules! header_msg {
+    () => {
+        "std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+    };
+}
+macro_rules! time_msg {
+    () => {
+        "builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+    };
+}
+macro_rules! quaternion_msg {
+    () => {
+        "geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
+    };
+}
+macro_rules! vector3_msg {
+    () => {
+        "geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"
+    };
+}
+macro_rules! point_msg {
+    () => {
+        "geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
+    };
+}
 macro_rules! roi_msg { () => { "sensor_msgs/RegionOfInterest\nuint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n" }; }
-macro_rules! pose_cov_msg { () => { "geometry_msgs/PoseWithCovariance\ngeometry_msgs/Pose pose\nfloat64[36] covariance\n" }; }
-macro_rules! pose_msg { () => { "geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n" }; }
-macro_rules! twist_cov_msg { () => { "geometry_msgs/TwistWithCovariance\ngeometry_msgs/Twist twist\nfloat64[36] covariance\n" }; }
-macro_rules! twist_msg { () => { "geometry_msgs/Twist\ngeometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n" }; }
+macro_rules! pose_cov_msg {
+    () => {
+        "geometry_msgs/PoseWithCovariance\ngeometry_msgs/Pose pose\nfloat64[36] covariance\n"
+    };
+}
+macro_rules! pose_msg {
+    () => {
+        "geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"
+    };
+}
+macro_rules! twist_cov_msg {
+    () => {
+        "geometry_msgs/TwistWithCovariance\ngeometry_msgs/Twist twist\nfloat64[36] covariance\n"
+    };
+}
+macro_rules! twist_msg {
+    () => {
+        "geometry_msgs/Twist\ngeometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n"
+    };
+}
 macro_rules! transform_stamped_msg { () => { "geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n" }; }
 macro_rules! transform_msg { () => { "geometry_msgs/Transform\ngeometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n" }; }
 
 impl RosMessage for CompressedImage {
     const TYPE_NAME: &'static str = "sensor_msgs/msg/CompressedImage";
-    const SCHEMA: &'static str =
-        concat_schema!("std_msgs/Header header\nstring format\nuint8[] data\n", header_msg, time_msg);
+    const SCHEMA: &'static str = concat_schema!(
+        "std_msgs/Header header\nstring format\nuint8[] data\n",
+        header_msg,
+        time_msg
+    );
 }
 
 impl RosMessage for CameraInfo {
@@ -347,7 +400,10 @@ mod tests {
         // Header { stamp {1, 2}, "ab" }: encapsulation 00 01 00 00, i32 1, u32 2, u32 len 3,
         // "ab\0", then CompressedImage.format: pad to 4, len 5 "jpeg\0", data len 2.
         let msg = CompressedImage {
-            header: Header { stamp: Time { sec: 1, nanosec: 2 }, frame_id: "ab".into() },
+            header: Header {
+                stamp: Time { sec: 1, nanosec: 2 },
+                frame_id: "ab".into(),
+            },
             format: "jpeg".into(),
             data: vec![0xff, 0xd8],
         };
@@ -375,10 +431,20 @@ mod tests {
         // Odometry: header (stamp 8 bytes, frame_id "w" → 4 + 2 bytes = 14), child "c" (4+2 =
         // 20), then the first f64 aligned to 24 (relative to the end of the encapsulation).
         let msg = Odometry {
-            header: Header { stamp: Time::default(), frame_id: "w".into() },
+            header: Header {
+                stamp: Time::default(),
+                frame_id: "w".into(),
+            },
             child_frame_id: "c".into(),
             pose: PoseWithCovariance {
-                pose: Pose { position: Vector3 { x: 1.5, y: 0.0, z: 0.0 }, ..Default::default() },
+                pose: Pose {
+                    position: Vector3 {
+                        x: 1.5,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    ..Default::default()
+                },
                 covariance: [0.0; 36],
             },
             twist: TwistWithCovariance::default(),

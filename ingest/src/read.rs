@@ -12,7 +12,9 @@ use serde::Deserialize;
 
 use crate::meta::{SESSION_RECORD, SessionMeta};
 use crate::msgs::{self, RosMessage};
-use crate::recording::{Damage, ImageFrame, ImuSample, Intrinsics, NodeRecording, OdomSample, Recording};
+use crate::recording::{
+    Damage, ImageFrame, ImuSample, Intrinsics, NodeRecording, OdomSample, Recording,
+};
 use crate::topics::{Node, Stream, TopicNames};
 use crate::{Error, Result};
 
@@ -28,7 +30,9 @@ pub enum SourceKind {
 /// Classifies a path: an `.mcap` file, a rosbag2 folder, or neither (`None`).
 pub fn source_kind(path: &Path) -> Option<SourceKind> {
     if path.is_dir() {
-        path.join("metadata.yaml").is_file().then_some(SourceKind::Rosbag2)
+        path.join("metadata.yaml")
+            .is_file()
+            .then_some(SourceKind::Rosbag2)
     } else if path.extension().is_some_and(|e| e == "mcap") && path.is_file() {
         Some(SourceKind::McapFile)
     } else {
@@ -44,14 +48,22 @@ pub fn find_sessions(path: &Path) -> Result<Vec<PathBuf>> {
         return Ok(vec![path.to_path_buf()]);
     }
     if !path.is_dir() {
-        return Err(Error::NotASession { path: path.to_path_buf() });
+        return Err(Error::NotASession {
+            path: path.to_path_buf(),
+        });
     }
     let mut found = Vec::new();
     let mut queue = VecDeque::from([path.to_path_buf()]);
     while let Some(dir) = queue.pop_front() {
-        let entries = std::fs::read_dir(&dir).map_err(|source| Error::Io { source, path: dir.clone() })?;
+        let entries = std::fs::read_dir(&dir).map_err(|source| Error::Io {
+            source,
+            path: dir.clone(),
+        })?;
         for entry in entries {
-            let entry = entry.map_err(|source| Error::Io { source, path: dir.clone() })?;
+            let entry = entry.map_err(|source| Error::Io {
+                source,
+                path: dir.clone(),
+            })?;
             let p = entry.path();
             match source_kind(&p) {
                 Some(_) => found.push(p),
@@ -83,9 +95,14 @@ fn session_files(path: &Path) -> Result<Vec<PathBuf>> {
         Some(SourceKind::McapFile) => Ok(vec![path.to_path_buf()]),
         Some(SourceKind::Rosbag2) => {
             let yaml_path = path.join("metadata.yaml");
-            let text = std::fs::read_to_string(&yaml_path).map_err(|source| Error::Io { source, path: yaml_path.clone() })?;
-            let bag: BagMetadata = serde_yaml_ng::from_str(&text)
-                .map_err(|e| Error::Rosbag2 { reason: e.to_string(), path: yaml_path.clone() })?;
+            let text = std::fs::read_to_string(&yaml_path).map_err(|source| Error::Io {
+                source,
+                path: yaml_path.clone(),
+            })?;
+            let bag: BagMetadata = serde_yaml_ng::from_str(&text).map_err(|e| Error::Rosbag2 {
+                reason: e.to_string(),
+                path: yaml_path.clone(),
+            })?;
             let info = bag.rosbag2_bagfile_information;
             if info.storage_identifier != "mcap" {
                 return Err(Error::Rosbag2 {
@@ -93,18 +110,32 @@ fn session_files(path: &Path) -> Result<Vec<PathBuf>> {
                     path: yaml_path,
                 });
             }
-            if !info.compression_mode.is_empty() && !info.compression_mode.eq_ignore_ascii_case("none") {
+            if !info.compression_mode.is_empty()
+                && !info.compression_mode.eq_ignore_ascii_case("none")
+            {
                 return Err(Error::Rosbag2 {
-                    reason: format!("whole-file compression {:?} is not supported; record with chunk compression", info.compression_mode),
+                    reason: format!(
+                        "whole-file compression {:?} is not supported; record with chunk compression",
+                        info.compression_mode
+                    ),
                     path: yaml_path,
                 });
             }
             if info.relative_file_paths.is_empty() {
-                return Err(Error::Rosbag2 { reason: "lists no files".into(), path: yaml_path });
+                return Err(Error::Rosbag2 {
+                    reason: "lists no files".into(),
+                    path: yaml_path,
+                });
             }
-            Ok(info.relative_file_paths.iter().map(|f| path.join(f)).collect())
+            Ok(info
+                .relative_file_paths
+                .iter()
+                .map(|f| path.join(f))
+                .collect())
         }
-        None => Err(Error::NotASession { path: path.to_path_buf() }),
+        None => Err(Error::NotASession {
+            path: path.to_path_buf(),
+        }),
     }
 }
 
@@ -161,7 +192,10 @@ pub fn read_recording(path: &Path, topics: &TopicNames) -> Result<Recording> {
         meta_record: None,
     };
     for file in &files {
-        let bytes = std::fs::read(file).map_err(|source| Error::Io { source, path: file.clone() })?;
+        let bytes = std::fs::read(file).map_err(|source| Error::Io {
+            source,
+            path: file.clone(),
+        })?;
         hasher.update(&bytes);
         builder.rec.bytes += bytes.len() as u64;
         builder.read_file(file, &bytes)?;
@@ -176,19 +210,29 @@ pub fn read_recording(path: &Path, topics: &TopicNames) -> Result<Recording> {
 impl Builder<'_> {
     fn read_file(&mut self, file: &Path, bytes: &[u8]) -> Result<()> {
         if bytes.len() < mcap::MAGIC.len() || &bytes[..mcap::MAGIC.len()] != mcap::MAGIC {
-            return Err(Error::NotMcap { path: file.to_path_buf() });
+            return Err(Error::NotMcap {
+                path: file.to_path_buf(),
+            });
         }
         self.schemas.clear();
         self.channels.clear();
         let options = mcap::read::Options::ValidateChunkCrcs.into();
-        let records = mcap::read::ChunkFlattener::new_with_options(bytes, options)
-            .map_err(|source| Error::Mcap { source, path: file.to_path_buf() })?;
+        let records =
+            mcap::read::ChunkFlattener::new_with_options(bytes, options).map_err(|source| {
+                Error::Mcap {
+                    source,
+                    path: file.to_path_buf(),
+                }
+            })?;
         let mut data_end = false;
         for record in records {
             let record = match record {
                 Ok(r) => r,
                 Err(e) => {
-                    self.rec.damage = Some(Damage { file: file.to_path_buf(), reason: e.to_string() });
+                    self.rec.damage = Some(Damage {
+                        file: file.to_path_buf(),
+                        reason: e.to_string(),
+                    });
                     return Ok(());
                 }
             };
@@ -201,12 +245,19 @@ impl Builder<'_> {
                     let schema_name = self.schemas.get(&ch.schema_id).cloned().unwrap_or_default();
                     self.channels.insert(
                         ch.id,
-                        ChannelInfo { topic: ch.topic.clone(), schema_name, encoding: ch.message_encoding.clone() },
+                        ChannelInfo {
+                            topic: ch.topic.clone(),
+                            schema_name,
+                            encoding: ch.message_encoding.clone(),
+                        },
                     );
                 }
                 Record::Message { header, data } => {
                     let Some(channel) = self.channels.get(&header.channel_id).cloned() else {
-                        self.rec.problems.push(Error::UnknownChannel { channel_id: header.channel_id, path: file.to_path_buf() });
+                        self.rec.problems.push(Error::UnknownChannel {
+                            channel_id: header.channel_id,
+                            path: file.to_path_buf(),
+                        });
                         continue;
                     };
                     self.message(file, &channel, header.log_time as i64, &data);
@@ -222,15 +273,25 @@ impl Builder<'_> {
             }
         }
         if !data_end {
-            self.rec.damage = Some(Damage { file: file.to_path_buf(), reason: "file ends before its data end record".into() });
+            self.rec.damage = Some(Damage {
+                file: file.to_path_buf(),
+                reason: "file ends before its data end record".into(),
+            });
         }
         Ok(())
     }
 
     fn message(&mut self, file: &Path, channel: &ChannelInfo, log_time_ns: i64, data: &[u8]) {
-        *self.rec.topic_counts.entry(channel.topic.clone()).or_default() += 1;
+        *self
+            .rec
+            .topic_counts
+            .entry(channel.topic.clone())
+            .or_default() += 1;
         let Some(stream) = self.topics.stream_of(&channel.topic) else {
-            self.rec.ignored_topics.entry(channel.topic.clone()).or_insert_with(|| channel.schema_name.clone());
+            self.rec
+                .ignored_topics
+                .entry(channel.topic.clone())
+                .or_insert_with(|| channel.schema_name.clone());
             return;
         };
         if channel.schema_name != stream.type_name() || channel.encoding != "cdr" {
@@ -251,15 +312,27 @@ impl Builder<'_> {
             *n - 1
         };
         if let Err(source) = self.decode(stream, log_time_ns, data) {
-            self.rec.problems.push(Error::Malformed { topic: channel.topic.clone(), index, source, path: file.to_path_buf() });
+            self.rec.problems.push(Error::Malformed {
+                topic: channel.topic.clone(),
+                index,
+                source,
+                path: file.to_path_buf(),
+            });
         }
     }
 
-    fn decode(&mut self, stream: Stream, log_time_ns: i64, data: &[u8]) -> std::result::Result<(), cdr::Error> {
+    fn decode(
+        &mut self,
+        stream: Stream,
+        log_time_ns: i64,
+        data: &[u8],
+    ) -> std::result::Result<(), cdr::Error> {
         match stream {
             Stream::Image(node) => {
                 let m: msgs::CompressedImage = msgs::decode(data)?;
-                self.camera_frames.entry(node).or_insert_with(|| m.header.frame_id.clone());
+                self.camera_frames
+                    .entry(node)
+                    .or_insert_with(|| m.header.frame_id.clone());
                 self.rec.node_mut(node).images.push(ImageFrame {
                     stamp_ns: m.header.stamp.as_nanos(),
                     log_time_ns,
@@ -285,7 +358,8 @@ impl Builder<'_> {
             Stream::Odometry(node) => {
                 let m: msgs::Odometry = msgs::decode(data)?;
                 let n = self.rec.node_mut(node);
-                n.world_frame.get_or_insert_with(|| m.header.frame_id.clone());
+                n.world_frame
+                    .get_or_insert_with(|| m.header.frame_id.clone());
                 n.imu_frame.get_or_insert_with(|| m.child_frame_id.clone());
                 n.odometry.push(OdomSample {
                     stamp_ns: m.header.stamp.as_nanos(),
@@ -297,7 +371,8 @@ impl Builder<'_> {
                 let m: msgs::TfMessage = msgs::decode(data)?;
                 for t in m.transforms {
                     let pose = isometry(&t.transform.translation, &t.transform.rotation);
-                    self.static_tf.push((t.header.frame_id, t.child_frame_id, pose));
+                    self.static_tf
+                        .push((t.header.frame_id, t.child_frame_id, pose));
                 }
             }
         }
@@ -306,12 +381,20 @@ impl Builder<'_> {
 
     fn finish(mut self) -> Recording {
         let source = self.rec.source.clone();
-        let first_file = self.rec.files.first().cloned().unwrap_or_else(|| source.clone());
+        let first_file = self
+            .rec
+            .files
+            .first()
+            .cloned()
+            .unwrap_or_else(|| source.clone());
         for stream in Stream::all() {
             let topic = self.topics.topic(stream);
             let wrong = self.reported.contains(&topic);
             if !wrong && self.seen.get(&topic).copied().unwrap_or(0) == 0 {
-                self.rec.problems.push(Error::MissingTopic { topic, path: source.clone() });
+                self.rec.problems.push(Error::MissingTopic {
+                    topic,
+                    path: source.clone(),
+                });
             }
         }
         match self.meta_record.take() {
@@ -338,7 +421,9 @@ impl Builder<'_> {
                 continue; // the missing topic is already reported
             };
             match resolve_static(&self.static_tf, &imu_frame, &camera_frame) {
-                Some(imu_from_camera) => self.rec.node_mut(node).imu_from_camera = Some(imu_from_camera),
+                Some(imu_from_camera) => {
+                    self.rec.node_mut(node).imu_from_camera = Some(imu_from_camera)
+                }
                 None => self.rec.problems.push(Error::MissingExtrinsic {
                     topic: self.topics.topic(Stream::TfStatic),
                     parent: imu_frame,
@@ -368,9 +453,14 @@ fn isometry(t: &msgs::Vector3, q: &msgs::Quaternion) -> Isometry3<f64> {
 
 /// `target_from_source` through a chain of static transforms (either direction), if the two
 /// frames are connected.
-pub fn resolve_static(transforms: &[(String, String, Isometry3<f64>)], target: &str, source: &str) -> Option<Isometry3<f64>> {
+pub fn resolve_static(
+    transforms: &[(String, String, Isometry3<f64>)],
+    target: &str,
+    source: &str,
+) -> Option<Isometry3<f64>> {
     // Breadth-first from the target: `target_from[f]` maps frame f into the target.
-    let mut target_from: HashMap<&str, Isometry3<f64>> = HashMap::from([(target, Isometry3::identity())]);
+    let mut target_from: HashMap<&str, Isometry3<f64>> =
+        HashMap::from([(target, Isometry3::identity())]);
     let mut queue = VecDeque::from([target]);
     while let Some(frame) = queue.pop_front() {
         if frame == source {
@@ -381,7 +471,10 @@ pub fn resolve_static(transforms: &[(String, String, Isometry3<f64>)], target: &
             let next = if parent == frame {
                 Some((child.as_str(), target_from_frame * parent_from_child))
             } else if child == frame {
-                Some((parent.as_str(), target_from_frame * parent_from_child.inverse()))
+                Some((
+                    parent.as_str(),
+                    target_from_frame * parent_from_child.inverse(),
+                ))
             } else {
                 None
             };
@@ -419,10 +512,17 @@ mod tests {
             Translation3::new(0.0, 2.0, 0.0),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3),
         );
-        let tfs = vec![("a".to_string(), "b".to_string(), a_from_b), ("c".to_string(), "b".to_string(), c_from_b)];
+        let tfs = vec![
+            ("a".to_string(), "b".to_string(), a_from_b),
+            ("c".to_string(), "b".to_string(), c_from_b),
+        ];
         let a_from_c = resolve_static(&tfs, "a", "c").unwrap();
         let expect = a_from_b * c_from_b.inverse();
-        assert_relative_eq!(a_from_c.to_homogeneous(), expect.to_homogeneous(), epsilon = 1e-12);
+        assert_relative_eq!(
+            a_from_c.to_homogeneous(),
+            expect.to_homogeneous(),
+            epsilon = 1e-12
+        );
         assert!(resolve_static(&tfs, "a", "z").is_none());
         assert_eq!(resolve_static(&tfs, "b", "b"), Some(Isometry3::identity()));
     }

@@ -93,14 +93,19 @@ impl Intrinsics {
         let mut d = self.distortion.clone();
         d.resize(5, 0.0);
         CameraInfo {
-            header: crate::msgs::Header { stamp: crate::msgs::Time::from_nanos(stamp_ns), frame_id: self.frame_id.clone() },
+            header: crate::msgs::Header {
+                stamp: crate::msgs::Time::from_nanos(stamp_ns),
+                frame_id: self.frame_id.clone(),
+            },
             height: self.height,
             width: self.width,
             distortion_model: "plumb_bob".into(),
             d,
             k: [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0],
             r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: [self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            p: [
+                self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
             binning_x: 0,
             binning_y: 0,
             roi: Default::default(),
@@ -109,7 +114,9 @@ impl Intrinsics {
 
     /// Whether the values can be used for projection (positive focal lengths, finite).
     pub fn is_valid(&self) -> bool {
-        [self.fx, self.fy, self.cx, self.cy].iter().all(|v| v.is_finite())
+        [self.fx, self.fy, self.cx, self.cy]
+            .iter()
+            .all(|v| v.is_finite())
             && self.fx > 0.0
             && self.fy > 0.0
             && self.width > 0

@@ -82,7 +82,14 @@ impl Stream {
     pub fn all() -> impl Iterator<Item = Stream> {
         Node::ALL
             .into_iter()
-            .flat_map(|n| [Stream::Image(n), Stream::CameraInfo(n), Stream::Imu(n), Stream::Odometry(n)])
+            .flat_map(|n| {
+                [
+                    Stream::Image(n),
+                    Stream::CameraInfo(n),
+                    Stream::Imu(n),
+                    Stream::Odometry(n),
+                ]
+            })
             .chain([Stream::TfStatic])
     }
 
@@ -128,9 +135,18 @@ mod tests {
     #[test]
     fn default_topics_match_the_design() {
         let t = TopicNames::default();
-        assert_eq!(t.topic(Stream::Image(Node::Hand)), "/hand/camera/color/image_raw/compressed");
-        assert_eq!(t.topic(Stream::Odometry(Node::Chest)), "/chest/ov_msckf/odomimu");
-        assert_eq!(t.stream_of("/chest/camera/imu"), Some(Stream::Imu(Node::Chest)));
+        assert_eq!(
+            t.topic(Stream::Image(Node::Hand)),
+            "/hand/camera/color/image_raw/compressed"
+        );
+        assert_eq!(
+            t.topic(Stream::Odometry(Node::Chest)),
+            "/chest/ov_msckf/odomimu"
+        );
+        assert_eq!(
+            t.stream_of("/chest/camera/imu"),
+            Some(Stream::Imu(Node::Chest))
+        );
         assert_eq!(t.stream_of("/tf_static"), Some(Stream::TfStatic));
         assert_eq!(t.stream_of("/other"), None);
         assert_eq!(Stream::all().count(), 9);

@@ -28,26 +28,54 @@ fn check(rec: &Recording, seconds: f64, truth_json: &Path) {
         assert_eq!(n.imu.len(), imu, "{node} imu");
         assert_eq!(n.odometry.len(), frames, "{node} odometry");
         // 30 Hz images, 200 Hz IMU: mean period from first to last stamp.
-        let period = |stamps: Vec<i64>| (stamps[stamps.len() - 1] - stamps[0]) as f64 / (stamps.len() - 1) as f64;
-        assert_relative_eq!(period(n.images.iter().map(|i| i.stamp_ns).collect()), 1e9 / 30.0, max_relative = 1e-3);
-        assert_relative_eq!(period(n.imu.iter().map(|i| i.stamp_ns).collect()), 5e6, max_relative = 1e-3);
-        assert!(n.images.iter().all(|i| i.format == "jpeg" && i.data.starts_with(&[0xff, 0xd8])));
+        let period = |stamps: Vec<i64>| {
+            (stamps[stamps.len() - 1] - stamps[0]) as f64 / (stamps.len() - 1) as f64
+        };
+        assert_relative_eq!(
+            period(n.images.iter().map(|i| i.stamp_ns).collect()),
+            1e9 / 30.0,
+            max_relative = 1e-3
+        );
+        assert_relative_eq!(
+            period(n.imu.iter().map(|i| i.stamp_ns).collect()),
+            5e6,
+            max_relative = 1e-3
+        );
+        assert!(
+            n.images
+                .iter()
+                .all(|i| i.format == "jpeg" && i.data.starts_with(&[0xff, 0xd8]))
+        );
         let k = n.intrinsics.as_ref().expect("camera info");
         assert_eq!((k.width, k.height), (640, 400));
         assert_relative_eq!(k.fx, 380.0);
-        assert_eq!(n.world_frame.as_deref(), Some(format!("{node}_vio_world").as_str()));
+        assert_eq!(
+            n.world_frame.as_deref(),
+            Some(format!("{node}_vio_world").as_str())
+        );
         assert_eq!(n.imu_frame.as_deref(), Some(format!("{node}_imu").as_str()));
     }
     // The hand clock runs 7 ms behind the chest.
     let t0 = 1_765_526_400_000_000_000_i64;
     assert_eq!(rec.chest.images[0].stamp_ns, t0);
     assert_eq!(rec.hand.images[0].stamp_ns, t0 + 7_000_000);
-    assert_eq!(rec.hand.imu[0].stamp_ns - rec.chest.imu[0].stamp_ns, 7_000_000);
+    assert_eq!(
+        rec.hand.imu[0].stamp_ns - rec.chest.imu[0].stamp_ns,
+        7_000_000
+    );
 
-    let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(truth_json).unwrap()).unwrap();
-    for (node, key) in [(Node::Chest, "chest_imu_from_cam"), (Node::Hand, "hand_imu_from_cam")] {
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(truth_json).unwrap()).unwrap();
+    for (node, key) in [
+        (Node::Chest, "chest_imu_from_cam"),
+        (Node::Hand, "hand_imu_from_cam"),
+    ] {
         let expect = truth_matrix(&truth, key);
-        let got = rec.node(node).imu_from_camera.expect("extrinsic").to_homogeneous();
+        let got = rec
+            .node(node)
+            .imu_from_camera
+            .expect("extrinsic")
+            .to_homogeneous();
         // The fixture's JSON rounds rotations slightly differently from the TF quaternion.
         assert_relative_eq!(got, expect, epsilon = 1e-6);
         let r = Rotation3::from_matrix_unchecked(got.fixed_view::<3, 3>(0, 0).into_owned());
@@ -90,7 +118,10 @@ fn session_b_rosbag2_folder_lz4() {
 #[test]
 fn finds_both_fixture_sessions_in_the_folder() {
     let found = mumi_ingest::find_sessions(&fixtures()).unwrap();
-    let names: Vec<_> = found.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    let names: Vec<_> = found
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
     assert_eq!(names, ["session-a.mcap", "session-b"]);
 }
 
@@ -100,7 +131,10 @@ fn renamed_topics_report_what_is_missing() {
     let rec = read_recording(&fixtures().join("session-a.mcap"), &topics).unwrap();
     let problems: Vec<String> = rec.problems.iter().map(|p| p.to_string()).collect();
     assert_eq!(problems.len(), 2, "{problems:?}");
-    assert!(problems[0].contains("/chest/imu0") && problems[0].contains("session-a.mcap"), "{problems:?}");
+    assert!(
+        problems[0].contains("/chest/imu0") && problems[0].contains("session-a.mcap"),
+        "{problems:?}"
+    );
     assert!(rec.ignored_topics.contains_key("/chest/camera/imu"));
 }
 
@@ -113,9 +147,15 @@ fn truth_rows(csv: &Path) -> Vec<(i64, nalgebra::Isometry3<f64>, f64)> {
             let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
             let pose = nalgebra::Isometry3::from_parts(
                 nalgebra::Translation3::new(v[1], v[2], v[3]),
-                nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v[4], v[5], v[6], v[7])),
+                nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    v[4], v[5], v[6], v[7],
+                )),
             );
-            (line.split(',').next().unwrap().parse().unwrap(), pose, v[26])
+            (
+                line.split(',').next().unwrap().parse().unwrap(),
+                pose,
+                v[26],
+            )
         })
         .collect()
 }
@@ -125,11 +165,21 @@ fn fixture_board_and_fingertips_detect_against_truth() {
     use mumi_ingest::{DetectConfig, Detector};
     let rec = read_recording(&fixtures().join("session-a.mcap"), &TopicNames::default()).unwrap();
     let truth = truth_rows(&fixtures().join("session-a.truth.csv"));
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(fixtures().join("session-a.truth.json")).unwrap()).unwrap();
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("session-a.truth.json")).unwrap(),
+    )
+    .unwrap();
     let g_from_board = nalgebra::Isometry3::from_parts(
-        nalgebra::Translation3::from(truth_matrix(&json, "g_from_board").fixed_view::<3, 1>(0, 3).into_owned()),
-        nalgebra::UnitQuaternion::from_matrix(&truth_matrix(&json, "g_from_board").fixed_view::<3, 3>(0, 0).into_owned()),
+        nalgebra::Translation3::from(
+            truth_matrix(&json, "g_from_board")
+                .fixed_view::<3, 1>(0, 3)
+                .into_owned(),
+        ),
+        nalgebra::UnitQuaternion::from_matrix(
+            &truth_matrix(&json, "g_from_board")
+                .fixed_view::<3, 3>(0, 0)
+                .into_owned(),
+        ),
     );
     let nearest = |t: i64| truth.iter().min_by_key(|r| (r.0 - t).abs()).unwrap();
     let det = Detector::new(rec.meta.as_ref().unwrap(), &DetectConfig::default()).unwrap();
@@ -144,7 +194,11 @@ fn fixture_board_and_fingertips_detect_against_truth() {
             err_m.push((b.camera_from_board.translation.vector - expect.translation.vector).norm());
         }
     }
-    assert!(seen * 10 >= rec.chest.images.len() * 8, "board in {seen} of {} chest frames", rec.chest.images.len());
+    assert!(
+        seen * 10 >= rec.chest.images.len() * 8,
+        "board in {seen} of {} chest frames",
+        rec.chest.images.len()
+    );
     let mean_err = err_m.iter().sum::<f64>() / err_m.len() as f64;
     assert!(mean_err < 0.02, "mean board position error {mean_err} m");
 
@@ -155,7 +209,11 @@ fn fixture_board_and_fingertips_detect_against_truth() {
             finger_err.push((f.distance_m - nearest(img.stamp_ns).2).abs());
         }
     }
-    assert!(finger_err.len() * 10 >= rec.hand.images.len() * 9, "fingertips in {} frames", finger_err.len());
+    assert!(
+        finger_err.len() * 10 >= rec.hand.images.len() * 9,
+        "fingertips in {} frames",
+        finger_err.len()
+    );
     let mean = finger_err.iter().sum::<f64>() / finger_err.len() as f64;
     assert!(mean < 0.002, "mean fingertip distance error {mean} m");
 }

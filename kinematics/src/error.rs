@@ -33,7 +33,9 @@ pub enum Error {
         z: f64,
     },
     /// Savitzky-Golay needs an odd window longer than its polynomial order.
-    #[error("Savitzky-Golay window {window} with order {order}: the window must be odd and > order")]
+    #[error(
+        "Savitzky-Golay window {window} with order {order}: the window must be odd and > order"
+    )]
     BadSavgol {
         /// Window length in samples.
         window: usize,

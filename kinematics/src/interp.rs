@@ -29,7 +29,10 @@ impl Trajectory {
     /// A trajectory from its stamps (ns, strictly increasing) and poses.
     pub fn new(stamps_ns: Vec<i64>, poses: Vec<Isometry3<f64>>) -> Result<Self> {
         if stamps_ns.len() != poses.len() {
-            return Err(Error::LengthMismatch { stamps: stamps_ns.len(), poses: poses.len() });
+            return Err(Error::LengthMismatch {
+                stamps: stamps_ns.len(),
+                poses: poses.len(),
+            });
         }
         if let Some(index) = stamps_ns.windows(2).position(|w| w[1] <= w[0]) {
             return Err(Error::StampsNotIncreasing {
@@ -88,8 +91,16 @@ impl Trajectory {
 
     /// The trajectory with every pose mapped: `f(stamp_ns, pose)`.
     pub fn map(&self, mut f: impl FnMut(i64, &Isometry3<f64>) -> Isometry3<f64>) -> Self {
-        let poses = self.stamps_ns.iter().zip(&self.poses).map(|(&t, p)| f(t, p)).collect();
-        Self { stamps_ns: self.stamps_ns.clone(), poses }
+        let poses = self
+            .stamps_ns
+            .iter()
+            .zip(&self.poses)
+            .map(|(&t, p)| f(t, p))
+            .collect();
+        Self {
+            stamps_ns: self.stamps_ns.clone(),
+            poses,
+        }
     }
 
     /// The rotations as `[w, x, y, z]`, each put on the hemisphere of its predecessor (the
@@ -102,7 +113,11 @@ impl Trajectory {
                 None => hemisphere(q),
                 Some(prev) => {
                     let dot = prev[0] * q.w + prev[1] * q.i + prev[2] * q.j + prev[3] * q.k;
-                    if dot < 0.0 { nalgebra::UnitQuaternion::new_unchecked(-q.into_inner()) } else { q }
+                    if dot < 0.0 {
+                        nalgebra::UnitQuaternion::new_unchecked(-q.into_inner())
+                    } else {
+                        q
+                    }
                 }
             };
             out.push(crate::quat_to_wxyz(&q));
@@ -126,7 +141,11 @@ mod tests {
 
     #[test]
     fn interpolates_position_and_rotation() {
-        let traj = Trajectory::new(vec![0, 100, 300], vec![pose(0.0, 0.0), pose(1.0, 0.4), pose(3.0, 0.4)]).unwrap();
+        let traj = Trajectory::new(
+            vec![0, 100, 300],
+            vec![pose(0.0, 0.0), pose(1.0, 0.4), pose(3.0, 0.4)],
+        )
+        .unwrap();
         let mid = traj.at(50).unwrap();
         assert_relative_eq!(mid.translation.vector.x, 0.5, epsilon = 1e-12);
         assert_relative_eq!(mid.rotation.angle(), 0.2, epsilon = 1e-12);
@@ -146,14 +165,29 @@ mod tests {
         let pa = Isometry3::from_parts(Translation3::identity(), a);
         let pb = Isometry3::from_parts(Translation3::identity(), b_neg);
         let mid = interpolate(&pa, &pb, 0.5);
-        assert_relative_eq!(mid.rotation.angle_to(&UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2)), 0.0, epsilon = 1e-9);
+        assert_relative_eq!(
+            mid.rotation
+                .angle_to(&UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2)),
+            0.0,
+            epsilon = 1e-9
+        );
     }
 
     #[test]
     fn rejects_bad_stamps() {
         let err = Trajectory::new(vec![0, 10, 10], vec![pose(0.0, 0.0); 3]).unwrap_err();
-        assert_eq!(err, Error::StampsNotIncreasing { index: 2, prev_ns: 10, next_ns: 10 });
-        assert!(matches!(Trajectory::new(vec![0], vec![]), Err(Error::LengthMismatch { .. })));
+        assert_eq!(
+            err,
+            Error::StampsNotIncreasing {
+                index: 2,
+                prev_ns: 10,
+                next_ns: 10
+            }
+        );
+        assert!(matches!(
+            Trajectory::new(vec![0], vec![]),
+            Err(Error::LengthMismatch { .. })
+        ));
     }
 
     #[test]

@@ -52,4 +52,6 @@ pub use crate::{
     se2::{Se2, d_se2, wrap_angle},
     so3::{d_so3, hemisphere, quat_from_wxyz, quat_to_wxyz},
 };
-pub use nalgebra::{Isometry3, Matrix3, Point3, Quaternion, Translation3, UnitQuaternion, Vector2, Vector3};
+pub use nalgebra::{
+    Isometry3, Matrix3, Point3, Quaternion, Translation3, UnitQuaternion, Vector2, Vector3,
+};

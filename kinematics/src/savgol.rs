@@ -19,7 +19,7 @@ pub struct SavitzkyGolay {
 impl SavitzkyGolay {
     /// A smoother of odd `window` > `order` samples (the paper's is order 2).
     pub fn new(window: usize, order: usize) -> Result<Self> {
-        if window % 2 == 0 || window <= order {
+        if window.is_multiple_of(2) || window <= order {
             return Err(Error::BadSavgol { window, order });
         }
         let half = (window / 2) as f64;
@@ -37,7 +37,11 @@ impl SavitzkyGolay {
                 (basis.transpose() * &fit).iter().copied().collect()
             })
             .collect();
-        Ok(Self { window, order, coeffs })
+        Ok(Self {
+            window,
+            order,
+            coeffs,
+        })
     }
 
     /// Window length, samples.
@@ -61,7 +65,11 @@ impl SavitzkyGolay {
     pub fn smooth(&self, xs: &[f64]) -> Vec<f64> {
         let n = xs.len();
         if n < self.window {
-            let w = if n % 2 == 1 { n } else { n.saturating_sub(1) };
+            let w = if n.is_multiple_of(2) {
+                n.saturating_sub(1)
+            } else {
+                n
+            };
             if w < 3 {
                 return xs.to_vec();
             }
@@ -75,7 +83,11 @@ impl SavitzkyGolay {
             .map(|i| {
                 let start = i.saturating_sub(half).min(n - self.window);
                 let u = i - start;
-                self.coeffs[u].iter().zip(&xs[start..start + self.window]).map(|(c, x)| c * x).sum()
+                self.coeffs[u]
+                    .iter()
+                    .zip(&xs[start..start + self.window])
+                    .map(|(c, x)| c * x)
+                    .sum()
             })
             .collect()
     }
@@ -85,17 +97,25 @@ impl SavitzkyGolay {
     /// spaced (e.g. the 10 Hz grid).
     pub fn smooth_trajectory(&self, traj: &Trajectory) -> Trajectory {
         let poses = traj.poses();
-        let columns = |f: &dyn Fn(&Isometry3<f64>) -> f64| self.smooth(&poses.iter().map(f).collect::<Vec<_>>());
+        let columns = |f: &dyn Fn(&Isometry3<f64>) -> f64| {
+            self.smooth(&poses.iter().map(f).collect::<Vec<_>>())
+        };
         let x = columns(&|p| p.translation.vector.x);
         let y = columns(&|p| p.translation.vector.y);
         let z = columns(&|p| p.translation.vector.z);
         let quats = traj.continuous_quaternions();
-        let q: Vec<Vec<f64>> = (0..4).map(|k| self.smooth(&quats.iter().map(|q| q[k]).collect::<Vec<_>>())).collect();
+        let q: Vec<Vec<f64>> = (0..4)
+            .map(|k| self.smooth(&quats.iter().map(|q| q[k]).collect::<Vec<_>>()))
+            .collect();
         traj.map({
             let mut i = 0;
             move |_, original| {
                 let raw = Quaternion::new(q[0][i], q[1][i], q[2][i], q[3][i]);
-                let rotation = if raw.norm() > 1e-9 { UnitQuaternion::from_quaternion(raw) } else { original.rotation };
+                let rotation = if raw.norm() > 1e-9 {
+                    UnitQuaternion::from_quaternion(raw)
+                } else {
+                    original.rotation
+                };
                 let pose = Isometry3::from_parts(Translation3::new(x[i], y[i], z[i]), rotation);
                 i += 1;
                 pose
@@ -128,7 +148,9 @@ mod tests {
     fn quadratics_pass_through_including_edges() {
         for window in [3, 5, 9, 11] {
             let sg = SavitzkyGolay::new(window, 2).unwrap();
-            let xs: Vec<f64> = (0..20).map(|i| 0.5 * (i as f64).powi(2) - 3.0 * i as f64 + 1.0).collect();
+            let xs: Vec<f64> = (0..20)
+                .map(|i| 0.5 * (i as f64).powi(2) - 3.0 * i as f64 + 1.0)
+                .collect();
             for (a, b) in sg.smooth(&xs).iter().zip(&xs) {
                 assert_relative_eq!(a, b, epsilon = 1e-9);
             }
@@ -139,9 +161,17 @@ mod tests {
     fn reduces_noise() {
         let sg = SavitzkyGolay::new(9, 2).unwrap();
         // A deterministic ±1 alternation on a line: the fit removes most of it.
-        let xs: Vec<f64> = (0..50).map(|i| i as f64 * 0.1 + if i % 2 == 0 { 0.05 } else { -0.05 }).collect();
+        let xs: Vec<f64> = (0..50)
+            .map(|i| i as f64 * 0.1 + if i % 2 == 0 { 0.05 } else { -0.05 })
+            .collect();
         let ys = sg.smooth(&xs);
-        let err: f64 = ys.iter().enumerate().skip(5).take(40).map(|(i, y)| (y - i as f64 * 0.1).abs()).fold(0.0, f64::max);
+        let err: f64 = ys
+            .iter()
+            .enumerate()
+            .skip(5)
+            .take(40)
+            .map(|(i, y)| (y - i as f64 * 0.1).abs())
+            .fold(0.0, f64::max);
         assert!(err < 0.01, "residual {err}");
     }
 
@@ -163,9 +193,14 @@ mod tests {
         let poses = (0..30)
             .map(|i| {
                 let wobble = if i % 2 == 0 { 0.01 } else { -0.01 };
-                let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.05 * i as f64 + wobble);
+                let q =
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.05 * i as f64 + wobble);
                 // Flip every third quaternion's sign: it is the same rotation.
-                let q = if i % 3 == 0 { UnitQuaternion::new_unchecked(-q.into_inner()) } else { q };
+                let q = if i % 3 == 0 {
+                    UnitQuaternion::new_unchecked(-q.into_inner())
+                } else {
+                    q
+                };
                 Isometry3::from_parts(Translation3::new(i as f64 * 0.1, 0.0, wobble), q)
             })
             .collect();

@@ -20,7 +20,11 @@ pub struct Se2 {
 impl Se2 {
     /// A pose from its parts; the yaw is wrapped into `(-π, π]`.
     pub fn new(x_m: f64, y_m: f64, yaw_rad: f64) -> Self {
-        Self { x_m, y_m, yaw_rad: wrap_angle(yaw_rad) }
+        Self {
+            x_m,
+            y_m,
+            yaw_rad: wrap_angle(yaw_rad),
+        }
     }
 
     /// The identity pose.
@@ -51,7 +55,11 @@ impl Se2 {
     /// The inverse pose: `b_from_a` for `self = a_from_b`.
     pub fn inverse(&self) -> Self {
         let (s, c) = self.yaw_rad.sin_cos();
-        Self::new(-(c * self.x_m + s * self.y_m), s * self.x_m - c * self.y_m, -self.yaw_rad)
+        Self::new(
+            -(c * self.x_m + s * self.y_m),
+            s * self.x_m - c * self.y_m,
+            -self.yaw_rad,
+        )
     }
 
     /// `self⁻¹ * other`: `other` expressed in the frame of `self` (both in one parent frame).
@@ -76,6 +84,7 @@ impl Mul for Se2 {
     type Output = Se2;
 
     /// Composition `a_from_b * b_from_c = a_from_c`.
+    #[allow(clippy::suspicious_arithmetic_impl)] // headings add under composition
     fn mul(self, rhs: Se2) -> Se2 {
         let p = self.transform_point(rhs.translation());
         Se2::new(p.x, p.y, self.yaw_rad + rhs.yaw_rad)
@@ -161,10 +170,18 @@ mod tests {
         assert_relative_eq!(se2.yaw_rad, PI / 2.0, epsilon = 1e-12);
         // Pitching the camera down by 30° keeps the heading.
         let pitched = pose * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.5);
-        assert_relative_eq!(Se2::from_camera_pose(&pitched).yaw_rad, PI / 2.0, epsilon = 1e-12);
+        assert_relative_eq!(
+            Se2::from_camera_pose(&pitched).yaw_rad,
+            PI / 2.0,
+            epsilon = 1e-12
+        );
         // Looking straight down: heading from the image's down direction.
         let down = pose * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -PI / 2.0);
-        assert_relative_eq!(Se2::from_camera_pose(&down).yaw_rad, PI / 2.0, epsilon = 1e-9);
+        assert_relative_eq!(
+            Se2::from_camera_pose(&down).yaw_rad,
+            PI / 2.0,
+            epsilon = 1e-9
+        );
     }
 
     #[test]

@@ -10,7 +10,11 @@ pub fn d_so3(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
 /// The same rotation with the scalar part `w >= 0` (the hemisphere convention that removes
 /// the double cover of rotation increments).
 pub fn hemisphere(q: UnitQuaternion<f64>) -> UnitQuaternion<f64> {
-    if q.w < 0.0 { UnitQuaternion::new_unchecked(-q.into_inner()) } else { q }
+    if q.w < 0.0 {
+        UnitQuaternion::new_unchecked(-q.into_inner())
+    } else {
+        q
+    }
 }
 
 /// A quaternion as stored: `[w, x, y, z]`.

@@ -26,13 +26,17 @@ pub enum Error {
         path: PathBuf,
     },
     /// A task name that is not one of the four.
-    #[error("unknown task {name:?} (tea_bag_placement, turn_off_the_light, book_placement, household_manipulation)")]
+    #[error(
+        "unknown task {name:?} (tea_bag_placement, turn_off_the_light, book_placement, household_manipulation)"
+    )]
     UnknownTask {
         /// The name given.
         name: String,
     },
     /// A fault name that is not known.
-    #[error("unknown fault {name:?} (vio-diverged, no-board, truncated, time-jump, dropped-frames)")]
+    #[error(
+        "unknown fault {name:?} (vio-diverged, no-board, truncated, time-jump, dropped-frames)"
+    )]
     UnknownFault {
         /// The name given.
         name: String,

@@ -24,10 +24,22 @@ pub fn board_quad(spec: &BoardSpec, world_from_board: Isometry3<f64>) -> Result<
     let mut board = charuco_board(spec)?;
     let width_m = f64::from(spec.squares_x) * spec.square_m;
     let height_m = f64::from(spec.squares_y) * spec.square_m;
-    let size = Size::new((width_m * BOARD_PX_PER_M).round() as i32, (height_m * BOARD_PX_PER_M).round() as i32);
+    let size = Size::new(
+        (width_m * BOARD_PX_PER_M).round() as i32,
+        (height_m * BOARD_PX_PER_M).round() as i32,
+    );
     let mut drawn = Mat::default();
-    board.draw(size, &mut drawn, 0, 1).map_err(cv("draw ChArUco board"))?;
-    Ok(Quad { world_from_quad: world_from_board, width_m, height_m, texture: Texture::new(drawn)?, two_sided: false, depth_bias_m: 0.5 })
+    board
+        .draw(size, &mut drawn, 0, 1)
+        .map_err(cv("draw ChArUco board"))?;
+    Ok(Quad {
+        world_from_quad: world_from_board,
+        width_m,
+        height_m,
+        texture: Texture::new(drawn)?,
+        two_sided: false,
+        depth_bias_m: 0.5,
+    })
 }
 
 /// A fingertip marker's texture and its full side (black square plus white margin), m, for a
@@ -39,8 +51,17 @@ pub fn marker_texture(dictionary_name: &str, id: i32, marker_m: f64) -> Result<(
     let mut marker = Mat::default();
     aruco::draw_marker(&dict, id, bits * module_px, &mut marker, 1).map_err(cv("draw marker"))?;
     let mut framed = Mat::default();
-    core::copy_make_border(&marker, &mut framed, module_px, module_px, module_px, module_px, core::BORDER_CONSTANT, Scalar::all(255.0))
-        .map_err(cv("marker margin"))?;
+    core::copy_make_border(
+        &marker,
+        &mut framed,
+        module_px,
+        module_px,
+        module_px,
+        module_px,
+        core::BORDER_CONSTANT,
+        Scalar::all(255.0),
+    )
+    .map_err(cv("marker margin"))?;
     let side_m = marker_m * f64::from(bits + 2) / f64::from(bits);
     Ok((Texture::new(framed)?, side_m))
 }

@@ -36,6 +36,9 @@ pub mod world;
 pub use crate::{
     error::{Error, Result},
     fiducials::{board_quad, marker_texture},
-    rig::{Fault, RigConfig, Scene, SessionOutput, SessionSpec, TRUTH_COLUMNS, VioNoise, plan, scene, session_seed, simulate, simulate_session},
+    rig::{
+        Fault, RigConfig, Scene, SessionOutput, SessionSpec, TRUTH_COLUMNS, VioNoise, plan, scene,
+        session_seed, simulate, simulate_session,
+    },
     tasks::Task,
 };

@@ -40,7 +40,10 @@ pub struct ChestMount {
 
 impl Default for ChestMount {
     fn default() -> Self {
-        Self { height_m: 1.35, pitch_rad: 15f64.to_radians() }
+        Self {
+            height_m: 1.35,
+            pitch_rad: 15f64.to_radians(),
+        }
     }
 }
 
@@ -109,19 +112,34 @@ pub struct Step {
 impl Step {
     /// A step that only lasts.
     pub fn wait(duration_s: f64) -> Self {
-        Self { duration_s, ..Default::default() }
+        Self {
+            duration_s,
+            ..Default::default()
+        }
     }
     /// Walks a distance.
     pub fn walk(duration_s: f64, walk_m: f64) -> Self {
-        Self { duration_s, walk_m, ..Default::default() }
+        Self {
+            duration_s,
+            walk_m,
+            ..Default::default()
+        }
     }
     /// Turns in place.
     pub fn turn(duration_s: f64, turn_rad: f64) -> Self {
-        Self { duration_s, turn_rad, ..Default::default() }
+        Self {
+            duration_s,
+            turn_rad,
+            ..Default::default()
+        }
     }
     /// Moves the hand.
     pub fn hand(duration_s: f64, target: HandTarget) -> Self {
-        Self { duration_s, hand: Some(target), ..Default::default() }
+        Self {
+            duration_s,
+            hand: Some(target),
+            ..Default::default()
+        }
     }
     /// Also moves the hand.
     pub fn with_hand(mut self, target: HandTarget) -> Self {
@@ -209,7 +227,13 @@ pub struct Gait {
 
 impl Default for Gait {
     fn default() -> Self {
-        Self { step_hz: 1.8, bob_m: 0.01, sway_m: 0.002, tremor_m: 0.0008, phase_rad: [0.0; 4] }
+        Self {
+            step_hz: 1.8,
+            bob_m: 0.01,
+            sway_m: 0.002,
+            tremor_m: 0.0008,
+            phase_rad: [0.0; 4],
+        }
     }
 }
 
@@ -227,27 +251,66 @@ pub struct Motion {
 
 impl Motion {
     /// Compiles a script from a start pose. Step durations are multiplied by `time_scale`.
-    pub fn compile(start: Se2, steps: &[Step], time_scale: f64, chest: ChestMount, gait: Gait, initial_hand: HandTarget, initial_gripper: f64) -> Self {
-        let mut motion = Self { base: Vec::new(), hand: Vec::new(), gripper: vec![(0.0, initial_gripper)], events: Vec::new(), duration_s: 0.0, chest, gait };
+    pub fn compile(
+        start: Se2,
+        steps: &[Step],
+        time_scale: f64,
+        chest: ChestMount,
+        gait: Gait,
+        initial_hand: HandTarget,
+        initial_gripper: f64,
+    ) -> Self {
+        let mut motion = Self {
+            base: Vec::new(),
+            hand: Vec::new(),
+            gripper: vec![(0.0, initial_gripper)],
+            events: Vec::new(),
+            duration_s: 0.0,
+            chest,
+            gait,
+        };
         let mut t = 0.0;
         let mut pose = start;
         let first = motion.resolve(initial_hand, pose);
-        motion.hand.push(HandKey { t: 0.0, body_from_hand: first });
+        motion.hand.push(HandKey {
+            t: 0.0,
+            body_from_hand: first,
+        });
         for step in steps {
             let t1 = t + step.duration_s * time_scale;
-            let segment = BaseSegment { t0: t, t1, start: pose, walk_m: step.walk_m, turn_rad: step.turn_rad };
+            let segment = BaseSegment {
+                t0: t,
+                t1,
+                start: pose,
+                walk_m: step.walk_m,
+                turn_rad: step.turn_rad,
+            };
             let end = segment.at(t1);
             motion.base.push(segment);
             if let Some(target) = step.hand {
                 // The hand holds still until the step starts, then blends to its target.
-                let hold = motion.hand.last().map(|k| k.body_from_hand).unwrap_or(first);
+                let hold = motion
+                    .hand
+                    .last()
+                    .map(|k| k.body_from_hand)
+                    .unwrap_or(first);
                 if motion.hand.last().is_some_and(|k| k.t < t) {
-                    motion.hand.push(HandKey { t, body_from_hand: hold });
+                    motion.hand.push(HandKey {
+                        t,
+                        body_from_hand: hold,
+                    });
                 }
-                motion.hand.push(HandKey { t: t1, body_from_hand: motion.resolve(target, end) });
+                motion.hand.push(HandKey {
+                    t: t1,
+                    body_from_hand: motion.resolve(target, end),
+                });
             }
             if let Some(g) = step.gripper {
-                let hold = motion.gripper.last().map(|k| k.1).unwrap_or(initial_gripper);
+                let hold = motion
+                    .gripper
+                    .last()
+                    .map(|k| k.1)
+                    .unwrap_or(initial_gripper);
                 if motion.gripper.last().is_some_and(|k| k.0 < t) {
                     motion.gripper.push((t, hold));
                 }
@@ -283,19 +346,32 @@ impl Motion {
 
     /// `body ← chest camera`.
     fn body_from_chest(&self) -> Isometry3<f64> {
-        Isometry3::from_parts(Translation3::identity(), look(0.0, self.chest.pitch_rad, 0.0))
+        Isometry3::from_parts(
+            Translation3::identity(),
+            look(0.0, self.chest.pitch_rad, 0.0),
+        )
     }
 
     fn resolve(&self, target: HandTarget, base: Se2) -> Isometry3<f64> {
         let body_from_world = self.world_from_body(base).inverse();
         match target {
-            HandTarget::Body { pos_m, yaw_rad, pitch_rad } => {
-                Isometry3::from_parts(Translation3::from(Vector3::from(pos_m)), look(yaw_rad, pitch_rad, 0.0))
-            }
-            HandTarget::Grip { point_m, yaw_rad, pitch_rad } => {
+            HandTarget::Body {
+                pos_m,
+                yaw_rad,
+                pitch_rad,
+            } => Isometry3::from_parts(
+                Translation3::from(Vector3::from(pos_m)),
+                look(yaw_rad, pitch_rad, 0.0),
+            ),
+            HandTarget::Grip {
+                point_m,
+                yaw_rad,
+                pitch_rad,
+            } => {
                 let rot = look(yaw_rad, pitch_rad, 0.0);
                 let grip = rot * Vector3::from(GRIP_POINT_IN_HAND);
-                let world_from_hand = Isometry3::from_parts(Translation3::from(Vector3::from(point_m) - grip), rot);
+                let world_from_hand =
+                    Isometry3::from_parts(Translation3::from(Vector3::from(point_m) - grip), rot);
                 body_from_world * world_from_hand
             }
             HandTarget::LookAt { pos_m, target_m } => {
@@ -304,7 +380,8 @@ impl Motion {
                 let d = Point3::from(target_m) - p;
                 let yaw = d.y.atan2(d.x);
                 let pitch = (-d.z).atan2(d.xy().norm());
-                let world_from_hand = Isometry3::from_parts(Translation3::from(p.coords), look(yaw, pitch, 0.0));
+                let world_from_hand =
+                    Isometry3::from_parts(Translation3::from(p.coords), look(yaw, pitch, 0.0));
                 body_from_world * world_from_hand
             }
         }
@@ -312,7 +389,10 @@ impl Motion {
 
     /// The base pose at `t`, s (clamped to the script).
     pub fn base_at(&self, t: f64) -> Se2 {
-        let i = self.base.partition_point(|s| s.t1 < t).min(self.base.len().saturating_sub(1));
+        let i = self
+            .base
+            .partition_point(|s| s.t1 < t)
+            .min(self.base.len().saturating_sub(1));
         match self.base.get(i) {
             Some(seg) => seg.at(t.max(seg.t0)),
             None => Se2::identity(),
@@ -345,14 +425,28 @@ impl Motion {
             (2.0 * PI * 5.3 * t + g.phase_rad[3]).sin(),
             (2.0 * PI * 3.7 * t + g.phase_rad[2] + 1.0).sin(),
         ) * g.tremor_m;
-        let world_from_hand = world_from_body * Isometry3::from_parts(Translation3::from(tremor), UnitQuaternion::identity()) * body_from_hand;
-        OperatorState { base, world_from_chest, world_from_hand, aperture: self.gripper_at(t) }
+        let world_from_hand = world_from_body
+            * Isometry3::from_parts(Translation3::from(tremor), UnitQuaternion::identity())
+            * body_from_hand;
+        OperatorState {
+            base,
+            world_from_chest,
+            world_from_hand,
+            aperture: self.gripper_at(t),
+        }
     }
 
     fn hand_at(&self, t: f64) -> Isometry3<f64> {
         let i = self.hand.partition_point(|k| k.t <= t);
-        match (i.checked_sub(1).and_then(|j| self.hand.get(j)), self.hand.get(i)) {
-            (Some(a), Some(b)) => interpolate(&a.body_from_hand, &b.body_from_hand, min_jerk((t - a.t) / (b.t - a.t).max(1e-9))),
+        match (
+            i.checked_sub(1).and_then(|j| self.hand.get(j)),
+            self.hand.get(i),
+        ) {
+            (Some(a), Some(b)) => interpolate(
+                &a.body_from_hand,
+                &b.body_from_hand,
+                min_jerk((t - a.t) / (b.t - a.t).max(1e-9)),
+            ),
             (Some(a), None) => a.body_from_hand,
             (None, Some(b)) => b.body_from_hand,
             (None, None) => Isometry3::identity(),
@@ -361,7 +455,10 @@ impl Motion {
 
     fn gripper_at(&self, t: f64) -> f64 {
         let i = self.gripper.partition_point(|k| k.0 <= t);
-        match (i.checked_sub(1).and_then(|j| self.gripper.get(j)), self.gripper.get(i)) {
+        match (
+            i.checked_sub(1).and_then(|j| self.gripper.get(j)),
+            self.gripper.get(i),
+        ) {
             (Some(a), Some(b)) => a.1 + (b.1 - a.1) * min_jerk((t - a.0) / (b.0 - a.0).max(1e-9)),
             (Some(a), None) => a.1,
             (None, Some(b)) => b.1,
@@ -395,9 +492,30 @@ mod tests {
 
     #[test]
     fn walk_and_turn_integrate_as_scripted() {
-        let steps = [Step::walk(2.0, 1.0), Step::turn(1.0, PI / 2.0), Step::walk(1.0, 0.5), Step::walk(2.0, 1.0).with_hand(HandTarget::Body { pos_m: [0.3, 0.0, -0.2], yaw_rad: 0.0, pitch_rad: 0.3 })];
-        let hand = HandTarget::Body { pos_m: [0.3, -0.1, -0.2], yaw_rad: 0.0, pitch_rad: 0.5 };
-        let m = Motion::compile(Se2::identity(), &steps, 1.0, ChestMount::default(), Gait::default(), hand, 1.0);
+        let steps = [
+            Step::walk(2.0, 1.0),
+            Step::turn(1.0, PI / 2.0),
+            Step::walk(1.0, 0.5),
+            Step::walk(2.0, 1.0).with_hand(HandTarget::Body {
+                pos_m: [0.3, 0.0, -0.2],
+                yaw_rad: 0.0,
+                pitch_rad: 0.3,
+            }),
+        ];
+        let hand = HandTarget::Body {
+            pos_m: [0.3, -0.1, -0.2],
+            yaw_rad: 0.0,
+            pitch_rad: 0.5,
+        };
+        let m = Motion::compile(
+            Se2::identity(),
+            &steps,
+            1.0,
+            ChestMount::default(),
+            Gait::default(),
+            hand,
+            1.0,
+        );
         assert_relative_eq!(m.duration_s(), 6.0);
         let b = m.base_at(2.0);
         assert_relative_eq!(b.x_m, 1.0, epsilon = 1e-12);
@@ -414,7 +532,13 @@ mod tests {
 
     #[test]
     fn arc_ends_where_the_circle_says() {
-        let seg = BaseSegment { t0: 0.0, t1: 1.0, start: Se2::identity(), walk_m: PI / 2.0, turn_rad: PI / 2.0 };
+        let seg = BaseSegment {
+            t0: 0.0,
+            t1: 1.0,
+            start: Se2::identity(),
+            walk_m: PI / 2.0,
+            turn_rad: PI / 2.0,
+        };
         let end = seg.at(1.0);
         assert_relative_eq!(end.x_m, 1.0, epsilon = 1e-12);
         assert_relative_eq!(end.y_m, 1.0, epsilon = 1e-12);
@@ -422,10 +546,32 @@ mod tests {
 
     #[test]
     fn grip_target_puts_the_fingertips_on_the_point() {
-        let steps = [Step::hand(1.0, HandTarget::Grip { point_m: [1.0, 0.2, 0.9], yaw_rad: 0.1, pitch_rad: 0.8 })];
-        let hand = HandTarget::Body { pos_m: [0.3, -0.1, -0.2], yaw_rad: 0.0, pitch_rad: 0.5 };
-        let gait = Gait { tremor_m: 0.0, ..Gait::default() };
-        let m = Motion::compile(Se2::identity(), &steps, 1.0, ChestMount::default(), gait, hand, 1.0);
+        let steps = [Step::hand(
+            1.0,
+            HandTarget::Grip {
+                point_m: [1.0, 0.2, 0.9],
+                yaw_rad: 0.1,
+                pitch_rad: 0.8,
+            },
+        )];
+        let hand = HandTarget::Body {
+            pos_m: [0.3, -0.1, -0.2],
+            yaw_rad: 0.0,
+            pitch_rad: 0.5,
+        };
+        let gait = Gait {
+            tremor_m: 0.0,
+            ..Gait::default()
+        };
+        let m = Motion::compile(
+            Se2::identity(),
+            &steps,
+            1.0,
+            ChestMount::default(),
+            gait,
+            hand,
+            1.0,
+        );
         let s = m.at(1.0);
         let grip = s.world_from_hand * Point3::from(GRIP_POINT_IN_HAND);
         assert_relative_eq!(grip, Point3::new(1.0, 0.2, 0.9), epsilon = 1e-9);

@@ -26,7 +26,13 @@ pub struct Texture {
 
 impl std::fmt::Debug for Texture {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Texture({}x{}, {} levels)", self.width(), self.height(), self.levels.len())
+        write!(
+            f,
+            "Texture({}x{}, {} levels)",
+            self.width(),
+            self.height(),
+            self.levels.len()
+        )
     }
 }
 
@@ -35,7 +41,8 @@ impl Texture {
     pub fn new(mat: Mat) -> Result<Self> {
         let mut base = if mat.channels() == 1 {
             let mut bgr = Mat::default();
-            imgproc::cvt_color_def(&mat, &mut bgr, imgproc::COLOR_GRAY2BGR).map_err(cv("cvt_color"))?;
+            imgproc::cvt_color_def(&mat, &mut bgr, imgproc::COLOR_GRAY2BGR)
+                .map_err(cv("cvt_color"))?;
             bgr
         } else {
             mat
@@ -47,13 +54,20 @@ impl Texture {
             levels.push(std::mem::replace(&mut base, down));
         }
         levels.push(base);
-        Ok(Self { levels: Arc::new(levels) })
+        Ok(Self {
+            levels: Arc::new(levels),
+        })
     }
 
     /// A uniform colour (BGR).
     pub fn solid(bgr: [u8; 3]) -> Result<Self> {
-        let mat = Mat::new_rows_cols_with_default(4, 4, core::CV_8UC3, Scalar::new(bgr[0].into(), bgr[1].into(), bgr[2].into(), 0.0))
-            .map_err(cv("solid texture"))?;
+        let mat = Mat::new_rows_cols_with_default(
+            4,
+            4,
+            core::CV_8UC3,
+            Scalar::new(bgr[0].into(), bgr[1].into(), bgr[2].into(), 0.0),
+        )
+        .map_err(cv("solid texture"))?;
         Self::new(mat)
     }
 
@@ -112,20 +126,35 @@ impl Quad {
     /// The four corners in the world, in texture order (top-left, top-right, bottom-right,
     /// bottom-left).
     pub fn corners_in_world(&self) -> [Point3<f64>; 4] {
-        [(0.0, 0.0), (self.width_m, 0.0), (self.width_m, self.height_m), (0.0, self.height_m)]
-            .map(|(x, y)| self.world_from_quad * Point3::new(x, y, 0.0))
+        [
+            (0.0, 0.0),
+            (self.width_m, 0.0),
+            (self.width_m, self.height_m),
+            (0.0, self.height_m),
+        ]
+        .map(|(x, y)| self.world_from_quad * Point3::new(x, y, 0.0))
     }
 
     /// A quad whose visible face looks along `normal` (unit, the direction a viewer looks
     /// *from*), centred at `centre`, with its texture's "up" as close to `up` as possible.
-    pub fn facing(centre: Point3<f64>, normal: Vector3<f64>, up: Vector3<f64>, width_m: f64, height_m: f64, texture: Texture) -> Self {
+    pub fn facing(
+        centre: Point3<f64>,
+        normal: Vector3<f64>,
+        up: Vector3<f64>,
+        width_m: f64,
+        height_m: f64,
+        texture: Texture,
+    ) -> Self {
         let z = -normal.normalize(); // behind the visible face
         let y = (-up - z * (-up).dot(&z)).normalize(); // texture rows run down
         let x = y.cross(&z);
         let rot = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
         let origin = centre - x * (width_m / 2.0) - y * (height_m / 2.0);
         Self {
-            world_from_quad: Isometry3::from_parts(origin.coords.into(), nalgebra::UnitQuaternion::from_rotation_matrix(&rot)),
+            world_from_quad: Isometry3::from_parts(
+                origin.coords.into(),
+                nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
+            ),
             width_m,
             height_m,
             texture,
@@ -142,7 +171,11 @@ impl Quad {
 }
 
 /// The six faces of an axis-aligned box (in its own frame) as quads.
-pub fn box_quads(world_from_box: &Isometry3<f64>, size_m: Vector3<f64>, faces: &[Texture; 3]) -> Vec<Quad> {
+pub fn box_quads(
+    world_from_box: &Isometry3<f64>,
+    size_m: Vector3<f64>,
+    faces: &[Texture; 3],
+) -> Vec<Quad> {
     let h = size_m / 2.0;
     let mut out = Vec::with_capacity(6);
     // (normal, up, width, height, texture index): top/bottom use texture 0, x faces 1, y faces 2.
@@ -157,7 +190,10 @@ pub fn box_quads(world_from_box: &Isometry3<f64>, size_m: Vector3<f64>, faces: &
     for (n, up, w, hgt, t) in faces_spec {
         let centre = Point3::from(n.component_mul(&h));
         let local = Quad::facing(centre, n, up, w, hgt, faces[t].clone());
-        out.push(Quad { world_from_quad: world_from_box * local.world_from_quad, ..local });
+        out.push(Quad {
+            world_from_quad: world_from_box * local.world_from_quad,
+            ..local
+        });
     }
     out
 }
@@ -166,10 +202,25 @@ pub fn box_quads(world_from_box: &Isometry3<f64>, size_m: Vector3<f64>, faces: &
 const NEAR_M: f64 = 0.02;
 
 /// Renders quads into an 8-bit BGR image of a pinhole camera (no distortion).
-pub fn render(quads: &[&Quad], k: &Intrinsics, world_from_camera: &Isometry3<f64>, background: [u8; 3]) -> Result<Mat> {
+pub fn render(
+    quads: &[&Quad],
+    k: &Intrinsics,
+    world_from_camera: &Isometry3<f64>,
+    background: [u8; 3],
+) -> Result<Mat> {
     let (w, h) = (k.width as i32, k.height as i32);
-    let mut image = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::new(background[0].into(), background[1].into(), background[2].into(), 0.0))
-        .map_err(cv("image"))?;
+    let mut image = Mat::new_rows_cols_with_default(
+        h,
+        w,
+        core::CV_8UC3,
+        Scalar::new(
+            background[0].into(),
+            background[1].into(),
+            background[2].into(),
+            0.0,
+        ),
+    )
+    .map_err(cv("image"))?;
     let camera_from_world = world_from_camera.inverse();
     let kmat = Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0);
 
@@ -182,7 +233,11 @@ pub fn render(quads: &[&Quad], k: &Intrinsics, world_from_camera: &Isometry3<f64
         if !quad.two_sided && eye.z >= 0.0 {
             continue;
         }
-        let corners: Vec<Point3<f64>> = quad.corners_in_world().iter().map(|p| camera_from_world * p).collect();
+        let corners: Vec<Point3<f64>> = quad
+            .corners_in_world()
+            .iter()
+            .map(|p| camera_from_world * p)
+            .collect();
         let clipped = clip_near(&corners);
         if clipped.len() < 3 {
             continue;
@@ -195,13 +250,24 @@ pub fn render(quads: &[&Quad], k: &Intrinsics, world_from_camera: &Isometry3<f64
                 Point::new(u.clamp(-1e6, 1e6) as i32, v.clamp(-1e6, 1e6) as i32)
             })
             .collect();
-        let (min_x, max_x) = pixels.iter().fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.x), b.max(p.x)));
-        let (min_y, max_y) = pixels.iter().fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
+        let (min_x, max_x) = pixels
+            .iter()
+            .fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.x), b.max(p.x)));
+        let (min_y, max_y) = pixels
+            .iter()
+            .fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
         if max_x < 0 || max_y < 0 || min_x >= w || min_y >= h {
             continue;
         }
-        let centre = corners.iter().fold(Vector3::zeros(), |acc, p| acc + p.coords) / 4.0;
-        let z_min = clipped.iter().map(|p| p.z).fold(f64::INFINITY, f64::min).max(NEAR_M);
+        let centre = corners
+            .iter()
+            .fold(Vector3::zeros(), |acc, p| acc + p.coords)
+            / 4.0;
+        let z_min = clipped
+            .iter()
+            .map(|p| p.z)
+            .fold(f64::INFINITY, f64::min)
+            .max(NEAR_M);
         visible.push((centre.norm() - quad.depth_bias_m, quad, pixels, z_min));
     }
     visible.sort_by(|a, b| b.0.total_cmp(&a.0));
@@ -216,11 +282,16 @@ pub fn render(quads: &[&Quad], k: &Intrinsics, world_from_camera: &Isometry3<f64
         let sx = quad.width_m / f64::from(texture.cols());
         let sy = quad.height_m / f64::from(texture.rows());
         // texture pixel (u, v) → camera point R (u sx, v sy, 0) + t → image K p.
-        let plane = Matrix3::from_columns(&[r.matrix().column(0) * sx, r.matrix().column(1) * sy, t]);
+        let plane =
+            Matrix3::from_columns(&[r.matrix().column(0) * sx, r.matrix().column(1) * sy, t]);
         let homography = kmat * plane;
 
-        let (min_x, max_x) = pixels.iter().fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.x), b.max(p.x)));
-        let (min_y, max_y) = pixels.iter().fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
+        let (min_x, max_x) = pixels
+            .iter()
+            .fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.x), b.max(p.x)));
+        let (min_y, max_y) = pixels
+            .iter()
+            .fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
         let x0 = min_x.clamp(0, w - 1);
         let y0 = min_y.clamp(0, h - 1);
         let x1 = (max_x + 1).clamp(0, w);
@@ -229,7 +300,17 @@ pub fn render(quads: &[&Quad], k: &Intrinsics, world_from_camera: &Isometry3<f64
             continue;
         }
         let roi = Rect::new(x0, y0, x1 - x0, y1 - y0);
-        let shift = Matrix3::new(1.0, 0.0, -f64::from(x0), 0.0, 1.0, -f64::from(y0), 0.0, 0.0, 1.0);
+        let shift = Matrix3::new(
+            1.0,
+            0.0,
+            -f64::from(x0),
+            0.0,
+            1.0,
+            -f64::from(y0),
+            0.0,
+            0.0,
+            1.0,
+        );
         let hm = shift * homography;
         let hcv = Mat::from_slice_2d(&[
             [hm[(0, 0)], hm[(0, 1)], hm[(0, 2)]],
@@ -248,11 +329,19 @@ pub fn render(quads: &[&Quad], k: &Intrinsics, world_from_camera: &Isometry3<f64
             Scalar::all(0.0),
         )
         .map_err(cv("warp_perspective"))?;
-        let mut mask = Mat::new_rows_cols_with_default(roi.height, roi.width, core::CV_8UC1, Scalar::all(0.0)).map_err(cv("mask"))?;
-        let outline: Vector<Point> = pixels.iter().map(|p| Point::new(p.x - x0, p.y - y0)).collect();
-        imgproc::fill_convex_poly(&mut mask, &outline, Scalar::all(255.0), imgproc::LINE_8, 0).map_err(cv("fill_convex_poly"))?;
+        let mut mask =
+            Mat::new_rows_cols_with_default(roi.height, roi.width, core::CV_8UC1, Scalar::all(0.0))
+                .map_err(cv("mask"))?;
+        let outline: Vector<Point> = pixels
+            .iter()
+            .map(|p| Point::new(p.x - x0, p.y - y0))
+            .collect();
+        imgproc::fill_convex_poly(&mut mask, &outline, Scalar::all(255.0), imgproc::LINE_8, 0)
+            .map_err(cv("fill_convex_poly"))?;
         let mut target = Mat::roi_mut(&mut image, roi).map_err(cv("roi"))?;
-        warped.copy_to_masked(&mut target, &mask).map_err(cv("copy_to"))?;
+        warped
+            .copy_to_masked(&mut target, &mask)
+            .map_err(cv("copy_to"))?;
     }
     Ok(image)
 }
@@ -278,7 +367,10 @@ fn clip_near(poly: &[Point3<f64>]) -> Vec<Point3<f64>> {
 /// Encodes a BGR image as JPEG of a quality in 1..=100.
 pub fn encode_jpeg(image: &Mat, quality: i32) -> Result<Vec<u8>> {
     let mut buf: Vector<u8> = Vector::new();
-    let params: Vector<i32> = Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, quality.clamp(1, 100)]);
+    let params: Vector<i32> = Vector::from_slice(&[
+        opencv::imgcodecs::IMWRITE_JPEG_QUALITY,
+        quality.clamp(1, 100),
+    ]);
     opencv::imgcodecs::imencode(".jpg", image, &mut buf, &params).map_err(cv("imencode"))?;
     Ok(buf.to_vec())
 }
@@ -289,14 +381,30 @@ mod tests {
     use nalgebra::{Translation3, UnitQuaternion};
 
     fn camera() -> Intrinsics {
-        Intrinsics { width: 160, height: 100, fx: 95.0, fy: 95.0, cx: 80.0, cy: 50.0, distortion: vec![0.0; 5], frame_id: "c".into() }
+        Intrinsics {
+            width: 160,
+            height: 100,
+            fx: 95.0,
+            fy: 95.0,
+            cx: 80.0,
+            cy: 50.0,
+            distortion: vec![0.0; 5],
+            frame_id: "c".into(),
+        }
     }
 
     #[test]
     fn a_facing_quad_fills_its_projection() {
         // A 1 m red square 2 m in front of a camera at the origin looking along +z.
         let red = Texture::solid([0, 0, 255]).unwrap();
-        let quad = Quad::facing(Point3::new(0.0, 0.0, 2.0), -Vector3::z(), -Vector3::y(), 1.0, 1.0, red);
+        let quad = Quad::facing(
+            Point3::new(0.0, 0.0, 2.0),
+            -Vector3::z(),
+            -Vector3::y(),
+            1.0,
+            1.0,
+            red,
+        );
         let img = render(&[&quad], &camera(), &Isometry3::identity(), [50, 50, 50]).unwrap();
         let centre = img.at_2d::<core::Vec3b>(50, 80).unwrap();
         assert_eq!(centre[2], 255);
@@ -308,9 +416,29 @@ mod tests {
     #[test]
     fn back_faces_and_quads_behind_are_not_drawn() {
         let red = Texture::solid([0, 0, 255]).unwrap();
-        let facing_away = Quad::facing(Point3::new(0.0, 0.0, 2.0), Vector3::z(), -Vector3::y(), 1.0, 1.0, red.clone());
-        let behind = Quad::facing(Point3::new(0.0, 0.0, -2.0), -Vector3::z(), -Vector3::y(), 1.0, 1.0, red);
-        let img = render(&[&facing_away, &behind], &camera(), &Isometry3::identity(), [50, 50, 50]).unwrap();
+        let facing_away = Quad::facing(
+            Point3::new(0.0, 0.0, 2.0),
+            Vector3::z(),
+            -Vector3::y(),
+            1.0,
+            1.0,
+            red.clone(),
+        );
+        let behind = Quad::facing(
+            Point3::new(0.0, 0.0, -2.0),
+            -Vector3::z(),
+            -Vector3::y(),
+            1.0,
+            1.0,
+            red,
+        );
+        let img = render(
+            &[&facing_away, &behind],
+            &camera(),
+            &Isometry3::identity(),
+            [50, 50, 50],
+        )
+        .unwrap();
         assert_eq!(img.at_2d::<core::Vec3b>(50, 80).unwrap()[2], 50);
     }
 
@@ -318,7 +446,14 @@ mod tests {
     fn near_plane_clipping_keeps_the_floor_in_front() {
         // A floor under a camera looking forward: the floor extends behind the camera too.
         let green = Texture::solid([0, 200, 0]).unwrap();
-        let floor = Quad::facing(Point3::new(0.0, 1.0, 0.0), -Vector3::y(), Vector3::z(), 10.0, 10.0, green);
+        let floor = Quad::facing(
+            Point3::new(0.0, 1.0, 0.0),
+            -Vector3::y(),
+            Vector3::z(),
+            10.0,
+            10.0,
+            green,
+        );
         let pose = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::identity());
         let img = render(&[&floor], &camera(), &pose, [50, 50, 50]).unwrap();
         // Below the horizon is floor, above is background.
@@ -329,7 +464,11 @@ mod tests {
     #[test]
     fn box_has_six_outward_faces() {
         let t = Texture::solid([1, 2, 3]).unwrap();
-        let quads = box_quads(&Isometry3::identity(), Vector3::new(1.0, 2.0, 3.0), &[t.clone(), t.clone(), t]);
+        let quads = box_quads(
+            &Isometry3::identity(),
+            Vector3::new(1.0, 2.0, 3.0),
+            &[t.clone(), t.clone(), t],
+        );
         assert_eq!(quads.len(), 6);
         for q in &quads {
             // The visible side of each face looks outwards: the box centre is behind it.

@@ -12,7 +12,9 @@ use std::path::{Path, PathBuf};
 
 use indicatif::ProgressBar;
 use mumi_ingest::msgs::{self, Header, Time};
-use mumi_ingest::{BoardSpec, ChunkCompression, Intrinsics, Node, SessionMeta, SessionWriter, Stream, TopicNames};
+use mumi_ingest::{
+    BoardSpec, ChunkCompression, Intrinsics, Node, SessionMeta, SessionWriter, Stream, TopicNames,
+};
 use mumi_kinematics::{Se2, quat_to_wxyz};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -22,7 +24,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::fiducials::marker_texture;
-use crate::motion::{ChestMount, Event, Gait, GRIP_POINT_IN_HAND, Motion, OperatorState};
+use crate::motion::{ChestMount, Event, GRIP_POINT_IN_HAND, Gait, Motion, OperatorState};
 use crate::render::{Quad, Texture, box_quads, encode_jpeg, render};
 use crate::tasks::{CARRY, Task, script};
 use crate::world::{self, World};
@@ -46,7 +48,13 @@ pub enum Fault {
 
 impl Fault {
     /// Every fault.
-    pub const ALL: [Fault; 5] = [Fault::VioDiverged, Fault::NoBoard, Fault::Truncated, Fault::TimeJump, Fault::DroppedFrames];
+    pub const ALL: [Fault; 5] = [
+        Fault::VioDiverged,
+        Fault::NoBoard,
+        Fault::Truncated,
+        Fault::TimeJump,
+        Fault::DroppedFrames,
+    ];
 
     /// The command-line name, e.g. `vio-diverged`.
     pub fn name(self) -> &'static str {
@@ -61,7 +69,10 @@ impl Fault {
 
     /// The fault of a name.
     pub fn from_name(name: &str) -> Result<Self> {
-        Self::ALL.into_iter().find(|f| f.name() == name).ok_or_else(|| Error::UnknownFault { name: name.into() })
+        Self::ALL
+            .into_iter()
+            .find(|f| f.name() == name)
+            .ok_or_else(|| Error::UnknownFault { name: name.into() })
     }
 }
 
@@ -80,7 +91,12 @@ pub struct VioNoise {
 
 impl Default for VioNoise {
     fn default() -> Self {
-        Self { position_sigma_m: 0.0005, rotation_sigma_rad: 0.0004, drift_m_per_sqrt_s: 0.0003, yaw_drift_rad_per_sqrt_s: 0.00005 }
+        Self {
+            position_sigma_m: 0.0005,
+            rotation_sigma_rad: 0.0004,
+            drift_m_per_sqrt_s: 0.0003,
+            yaw_drift_rad_per_sqrt_s: 0.00005,
+        }
     }
 }
 
@@ -138,7 +154,13 @@ impl Default for RigConfig {
             vio: VioNoise::default(),
             gyro_sigma_radps: 0.002,
             accel_sigma_mps2: 0.02,
-            board: BoardSpec { dictionary: "DICT_4X4_50".into(), squares_x: 5, squares_y: 7, square_m: 0.1, marker_m: 0.075 },
+            board: BoardSpec {
+                dictionary: "DICT_4X4_50".into(),
+                squares_x: 5,
+                squares_y: 7,
+                square_m: 0.1,
+                marker_m: 0.075,
+            },
             finger_marker_ids: [40, 41],
             finger_marker_m: 0.016,
             gripper_open_m: 0.1,
@@ -169,8 +191,14 @@ impl RigConfig {
     /// millimetres and under a degree).
     pub fn imu_from_camera(&self, node: Node) -> Isometry3<f64> {
         match node {
-            Node::Chest => Isometry3::from_parts(Translation3::new(0.012, -0.004, 0.006), UnitQuaternion::from_euler_angles(0.0105, -0.0069, 0.0053)),
-            Node::Hand => Isometry3::from_parts(Translation3::new(-0.01, 0.003, 0.005), UnitQuaternion::from_euler_angles(-0.0087, 0.0052, -0.014)),
+            Node::Chest => Isometry3::from_parts(
+                Translation3::new(0.012, -0.004, 0.006),
+                UnitQuaternion::from_euler_angles(0.0105, -0.0069, 0.0053),
+            ),
+            Node::Hand => Isometry3::from_parts(
+                Translation3::new(-0.01, 0.003, 0.005),
+                UnitQuaternion::from_euler_angles(-0.0087, 0.0052, -0.014),
+            ),
         }
     }
 
@@ -198,7 +226,8 @@ pub struct SessionSpec {
     pub task: Task,
     /// The session's own seed.
     pub seed: u64,
-    /// Length, s; `None` for the task's nominal length.
+    /// Length, s; `None` for the task's nominal length. The script is slowed down or sped up
+    /// (at most 2x) to fit, and cut where it is still longer.
     pub seconds: Option<f64>,
     /// A fault to put in.
     pub fault: Option<Fault>,
@@ -247,8 +276,16 @@ pub struct Scene {
 impl Scene {
     fn new(world: World, motion: Motion, cfg: &RigConfig) -> Result<Self> {
         let markers = [
-            marker_texture(&cfg.board.dictionary, cfg.finger_marker_ids[0], cfg.finger_marker_m)?,
-            marker_texture(&cfg.board.dictionary, cfg.finger_marker_ids[1], cfg.finger_marker_m)?,
+            marker_texture(
+                &cfg.board.dictionary,
+                cfg.finger_marker_ids[0],
+                cfg.finger_marker_m,
+            )?,
+            marker_texture(
+                &cfg.board.dictionary,
+                cfg.finger_marker_ids[1],
+                cfg.finger_marker_m,
+            )?,
         ];
         let mut carried = Vec::new();
         for (t, event) in motion.events() {
@@ -261,7 +298,8 @@ impl Scene {
                     .find(|(tr, e)| *tr > *t && *e == Event::Release(name))
                     .map(|(tr, _)| *tr)
                     .unwrap_or(f64::INFINITY);
-                let hand_from_object = motion.at(*t).world_from_hand.inverse() * world.objects[i].world_from_object;
+                let hand_from_object =
+                    motion.at(*t).world_from_hand.inverse() * world.objects[i].world_from_object;
                 carried.push((i, *t, release, hand_from_object));
             }
         }
@@ -278,7 +316,12 @@ impl Scene {
 
     /// Where each object is at `t`, s.
     pub fn object_poses(&self, t: f64) -> Vec<Isometry3<f64>> {
-        let mut poses: Vec<Isometry3<f64>> = self.world.objects.iter().map(|o| o.world_from_object).collect();
+        let mut poses: Vec<Isometry3<f64>> = self
+            .world
+            .objects
+            .iter()
+            .map(|o| o.world_from_object)
+            .collect();
         for &(i, t_grasp, t_release, hand_from_object) in &self.carried {
             if t >= t_grasp {
                 let t_hand = t.min(t_release);
@@ -301,26 +344,62 @@ impl Scene {
         for (i, side) in [-1.0, 1.0].into_iter().enumerate() {
             let (texture, side_m) = &self.markers[i];
             let centre = Point3::new(gx + side * d / 2.0, gy, gz);
-            let local = Quad::facing(centre, -Vector3::z(), -Vector3::y(), *side_m, *side_m, texture.clone());
-            quads.push(Quad { world_from_quad: world_from_hand * local.world_from_quad, ..local }.with_depth_bias(0.15));
+            let local = Quad::facing(
+                centre,
+                -Vector3::z(),
+                -Vector3::y(),
+                *side_m,
+                *side_m,
+                texture.clone(),
+            );
+            quads.push(
+                Quad {
+                    world_from_quad: world_from_hand * local.world_from_quad,
+                    ..local
+                }
+                .with_depth_bias(0.15),
+            );
             // The finger: a bar outboard of its marker, from the gripper body to the tip.
-            let bar = Isometry3::translation(gx + side * (d / 2.0 + side_m * 0.5 + 0.008), gy, gz - 0.035);
+            let bar = Isometry3::translation(
+                gx + side * (d / 2.0 + side_m * 0.5 + 0.008),
+                gy,
+                gz - 0.035,
+            );
             quads.extend(
-                box_quads(&(world_from_hand * bar), Vector3::new(0.012, 0.012, 0.07), &[self.finger.clone(), self.finger.clone(), self.finger.clone()])
-                    .into_iter()
-                    .map(|q| q.with_depth_bias(0.1)),
+                box_quads(
+                    &(world_from_hand * bar),
+                    Vector3::new(0.012, 0.012, 0.07),
+                    &[
+                        self.finger.clone(),
+                        self.finger.clone(),
+                        self.finger.clone(),
+                    ],
+                )
+                .into_iter()
+                .map(|q| q.with_depth_bias(0.1)),
             );
         }
         quads
     }
 
     /// Renders a camera at `world_from_camera` at time `t`.
-    pub fn render(&self, k: &Intrinsics, world_from_camera: &Isometry3<f64>, t: f64, state: &OperatorState) -> Result<opencv::core::Mat> {
+    pub fn render(
+        &self,
+        k: &Intrinsics,
+        world_from_camera: &Isometry3<f64>,
+        t: f64,
+        state: &OperatorState,
+    ) -> Result<opencv::core::Mat> {
         let mut dynamic: Vec<Quad> = self.gripper_quads(&state.world_from_hand, state.aperture);
         for (object, pose) in self.world.objects.iter().zip(self.object_poses(t)) {
             dynamic.extend(object.quads_at(&pose));
         }
-        let all: Vec<&Quad> = self.world.static_quads.iter().chain(dynamic.iter()).collect();
+        let all: Vec<&Quad> = self
+            .world
+            .static_quads
+            .iter()
+            .chain(dynamic.iter())
+            .collect();
         render(&all, k, world_from_camera, self.world.background)
     }
 }
@@ -332,9 +411,22 @@ pub fn scene(spec: &SessionSpec, cfg: &RigConfig) -> Result<(Scene, ChaCha8Rng)>
     let board = (spec.fault != Some(Fault::NoBoard)).then_some(&cfg.board);
     let world = world::build(&mut rng, board, task.objects.clone())?;
     let nominal = task.nominal_duration_s();
-    let scale = spec.seconds.map(|s| (s / nominal).max(0.25)).unwrap_or(1.0);
-    let gait = Gait { phase_rad: [0.0; 4].map(|_: f64| rng.random_range(0.0..2.0 * PI)), ..Gait::default() };
-    let motion = Motion::compile(task.start, &task.steps, scale, ChestMount::default(), gait, CARRY, 1.0);
+    // Slower or faster to fit the length asked for, but not more than twice as fast: a
+    // shorter session is the start of a demonstration.
+    let scale = spec.seconds.map(|s| (s / nominal).max(0.5)).unwrap_or(1.0);
+    let gait = Gait {
+        phase_rad: [0.0; 4].map(|_: f64| rng.random_range(0.0..2.0 * PI)),
+        ..Gait::default()
+    };
+    let motion = Motion::compile(
+        task.start,
+        &task.steps,
+        scale,
+        ChestMount::default(),
+        gait,
+        CARRY,
+        1.0,
+    );
     Ok((Scene::new(world, motion, cfg)?, rng))
 }
 
@@ -349,14 +441,21 @@ struct Clock {
 
 impl Clock {
     fn stamp_ns(&self, t0_ns: i64, t: f64) -> i64 {
-        let shift = if t >= self.jump_at_s { self.jump_s } else { 0.0 };
+        let shift = if t >= self.jump_at_s {
+            self.jump_s
+        } else {
+            0.0
+        };
         t0_ns + ((t + shift) * 1e9).round() as i64
     }
 }
 
 fn times(offset_s: f64, rate_hz: f64, duration_s: f64) -> Vec<f64> {
     let n = ((duration_s - offset_s) * rate_hz).floor().max(0.0) as usize + 1;
-    (0..n).map(|k| offset_s + k as f64 / rate_hz).filter(|&t| t <= duration_s).collect()
+    (0..n)
+        .map(|k| offset_s + k as f64 / rate_hz)
+        .filter(|&t| t <= duration_s)
+        .collect()
 }
 
 /// A message to write, with its log time.
@@ -369,20 +468,37 @@ enum Out {
 }
 
 fn ros_quat(q: &UnitQuaternion<f64>) -> msgs::Quaternion {
-    msgs::Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
+    msgs::Quaternion {
+        x: q.i,
+        y: q.j,
+        z: q.k,
+        w: q.w,
+    }
 }
 
 fn ros_vec(v: &Vector3<f64>) -> msgs::Vector3 {
-    msgs::Vector3 { x: v.x, y: v.y, z: v.z }
+    msgs::Vector3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
 }
 
 fn header(stamp_ns: i64, frame: &str) -> Header {
-    Header { stamp: Time::from_nanos(stamp_ns), frame_id: frame.into() }
+    Header {
+        stamp: Time::from_nanos(stamp_ns),
+        frame_id: frame.into(),
+    }
 }
 
 /// The IMU reading of a node at `t`: angular velocity and specific force in the IMU frame,
 /// by central differences of the true IMU pose.
-fn imu_truth(scene: &Scene, node: Node, imu_from_camera: &Isometry3<f64>, t: f64) -> (Vector3<f64>, Vector3<f64>) {
+fn imu_truth(
+    scene: &Scene,
+    node: Node,
+    imu_from_camera: &Isometry3<f64>,
+    t: f64,
+) -> (Vector3<f64>, Vector3<f64>) {
     let pose = |t: f64| {
         let s = scene.motion.at(t);
         let cam = match node {
@@ -400,18 +516,38 @@ fn imu_truth(scene: &Scene, node: Node, imu_from_camera: &Isometry3<f64>, t: f64
 }
 
 /// Simulates one session into `out_dir`, ticking `progress` once per camera frame rendered.
-pub fn simulate_session(spec: &SessionSpec, cfg: &RigConfig, out_dir: &Path, progress: &ProgressBar) -> Result<SessionOutput> {
-    opencv::core::set_num_threads(1).map_err(|source| Error::OpenCv { what: "set_num_threads", source })?;
+pub fn simulate_session(
+    spec: &SessionSpec,
+    cfg: &RigConfig,
+    out_dir: &Path,
+    progress: &ProgressBar,
+) -> Result<SessionOutput> {
+    opencv::core::set_num_threads(1).map_err(|source| Error::OpenCv {
+        what: "set_num_threads",
+        source,
+    })?;
     let (scene, mut rng) = scene(spec, cfg)?;
-    let duration = scene.motion.duration_s();
+    let duration = spec.seconds.map_or(scene.motion.duration_s(), |s| {
+        s.min(scene.motion.duration_s())
+    });
     let fault = spec.fault;
-    let normal = |s: f64| Normal::new(0.0, s.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
+    let normal = |s: f64| {
+        Normal::new(0.0, s.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"))
+    };
 
     let clocks = [
-        Clock { offset_s: 0.0, jump_at_s: f64::INFINITY, jump_s: 0.0 },
+        Clock {
+            offset_s: 0.0,
+            jump_at_s: f64::INFINITY,
+            jump_s: 0.0,
+        },
         Clock {
             offset_s: cfg.hand_offset_s,
-            jump_at_s: if fault == Some(Fault::TimeJump) { 0.4 * duration } else { f64::INFINITY },
+            jump_at_s: if fault == Some(Fault::TimeJump) {
+                0.4 * duration
+            } else {
+                f64::INFINITY
+            },
             jump_s: 1.5,
         },
     ];
@@ -419,7 +555,11 @@ pub fn simulate_session(spec: &SessionSpec, cfg: &RigConfig, out_dir: &Path, pro
     let vio_from_g: Vec<Isometry3<f64>> = (0..2)
         .map(|_| {
             Isometry3::from_parts(
-                Translation3::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(-0.2..0.2)),
+                Translation3::new(
+                    rng.random_range(-2.0..2.0),
+                    rng.random_range(-2.0..2.0),
+                    rng.random_range(-0.2..0.2),
+                ),
                 UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(-PI..PI)),
             )
         })
@@ -466,7 +606,10 @@ pub fn simulate_session(spec: &SessionSpec, cfg: &RigConfig, out_dir: &Path, pro
     // Everything else, with log times.
     let t0 = cfg.t0_ns;
     let mut out: Vec<(i64, Out)> = Vec::new();
-    let extrinsics = [cfg.imu_from_camera(Node::Chest), cfg.imu_from_camera(Node::Hand)];
+    let extrinsics = [
+        cfg.imu_from_camera(Node::Chest),
+        cfg.imu_from_camera(Node::Hand),
+    ];
     out.push((
         t0,
         Out::Tf(msgs::TfMessage {
@@ -511,7 +654,11 @@ pub fn simulate_session(spec: &SessionSpec, cfg: &RigConfig, out_dir: &Path, pro
         }
         // VIO at the camera rate: drift random walk, white noise, growing covariance.
         let v = cfg.vio;
-        let diverge_at = if fault == Some(Fault::VioDiverged) && node == Node::Hand { 0.5 * duration } else { f64::INFINITY };
+        let diverge_at = if fault == Some(Fault::VioDiverged) && node == Node::Hand {
+            0.5 * duration
+        } else {
+            f64::INFINITY
+        };
         let mut drift = Vector3::zeros();
         let mut yaw_drift = 0.0;
         let mut last_t = clock.offset_s;
@@ -520,25 +667,41 @@ pub fn simulate_session(spec: &SessionSpec, cfg: &RigConfig, out_dir: &Path, pro
             let dt = (t - last_t).max(0.0);
             last_t = t;
             let mut step_sigma = v.drift_m_per_sqrt_s * dt.sqrt();
-            let mut cov_pos = v.position_sigma_m.powi(2) + v.drift_m_per_sqrt_s.powi(2) * (t - clock.offset_s);
+            let mut cov_pos =
+                v.position_sigma_m.powi(2) + v.drift_m_per_sqrt_s.powi(2) * (t - clock.offset_s);
             if t >= diverge_at {
                 let since = t - diverge_at;
                 if since < dt + 1e-9 {
                     drift += Vector3::new(0.25, -0.15, 0.08); // the jump
                 }
                 step_sigma = 0.2 * dt.sqrt();
-                cov_pos = (v.position_sigma_m * (since / 0.5).exp()).min(1.0).powi(2) + 0.04 * since;
+                cov_pos =
+                    (v.position_sigma_m * (since / 0.5).exp()).min(1.0).powi(2) + 0.04 * since;
             }
             drift += Vector3::from_fn(|_, _| normal(step_sigma).sample(&mut rng));
             yaw_drift += normal(v.yaw_drift_rad_per_sqrt_s * dt.sqrt()).sample(&mut rng);
             let s = scene.motion.at(t);
-            let cam = if node == Node::Chest { s.world_from_chest } else { s.world_from_hand };
+            let cam = if node == Node::Chest {
+                s.world_from_chest
+            } else {
+                s.world_from_hand
+            };
             let g_from_imu = cam * extrinsics[ni].inverse();
             let noise_t = Vector3::from_fn(|_, _| normal(v.position_sigma_m).sample(&mut rng));
             let noise_r = Vector3::from_fn(|_, _| normal(v.rotation_sigma_rad).sample(&mut rng));
-            let drifted = Isometry3::from_parts(Translation3::from(drift), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_drift));
-            let est = vio_from_g[ni] * drifted * g_from_imu * Isometry3::from_parts(Translation3::from(noise_t), UnitQuaternion::from_scaled_axis(noise_r));
-            let cov_rot = v.rotation_sigma_rad.powi(2) + v.yaw_drift_rad_per_sqrt_s.powi(2) * (t - clock.offset_s);
+            let drifted = Isometry3::from_parts(
+                Translation3::from(drift),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_drift),
+            );
+            let est = vio_from_g[ni]
+                * drifted
+                * g_from_imu
+                * Isometry3::from_parts(
+                    Translation3::from(noise_t),
+                    UnitQuaternion::from_scaled_axis(noise_r),
+                );
+            let cov_rot = v.rotation_sigma_rad.powi(2)
+                + v.yaw_drift_rad_per_sqrt_s.powi(2) * (t - clock.offset_s);
             let mut covariance = [0.0; 36];
             for i in 0..3 {
                 covariance[i * 7] = cov_pos;
@@ -549,7 +712,10 @@ pub fn simulate_session(spec: &SessionSpec, cfg: &RigConfig, out_dir: &Path, pro
                 header: header(stamp, &world_frame),
                 child_frame_id: format!("{node}_imu"),
                 pose: msgs::PoseWithCovariance {
-                    pose: msgs::Pose { position: ros_vec(&est.translation.vector), orientation: ros_quat(&est.rotation) },
+                    pose: msgs::Pose {
+                        position: ros_vec(&est.translation.vector),
+                        orientation: ros_quat(&est.rotation),
+                    },
                     covariance,
                 },
                 twist: Default::default(),
@@ -563,7 +729,10 @@ pub fn simulate_session(spec: &SessionSpec, cfg: &RigConfig, out_dir: &Path, pro
     }
     out.sort_by_key(|(log, _)| *log);
 
-    std::fs::create_dir_all(out_dir).map_err(|source| Error::Io { source, path: out_dir.to_path_buf() })?;
+    std::fs::create_dir_all(out_dir).map_err(|source| Error::Io {
+        source,
+        path: out_dir.to_path_buf(),
+    })?;
     let mcap = out_dir.join(format!("{}.mcap", spec.name));
     let topics = TopicNames::default();
     let mut writer = SessionWriter::create(&mcap, &topics, cfg.compression, &cfg.meta(spec.task))?;
@@ -608,9 +777,23 @@ pub fn simulate_session(spec: &SessionSpec, cfg: &RigConfig, out_dir: &Path, pro
             "events": scene.motion.events().iter().map(|(t, e)| serde_json::json!({"t_s": t, "event": format!("{e:?}")})).collect::<Vec<_>>(),
         },
     });
-    std::fs::write(&truth_json, serde_json::to_vec_pretty(&json).unwrap_or_default()).map_err(|source| Error::Io { source, path: truth_json.clone() })?;
+    std::fs::write(
+        &truth_json,
+        serde_json::to_vec_pretty(&json).unwrap_or_default(),
+    )
+    .map_err(|source| Error::Io {
+        source,
+        path: truth_json.clone(),
+    })?;
     let bytes = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
-    Ok(SessionOutput { mcap, truth_csv, truth_json, frames: frames.len(), seconds: duration, bytes })
+    Ok(SessionOutput {
+        mcap,
+        truth_csv,
+        truth_json,
+        frames: frames.len(),
+        seconds: duration,
+        bytes,
+    })
 }
 
 fn diag3(v: f64) -> [f64; 9] {
@@ -619,14 +802,19 @@ fn diag3(v: f64) -> [f64; 9] {
 
 fn matrix(p: &Isometry3<f64>) -> Vec<Vec<f64>> {
     let m = p.to_homogeneous();
-    (0..4).map(|r| (0..4).map(|c| m[(r, c)]).collect()).collect()
+    (0..4)
+        .map(|r| (0..4).map(|c| m[(r, c)]).collect())
+        .collect()
 }
 
 /// The truth columns, exactly as the fixtures' `*.truth.csv`.
 pub const TRUTH_COLUMNS: &str = "t_ns,chest_x,chest_y,chest_z,chest_qw,chest_qx,chest_qy,chest_qz,hand_x,hand_y,hand_z,hand_qw,hand_qx,hand_qy,hand_qz,rel_x,rel_y,rel_z,rel_qw,rel_qx,rel_qy,rel_qz,base_x,base_y,base_yaw,gripper,finger_distance_m";
 
 fn write_truth_csv(path: &Path, scene: &Scene, t0_ns: i64, duration_s: f64) -> Result<()> {
-    let io = |source| Error::Io { source, path: path.to_path_buf() };
+    let io = |source| Error::Io {
+        source,
+        path: path.to_path_buf(),
+    };
     let mut w = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
     writeln!(w, "{TRUTH_COLUMNS}").map_err(io)?;
     for k in 0..=((duration_s * 100.0).floor() as i64) {
@@ -640,7 +828,16 @@ fn write_truth_csv(path: &Path, scene: &Scene, t0_ns: i64, duration_s: f64) -> R
             row.extend([p.x, p.y, p.z].map(|v| format!("{v:.9}")));
             row.extend(quat_to_wxyz(&pose.rotation).map(|v| format!("{v:.9}")));
         }
-        row.extend([base.x_m, base.y_m, base.yaw_rad, s.aperture, scene.finger_distance_m(s.aperture)].map(|v| format!("{v:.9}")));
+        row.extend(
+            [
+                base.x_m,
+                base.y_m,
+                base.yaw_rad,
+                s.aperture,
+                scene.finger_distance_m(s.aperture),
+            ]
+            .map(|v| format!("{v:.9}")),
+        );
         writeln!(w, "{}", row.join(",")).map_err(io)?;
     }
     w.flush().map_err(io)
@@ -648,30 +845,58 @@ fn write_truth_csv(path: &Path, scene: &Scene, t0_ns: i64, duration_s: f64) -> R
 
 /// Cuts an MCAP file in the middle of the chunk that holds `fraction` of its length.
 fn truncate_mid_chunk(path: &Path, fraction: f64) -> Result<()> {
-    let bytes = std::fs::read(path).map_err(|source| Error::Io { source, path: path.to_path_buf() })?;
+    let bytes = std::fs::read(path).map_err(|source| Error::Io {
+        source,
+        path: path.to_path_buf(),
+    })?;
     let target = (bytes.len() as f64 * fraction) as u64;
     let summary = mcap::read::Summary::read(&bytes).ok().flatten();
     let cut = summary
         .and_then(|s| {
             s.chunk_indexes
                 .iter()
-                .find(|c| c.chunk_start_offset <= target && target < c.chunk_start_offset + c.chunk_length)
+                .find(|c| {
+                    c.chunk_start_offset <= target && target < c.chunk_start_offset + c.chunk_length
+                })
                 .map(|c| c.chunk_start_offset + c.chunk_length / 2)
         })
         .unwrap_or(target);
-    let file = std::fs::OpenOptions::new().write(true).open(path).map_err(|source| Error::Io { source, path: path.to_path_buf() })?;
-    file.set_len(cut).map_err(|source| Error::Io { source, path: path.to_path_buf() })
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(|source| Error::Io {
+            source,
+            path: path.to_path_buf(),
+        })?;
+    file.set_len(cut).map_err(|source| Error::Io {
+        source,
+        path: path.to_path_buf(),
+    })
 }
 
 /// Simulates sessions in parallel into `out_dir`; one progress bar counts their frames.
 /// Each session's result is returned in order: one failing does not stop the others.
-pub fn simulate(specs: &[SessionSpec], cfg: &RigConfig, out_dir: &Path, progress: &ProgressBar) -> Vec<Result<SessionOutput>> {
-    specs.par_iter().map(|spec| simulate_session(spec, cfg, out_dir, progress)).collect()
+pub fn simulate(
+    specs: &[SessionSpec],
+    cfg: &RigConfig,
+    out_dir: &Path,
+    progress: &ProgressBar,
+) -> Vec<Result<SessionOutput>> {
+    specs
+        .par_iter()
+        .map(|spec| simulate_session(spec, cfg, out_dir, progress))
+        .collect()
 }
 
 /// The specs of a run: `sessions` sessions seeded from `seed`, named
 /// `sim-s{seed}-{index:03}-{task}`; with no task given they cycle through the four.
-pub fn plan(sessions: usize, seed: u64, task: Option<Task>, seconds: Option<f64>, fault: Option<Fault>) -> Vec<SessionSpec> {
+pub fn plan(
+    sessions: usize,
+    seed: u64,
+    task: Option<Task>,
+    seconds: Option<f64>,
+    fault: Option<Fault>,
+) -> Vec<SessionSpec> {
     (0..sessions)
         .map(|i| {
             let task = task.unwrap_or(Task::ALL[i % Task::ALL.len()]);

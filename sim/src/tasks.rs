@@ -28,7 +28,12 @@ pub enum Task {
 
 impl Task {
     /// All four, in the paper's order.
-    pub const ALL: [Task; 4] = [Task::TeaBagPlacement, Task::TurnOffTheLight, Task::BookPlacement, Task::HouseholdManipulation];
+    pub const ALL: [Task; 4] = [
+        Task::TeaBagPlacement,
+        Task::TurnOffTheLight,
+        Task::BookPlacement,
+        Task::HouseholdManipulation,
+    ];
 
     /// The name used on the command line and in the metadata record.
     pub fn name(self) -> &'static str {
@@ -42,7 +47,10 @@ impl Task {
 
     /// The task of a name.
     pub fn from_name(name: &str) -> Result<Self> {
-        Self::ALL.into_iter().find(|t| t.name() == name).ok_or_else(|| Error::UnknownTask { name: name.into() })
+        Self::ALL
+            .into_iter()
+            .find(|t| t.name() == name)
+            .ok_or_else(|| Error::UnknownTask { name: name.into() })
     }
 }
 
@@ -53,12 +61,19 @@ impl std::fmt::Display for Task {
 }
 
 /// The hand held in front of the body, camera pitched down: walking with it.
-pub const CARRY: HandTarget = HandTarget::Body { pos_m: [0.32, -0.18, -0.28], yaw_rad: 0.0, pitch_rad: 0.55 };
+pub const CARRY: HandTarget = HandTarget::Body {
+    pos_m: [0.32, -0.18, -0.28],
+    yaw_rad: 0.0,
+    pitch_rad: 0.55,
+};
 
 /// The hand camera shown to the board from in front of the body.
 pub fn show_board() -> HandTarget {
     let [cy, cz] = layout::BOARD_CENTRE_YZ;
-    HandTarget::LookAt { pos_m: [0.35, -0.12, -0.1], target_m: [layout::BACK_WALL_X, cy, cz] }
+    HandTarget::LookAt {
+        pos_m: [0.35, -0.12, -0.1],
+        target_m: [layout::BACK_WALL_X, cy, cz],
+    }
 }
 
 /// A task's objects (at jittered initial poses) and its script.
@@ -82,17 +97,28 @@ impl TaskScript {
 }
 
 fn grip(point_m: [f64; 3], yaw_rad: f64, pitch_rad: f64) -> HandTarget {
-    HandTarget::Grip { point_m, yaw_rad, pitch_rad }
+    HandTarget::Grip {
+        point_m,
+        yaw_rad,
+        pitch_rad,
+    }
 }
 
 /// Builds a task's script; `rng` jitters object placement (±2 cm, ±5°) and the start pose
 /// (±5 cm, ±3°) as human resets do.
 pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
     let j = |rng: &mut dyn rand::RngCore, m: f64| rng.random_range(-m..m);
-    let start = Se2::new(layout::START_XY[0] + j(rng, 0.05), layout::START_XY[1] + j(rng, 0.05), j(rng, 3f64.to_radians()));
+    let start = Se2::new(
+        layout::START_XY[0] + j(rng, 0.05),
+        layout::START_XY[1] + j(rng, 0.05),
+        j(rng, 3f64.to_radians()),
+    );
     let top_a = layout::TABLE_A.2;
     let top_b = layout::TABLE_B.2;
-    let mut steps = vec![Step::hand(2.5, show_board()).with_gripper(1.0), Step::hand(1.0, CARRY)];
+    let mut steps = vec![
+        Step::hand(2.5, show_board()).with_gripper(1.0),
+        Step::hand(1.0, CARRY),
+    ];
     // Walk from the start to a stand 0.45 m short of table A's front edge.
     let stand_x = layout::TABLE_A.0[0] - 0.45;
     let approach = stand_x - start.x_m;
@@ -102,7 +128,13 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
             let bag = [2.2 + j(rng, 0.02), 0.05 + j(rng, 0.02), top_a + 0.01];
             let cup = [2.22 + j(rng, 0.02), -0.38 + j(rng, 0.02), top_a + 0.05];
             objects = vec![
-                world::object("tea_bag", bag, j(rng, 0.09), [0.06, 0.05, 0.02], [40, 170, 230])?,
+                world::object(
+                    "tea_bag",
+                    bag,
+                    j(rng, 0.09),
+                    [0.06, 0.05, 0.02],
+                    [40, 170, 230],
+                )?,
                 world::object("cup", cup, j(rng, 0.09), [0.08, 0.08, 0.10], [200, 120, 40])?,
             ];
             let turn = -0.45;
@@ -110,12 +142,22 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                 Step::walk(3.0, approach).with_hand(CARRY),
                 Step::hand(2.0, grip([bag[0] - 0.02, bag[1], bag[2] + 0.08], 0.0, 0.9)),
                 Step::hand(1.2, grip([bag[0], bag[1], bag[2] + 0.005], 0.0, 0.9)),
-                Step::wait(0.8).with_gripper(0.2).with_event(Event::Grasp("tea_bag")),
-                Step::hand(1.0, grip([bag[0] - 0.06, bag[1] - 0.05, bag[2] + 0.15], 0.0, 0.8)),
+                Step::wait(0.8)
+                    .with_gripper(0.2)
+                    .with_event(Event::Grasp("tea_bag")),
+                Step::hand(
+                    1.0,
+                    grip([bag[0] - 0.06, bag[1] - 0.05, bag[2] + 0.15], 0.0, 0.8),
+                ),
                 Step::turn(2.0, turn).with_hand(grip([cup[0], cup[1], cup[2] + 0.16], turn, 0.9)),
                 Step::hand(1.0, grip([cup[0], cup[1], cup[2] + 0.07], turn, 0.9)),
-                Step::wait(0.8).with_gripper(1.0).with_event(Event::Release("tea_bag")),
-                Step::hand(1.0, grip([cup[0] - 0.08, cup[1] + 0.04, cup[2] + 0.25], turn, 0.7)),
+                Step::wait(0.8)
+                    .with_gripper(1.0)
+                    .with_event(Event::Release("tea_bag")),
+                Step::hand(
+                    1.0,
+                    grip([cup[0] - 0.08, cup[1] + 0.04, cup[2] + 0.25], turn, 0.7),
+                ),
                 Step::turn(2.0, -turn).with_hand(CARRY),
                 Step::walk(2.0, -0.4),
             ]);
@@ -132,9 +174,24 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                 Step::turn(1.2, heading - start.yaw_rad).with_hand(CARRY),
                 Step::walk(3.2, (dx * dx + dy * dy).sqrt()),
                 Step::turn(1.2, -heading),
-                Step::hand(2.0, grip([switch[0] - 0.08, switch[1], switch[2]], 0.15, 0.1)).with_gripper(0.0),
-                Step::hand(1.0, grip([switch[0] + 0.004, switch[1], switch[2]], 0.15, 0.1)).with_event(Event::Press("switch")),
-                Step::hand(1.0, grip([switch[0] - 0.12, switch[1] - 0.03, switch[2] - 0.05], 0.1, 0.3)),
+                Step::hand(
+                    2.0,
+                    grip([switch[0] - 0.08, switch[1], switch[2]], 0.15, 0.1),
+                )
+                .with_gripper(0.0),
+                Step::hand(
+                    1.0,
+                    grip([switch[0] + 0.004, switch[1], switch[2]], 0.15, 0.1),
+                )
+                .with_event(Event::Press("switch")),
+                Step::hand(
+                    1.0,
+                    grip(
+                        [switch[0] - 0.12, switch[1] - 0.03, switch[2] - 0.05],
+                        0.1,
+                        0.3,
+                    ),
+                ),
                 Step::hand(1.0, CARRY).with_gripper(1.0),
                 Step::walk(2.0, -0.4),
             ]);
@@ -142,20 +199,49 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
         Task::BookPlacement => {
             let book = [2.22 + j(rng, 0.02), -0.2 + j(rng, 0.02), top_a + 0.015];
             let target = [1.86 + j(rng, 0.02), -1.02 + j(rng, 0.02), top_b + 0.015];
-            objects = vec![world::object("book", book, FRAC_PI_2 + j(rng, 0.09), [0.21, 0.15, 0.03], [60, 60, 180])?];
+            objects = vec![world::object(
+                "book",
+                book,
+                FRAC_PI_2 + j(rng, 0.09),
+                [0.21, 0.15, 0.03],
+                [60, 60, 180],
+            )?];
             let turn = -1.2;
             steps.extend([
                 Step::walk(3.0, approach).with_hand(CARRY),
-                Step::hand(2.0, grip([book[0] - 0.02, book[1], book[2] + 0.1], 0.0, 1.0)),
+                Step::hand(
+                    2.0,
+                    grip([book[0] - 0.02, book[1], book[2] + 0.1], 0.0, 1.0),
+                ),
                 Step::hand(1.2, grip([book[0], book[1], book[2] + 0.012], 0.0, 1.0)),
-                Step::wait(0.8).with_gripper(0.25).with_event(Event::Grasp("book")),
-                Step::hand(1.0, grip([book[0] - 0.08, book[1], book[2] + 0.18], 0.0, 0.8)),
+                Step::wait(0.8)
+                    .with_gripper(0.25)
+                    .with_event(Event::Grasp("book")),
+                Step::hand(
+                    1.0,
+                    grip([book[0] - 0.08, book[1], book[2] + 0.18], 0.0, 0.8),
+                ),
                 Step::turn(2.5, turn).with_hand(CARRY),
                 Step::walk(2.0, 0.45),
-                Step::hand(2.0, grip([target[0], target[1], target[2] + 0.12], turn, 1.0)),
-                Step::hand(1.2, grip([target[0], target[1], target[2] + 0.02], turn, 1.0)),
-                Step::wait(0.8).with_gripper(1.0).with_event(Event::Release("book")),
-                Step::hand(1.0, grip([target[0] - 0.05, target[1] + 0.1, target[2] + 0.2], turn, 0.7)),
+                Step::hand(
+                    2.0,
+                    grip([target[0], target[1], target[2] + 0.12], turn, 1.0),
+                ),
+                Step::hand(
+                    1.2,
+                    grip([target[0], target[1], target[2] + 0.02], turn, 1.0),
+                ),
+                Step::wait(0.8)
+                    .with_gripper(1.0)
+                    .with_event(Event::Release("book")),
+                Step::hand(
+                    1.0,
+                    grip(
+                        [target[0] - 0.05, target[1] + 0.1, target[2] + 0.2],
+                        turn,
+                        0.7,
+                    ),
+                ),
                 Step::walk(2.0, -0.45).with_hand(CARRY),
                 Step::turn(2.5, -turn),
             ]);
@@ -163,7 +249,13 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
         Task::HouseholdManipulation => {
             let cup = [2.2 + j(rng, 0.02), -0.3 + j(rng, 0.02), top_a + 0.05];
             let target = [1.9 + j(rng, 0.02), -1.0 + j(rng, 0.02), top_b + 0.05];
-            objects = vec![world::object("cup", cup, j(rng, 0.09), [0.08, 0.08, 0.10], [200, 120, 40])?];
+            objects = vec![world::object(
+                "cup",
+                cup,
+                j(rng, 0.09),
+                [0.08, 0.08, 0.10],
+                [200, 120, 40],
+            )?];
             let [sy, sz] = layout::SWITCH_YZ;
             let switch = [layout::BACK_WALL_X - 0.012, sy, sz];
             let turn = -1.2;
@@ -171,14 +263,31 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                 Step::walk(3.0, approach).with_hand(CARRY),
                 Step::hand(2.0, grip([cup[0] - 0.04, cup[1], cup[2] + 0.08], 0.0, 0.9)),
                 Step::hand(1.2, grip([cup[0], cup[1], cup[2] + 0.01], 0.0, 0.9)),
-                Step::wait(0.8).with_gripper(0.4).with_event(Event::Grasp("cup")),
+                Step::wait(0.8)
+                    .with_gripper(0.4)
+                    .with_event(Event::Grasp("cup")),
                 Step::hand(1.0, grip([cup[0] - 0.08, cup[1], cup[2] + 0.15], 0.0, 0.8)),
                 Step::turn(2.5, turn).with_hand(CARRY),
                 Step::walk(2.0, 0.45),
-                Step::hand(2.0, grip([target[0], target[1], target[2] + 0.1], turn, 0.9)),
-                Step::hand(1.2, grip([target[0], target[1], target[2] + 0.005], turn, 0.9)),
-                Step::wait(0.8).with_gripper(1.0).with_event(Event::Release("cup")),
-                Step::hand(1.0, grip([target[0] - 0.05, target[1] + 0.1, target[2] + 0.2], turn, 0.7)),
+                Step::hand(
+                    2.0,
+                    grip([target[0], target[1], target[2] + 0.1], turn, 0.9),
+                ),
+                Step::hand(
+                    1.2,
+                    grip([target[0], target[1], target[2] + 0.005], turn, 0.9),
+                ),
+                Step::wait(0.8)
+                    .with_gripper(1.0)
+                    .with_event(Event::Release("cup")),
+                Step::hand(
+                    1.0,
+                    grip(
+                        [target[0] - 0.05, target[1] + 0.1, target[2] + 0.2],
+                        turn,
+                        0.7,
+                    ),
+                ),
                 Step::walk(2.0, -0.45).with_hand(CARRY),
                 Step::turn(2.5, -turn),
                 // Then over to the switch: left along the table's front, and face the wall.
@@ -186,15 +295,28 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                 Step::walk(2.5, (sy - 0.22) - (start.y_m)),
                 Step::turn(1.2, -FRAC_PI_2),
                 Step::walk(1.5, (layout::BACK_WALL_X - 0.58) - stand_x),
-                Step::hand(2.0, grip([switch[0] - 0.08, switch[1], switch[2]], 0.15, 0.1)).with_gripper(0.0),
-                Step::hand(1.0, grip([switch[0] + 0.004, switch[1], switch[2]], 0.15, 0.1)).with_event(Event::Press("switch")),
+                Step::hand(
+                    2.0,
+                    grip([switch[0] - 0.08, switch[1], switch[2]], 0.15, 0.1),
+                )
+                .with_gripper(0.0),
+                Step::hand(
+                    1.0,
+                    grip([switch[0] + 0.004, switch[1], switch[2]], 0.15, 0.1),
+                )
+                .with_event(Event::Press("switch")),
                 Step::hand(1.0, CARRY).with_gripper(1.0),
                 Step::walk(2.0, -0.4),
             ]);
         }
     }
     steps.extend([Step::hand(2.0, show_board()), Step::wait(0.5)]);
-    Ok(TaskScript { task, start, objects, steps })
+    Ok(TaskScript {
+        task,
+        start,
+        objects,
+        steps,
+    })
 }
 
 #[cfg(test)]

@@ -59,7 +59,10 @@ pub struct Object {
 impl Object {
     /// The box's faces at a pose.
     pub fn quads_at(&self, world_from_object: &Isometry3<f64>) -> Vec<Quad> {
-        box_quads(world_from_object, self.size_m, &self.faces).into_iter().map(|q| q.with_depth_bias(0.1)).collect()
+        box_quads(world_from_object, self.size_m, &self.faces)
+            .into_iter()
+            .map(|q| q.with_depth_bias(0.1))
+            .collect()
     }
 }
 
@@ -84,12 +87,31 @@ impl World {
 }
 
 /// A blotchy texture: smoothed noise around a base colour, deterministic in `rng`.
-pub fn noise_texture(rng: &mut impl Rng, size_px: i32, blob_px: i32, base_bgr: [f64; 3], contrast: f64) -> Result<Texture> {
+pub fn noise_texture(
+    rng: &mut impl Rng,
+    size_px: i32,
+    blob_px: i32,
+    base_bgr: [f64; 3],
+    contrast: f64,
+) -> Result<Texture> {
     let small = (size_px / blob_px.max(1)).max(2);
     let values: Vec<u8> = (0..small * small).map(|_| rng.random::<u8>()).collect();
-    let noise = Mat::from_slice(&values).map_err(cv("noise"))?.reshape(1, small).map_err(cv("noise"))?.try_clone().map_err(cv("noise"))?;
+    let noise = Mat::from_slice(&values)
+        .map_err(cv("noise"))?
+        .reshape(1, small)
+        .map_err(cv("noise"))?
+        .try_clone()
+        .map_err(cv("noise"))?;
     let mut big = Mat::default();
-    imgproc::resize(&noise, &mut big, Size::new(size_px, size_px), 0.0, 0.0, imgproc::INTER_CUBIC).map_err(cv("resize"))?;
+    imgproc::resize(
+        &noise,
+        &mut big,
+        Size::new(size_px, size_px),
+        0.0,
+        0.0,
+        imgproc::INTER_CUBIC,
+    )
+    .map_err(cv("resize"))?;
     let mut smooth = Mat::default();
     let k = (blob_px | 1).max(3);
     imgproc::gaussian_blur_def(&big, &mut smooth, Size::new(k, k), 0.0).map_err(cv("blur"))?;
@@ -97,7 +119,14 @@ pub fn noise_texture(rng: &mut impl Rng, size_px: i32, blob_px: i32, base_bgr: [
     for c in base_bgr {
         let mut ch = Mat::default();
         // value = base * (1 - contrast/2 + contrast * noise/255)
-        smooth.convert_to(&mut ch, core::CV_8U, c * contrast / 255.0, c * (1.0 - contrast / 2.0)).map_err(cv("colour"))?;
+        smooth
+            .convert_to(
+                &mut ch,
+                core::CV_8U,
+                c * contrast / 255.0,
+                c * (1.0 - contrast / 2.0),
+            )
+            .map_err(cv("colour"))?;
         channels.push(ch);
     }
     let mut bgr = Mat::default();
@@ -105,20 +134,47 @@ pub fn noise_texture(rng: &mut impl Rng, size_px: i32, blob_px: i32, base_bgr: [
     Texture::new(bgr)
 }
 
-fn quad_facing(centre: [f64; 3], normal: [f64; 3], up: [f64; 3], w: f64, h: f64, t: &Texture) -> Quad {
-    Quad::facing(Point3::from(centre), Vector3::from(normal), Vector3::from(up), w, h, t.clone())
+fn quad_facing(
+    centre: [f64; 3],
+    normal: [f64; 3],
+    up: [f64; 3],
+    w: f64,
+    h: f64,
+    t: &Texture,
+) -> Quad {
+    Quad::facing(
+        Point3::from(centre),
+        Vector3::from(normal),
+        Vector3::from(up),
+        w,
+        h,
+        t.clone(),
+    )
 }
 
 fn table_quads(x: [f64; 2], y: [f64; 2], top_m: f64, wood: &Texture, leg: &Texture) -> Vec<Quad> {
     let slab = 0.04;
-    let centre = Isometry3::translation((x[0] + x[1]) / 2.0, (y[0] + y[1]) / 2.0, top_m - slab / 2.0);
-    let mut quads = box_quads(&centre, Vector3::new(x[1] - x[0], y[1] - y[0], slab), &[wood.clone(), wood.clone(), wood.clone()]);
+    let centre =
+        Isometry3::translation((x[0] + x[1]) / 2.0, (y[0] + y[1]) / 2.0, top_m - slab / 2.0);
+    let mut quads = box_quads(
+        &centre,
+        Vector3::new(x[1] - x[0], y[1] - y[0], slab),
+        &[wood.clone(), wood.clone(), wood.clone()],
+    );
     // A skirt under the top hides the void: one box from the floor to the slab, inset.
     let inset = 0.05;
-    let body = Isometry3::translation((x[0] + x[1]) / 2.0, (y[0] + y[1]) / 2.0, (top_m - slab) / 2.0);
+    let body = Isometry3::translation(
+        (x[0] + x[1]) / 2.0,
+        (y[0] + y[1]) / 2.0,
+        (top_m - slab) / 2.0,
+    );
     quads.extend(box_quads(
         &body,
-        Vector3::new(x[1] - x[0] - 2.0 * inset, y[1] - y[0] - 2.0 * inset, top_m - slab),
+        Vector3::new(
+            x[1] - x[0] - 2.0 * inset,
+            y[1] - y[0] - 2.0 * inset,
+            top_m - slab,
+        ),
         &[leg.clone(), leg.clone(), leg.clone()],
     ));
     quads
@@ -140,14 +196,65 @@ pub fn build(rng: &mut impl Rng, board: Option<&BoardSpec>, objects: Vec<Object>
     let back = BACK_WALL_X;
     let mut quads = vec![
         // Floor (seen from above) and walls (seen from inside).
-        quad_facing([0.5, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], 5.0, 4.0, &floor),
-        quad_facing([back, 0.0, 1.25], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], 4.0, 2.5, &wall),
-        quad_facing([0.5, 2.0, 1.25], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], 4.0, 2.5, &side_wall),
-        quad_facing([0.5, -2.0, 1.25], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], 4.0, 2.5, &side_wall),
-        quad_facing([-1.5, 0.0, 1.25], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], 4.0, 2.5, &wall),
+        quad_facing(
+            [0.5, 0.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 0.0],
+            5.0,
+            4.0,
+            &floor,
+        ),
+        quad_facing(
+            [back, 0.0, 1.25],
+            [-1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0],
+            4.0,
+            2.5,
+            &wall,
+        ),
+        quad_facing(
+            [0.5, 2.0, 1.25],
+            [0.0, -1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            4.0,
+            2.5,
+            &side_wall,
+        ),
+        quad_facing(
+            [0.5, -2.0, 1.25],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            4.0,
+            2.5,
+            &side_wall,
+        ),
+        quad_facing(
+            [-1.5, 0.0, 1.25],
+            [1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0],
+            4.0,
+            2.5,
+            &wall,
+        ),
         // The light switch: a plate and its key, just proud of the wall.
-        quad_facing([back - 0.004, SWITCH_YZ[0], SWITCH_YZ[1]], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.08, 0.12, &switch_plate).with_depth_bias(0.5),
-        quad_facing([back - 0.008, SWITCH_YZ[0], SWITCH_YZ[1]], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.025, 0.05, &switch_key).with_depth_bias(0.6),
+        quad_facing(
+            [back - 0.004, SWITCH_YZ[0], SWITCH_YZ[1]],
+            [-1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0],
+            0.08,
+            0.12,
+            &switch_plate,
+        )
+        .with_depth_bias(0.5),
+        quad_facing(
+            [back - 0.008, SWITCH_YZ[0], SWITCH_YZ[1]],
+            [-1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0],
+            0.025,
+            0.05,
+            &switch_key,
+        )
+        .with_depth_bias(0.6),
     ];
     quads.extend(table_quads(TABLE_A.0, TABLE_A.1, TABLE_A.2, &wood, &leg));
     quads.extend(table_quads(TABLE_B.0, TABLE_B.1, TABLE_B.2, &wood_b, &leg));
@@ -159,20 +266,47 @@ pub fn build(rng: &mut impl Rng, board: Option<&BoardSpec>, objects: Vec<Object>
             let h = f64::from(spec.squares_y) * spec.square_m;
             // Landscape on the wall: the board's x axis (squares_x) runs down the wall, its y
             // axis (squares_y) along +y, so its z points into the wall and its face along -x.
-            let (cy, cz) = (BOARD_CENTRE_YZ[0] + rng.random_range(-0.01..0.01), BOARD_CENTRE_YZ[1]);
-            let rot = nalgebra::Rotation3::from_basis_unchecked(&[-Vector3::z(), Vector3::y(), Vector3::x()]);
+            let (cy, cz) = (
+                BOARD_CENTRE_YZ[0] + rng.random_range(-0.01..0.01),
+                BOARD_CENTRE_YZ[1],
+            );
+            let rot = nalgebra::Rotation3::from_basis_unchecked(&[
+                -Vector3::z(),
+                Vector3::y(),
+                Vector3::x(),
+            ]);
             let origin = Point3::new(back - 0.002, cy - h / 2.0, cz + w / 2.0);
-            let pose = Isometry3::from_parts(Translation3::from(origin.coords), UnitQuaternion::from_rotation_matrix(&rot));
+            let pose = Isometry3::from_parts(
+                Translation3::from(origin.coords),
+                UnitQuaternion::from_rotation_matrix(&rot),
+            );
             quads.push(board_quad(spec, pose)?);
             Some(pose)
         }
     };
-    Ok(World { static_quads: quads, objects, world_from_board, background: [215, 215, 215] })
+    Ok(World {
+        static_quads: quads,
+        objects,
+        world_from_board,
+        background: [215, 215, 215],
+    })
 }
 
 /// A movable box of one colour with slightly darker sides.
-pub fn object(name: &'static str, centre: [f64; 3], yaw_rad: f64, size_m: [f64; 3], bgr: [u8; 3]) -> Result<Object> {
-    let shade = |f: f64| [(f64::from(bgr[0]) * f) as u8, (f64::from(bgr[1]) * f) as u8, (f64::from(bgr[2]) * f) as u8];
+pub fn object(
+    name: &'static str,
+    centre: [f64; 3],
+    yaw_rad: f64,
+    size_m: [f64; 3],
+    bgr: [u8; 3],
+) -> Result<Object> {
+    let shade = |f: f64| {
+        [
+            (f64::from(bgr[0]) * f) as u8,
+            (f64::from(bgr[1]) * f) as u8,
+            (f64::from(bgr[2]) * f) as u8,
+        ]
+    };
     Ok(Object {
         name,
         world_from_object: Isometry3::from_parts(
@@ -180,6 +314,10 @@ pub fn object(name: &'static str, centre: [f64; 3], yaw_rad: f64, size_m: [f64; 
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad),
         ),
         size_m: Vector3::from(size_m),
-        faces: [Texture::solid(bgr)?, Texture::solid(shade(0.8))?, Texture::solid(shade(0.65))?],
+        faces: [
+            Texture::solid(bgr)?,
+            Texture::solid(shade(0.8))?,
+            Texture::solid(shade(0.65))?,
+        ],
     })
 }

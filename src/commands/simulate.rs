@@ -49,7 +49,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let task = args.task.as_deref().map(Task::from_name).transpose()?;
     let fault = args.fault.as_deref().map(Fault::from_name).transpose()?;
-    let cfg = RigConfig { width: args.width, height: args.height, ..RigConfig::default() };
+    let cfg = RigConfig {
+        width: args.width,
+        height: args.height,
+        ..RigConfig::default()
+    };
     let specs = mumi_sim::plan(args.sessions, args.seed, task, args.seconds, fault);
     let bar = super::progress::bar("simulate", "frames");
     let started = std::time::Instant::now();
@@ -68,12 +72,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     out.seconds,
                     out.frames,
                     out.bytes as f64 / 1e6,
-                    spec.fault.map(|f| format!("fault: {}", f.name())).unwrap_or_else(|| spec.task.name().to_owned()),
+                    spec.fault
+                        .map(|f| format!("fault: {}", f.name()))
+                        .unwrap_or_else(|| spec.task.name().to_owned()),
                 );
             }
             Err(err) => {
                 failed += 1;
-                eprintln!("error: session {}: {:#}", spec.name, anyhow::Error::from(err));
+                eprintln!(
+                    "error: session {}: {:#}",
+                    spec.name,
+                    anyhow::Error::from(err)
+                );
             }
         }
     }

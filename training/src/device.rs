@@ -20,7 +20,9 @@ pub enum DeviceChoice {
 #[non_exhaustive]
 pub enum DeviceError {
     /// `cuda` was asked for, and libtorch sees no GPU (or is the CPU build).
-    #[error("--device cuda: libtorch sees no CUDA device (the CPU libtorch of scripts/setup.sh has none; set LIBTORCH_USE_PYTORCH=1 with a CUDA torch)")]
+    #[error(
+        "--device cuda: libtorch sees no CUDA device (the CPU libtorch of scripts/setup.sh has none; set LIBTORCH_USE_PYTORCH=1 with a CUDA torch)"
+    )]
     NoCuda,
     /// Not `auto`, `cpu` or `cuda`.
     #[error("unknown device {0:?} (auto, cpu, cuda)")]
@@ -62,9 +64,14 @@ mod tests {
     #[test]
     fn libtorch_computes_learns_and_saves() {
         let device = DeviceChoice::Cpu.resolve().unwrap();
-        let a = Tensor::from_slice(&[1.0f32, 2.0, 3.0, 4.0]).reshape([2, 2]).to_device(device);
+        let a = Tensor::from_slice(&[1.0f32, 2.0, 3.0, 4.0])
+            .reshape([2, 2])
+            .to_device(device);
         let b = a.matmul(&a);
-        assert_eq!(Vec::<f32>::try_from(b.flatten(0, -1)).unwrap(), vec![7.0, 10.0, 15.0, 22.0]);
+        assert_eq!(
+            Vec::<f32>::try_from(b.flatten(0, -1)).unwrap(),
+            vec![7.0, 10.0, 15.0, 22.0]
+        );
 
         tch::manual_seed(0);
         let vs = nn::VarStore::new(device);
@@ -87,7 +94,10 @@ mod tests {
         let mut vs2 = nn::VarStore::new(device);
         let lin2 = nn::linear(vs2.root() / "lin", 3, 1, Default::default());
         vs2.load(&path).unwrap();
-        let diff = (lin.forward(&x) - lin2.forward(&x)).abs().max().double_value(&[]);
+        let diff = (lin.forward(&x) - lin2.forward(&x))
+            .abs()
+            .max()
+            .double_value(&[]);
         assert_eq!(diff, 0.0);
     }
 

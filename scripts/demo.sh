@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The main job on the embedded defaults: `make demo` runs this after building `mumi`.
+#   scripts/demo.sh MUMI_BINARY OUT_DIR
+# Stage by stage it leaves everything under OUT_DIR; a stage whose inputs have not changed
+# since its last run is skipped, so re-running is fast.
+set -euo pipefail
+mumi=${1:?usage: demo.sh MUMI_BINARY OUT_DIR}
+out=${2:?usage: demo.sh MUMI_BINARY OUT_DIR}
+mkdir -p "$out"
+
+# Stage 1: the synthetic capture rig — one session of each of the paper's four tasks.
+sessions="$out/sessions"
+sim_args=(--sessions 4 --seed 0)
+stamp="simulate ${sim_args[*]} $("$mumi" --version)"
+if [ "$(cat "$sessions/.done" 2>/dev/null)" != "$stamp" ]; then
+    rm -rf "$sessions"
+    echo "== simulate: four sessions, one per task"
+    "$mumi" simulate --out "$sessions" "${sim_args[@]}"
+    echo "$stamp" > "$sessions/.done"
+else
+    echo "== simulate: up to date"
+fi
+echo
+echo "Sessions in $sessions:"
+for f in "$sessions"/*.mcap; do
+    printf '  %-58s %8s bytes   truth: %s\n' "$(basename "$f")" "$(stat -c %s "$f")" "$(basename "${f%.mcap}").truth.csv"
+done

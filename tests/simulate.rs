@@ -1,0 +1,115 @@
+//! End-to-end: `mumi simulate` through the binary.
+
+use std::process::Command;
+
+fn mumi() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mumi"))
+}
+
+#[test]
+fn simulate_writes_sessions_and_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = mumi()
+        .args(["simulate", "--out"])
+        .arg(dir.path())
+        .args([
+            "--sessions",
+            "2",
+            "--seconds",
+            "3",
+            "--seed",
+            "5",
+            "--width",
+            "320",
+            "--height",
+            "200",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("wrote 2 session(s)"), "{stdout}");
+    // Without --task the sessions cycle through the tasks.
+    for name in [
+        "sim-s5-000-tea_bag_placement",
+        "sim-s5-001-turn_off_the_light",
+    ] {
+        for ext in ["mcap", "truth.csv", "truth.json"] {
+            let path = dir.path().join(format!("{name}.{ext}"));
+            assert!(path.is_file(), "{path:?}");
+        }
+        assert!(stdout.contains(name), "{stdout}");
+    }
+    let rec = mumi_ingest::read_recording(
+        &dir.path().join("sim-s5-000-tea_bag_placement.mcap"),
+        &Default::default(),
+    )
+    .unwrap();
+    assert!(rec.problems.is_empty(), "{:?}", rec.problems);
+    let k = rec.chest.intrinsics.unwrap();
+    assert_eq!((k.width, k.height), (320, 200));
+    assert!((k.fx - 190.0).abs() < 1e-9);
+    // 3 s at 30 Hz.
+    assert!(
+        (rec.chest.images.len() as i64 - 90).abs() <= 1,
+        "{}",
+        rec.chest.images.len()
+    );
+}
+
+#[test]
+fn simulate_faults_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = mumi()
+        .args(["simulate", "--out"])
+        .arg(dir.path())
+        .args([
+            "--task",
+            "book_placement",
+            "--seconds",
+            "3",
+            "--fault",
+            "time-jump",
+            "--width",
+            "320",
+            "--height",
+            "200",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        dir.path()
+            .join("sim-s0-000-book_placement-time-jump.mcap")
+            .is_file()
+    );
+}
+
+#[test]
+fn bad_arguments_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    for (args, needle) in [
+        (vec!["--task", "juggling"], "juggling"),
+        (vec!["--fault", "meteor"], "meteor"),
+        (vec!["--sessions", "0"], "--sessions"),
+        (vec!["--seconds", "0.5"], "--seconds"),
+    ] {
+        let out = mumi()
+            .args(["simulate", "--out"])
+            .arg(dir.path())
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+}
