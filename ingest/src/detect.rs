@@ -23,6 +23,9 @@ pub struct DetectConfig {
     /// OpenCV's `minMarkerDistanceRate`. Default 0.03 (OpenCV's 0.05 merges a marker printed
     /// with a thin white margin on a darker surface with its margin's outline, and loses it).
     pub min_marker_distance_rate: f64,
+    /// Board detections per node the anchor should average: when the frames the 10 Hz output
+    /// uses give fewer, the board is looked for in the other frames too. Default 100.
+    pub anchor_samples_min: usize,
 }
 
 impl Default for DetectConfig {
@@ -31,6 +34,7 @@ impl Default for DetectConfig {
             min_board_corners: 6,
             max_reprojection_px: 2.0,
             min_marker_distance_rate: 0.03,
+            anchor_samples_min: 100,
         }
     }
 }

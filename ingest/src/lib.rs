@@ -20,16 +20,22 @@
 //! - [`SessionMeta`]: the metadata record.
 #![warn(missing_docs)]
 
+mod anchor;
+mod config;
 mod detect;
 mod error;
 mod meta;
 pub mod msgs;
+mod process;
 mod read;
 mod recording;
 mod topics;
 mod write;
 
 pub use crate::{
+    anchor::{Anchor, AnchorConfig, mean_pose, robust_anchor},
+    config::{AssemblyConfig, IngestConfig, QualityConfig},
+    process::{FrameRow, INGEST_VERSION, Metrics, NodeMetrics, Processed, process},
     detect::{
         BoardObservation, DetectConfig, Detection, Detector, FingerObservation, camera_matrices,
         charuco_board, decode_gray, dictionary, isometry_from_rvec_tvec,

@@ -1,0 +1,84 @@
+//! Ingest processing on the shared fixtures: the chest-relative hand pose against the truth
+//! (≤ 5 mm and ≤ 0.5° RMS), anchoring residuals reported, both sessions accepted.
+
+use std::path::{Path, PathBuf};
+
+use mumi_ingest::{IngestConfig, Processed, TopicNames, process, read_recording};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures")
+}
+
+/// `t_ns → rel pose, gripper` from a truth CSV.
+fn truth_rel(csv: &Path) -> Vec<(i64, Isometry3<f64>, f64)> {
+    std::fs::read_to_string(csv)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').skip(1).map(|x| x.parse().unwrap()).collect();
+            let rel = Isometry3::from_parts(
+                Translation3::new(v[14], v[15], v[16]),
+                UnitQuaternion::from_quaternion(Quaternion::new(v[17], v[18], v[19], v[20])),
+            );
+            (l.split(',').next().unwrap().parse().unwrap(), rel, v[24])
+        })
+        .collect()
+}
+
+/// RMS position (mm) and rotation (deg) error of `rel`, and mean gripper error.
+pub fn rel_errors(p: &Processed, truth: &[(i64, Isometry3<f64>, f64)]) -> (f64, f64, f64) {
+    let (mut se_t, mut se_r, mut e_g, mut n) = (0.0, 0.0, 0.0, 0.0);
+    for f in &p.frames {
+        let i = truth.iter().position(|r| r.0 >= f.t_ns).unwrap_or(truth.len() - 1);
+        let (t, rel, g) = truth[i];
+        assert!((t - f.t_ns).abs() < 5_000_000, "no truth row near {}", f.t_ns);
+        se_t += (f.rel.translation.vector - rel.translation.vector).norm_squared();
+        se_r += f.rel.rotation.angle_to(&rel.rotation).powi(2);
+        e_g += (f.gripper - g).abs();
+        n += 1.0;
+    }
+    ((se_t / n).sqrt() * 1e3, (se_r / n).sqrt().to_degrees(), e_g / n)
+}
+
+fn run(name: &str, truth: &str) -> Processed {
+    let rec = read_recording(&fixtures().join(name), &TopicNames::default()).unwrap();
+    let cfg = IngestConfig::default();
+    let p = process(rec, &cfg);
+    let (mm, deg, grip) = rel_errors(&p, &truth_rel(&fixtures().join(truth)));
+    eprintln!(
+        "{name}: {} frames, rel error {mm:.2} mm / {deg:.3}° RMS, gripper {grip:.3}; anchors chest {:.2} mm / {:.3}° ({} det), hand {:.2} mm / {:.3}° ({} det); reasons {:?}",
+        p.frames.len(),
+        p.metrics.chest.anchor_rms_mm,
+        p.metrics.chest.anchor_rms_deg,
+        p.metrics.chest.board_detections,
+        p.metrics.hand.anchor_rms_mm,
+        p.metrics.hand.anchor_rms_deg,
+        p.metrics.hand.board_detections,
+        p.reject_reasons
+    );
+    assert!(mm <= 5.0, "{name}: rel position error {mm} mm RMS");
+    assert!(deg <= 0.5, "{name}: rel rotation error {deg}° RMS");
+    assert!(grip < 0.05, "{name}: gripper error {grip}");
+    p
+}
+
+#[test]
+fn session_a_decouples_within_bounds() {
+    let p = run("session-a.mcap", "session-a.truth.csv");
+    assert!(p.frames.len() >= 29, "{} frames", p.frames.len());
+    assert!(p.metrics.chest.anchor_rms_mm.is_finite() && p.metrics.hand.anchor_rms_mm.is_finite());
+    assert!(p.accepted(), "{:?}", p.reject_reasons);
+    assert_eq!(p.task, "tea_bag_placement");
+}
+
+#[test]
+fn session_b_decouples_within_bounds() {
+    let p = run("session-b", "session-b.truth.csv");
+    assert!(p.frames.len() >= 39);
+    assert!(p.accepted(), "{:?}", p.reject_reasons);
+    // 10 Hz grid on absolute 100 ms boundaries; images at most half a frame away.
+    assert!(p.frames.iter().all(|f| f.t_ns % 100_000_000 == 0));
+    assert!(p.metrics.sync_max_ms <= 16.7 + 7.0);
+}
