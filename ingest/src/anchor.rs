@@ -56,17 +56,30 @@ pub struct Anchor {
 /// The least-squares mean of poses: translations averaged, rotations by the chordal L2 mean
 /// (the principal eigenvector of `Σ q qᵀ`, Markley et al. 2007), which is sign-agnostic.
 pub fn mean_pose(poses: &[Isometry3<f64>]) -> Option<Isometry3<f64>> {
-    if poses.is_empty() {
+    let weighted: Vec<(Isometry3<f64>, f64)> = poses.iter().map(|p| (*p, 1.0)).collect();
+    weighted_mean_pose(&weighted)
+}
+
+/// [`mean_pose`] with a weight per pose (e.g. an inverse variance).
+pub fn weighted_mean_pose(poses: &[(Isometry3<f64>, f64)]) -> Option<Isometry3<f64>> {
+    let total: f64 = poses.iter().map(|(_, w)| w).sum();
+    if poses.is_empty() || total.is_nan() || total <= 0.0 {
         return None;
     }
-    let t = poses.iter().fold(Vector3::zeros(), |acc, p| acc + p.translation.vector) / poses.len() as f64;
+    let t = poses.iter().fold(Vector3::zeros(), |acc, (p, w)| {
+        acc + p.translation.vector * *w
+    }) / total;
     let mut m = Matrix4::zeros();
-    for p in poses {
+    for (p, w) in poses {
         let q = p.rotation.coords; // (i, j, k, w)
-        m += q * q.transpose();
+        m += q * q.transpose() * *w;
     }
     let eig = m.symmetric_eigen();
-    let (imax, _) = eig.eigenvalues.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
+    let (imax, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))?;
     let v = eig.eigenvectors.column(imax);
     let q = UnitQuaternion::from_quaternion(Quaternion::new(v[3], v[0], v[1], v[2]));
     Some(Isometry3::from_parts(Translation3::from(t), q))
@@ -75,7 +88,12 @@ pub fn mean_pose(poses: &[Isometry3<f64>]) -> Option<Isometry3<f64>> {
 fn residuals(samples: &[Isometry3<f64>], mean: &Isometry3<f64>) -> Vec<(f64, f64)> {
     samples
         .iter()
-        .map(|s| ((s.translation.vector - mean.translation.vector).norm(), s.rotation.angle_to(&mean.rotation)))
+        .map(|s| {
+            (
+                (s.translation.vector - mean.translation.vector).norm(),
+                s.rotation.angle_to(&mean.rotation),
+            )
+        })
         .collect()
 }
 
@@ -91,12 +109,27 @@ fn median(mut xs: Vec<f64>) -> f64 {
 /// samples whose translation or rotation residual lies beyond `sigma_k` robust sigmas (or the
 /// hard limits). `None` without samples.
 pub fn robust_anchor(samples: &[Isometry3<f64>], cfg: &AnchorConfig) -> Option<Anchor> {
-    let finite: Vec<Isometry3<f64>> = samples
+    let weighted: Vec<(Isometry3<f64>, f64)> = samples.iter().map(|p| (*p, 1.0)).collect();
+    robust_anchor_weighted(&weighted, cfg)
+}
+
+/// [`robust_anchor`] with a weight per sample for the means (residuals are unweighted).
+pub fn robust_anchor_weighted(
+    samples: &[(Isometry3<f64>, f64)],
+    cfg: &AnchorConfig,
+) -> Option<Anchor> {
+    let kept: Vec<(Isometry3<f64>, f64)> = samples
         .iter()
-        .filter(|p| p.translation.vector.iter().all(|v| v.is_finite()) && p.rotation.coords.iter().all(|v| v.is_finite()))
+        .filter(|(p, w)| {
+            p.translation.vector.iter().all(|v| v.is_finite())
+                && p.rotation.coords.iter().all(|v| v.is_finite())
+                && w.is_finite()
+                && *w > 0.0
+        })
         .copied()
         .collect();
-    let mut mean = mean_pose(&finite)?;
+    let finite: Vec<Isometry3<f64>> = kept.iter().map(|(p, _)| *p).collect();
+    let mut mean = weighted_mean_pose(&kept)?;
     // Start from the medoid-ish median of translations so gross outliers do not drag the seed.
     let med = Vector3::new(
         median(finite.iter().map(|p| p.translation.vector.x).collect()),
@@ -109,16 +142,30 @@ pub fn robust_anchor(samples: &[Isometry3<f64>], cfg: &AnchorConfig) -> Option<A
         let res = residuals(&finite, &mean);
         let mad_t = 1.4826 * median(res.iter().map(|r| r.0).collect());
         let mad_r = 1.4826 * median(res.iter().map(|r| r.1).collect());
-        let lim_t = (cfg.sigma_k * mad_t).max(cfg.min_translation_m).min(cfg.max_translation_m);
-        let lim_r = (cfg.sigma_k * mad_r).max(cfg.min_rotation_rad).min(cfg.max_rotation_rad);
+        let lim_t = (cfg.sigma_k * mad_t)
+            .max(cfg.min_translation_m)
+            .min(cfg.max_translation_m);
+        let lim_r = (cfg.sigma_k * mad_r)
+            .max(cfg.min_rotation_rad)
+            .min(cfg.max_rotation_rad);
         keep = res.iter().map(|&(t, r)| t <= lim_t && r <= lim_r).collect();
-        let inliers: Vec<Isometry3<f64>> = finite.iter().zip(&keep).filter(|(_, k)| **k).map(|(p, _)| *p).collect();
-        match mean_pose(&inliers) {
+        let inliers: Vec<(Isometry3<f64>, f64)> = kept
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(p, _)| *p)
+            .collect();
+        match weighted_mean_pose(&inliers) {
             Some(m) => mean = m,
             None => break,
         }
     }
-    let inliers: Vec<Isometry3<f64>> = finite.iter().zip(&keep).filter(|(_, k)| **k).map(|(p, _)| *p).collect();
+    let inliers: Vec<Isometry3<f64>> = finite
+        .iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(p, _)| *p)
+        .collect();
     if inliers.is_empty() {
         return None;
     }
@@ -141,7 +188,10 @@ mod tests {
     use approx::assert_relative_eq;
 
     fn pose(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Isometry3<f64> {
-        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw))
+        Isometry3::from_parts(
+            Translation3::new(x, y, z),
+            UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+        )
     }
 
     #[test]
@@ -158,7 +208,12 @@ mod tests {
         // Sign flips of the quaternions change nothing.
         let flipped: Vec<_> = samples
             .iter()
-            .map(|p| Isometry3::from_parts(p.translation, UnitQuaternion::new_unchecked(-p.rotation.into_inner())))
+            .map(|p| {
+                Isometry3::from_parts(
+                    p.translation,
+                    UnitQuaternion::new_unchecked(-p.rotation.into_inner()),
+                )
+            })
             .collect();
         let mf = mean_pose(&flipped).unwrap();
         assert!(mf.rotation.angle_to(&m.rotation) < 1e-9);

@@ -32,7 +32,11 @@ pub struct AssemblyConfig {
 
 impl Default for AssemblyConfig {
     fn default() -> Self {
-        Self { rate_hz: 10.0, savgol_window: 7, savgol_order: 2 }
+        Self {
+            rate_hz: 10.0,
+            savgol_window: 7,
+            savgol_order: 2,
+        }
     }
 }
 
@@ -108,12 +112,27 @@ pub struct IngestConfig {
 impl IngestConfig {
     /// Reads a rig TOML; errors name the file and what is wrong in it.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { source, path: path.to_path_buf() })?;
-        let cfg: Self = toml::from_str(&text).map_err(|e| Error::Rig { reason: e.to_string(), path: path.to_path_buf() })?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            source,
+            path: path.to_path_buf(),
+        })?;
+        let cfg: Self = toml::from_str(&text).map_err(|e| Error::Rig {
+            reason: e.to_string(),
+            path: path.to_path_buf(),
+        })?;
         if !(cfg.assembly.rate_hz > 0.0 && cfg.assembly.rate_hz <= 100.0) {
-            return Err(Error::Rig { reason: format!("assembly.rate_hz = {} must lie in (0, 100]", cfg.assembly.rate_hz), path: path.to_path_buf() });
+            return Err(Error::Rig {
+                reason: format!(
+                    "assembly.rate_hz = {} must lie in (0, 100]",
+                    cfg.assembly.rate_hz
+                ),
+                path: path.to_path_buf(),
+            });
         }
-        kinematics_check(&cfg).map_err(|reason| Error::Rig { reason, path: path.to_path_buf() })?;
+        kinematics_check(&cfg).map_err(|reason| Error::Rig {
+            reason,
+            path: path.to_path_buf(),
+        })?;
         Ok(cfg)
     }
 }
@@ -132,15 +151,27 @@ mod tests {
     fn partial_toml_keeps_defaults_and_names_bad_fields() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("rig.toml");
-        std::fs::write(&p, "[quality]\nvio_sigma_max_mm = 20.0\n[topics]\nimu = \"/{node}/imu\"\n").unwrap();
+        std::fs::write(
+            &p,
+            "[quality]\nvio_sigma_max_mm = 20.0\n[topics]\nimu = \"/{node}/imu\"\n",
+        )
+        .unwrap();
         let cfg = IngestConfig::from_file(&p).unwrap();
         assert_eq!(cfg.quality.vio_sigma_max_mm, 20.0);
         assert_eq!(cfg.quality.sync_max_ms, 25.0);
         assert_eq!(cfg.topics.imu, "/{node}/imu");
         std::fs::write(&p, "[quality]\nvio_sigma = 20.0\n").unwrap();
         let err = IngestConfig::from_file(&p).unwrap_err().to_string();
-        assert!(err.contains("vio_sigma") && err.contains("rig.toml"), "{err}");
+        assert!(
+            err.contains("vio_sigma") && err.contains("rig.toml"),
+            "{err}"
+        );
         std::fs::write(&p, "[assembly]\nsavgol_window = 4\n").unwrap();
-        assert!(IngestConfig::from_file(&p).unwrap_err().to_string().contains("savgol"));
+        assert!(
+            IngestConfig::from_file(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("savgol")
+        );
     }
 }

@@ -35,13 +35,13 @@ mod write;
 pub use crate::{
     anchor::{Anchor, AnchorConfig, mean_pose, robust_anchor},
     config::{AssemblyConfig, IngestConfig, QualityConfig},
-    process::{FrameRow, INGEST_VERSION, Metrics, NodeMetrics, Processed, process},
     detect::{
         BoardObservation, DetectConfig, Detection, Detector, FingerObservation, camera_matrices,
         charuco_board, decode_gray, dictionary, isometry_from_rvec_tvec,
     },
     error::{Error, Result},
     meta::{BoardSpec, SESSION_RECORD, SessionMeta},
+    process::{FrameRow, INGEST_VERSION, Metrics, NodeMetrics, Processed, process},
     read::{SourceKind, find_sessions, read_recording, resolve_static, source_kind},
     recording::{Damage, ImageFrame, ImuSample, Intrinsics, NodeRecording, OdomSample, Recording},
     topics::{Node, Stream, TopicNames},

@@ -8,7 +8,9 @@ use rayon::prelude::*;
 
 use mumi_kinematics::{SavitzkyGolay, Se2, Trajectory};
 
-use crate::anchor::{Anchor, robust_anchor};
+use crate::anchor::{Anchor, robust_anchor_weighted};
+
+const WEIGHT_POW: f64 = 4.0;
 use crate::config::IngestConfig;
 use crate::detect::{BoardObservation, Detector};
 use crate::recording::{ImageFrame, OdomSample, Recording};
@@ -198,7 +200,11 @@ fn stamp_health(stamps: &[i64]) -> (f64, usize) {
         return (0.0, 0);
     }
     let backwards = stamps.windows(2).filter(|w| w[1] < w[0]).count();
-    let mut d: Vec<i64> = stamps.windows(2).map(|w| w[1] - w[0]).filter(|&d| d > 0).collect();
+    let mut d: Vec<i64> = stamps
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|&d| d > 0)
+        .collect();
     if d.is_empty() {
         return (0.0, backwards);
     }
@@ -214,7 +220,12 @@ fn vio_trajectory(odom: &[OdomSample]) -> (Trajectory, usize) {
     let mut nan = 0;
     for o in odom {
         let p = &o.world_from_imu;
-        if p.translation.vector.iter().chain(p.rotation.coords.iter()).all(|v| v.is_finite()) {
+        if p.translation
+            .vector
+            .iter()
+            .chain(p.rotation.coords.iter())
+            .all(|v| v.is_finite())
+        {
             samples.push((o.stamp_ns, *p));
         } else {
             nan += 1;
@@ -227,7 +238,11 @@ fn vio_trajectory(odom: &[OdomSample]) -> (Trajectory, usize) {
 }
 
 /// The image nearest each grid stamp: (index into images, offset ms).
-fn nearest_images(images: &[ImageFrame], order: &[usize], grid: &[i64]) -> Vec<Option<(usize, f64)>> {
+fn nearest_images(
+    images: &[ImageFrame],
+    order: &[usize],
+    grid: &[i64],
+) -> Vec<Option<(usize, f64)>> {
     let stamps: Vec<i64> = order.iter().map(|&i| images[i].stamp_ns).collect();
     grid.iter()
         .map(|&t| {
@@ -241,7 +256,17 @@ fn nearest_images(images: &[ImageFrame], order: &[usize], grid: &[i64]) -> Vec<O
         .collect()
 }
 
-/// Processes a recording with a rig configuration. `session_id` defaults to its content hash.
+/// One grid stamp with both cameras' poses in `W_c` and the images picked for it
+/// (index, offset ms).
+struct Aligned {
+    t_ns: i64,
+    chest: Isometry3<f64>,
+    hand: Isometry3<f64>,
+    chest_image: (usize, f64),
+    hand_image: (usize, f64),
+}
+
+/// Processes a recording with a rig configuration; the session id is its content hash.
 pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
     let session_id = rec.content_hash.chars().take(20).collect::<String>();
     let mut reasons: Vec<String> = Vec::new();
@@ -255,8 +280,16 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
         }
     }
     let mut metrics = Metrics::default();
-    let (task, operator) = rec.meta.as_ref().map(|m| (m.task.clone(), m.operator.clone())).unwrap_or_default();
-    let calibration = rec.meta.as_ref().map(|m| [m.gripper_open_m, m.gripper_closed_m]).unwrap_or([f64::NAN; 2]);
+    let (task, operator) = rec
+        .meta
+        .as_ref()
+        .map(|m| (m.task.clone(), m.operator.clone()))
+        .unwrap_or_default();
+    let calibration = rec
+        .meta
+        .as_ref()
+        .map(|m| [m.gripper_open_m, m.gripper_closed_m])
+        .unwrap_or([f64::NAN; 2]);
 
     // Stamp health and VIO per node.
     let mut vio: [Trajectory; 2] = [Trajectory::default(), Trajectory::default()];
@@ -273,16 +306,25 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
             m.stamp_jump_max_ms = m.stamp_jump_max_ms.max(gap);
             m.stamps_backwards += back;
         }
-        let sigmas: Vec<f64> = n.odometry.iter().map(|o| o.position_sigma_m() * 1e3).collect();
+        let sigmas: Vec<f64> = n
+            .odometry
+            .iter()
+            .map(|o| o.position_sigma_m() * 1e3)
+            .collect();
         m.vio_sigma_max_mm = sigmas.iter().copied().fold(0.0, f64::max);
         m.vio_sigma_p95_mm = percentile(&sigmas, 0.95);
         // Dropped frames: frames expected at the median rate over the span, against those seen.
         if let (Some(first), Some(last)) = (streams[0].iter().min(), streams[0].iter().max()) {
-            let mut d: Vec<i64> = streams[0].windows(2).map(|w| w[1] - w[0]).filter(|&d| d > 0).collect();
+            let mut d: Vec<i64> = streams[0]
+                .windows(2)
+                .map(|w| w[1] - w[0])
+                .filter(|&d| d > 0)
+                .collect();
             d.sort_unstable();
             if let Some(&period) = d.get(d.len() / 2) {
                 let expected = ((last - first) as f64 / period as f64).round() + 1.0;
-                m.dropped_frames_pct = (100.0 * (1.0 - streams[0].len() as f64 / expected)).max(0.0);
+                m.dropped_frames_pct =
+                    (100.0 * (1.0 - streams[0].len() as f64 / expected)).max(0.0);
             }
         }
         let (traj, nan) = vio_trajectory(&n.odometry);
@@ -303,8 +345,16 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
                 let period = (1e9 / cfg.assembly.rate_hz).round() as i64;
                 let (t0, t1) = (a0.max(b0), a1.min(b1));
                 // Anchored at absolute multiples of the period.
-                let first = t0.div_euclid(period) * period + if t0.rem_euclid(period) == 0 { 0 } else { period };
-                (0..).map(|k| first + k * period).take_while(|&t| t <= t1).collect::<Vec<i64>>()
+                let first = t0.div_euclid(period) * period
+                    + if t0.rem_euclid(period) == 0 {
+                        0
+                    } else {
+                        period
+                    };
+                (0..)
+                    .map(|k| first + k * period)
+                    .take_while(|&t| t <= t1)
+                    .collect::<Vec<i64>>()
             }
             _ => Vec::new(),
         }
@@ -322,7 +372,12 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
         order.sort_by_key(|&i| images[i].stamp_ns);
         picks[node as usize] = nearest_images(images, &order, &grid);
     }
-    metrics.sync_max_ms = picks.iter().flatten().flatten().map(|(_, dt)| dt.abs()).fold(0.0, f64::max);
+    metrics.sync_max_ms = picks
+        .iter()
+        .flatten()
+        .flatten()
+        .map(|(_, dt)| dt.abs())
+        .fold(0.0, f64::max);
 
     // Detection on the picked images, in parallel.
     let mut detections: [Vec<(i64, BoardObservation)>; 2] = [Vec::new(), Vec::new()];
@@ -330,32 +385,48 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
     if let Some(meta) = rec.meta.clone() {
         for node in Node::ALL {
             let n = rec.node(node);
-            let Some(k) = n.intrinsics.clone().filter(|k| k.is_valid()) else { continue };
-            let mut wanted: Vec<usize> = picks[node as usize].iter().flatten().map(|(i, _)| *i).collect();
+            let Some(k) = n.intrinsics.clone().filter(|k| k.is_valid()) else {
+                continue;
+            };
+            let mut wanted: Vec<usize> = picks[node as usize]
+                .iter()
+                .flatten()
+                .map(|(i, _)| *i)
+                .collect();
             wanted.sort_unstable();
             wanted.dedup();
             let want_fingers = node == Node::Hand;
-            let detect = |indices: &[usize], fingers_too: bool| -> Vec<(i64, std::result::Result<crate::detect::Detection, ()>)> {
-                indices
-                    .par_iter()
-                    .map_init(
-                        || Detector::new(&meta, &cfg.detect).ok(),
-                        |det, &i| {
-                            let img = &n.images[i];
-                            let r = match det {
-                                Some(d) => d.detect_jpeg(&img.data, &k, fingers_too).map_err(|_| ()),
-                                None => Err(()),
-                            };
-                            (img.stamp_ns, r)
-                        },
-                    )
-                    .collect()
-            };
+            let detect =
+                |indices: &[usize],
+                 fingers_too: bool|
+                 -> Vec<(i64, std::result::Result<crate::detect::Detection, ()>)> {
+                    indices
+                        .par_iter()
+                        .map_init(
+                            || Detector::new(&meta, &cfg.detect).ok(),
+                            |det, &i| {
+                                let img = &n.images[i];
+                                let r = match det {
+                                    Some(d) => {
+                                        d.detect_jpeg(&img.data, &k, fingers_too).map_err(|_| ())
+                                    }
+                                    None => Err(()),
+                                };
+                                (img.stamp_ns, r)
+                            },
+                        )
+                        .collect()
+                };
             let mut results = detect(&wanted, want_fingers);
             // Too few anchor samples on the grid's frames: look in the others too.
-            let found = results.iter().filter(|(_, r)| r.as_ref().is_ok_and(|d| d.board.is_some())).count();
+            let found = results
+                .iter()
+                .filter(|(_, r)| r.as_ref().is_ok_and(|d| d.board.is_some()))
+                .count();
             if found < cfg.detect.anchor_samples_min {
-                let rest: Vec<usize> = (0..n.images.len()).filter(|i| wanted.binary_search(i).is_err()).collect();
+                let rest: Vec<usize> = (0..n.images.len())
+                    .filter(|i| wanted.binary_search(i).is_err())
+                    .collect();
                 results.extend(detect(&rest, false));
             }
             let m = metrics.node_mut(node);
@@ -380,12 +451,22 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
     // Anchoring.
     let mut anchors: [Option<Anchor>; 2] = [None, None];
     for node in Node::ALL {
-        let Some(imu_from_camera) = rec.node(node).imu_from_camera else { continue };
-        let samples: Vec<Isometry3<f64>> = detections[node as usize]
+        let Some(imu_from_camera) = rec.node(node).imu_from_camera else {
+            continue;
+        };
+        // Weighted by the board pose's expected precision: more corners, nearer, better.
+        let samples: Vec<(Isometry3<f64>, f64)> = detections[node as usize]
             .iter()
-            .filter_map(|(t, b)| Some(vio[node as usize].at(*t)? * imu_from_camera * b.camera_from_board))
+            .filter_map(|(t, b)| {
+                let z = b.camera_from_board.translation.vector.norm().max(0.1);
+                let w = b.corners as f64 / z.powf(WEIGHT_POW);
+                Some((
+                    vio[node as usize].at(*t)? * imu_from_camera * b.camera_from_board,
+                    w,
+                ))
+            })
             .collect();
-        anchors[node as usize] = robust_anchor(&samples, &cfg.anchor);
+        anchors[node as usize] = robust_anchor_weighted(&samples, &cfg.anchor);
         let m = metrics.node_mut(node);
         match &anchors[node as usize] {
             Some(a) => {
@@ -406,45 +487,73 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
 
     // Decoupling and assembly.
     let mut frames = Vec::new();
-    if let (Some(wc_from_wh), Some(ic_from_cc), Some(ih_from_ch)) =
-        (chest_world_from_hand_world, rec.chest.imu_from_camera, rec.hand.imu_from_camera)
-    {
-        let mut rows: Vec<(i64, Isometry3<f64>, Isometry3<f64>, usize, f64, usize, f64)> = Vec::new();
+    if let (Some(wc_from_wh), Some(ic_from_cc), Some(ih_from_ch)) = (
+        chest_world_from_hand_world,
+        rec.chest.imu_from_camera,
+        rec.hand.imu_from_camera,
+    ) {
+        let mut rows: Vec<Aligned> = Vec::new();
         for (k, &t) in grid.iter().enumerate() {
-            let (Some(ci), Some(hi)) = (picks[0][k], picks[1][k]) else { continue };
-            let (Some(wc_from_ic), Some(wh_from_ih)) = (vio[0].at(t), vio[1].at(t)) else { continue };
+            let (Some(ci), Some(hi)) = (picks[0][k], picks[1][k]) else {
+                continue;
+            };
+            let (Some(wc_from_ic), Some(wh_from_ih)) = (vio[0].at(t), vio[1].at(t)) else {
+                continue;
+            };
             let chest = wc_from_ic * ic_from_cc;
             let hand = wc_from_wh * wh_from_ih * ih_from_ch;
-            rows.push((t, chest, hand, ci.0, ci.1, hi.0, hi.1));
+            rows.push(Aligned {
+                t_ns: t,
+                chest,
+                hand,
+                chest_image: ci,
+                hand_image: hi,
+            });
         }
-        let stamps: Vec<i64> = rows.iter().map(|r| r.0).collect();
-        let chest_traj = Trajectory::new(stamps.clone(), rows.iter().map(|r| r.1).collect()).unwrap_or_default();
-        let hand_traj = Trajectory::new(stamps.clone(), rows.iter().map(|r| r.2).collect()).unwrap_or_default();
-        let (chest_s, hand_s) = match SavitzkyGolay::new(cfg.assembly.savgol_window, cfg.assembly.savgol_order) {
-            Ok(sg) => (sg.smooth_trajectory(&chest_traj), sg.smooth_trajectory(&hand_traj)),
-            Err(_) => (chest_traj, hand_traj),
-        };
+        let stamps: Vec<i64> = rows.iter().map(|r| r.t_ns).collect();
+        let chest_traj = Trajectory::new(stamps.clone(), rows.iter().map(|r| r.chest).collect())
+            .unwrap_or_default();
+        let hand_traj = Trajectory::new(stamps.clone(), rows.iter().map(|r| r.hand).collect())
+            .unwrap_or_default();
+        let (chest_s, hand_s) =
+            match SavitzkyGolay::new(cfg.assembly.savgol_window, cfg.assembly.savgol_order) {
+                Ok(sg) => (
+                    sg.smooth_trajectory(&chest_traj),
+                    sg.smooth_trajectory(&hand_traj),
+                ),
+                Err(_) => (chest_traj, hand_traj),
+            };
         let gripper = gripper_series(&fingers, &stamps, rec.meta.as_ref());
         let mut chest_images = std::mem::take(&mut rec.chest.images);
         let mut hand_images = std::mem::take(&mut rec.hand.images);
-        let take = |imgs: &mut Vec<ImageFrame>, i: usize, next_same: bool| if next_same { imgs[i].data.clone() } else { std::mem::take(&mut imgs[i].data) };
+        let take = |imgs: &mut Vec<ImageFrame>, i: usize, next_same: bool| {
+            if next_same {
+                imgs[i].data.clone()
+            } else {
+                std::mem::take(&mut imgs[i].data)
+            }
+        };
         for (k, r) in rows.iter().enumerate() {
             let chest = chest_s.poses()[k];
             let hand = hand_s.poses()[k];
-            let next_c = rows.get(k + 1).is_some_and(|n| n.3 == r.3);
-            let next_h = rows.get(k + 1).is_some_and(|n| n.5 == r.5);
+            let next_c = rows
+                .get(k + 1)
+                .is_some_and(|n| n.chest_image.0 == r.chest_image.0);
+            let next_h = rows
+                .get(k + 1)
+                .is_some_and(|n| n.hand_image.0 == r.hand_image.0);
             frames.push(FrameRow {
                 frame_index: k as u32,
-                t_ns: r.0,
+                t_ns: r.t_ns,
                 chest,
                 hand,
                 rel: chest.inverse() * hand,
                 base: Se2::from_camera_pose(&chest),
                 gripper: gripper[k],
-                chest_jpeg: take(&mut chest_images, r.3, next_c),
-                hand_jpeg: take(&mut hand_images, r.5, next_h),
-                chest_image_dt_ms: r.4,
-                hand_image_dt_ms: r.6,
+                chest_jpeg: take(&mut chest_images, r.chest_image.0, next_c),
+                hand_jpeg: take(&mut hand_images, r.hand_image.0, next_h),
+                chest_image_dt_ms: r.chest_image.1,
+                hand_image_dt_ms: r.hand_image.1,
             });
         }
     }
@@ -452,14 +561,23 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
     // Session metrics over the frames.
     if let Some(first) = frames.first() {
         let b0 = first.base;
-        metrics.displacement_m = frames.iter().map(|f| (f.base.translation() - b0.translation()).norm()).fold(0.0, f64::max);
+        metrics.displacement_m = frames
+            .iter()
+            .map(|f| (f.base.translation() - b0.translation()).norm())
+            .fold(0.0, f64::max);
         let arm = Point3::from(Vector3::from(cfg.quality.arm_base_in_chest_m));
-        metrics.hand_reach_max_m = frames.iter().map(|f| (Point3::from(f.rel.translation.vector) - arm).norm()).fold(0.0, f64::max);
+        metrics.hand_reach_max_m = frames
+            .iter()
+            .map(|f| (Point3::from(f.rel.translation.vector) - arm).norm())
+            .fold(0.0, f64::max);
         let dt = 1.0 / cfg.assembly.rate_hz;
         let lateral: Vec<f64> = frames
             .windows(3)
             .map(|w| {
-                let (vx, vy) = ((w[2].base.x_m - w[0].base.x_m) / (2.0 * dt), (w[2].base.y_m - w[0].base.y_m) / (2.0 * dt));
+                let (vx, vy) = (
+                    (w[2].base.x_m - w[0].base.x_m) / (2.0 * dt),
+                    (w[2].base.y_m - w[0].base.y_m) / (2.0 * dt),
+                );
                 let th = w[1].base.yaw_rad;
                 (-vx * th.sin() + vy * th.cos()).abs()
             })
@@ -487,9 +605,19 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
 
 /// Gripper aperture at each stamp: fingertip distances interpolated between detections (held
 /// at the ends), mapped by the calibration, clamped to `[0, 1]`; NaN without any detection.
-fn gripper_series(fingers: &[(i64, f64)], stamps: &[i64], meta: Option<&crate::meta::SessionMeta>) -> Vec<f64> {
-    let Some(meta) = meta else { return vec![f64::NAN; stamps.len()] };
-    let mut f: Vec<(i64, f64)> = fingers.iter().copied().filter(|(_, d)| d.is_finite()).collect();
+fn gripper_series(
+    fingers: &[(i64, f64)],
+    stamps: &[i64],
+    meta: Option<&crate::meta::SessionMeta>,
+) -> Vec<f64> {
+    let Some(meta) = meta else {
+        return vec![f64::NAN; stamps.len()];
+    };
+    let mut f: Vec<(i64, f64)> = fingers
+        .iter()
+        .copied()
+        .filter(|(_, d)| d.is_finite())
+        .collect();
     f.sort_by_key(|x| x.0);
     if f.is_empty() {
         return vec![f64::NAN; stamps.len()];
@@ -499,7 +627,9 @@ fn gripper_series(fingers: &[(i64, f64)], stamps: &[i64], meta: Option<&crate::m
         .map(|&t| {
             let j = f.partition_point(|x| x.0 < t);
             let d = match (j.checked_sub(1).map(|i| f[i]), f.get(j)) {
-                (Some(a), Some(b)) if b.0 > a.0 => a.1 + (b.1 - a.1) * (t - a.0) as f64 / (b.0 - a.0) as f64,
+                (Some(a), Some(b)) if b.0 > a.0 => {
+                    a.1 + (b.1 - a.1) * (t - a.0) as f64 / (b.0 - a.0) as f64
+                }
                 (Some(a), _) => a.1,
                 (None, Some(b)) => b.1,
                 (None, None) => f64::NAN,
@@ -516,27 +646,80 @@ fn check_max(reasons: &mut Vec<String>, name: String, value: f64, max: f64) {
 }
 
 /// The quality gate: appends `metric=value>threshold` for each failed check.
-fn gate(m: &Metrics, cfg: &IngestConfig, duration_s: f64, no_frames: bool, reasons: &mut Vec<String>) {
+fn gate(
+    m: &Metrics,
+    cfg: &IngestConfig,
+    duration_s: f64,
+    no_frames: bool,
+    reasons: &mut Vec<String>,
+) {
     let q = &cfg.quality;
     for node in Node::ALL {
         let n = m.node(node);
-        check_max(reasons, format!("vio_sigma_max_mm_{node}"), n.vio_sigma_max_mm, q.vio_sigma_max_mm);
-        check_max(reasons, format!("anchor_rms_mm_{node}"), n.anchor_rms_mm, q.anchor_rms_max_mm);
-        check_max(reasons, format!("anchor_rms_deg_{node}"), n.anchor_rms_deg, q.anchor_rms_max_deg);
-        check_max(reasons, format!("stamp_jump_ms_{node}"), n.stamp_jump_max_ms, q.stamp_jump_max_ms);
-        check_max(reasons, format!("dropped_frames_pct_{node}"), n.dropped_frames_pct, q.dropped_frames_max_pct);
+        check_max(
+            reasons,
+            format!("vio_sigma_max_mm_{node}"),
+            n.vio_sigma_max_mm,
+            q.vio_sigma_max_mm,
+        );
+        check_max(
+            reasons,
+            format!("anchor_rms_mm_{node}"),
+            n.anchor_rms_mm,
+            q.anchor_rms_max_mm,
+        );
+        check_max(
+            reasons,
+            format!("anchor_rms_deg_{node}"),
+            n.anchor_rms_deg,
+            q.anchor_rms_max_deg,
+        );
+        check_max(
+            reasons,
+            format!("stamp_jump_ms_{node}"),
+            n.stamp_jump_max_ms,
+            q.stamp_jump_max_ms,
+        );
+        check_max(
+            reasons,
+            format!("dropped_frames_pct_{node}"),
+            n.dropped_frames_pct,
+            q.dropped_frames_max_pct,
+        );
         if n.board_detections < q.board_detections_min {
-            reasons.push(format!("board_detections_{node}={}<{}", n.board_detections, q.board_detections_min));
+            reasons.push(format!(
+                "board_detections_{node}={}<{}",
+                n.board_detections, q.board_detections_min
+            ));
         }
-        for (name, count) in [("stamps_backwards", n.stamps_backwards), ("nan_poses", n.nan_poses), ("bad_images", n.bad_images)] {
+        for (name, count) in [
+            ("stamps_backwards", n.stamps_backwards),
+            ("nan_poses", n.nan_poses),
+            ("bad_images", n.bad_images),
+        ] {
             if count > 0 {
                 reasons.push(format!("{name}_{node}={count}>0"));
             }
         }
     }
-    check_max(reasons, "displacement_m".into(), m.displacement_m, q.displacement_max_m);
-    check_max(reasons, "hand_reach_max_m".into(), m.hand_reach_max_m, q.hand_reach_max_m);
-    check_max(reasons, "lateral_v_q99_mps".into(), m.lateral_v_q99_mps, q.lateral_v_q99_max_mps);
+    check_max(
+        reasons,
+        "displacement_m".into(),
+        m.displacement_m,
+        q.displacement_max_m,
+    );
+    check_max(
+        reasons,
+        "hand_reach_max_m".into(),
+        m.hand_reach_max_m,
+        q.hand_reach_max_m,
+    );
+    check_max(
+        reasons,
+        "lateral_v_q99_mps".into(),
+        m.lateral_v_q99_mps,
+        q.lateral_v_q99_max_mps,
+    );
     check_max(reasons, "sync_max_ms".into(), m.sync_max_ms, q.sync_max_ms);
     if duration_s < q.duration_min_s {
         reasons.push(format!("duration_s={duration_s:.3}<{}", q.duration_min_s));

@@ -31,15 +31,26 @@ fn truth_rel(csv: &Path) -> Vec<(i64, Isometry3<f64>, f64)> {
 pub fn rel_errors(p: &Processed, truth: &[(i64, Isometry3<f64>, f64)]) -> (f64, f64, f64) {
     let (mut se_t, mut se_r, mut e_g, mut n) = (0.0, 0.0, 0.0, 0.0);
     for f in &p.frames {
-        let i = truth.iter().position(|r| r.0 >= f.t_ns).unwrap_or(truth.len() - 1);
+        let i = truth
+            .iter()
+            .position(|r| r.0 >= f.t_ns)
+            .unwrap_or(truth.len() - 1);
         let (t, rel, g) = truth[i];
-        assert!((t - f.t_ns).abs() < 5_000_000, "no truth row near {}", f.t_ns);
+        assert!(
+            (t - f.t_ns).abs() < 5_000_000,
+            "no truth row near {}",
+            f.t_ns
+        );
         se_t += (f.rel.translation.vector - rel.translation.vector).norm_squared();
         se_r += f.rel.rotation.angle_to(&rel.rotation).powi(2);
         e_g += (f.gripper - g).abs();
         n += 1.0;
     }
-    ((se_t / n).sqrt() * 1e3, (se_r / n).sqrt().to_degrees(), e_g / n)
+    (
+        (se_t / n).sqrt() * 1e3,
+        (se_r / n).sqrt().to_degrees(),
+        e_g / n,
+    )
 }
 
 fn run(name: &str, truth: &str) -> Processed {

@@ -119,14 +119,14 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
         Step::hand(2.5, show_board()).with_gripper(1.0),
         Step::hand(1.0, CARRY),
     ];
-    // Walk from the start to a stand 0.45 m short of table A's front edge.
-    let stand_x = layout::TABLE_A.0[0] - 0.45;
+    // Walk from the start to a stand 0.32 m short of table A's front edge.
+    let stand_x = layout::TABLE_A.0[0] - 0.32;
     let approach = stand_x - start.x_m;
     let objects;
     match task {
         Task::TeaBagPlacement => {
-            let bag = [2.2 + j(rng, 0.02), 0.05 + j(rng, 0.02), top_a + 0.01];
-            let cup = [2.22 + j(rng, 0.02), -0.38 + j(rng, 0.02), top_a + 0.05];
+            let bag = [2.15 + j(rng, 0.02), 0.05 + j(rng, 0.02), top_a + 0.01];
+            let cup = [2.16 + j(rng, 0.02), -0.32 + j(rng, 0.02), top_a + 0.05];
             objects = vec![
                 world::object(
                     "tea_bag",
@@ -167,7 +167,7 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
             let [sy, sz] = layout::SWITCH_YZ;
             let switch = [layout::BACK_WALL_X - 0.012, sy, sz];
             // Head for a stand in front of the switch, then face the wall.
-            let stand = [layout::BACK_WALL_X - 0.58, sy - 0.22];
+            let stand = [layout::BACK_WALL_X - 0.5, sy - 0.2];
             let (dx, dy) = (stand[0] - start.x_m, stand[1] - start.y_m);
             let heading = dy.atan2(dx);
             steps.extend([
@@ -197,7 +197,7 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
             ]);
         }
         Task::BookPlacement => {
-            let book = [2.22 + j(rng, 0.02), -0.2 + j(rng, 0.02), top_a + 0.015];
+            let book = [2.17 + j(rng, 0.02), -0.2 + j(rng, 0.02), top_a + 0.015];
             let target = [1.86 + j(rng, 0.02), -1.02 + j(rng, 0.02), top_b + 0.015];
             objects = vec![world::object(
                 "book",
@@ -247,7 +247,7 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
             ]);
         }
         Task::HouseholdManipulation => {
-            let cup = [2.2 + j(rng, 0.02), -0.3 + j(rng, 0.02), top_a + 0.05];
+            let cup = [2.16 + j(rng, 0.02), -0.3 + j(rng, 0.02), top_a + 0.05];
             let target = [1.9 + j(rng, 0.02), -1.0 + j(rng, 0.02), top_b + 0.05];
             objects = vec![world::object(
                 "cup",
@@ -292,9 +292,9 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                 Step::turn(2.5, -turn),
                 // Then over to the switch: left along the table's front, and face the wall.
                 Step::turn(1.2, FRAC_PI_2),
-                Step::walk(2.5, (sy - 0.22) - (start.y_m)),
+                Step::walk(2.5, (sy - 0.2) - (start.y_m)),
                 Step::turn(1.2, -FRAC_PI_2),
-                Step::walk(1.5, (layout::BACK_WALL_X - 0.58) - stand_x),
+                Step::walk(1.5, (layout::BACK_WALL_X - 0.5) - stand_x),
                 Step::hand(
                     2.0,
                     grip([switch[0] - 0.08, switch[1], switch[2]], 0.15, 0.1),
