@@ -167,11 +167,10 @@ mod tests {
             "{err}"
         );
         std::fs::write(&p, "[assembly]\nsavgol_window = 4\n").unwrap();
+        let err = IngestConfig::from_file(&p).unwrap_err().to_string();
         assert!(
-            IngestConfig::from_file(&p)
-                .unwrap_err()
-                .to_string()
-                .contains("savgol")
+            err.contains("window 4") && err.contains("rig.toml"),
+            "{err}"
         );
     }
 }
