@@ -1,4 +1,37 @@
-//! The catalog: Delta Lake tables of sessions, frames and labels under one root, their
-//! versions and named snapshots, queries and the quality report (DESIGN.md §7).
+//! The catalog: Delta Lake tables under one root, their versions and named snapshots, and
+//! Polars reads of any of them at any version (DESIGN.md §7).
 //!
-//! This crate holds no code yet: the ingest/catalog issue fills it.
+//! ## Concepts
+//!
+//! ### Tables
+//! ```text
+//! ROOT/sessions/   one row per session: identity, metrics, verdict     (sessions_spec)
+//! ROOT/frames/     one row per 10 Hz step, partitioned by session_id   (frames_spec)
+//! ROOT/snapshots/  name → versions of the other tables                 (snapshots_spec)
+//! ```
+//! Plain Delta tables (deltalake-core, no DataFusion): DuckDB, Spark, Polars and the Python
+//! `deltalake` package read them as they are.
+//!
+//! ### Atomicity
+//! Each table write is one Delta commit. An append commits the frames first, then the
+//! sessions; readers only see frames whose `(session_id, ingest_id)` has a session row, so a
+//! crash between the two commits leaves nothing visible, and every table stays readable at
+//! its previous version. Concurrent appends are retried by the Delta commit protocol.
+//!
+//! ### Snapshots
+//! A snapshot binds a name to the current version of every table; reading [`At::Snapshot`]
+//! time-travels each table to its pinned version, so rows added later change nothing.
+#![warn(missing_docs)]
+
+mod catalog;
+mod error;
+mod records;
+mod schema;
+
+pub use crate::{
+    catalog::{AppendOutcome, At, Catalog, Snapshot, TableVersions, Version, now_ms},
+    error::{Error, Result},
+    records::{FrameRecord, SessionBatch, SessionRecord, StoredPose},
+    schema::{ColumnType, TableSpec, Value, frames_spec, sessions_spec, snapshots_spec},
+};
+pub use polars::prelude::DataFrame;

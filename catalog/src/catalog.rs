@@ -1,0 +1,527 @@
+//! The catalog root: opening and creating its Delta tables, appending sessions, snapshots,
+//! reading any table at any version (time travel) into Polars.
+
+use std::path::{Path, PathBuf};
+
+use deltalake_core::kernel::transaction::CommitProperties;
+use deltalake_core::writer::{DeltaWriter, RecordBatchWriter};
+use deltalake_core::{DeltaTable, DeltaTableError};
+use polars::prelude::*;
+use tokio::runtime::Runtime;
+
+use crate::records::SessionBatch;
+use crate::schema::{TableSpec, Value, frames_spec, sessions_spec, snapshots_spec};
+use crate::{Error, Result};
+
+/// A table's version.
+pub type Version = u64;
+
+/// The versions of the catalog's tables at one moment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TableVersions {
+    /// `sessions`.
+    pub sessions: Version,
+    /// `frames`.
+    pub frames: Version,
+    /// `labels`, once it exists.
+    pub labels: Option<Version>,
+}
+
+/// A snapshot: a name bound to table versions.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Snapshot {
+    /// The name.
+    pub name: String,
+    /// When it was made, ms since the epoch.
+    pub created_at_ms: i64,
+    /// The versions it pins.
+    pub versions: TableVersions,
+}
+
+/// Which state of the catalog to read.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum At {
+    /// The newest versions.
+    #[default]
+    Latest,
+    /// The versions a snapshot pins.
+    Snapshot(String),
+}
+
+/// What one append did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AppendOutcome {
+    /// Sessions written.
+    pub added: Vec<String>,
+    /// Sessions already in the catalog, skipped.
+    pub skipped: Vec<String>,
+    /// Versions after the write.
+    pub versions: TableVersions,
+}
+
+/// A catalog root holding the `sessions`, `frames` and `snapshots` Delta tables.
+pub struct Catalog {
+    root: PathBuf,
+    rt: Runtime,
+}
+
+fn delta<'a>(table: &'static str, root: &'a Path) -> impl Fn(DeltaTableError) -> Error + 'a {
+    move |source| Error::Delta {
+        table,
+        source: Box::new(source),
+        path: root.join(table),
+    }
+}
+
+impl Catalog {
+    /// Opens the catalog at `root`, creating it and its tables when missing.
+    pub fn open(root: &Path) -> Result<Self> {
+        std::fs::create_dir_all(root).map_err(|source| Error::Io {
+            source,
+            path: root.to_path_buf(),
+        })?;
+        let root = std::fs::canonicalize(root).map_err(|source| Error::Io {
+            source,
+            path: root.to_path_buf(),
+        })?;
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|source| Error::Io {
+                source,
+                path: root.clone(),
+            })?;
+        let catalog = Self { root, rt };
+        for spec in [sessions_spec(), frames_spec(), snapshots_spec()] {
+            catalog.ensure(&spec)?;
+        }
+        Ok(catalog)
+    }
+
+    /// The root folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    fn url(&self, table: &str) -> Result<url::Url> {
+        let path = self.root.join(table);
+        url::Url::from_directory_path(&path).map_err(|()| Error::Io {
+            source: std::io::Error::other("not an absolute path"),
+            path,
+        })
+    }
+
+    fn ensure(&self, spec: &TableSpec) -> Result<()> {
+        let path = self.root.join(spec.name);
+        if path.join("_delta_log").is_dir() {
+            return Ok(());
+        }
+        std::fs::create_dir_all(&path).map_err(|source| Error::Io {
+            source,
+            path: path.clone(),
+        })?;
+        let url = self.url(spec.name)?;
+        let err = delta(spec.name, &self.root);
+        self.rt.block_on(async {
+            let table = DeltaTable::try_from_url(url).await.map_err(&err)?;
+            let result = table
+                .create()
+                .with_table_name(spec.name)
+                .with_columns(spec.delta_fields())
+                .with_partition_columns(spec.partition_by.iter().map(|s| s.to_string()))
+                .await;
+            match result {
+                Ok(_) => Ok(()),
+                // Another process created it first.
+                Err(_)
+                    if path
+                        .join("_delta_log")
+                        .join("00000000000000000000.json")
+                        .is_file() =>
+                {
+                    Ok(())
+                }
+                Err(e) => Err(err(e)),
+            }
+        })
+    }
+
+    async fn load(&self, spec_name: &'static str, version: Option<Version>) -> Result<DeltaTable> {
+        let url = self.url(spec_name)?;
+        let err = delta(spec_name, &self.root);
+        match version {
+            None => deltalake_core::open_table(url).await.map_err(err),
+            Some(v) => deltalake_core::open_table_with_version(url, v)
+                .await
+                .map_err(err),
+        }
+    }
+
+    /// The newest versions of every table.
+    pub fn versions(&self) -> Result<TableVersions> {
+        self.rt.block_on(async {
+            let s = self.load("sessions", None).await?.version().unwrap_or(0);
+            let f = self.load("frames", None).await?.version().unwrap_or(0);
+            Ok(TableVersions {
+                sessions: s,
+                frames: f,
+                labels: None,
+            })
+        })
+    }
+
+    async fn append_rows(
+        &self,
+        spec: &TableSpec,
+        rows: &[Vec<Value>],
+        what: &str,
+    ) -> Result<Version> {
+        let mut table = self.load(spec.name, None).await?;
+        let err = delta(spec.name, &self.root);
+        let mut writer = RecordBatchWriter::for_table(&table)
+            .map_err(&err)?
+            .with_commit_properties(
+                CommitProperties::default()
+                    .with_metadata([("mumi".to_string(), serde_json::json!(what))]),
+            );
+        let batch = spec.batch(rows, writer.arrow_schema())?;
+        writer.write(batch).await.map_err(&err)?;
+        // Conflicting appends are retried inside the commit (blind appends never conflict).
+        writer.flush_and_commit(&mut table).await.map_err(err)
+    }
+
+    /// Appends sessions with their frames. Sessions whose id is already in the catalog are
+    /// skipped. Frames commit first, then sessions: a session appears only with its frames,
+    /// and frames of a session whose row never committed (a crash between) are ignored by
+    /// readers, which join on `(session_id, ingest_id)`.
+    pub fn append(&self, batches: &[SessionBatch]) -> Result<AppendOutcome> {
+        let known = self.session_ids(&At::Latest)?;
+        let mut seen = std::collections::HashSet::new();
+        let (fresh, stale): (Vec<&SessionBatch>, Vec<&SessionBatch>) =
+            batches.iter().partition(|b| {
+                !known.contains(&b.session.session_id) && seen.insert(b.session.session_id.clone())
+            });
+        let skipped = stale.iter().map(|b| b.session.session_id.clone()).collect();
+        if fresh.is_empty() {
+            return Ok(AppendOutcome {
+                added: vec![],
+                skipped,
+                versions: self.versions()?,
+            });
+        }
+        let frame_rows: Vec<Vec<Value>> = fresh
+            .iter()
+            .flat_map(|b| {
+                b.frames
+                    .iter()
+                    .map(|f| f.values(&b.session.session_id, &b.session.ingest_id))
+            })
+            .collect();
+        let session_rows: Vec<Vec<Value>> = fresh
+            .iter()
+            .map(|b| b.session.values(b.frames.len()))
+            .collect();
+        let (fv, sv) = self.rt.block_on(async {
+            let fv = if frame_rows.is_empty() {
+                self.load("frames", None).await?.version().unwrap_or(0)
+            } else {
+                self.append_rows(&frames_spec(), &frame_rows, "ingest frames")
+                    .await?
+            };
+            let sv = self
+                .append_rows(&sessions_spec(), &session_rows, "ingest sessions")
+                .await?;
+            Ok::<_, Error>((fv, sv))
+        })?;
+        Ok(AppendOutcome {
+            added: fresh.iter().map(|b| b.session.session_id.clone()).collect(),
+            skipped,
+            versions: TableVersions {
+                sessions: sv,
+                frames: fv,
+                labels: None,
+            },
+        })
+    }
+
+    /// The parquet files of a table at a version, with their partition values.
+    async fn files(
+        &self,
+        table: &'static str,
+        version: Option<Version>,
+    ) -> Result<(Vec<PathBuf>, Version)> {
+        let t = self.load(table, version).await?;
+        let v = t.version().unwrap_or(0);
+        let uris: Vec<String> = t
+            .get_file_uris()
+            .map_err(delta(table, &self.root))?
+            .collect();
+        let paths = uris
+            .into_iter()
+            .map(|u| match url::Url::parse(&u) {
+                Ok(url) if url.scheme() == "file" => url
+                    .to_file_path()
+                    .unwrap_or_else(|()| PathBuf::from(u.clone())),
+                _ => PathBuf::from(u),
+            })
+            .collect();
+        Ok((paths, v))
+    }
+
+    /// Resolves what to read into per-table versions (`None`: newest).
+    pub fn resolve(&self, at: &At) -> Result<(Option<Version>, Option<Version>)> {
+        match at {
+            At::Latest => Ok((None, None)),
+            At::Snapshot(name) => {
+                let s = self.snapshot(name)?;
+                Ok((Some(s.versions.sessions), Some(s.versions.frames)))
+            }
+        }
+    }
+
+    /// Reads a table's files into one frame, with Hive partition columns added back.
+    fn read_table(
+        &self,
+        table: &'static str,
+        spec: &TableSpec,
+        version: Option<Version>,
+        columns: Option<&[&str]>,
+    ) -> Result<DataFrame> {
+        let (files, _) = self.rt.block_on(self.files(table, version))?;
+        let wanted: Option<Vec<String>> = columns.map(|c| {
+            c.iter()
+                .filter(|c| !spec.partition_by.contains(c))
+                .map(|c| c.to_string())
+                .collect()
+        });
+        let mut out: Option<DataFrame> = None;
+        for path in files {
+            let file = std::fs::File::open(&path).map_err(|source| Error::Io {
+                source,
+                path: path.clone(),
+            })?;
+            let mut df = ParquetReader::new(file)
+                .with_columns(wanted.clone())
+                .finish()
+                .map_err(|source| Error::Polars {
+                    source,
+                    path: path.clone(),
+                })?;
+            for part in &spec.partition_by {
+                if columns.is_some_and(|c| !c.contains(part)) {
+                    continue;
+                }
+                let value = path
+                    .components()
+                    .filter_map(|c| c.as_os_str().to_str())
+                    .find_map(|c| c.strip_prefix(&format!("{part}=")).map(str::to_owned))
+                    .unwrap_or_default();
+                let col = Column::new((*part).into(), vec![value; df.height()]);
+                df.with_column(col).map_err(|source| Error::Polars {
+                    source,
+                    path: path.clone(),
+                })?;
+            }
+            out = Some(match out {
+                None => df,
+                Some(mut acc) => {
+                    acc.vstack_mut_owned(df.select(acc.get_column_names_owned()).map_err(
+                        |source| Error::Polars {
+                            source,
+                            path: path.clone(),
+                        },
+                    )?)
+                    .map_err(|source| Error::Polars {
+                        source,
+                        path: path.clone(),
+                    })?;
+                    acc
+                }
+            });
+        }
+        match out {
+            Some(df) => Ok(df),
+            None => {
+                // No files yet: an empty frame with the table's columns.
+                let names: Vec<&str> = columns.map(|c| c.to_vec()).unwrap_or_else(|| spec.names());
+                let cols: Vec<Column> = names
+                    .iter()
+                    .map(|n| Column::new_empty((*n).into(), &polars::prelude::DataType::Null))
+                    .collect();
+                DataFrame::new_infer_height(cols).map_err(|source| Error::Polars {
+                    source,
+                    path: self.root.join(table),
+                })
+            }
+        }
+    }
+
+    /// The `sessions` table as of `at`, one row per session id (the first written wins).
+    pub fn sessions(&self, at: &At) -> Result<DataFrame> {
+        let (sv, _) = self.resolve(at)?;
+        let df = self.read_table("sessions", &sessions_spec(), sv, None)?;
+        if df.height() == 0 {
+            return Ok(df);
+        }
+        df.unique_stable(
+            Some(&["session_id".to_string()]),
+            UniqueKeepStrategy::First,
+            None,
+        )
+        .map_err(|source| Error::Polars {
+            source,
+            path: self.root.join("sessions"),
+        })
+    }
+
+    /// Session ids as of `at`.
+    pub fn session_ids(&self, at: &At) -> Result<std::collections::HashSet<String>> {
+        let (sv, _) = self.resolve(at)?;
+        let df = self.read_table("sessions", &sessions_spec(), sv, Some(&["session_id"]))?;
+        let mut ids = std::collections::HashSet::new();
+        if df.height() == 0 {
+            return Ok(ids);
+        }
+        let col = df
+            .column("session_id")
+            .and_then(|c| c.str().cloned())
+            .map_err(|source| Error::Polars {
+                source,
+                path: self.root.join("sessions"),
+            })?;
+        ids.extend(col.iter().flatten().map(str::to_owned));
+        Ok(ids)
+    }
+
+    /// The frames of one session (or all) as of `at`, in frame order, without the JPEG
+    /// columns unless `with_images`.
+    pub fn frames(
+        &self,
+        at: &At,
+        session_id: Option<&str>,
+        with_images: bool,
+    ) -> Result<DataFrame> {
+        let (sv, fv) = self.resolve(at)?;
+        let spec = frames_spec();
+        let columns: Vec<&str> = spec
+            .names()
+            .into_iter()
+            .filter(|c| with_images || !c.ends_with("_jpeg"))
+            .collect();
+        let frames = self.read_table("frames", &spec, fv, Some(&columns))?;
+        let sessions = self.read_table(
+            "sessions",
+            &sessions_spec(),
+            sv,
+            Some(&["session_id", "ingest_id"]),
+        )?;
+        if frames.height() == 0 || sessions.height() == 0 {
+            return Ok(frames.head(Some(0)));
+        }
+        let pe = |source| Error::Polars {
+            source,
+            path: self.root.join("frames"),
+        };
+        // Only the frames written with the session row that committed.
+        let mut lf = frames.lazy().join(
+            sessions
+                .lazy()
+                .unique_stable(Some(cols(["session_id"])), UniqueKeepStrategy::First),
+            [col("session_id"), col("ingest_id")],
+            [col("session_id"), col("ingest_id")],
+            JoinArgs::new(JoinType::Inner),
+        );
+        if let Some(id) = session_id {
+            lf = lf.filter(col("session_id").eq(lit(id)));
+        }
+        lf.sort(["session_id", "frame_index"], Default::default())
+            .collect()
+            .map_err(pe)
+    }
+
+    /// Binds the newest version of every table to `name`; refuses a name that exists.
+    pub fn create_snapshot(&self, name: &str) -> Result<Snapshot> {
+        if name.is_empty() || name.contains(char::is_whitespace) {
+            return Err(Error::BadSnapshotName { name: name.into() });
+        }
+        if self.snapshots()?.iter().any(|s| s.name == name) {
+            return Err(Error::SnapshotExists { name: name.into() });
+        }
+        let versions = self.versions()?;
+        let created_at_ms = now_ms();
+        let row = vec![
+            Value::Str(name.into()),
+            Value::I64(created_at_ms),
+            Value::I64(versions.sessions as i64),
+            Value::I64(versions.frames as i64),
+            versions
+                .labels
+                .map_or(Value::Null, |v| Value::I64(v as i64)),
+        ];
+        self.rt
+            .block_on(self.append_rows(&snapshots_spec(), &[row], "snapshot"))?;
+        Ok(Snapshot {
+            name: name.into(),
+            created_at_ms,
+            versions,
+        })
+    }
+
+    /// Every snapshot, oldest first.
+    pub fn snapshots(&self) -> Result<Vec<Snapshot>> {
+        let df = self.read_table("snapshots", &snapshots_spec(), None, None)?;
+        let pe = |source| Error::Polars {
+            source,
+            path: self.root.join("snapshots"),
+        };
+        if df.height() == 0 {
+            return Ok(Vec::new());
+        }
+        let names = df
+            .column("name")
+            .and_then(|c| c.str().cloned())
+            .map_err(pe)?;
+        let i64col = |n: &str| df.column(n).and_then(|c| c.i64().cloned()).map_err(pe);
+        let (created, sv, fv, lv) = (
+            i64col("created_at_ms")?,
+            i64col("sessions_version")?,
+            i64col("frames_version")?,
+            i64col("labels_version")?,
+        );
+        let mut out: Vec<Snapshot> = (0..df.height())
+            .map(|i| Snapshot {
+                name: names.get(i).unwrap_or_default().to_owned(),
+                created_at_ms: created.get(i).unwrap_or(0),
+                versions: TableVersions {
+                    sessions: sv.get(i).unwrap_or(0).max(0) as Version,
+                    frames: fv.get(i).unwrap_or(0).max(0) as Version,
+                    labels: lv.get(i).map(|v| v.max(0) as Version),
+                },
+            })
+            .collect();
+        out.sort_by_key(|s| s.created_at_ms);
+        // Two creators racing on one name: the first committed wins.
+        let mut seen = std::collections::HashSet::new();
+        out.retain(|s| seen.insert(s.name.clone()));
+        Ok(out)
+    }
+
+    /// The snapshot of a name; an error naming it when it does not resolve.
+    pub fn snapshot(&self, name: &str) -> Result<Snapshot> {
+        self.snapshots()?
+            .into_iter()
+            .find(|s| s.name == name)
+            .ok_or_else(|| Error::NoSnapshot {
+                name: name.into(),
+                path: self.root.clone(),
+            })
+    }
+}
+
+/// Milliseconds since the epoch.
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as i64)
+        .unwrap_or(0)
+}

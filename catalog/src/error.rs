@@ -1,0 +1,69 @@
+use std::path::PathBuf;
+
+/// What can go wrong with the catalog.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A Delta Lake operation on a table failed.
+    #[error("Delta table {table}: {source}: {path:?}")]
+    Delta {
+        /// The table.
+        table: &'static str,
+        /// The Delta error.
+        #[source]
+        source: Box<deltalake_core::DeltaTableError>,
+        /// The table folder.
+        path: PathBuf,
+    },
+    /// Polars failed reading or querying a file.
+    #[error("Polars: {source}: {path:?}")]
+    Polars {
+        /// The Polars error.
+        #[source]
+        source: polars::prelude::PolarsError,
+        /// The file or table.
+        path: PathBuf,
+    },
+    /// A file or folder could not be used.
+    #[error("cannot access {path:?}")]
+    Io {
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+        /// The path.
+        path: PathBuf,
+    },
+    /// A value that does not fit its column.
+    #[error("table {table} column {column}: {reason}")]
+    Schema {
+        /// The table.
+        table: &'static str,
+        /// The column.
+        column: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A snapshot name that is taken.
+    #[error("snapshot {name:?} exists; snapshots are immutable, choose another name")]
+    SnapshotExists {
+        /// The name.
+        name: String,
+    },
+    /// A snapshot name that does not resolve.
+    #[error("no snapshot {name:?} in the catalog at {path:?} (see `mumi catalog snapshot ls`)")]
+    NoSnapshot {
+        /// The name.
+        name: String,
+        /// The catalog root.
+        path: PathBuf,
+    },
+    /// A snapshot name that cannot be used.
+    #[error("snapshot name {name:?} must be non-empty without spaces")]
+    BadSnapshotName {
+        /// The name.
+        name: String,
+    },
+}
+
+/// `Result` with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;

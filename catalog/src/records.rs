@@ -1,0 +1,159 @@
+//! Typed rows of the tables, as ingest produces them.
+
+use crate::schema::Value;
+
+/// A pose as stored: position (m) then quaternion `(w, x, y, z)`.
+pub type StoredPose = [f64; 7];
+
+/// One row of `sessions`. Metrics are NaN (stored null) where they could not be computed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionRecord {
+    /// Content hash of the source.
+    pub session_id: String,
+    /// The `.mcap` file or rosbag2 folder.
+    pub source: String,
+    /// Task from the metadata record.
+    pub task: String,
+    /// Operator from the metadata record.
+    pub operator: String,
+    /// Span of the 10 Hz grid, s.
+    pub duration_s: f64,
+    /// Whether every quality check passed.
+    pub accepted: bool,
+    /// `metric=value>threshold` or a name, for every failed check.
+    pub reject_reasons: Vec<String>,
+    /// Board detections, chest and hand.
+    pub board_detections: [i64; 2],
+    /// Anchor residual RMS, mm, chest and hand.
+    pub anchor_rms_mm: [f64; 2],
+    /// Anchor residual RMS, degrees.
+    pub anchor_rms_deg: [f64; 2],
+    /// Largest VIO position sigma, mm.
+    pub vio_sigma_max_mm: [f64; 2],
+    /// 95th percentile VIO position sigma, mm.
+    pub vio_sigma_p95_mm: [f64; 2],
+    /// Largest stamp gap beyond the period, ms.
+    pub stamp_jump_ms: [f64; 2],
+    /// Camera frames missing, %.
+    pub dropped_frames_pct: [f64; 2],
+    /// Largest base displacement, m.
+    pub displacement_m: f64,
+    /// Largest hand distance from the arm base, m.
+    pub hand_reach_max_m: f64,
+    /// 0.99-quantile of lateral base speed, m/s.
+    pub lateral_v_q99_mps: f64,
+    /// Largest image-to-grid offset, ms.
+    pub sync_max_ms: f64,
+    /// Gripper calibration: fingertip distance open, closed, m.
+    pub gripper_calibration_m: [f64; 2],
+    /// Fingertip detections.
+    pub gripper_detections: i64,
+    /// Version of the processing.
+    pub ingest_version: String,
+    /// The ingest run that wrote this row (its frames carry the same id).
+    pub ingest_id: String,
+    /// When, ms since the epoch.
+    pub ingested_at_ms: i64,
+}
+
+impl SessionRecord {
+    /// The row's values in `sessions_spec` order.
+    pub fn values(&self, n_frames: usize) -> Vec<Value> {
+        let f = Value::F64;
+        let mut v = vec![
+            Value::Str(self.session_id.clone()),
+            Value::Str(self.source.clone()),
+            Value::Str(self.task.clone()),
+            Value::Str(self.operator.clone()),
+            f(self.duration_s),
+            Value::I64(n_frames as i64),
+            Value::Bool(self.accepted),
+            Value::StrList(self.reject_reasons.clone()),
+            Value::I64(self.board_detections[0]),
+            Value::I64(self.board_detections[1]),
+        ];
+        for pair in [
+            self.anchor_rms_mm,
+            self.anchor_rms_deg,
+            self.vio_sigma_max_mm,
+            self.vio_sigma_p95_mm,
+            self.stamp_jump_ms,
+            self.dropped_frames_pct,
+        ] {
+            v.extend([f(pair[0]), f(pair[1])]);
+        }
+        v.extend([
+            f(self.displacement_m),
+            f(self.hand_reach_max_m),
+            f(self.lateral_v_q99_mps),
+            f(self.sync_max_ms),
+            f(self.gripper_calibration_m[0]),
+            f(self.gripper_calibration_m[1]),
+            Value::I64(self.gripper_detections),
+            Value::Str(self.ingest_version.clone()),
+            Value::Str(self.ingest_id.clone()),
+            Value::I64(self.ingested_at_ms),
+        ]);
+        v
+    }
+}
+
+/// One row of `frames`: a 10 Hz step, poses in the chest VIO world `W_c`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRecord {
+    /// Index on the session's grid.
+    pub frame_index: i32,
+    /// Grid stamp, ns.
+    pub t_ns: i64,
+    /// Chest camera in `W_c`.
+    pub chest: StoredPose,
+    /// Hand camera in `W_c`.
+    pub hand: StoredPose,
+    /// `T^{C_c}_{C_h}`.
+    pub rel: StoredPose,
+    /// Base SE(2) in `W_c`: x, y (m), yaw (rad).
+    pub base: [f64; 3],
+    /// Gripper aperture in `[0, 1]` (NaN: stored null).
+    pub gripper: f64,
+    /// Chest JPEG.
+    pub chest_jpeg: Vec<u8>,
+    /// Hand JPEG.
+    pub hand_jpeg: Vec<u8>,
+    /// Chest image stamp minus grid stamp, ms.
+    pub chest_image_dt_ms: f64,
+    /// Hand image stamp minus grid stamp, ms.
+    pub hand_image_dt_ms: f64,
+}
+
+impl FrameRecord {
+    /// The row's values in `frames_spec` order.
+    pub fn values(&self, session_id: &str, ingest_id: &str) -> Vec<Value> {
+        let mut v = vec![
+            Value::Str(session_id.into()),
+            Value::Str(ingest_id.into()),
+            Value::I32(self.frame_index),
+            Value::I64(self.t_ns),
+        ];
+        for pose in [&self.chest, &self.hand, &self.rel] {
+            v.extend(pose.iter().map(|&x| Value::F64(x)));
+        }
+        v.extend(self.base.iter().map(|&x| Value::F64(x)));
+        v.extend([
+            Value::F64(self.gripper),
+            Value::Bin(self.chest_jpeg.clone()),
+            Value::Bin(self.hand_jpeg.clone()),
+            Value::F64(self.chest_image_dt_ms),
+            Value::F64(self.hand_image_dt_ms),
+        ]);
+        v
+    }
+}
+
+/// A session and its frames, written together.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionBatch {
+    /// The session row.
+    pub session: SessionRecord,
+    /// Its frames.
+    pub frames: Vec<FrameRecord>,
+}

@@ -1,0 +1,314 @@
+//! The tables' columns: one list per table, from which both the Delta schema (table creation)
+//! and the Arrow record batches (writes) are derived, so the two never disagree.
+
+use std::sync::Arc;
+
+use deltalake_core::arrow::array::{
+    ArrayRef, BinaryBuilder, BooleanBuilder, Float64Builder, Int32Builder, Int64Builder,
+    ListBuilder, StringBuilder,
+};
+use deltalake_core::arrow::datatypes::{DataType as ArrowType, Field, SchemaRef};
+use deltalake_core::arrow::record_batch::RecordBatch;
+use deltalake_core::kernel::{ArrayType, DataType, StructField};
+
+use crate::{Error, Result};
+
+/// A column's type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColumnType {
+    /// UTF-8 string.
+    Str,
+    /// 64-bit integer.
+    I64,
+    /// 32-bit integer.
+    I32,
+    /// 64-bit float.
+    F64,
+    /// Boolean.
+    Bool,
+    /// Bytes.
+    Bin,
+    /// List of strings.
+    StrList,
+}
+
+/// One value of a row.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Value {
+    /// A string.
+    Str(String),
+    /// An integer.
+    I64(i64),
+    /// A 32-bit integer.
+    I32(i32),
+    /// A float.
+    F64(f64),
+    /// A boolean.
+    Bool(bool),
+    /// Bytes.
+    Bin(Vec<u8>),
+    /// Strings.
+    StrList(Vec<String>),
+    /// Null.
+    Null,
+}
+
+/// A table: its name, columns and partition columns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TableSpec {
+    /// Folder name under the catalog root.
+    pub name: &'static str,
+    /// `(name, type, nullable)`.
+    pub columns: Vec<(&'static str, ColumnType, bool)>,
+    /// Partition columns (Hive-style folders).
+    pub partition_by: Vec<&'static str>,
+}
+
+fn pose_columns(prefix: &'static str) -> Vec<(&'static str, ColumnType, bool)> {
+    // Leaked once per process: the column names are static by design.
+    ["x", "y", "z", "qw", "qx", "qy", "qz"]
+        .into_iter()
+        .map(|c| {
+            (
+                &*Box::leak(format!("{prefix}_{c}").into_boxed_str()),
+                ColumnType::F64,
+                false,
+            )
+        })
+        .collect()
+}
+
+/// The `sessions` table: one row per session (DESIGN.md §7).
+pub fn sessions_spec() -> TableSpec {
+    use ColumnType::*;
+    let mut columns = vec![
+        ("session_id", Str, false),
+        ("source", Str, false),
+        ("task", Str, false),
+        ("operator", Str, false),
+    ];
+    columns.extend([
+        ("duration_s", F64, false),
+        ("n_frames", I64, false),
+        ("accepted", Bool, false),
+        ("reject_reasons", StrList, false),
+    ]);
+    for m in ["board_detections_chest", "board_detections_hand"] {
+        columns.push((m, I64, false));
+    }
+    for m in [
+        "anchor_rms_mm_chest",
+        "anchor_rms_mm_hand",
+        "anchor_rms_deg_chest",
+        "anchor_rms_deg_hand",
+        "vio_sigma_max_mm_chest",
+        "vio_sigma_max_mm_hand",
+        "vio_sigma_p95_mm_chest",
+        "vio_sigma_p95_mm_hand",
+        "stamp_jump_ms_chest",
+        "stamp_jump_ms_hand",
+        "dropped_frames_pct_chest",
+        "dropped_frames_pct_hand",
+        "displacement_m",
+        "hand_reach_max_m",
+        "lateral_v_q99_mps",
+        "sync_max_ms",
+        "gripper_open_m",
+        "gripper_closed_m",
+    ] {
+        columns.push((m, F64, true));
+    }
+    columns.extend([
+        ("gripper_detections", I64, false),
+        ("ingest_version", Str, false),
+        ("ingest_id", Str, false),
+        ("ingested_at_ms", I64, false),
+    ]);
+    TableSpec {
+        name: "sessions",
+        columns,
+        partition_by: vec![],
+    }
+}
+
+/// The `frames` table: one row per 10 Hz step, partitioned by session.
+pub fn frames_spec() -> TableSpec {
+    use ColumnType::*;
+    let mut columns = vec![
+        ("session_id", Str, false),
+        ("ingest_id", Str, false),
+        ("frame_index", I32, false),
+        ("t_ns", I64, false),
+    ];
+    columns.extend(pose_columns("chest"));
+    columns.extend(pose_columns("hand"));
+    columns.extend(pose_columns("rel"));
+    columns.extend([
+        ("base_x", F64, false),
+        ("base_y", F64, false),
+        ("base_yaw", F64, false),
+        ("gripper", F64, true),
+        ("chest_jpeg", Bin, false),
+        ("hand_jpeg", Bin, false),
+        ("chest_image_dt_ms", F64, false),
+        ("hand_image_dt_ms", F64, false),
+    ]);
+    TableSpec {
+        name: "frames",
+        columns,
+        partition_by: vec!["session_id"],
+    }
+}
+
+/// The `snapshots` table: a name bound to the versions of the other tables.
+pub fn snapshots_spec() -> TableSpec {
+    use ColumnType::*;
+    TableSpec {
+        name: "snapshots",
+        columns: vec![
+            ("name", Str, false),
+            ("created_at_ms", I64, false),
+            ("sessions_version", I64, false),
+            ("frames_version", I64, false),
+            ("labels_version", I64, true),
+        ],
+        partition_by: vec![],
+    }
+}
+
+impl TableSpec {
+    /// The Delta schema fields.
+    pub fn delta_fields(&self) -> Vec<StructField> {
+        self.columns
+            .iter()
+            .map(|&(name, ty, nullable)| {
+                let dt = match ty {
+                    ColumnType::Str => DataType::STRING,
+                    ColumnType::I64 => DataType::LONG,
+                    ColumnType::I32 => DataType::INTEGER,
+                    ColumnType::F64 => DataType::DOUBLE,
+                    ColumnType::Bool => DataType::BOOLEAN,
+                    ColumnType::Bin => DataType::BINARY,
+                    ColumnType::StrList => {
+                        DataType::Array(Box::new(ArrayType::new(DataType::STRING, true)))
+                    }
+                };
+                StructField::new(name, dt, nullable)
+            })
+            .collect()
+    }
+
+    /// The column names, in order.
+    pub fn names(&self) -> Vec<&'static str> {
+        self.columns.iter().map(|c| c.0).collect()
+    }
+
+    /// A record batch of rows (each a value per column, in order), in the table's Arrow
+    /// `schema` (the writer's, derived from the Delta schema).
+    pub fn batch(&self, rows: &[Vec<Value>], schema: SchemaRef) -> Result<RecordBatch> {
+        let mut arrays: Vec<ArrayRef> = Vec::with_capacity(self.columns.len());
+        for (c, &(name, ty, nullable)) in self.columns.iter().enumerate() {
+            let bad = |v: &Value| Error::Schema {
+                table: self.name,
+                column: name,
+                reason: format!("value {v:?} for a {ty:?} column"),
+            };
+            let get = |r: &Vec<Value>| r.get(c).cloned().unwrap_or(Value::Null);
+            let array: ArrayRef = match ty {
+                ColumnType::Str => {
+                    let mut b = StringBuilder::new();
+                    for r in rows {
+                        match get(r) {
+                            Value::Str(s) => b.append_value(s),
+                            Value::Null if nullable => b.append_null(),
+                            v => return Err(bad(&v)),
+                        }
+                    }
+                    Arc::new(b.finish())
+                }
+                ColumnType::I64 => {
+                    let mut b = Int64Builder::new();
+                    for r in rows {
+                        match get(r) {
+                            Value::I64(x) => b.append_value(x),
+                            Value::Null if nullable => b.append_null(),
+                            v => return Err(bad(&v)),
+                        }
+                    }
+                    Arc::new(b.finish())
+                }
+                ColumnType::I32 => {
+                    let mut b = Int32Builder::new();
+                    for r in rows {
+                        match get(r) {
+                            Value::I32(x) => b.append_value(x),
+                            Value::Null if nullable => b.append_null(),
+                            v => return Err(bad(&v)),
+                        }
+                    }
+                    Arc::new(b.finish())
+                }
+                ColumnType::F64 => {
+                    let mut b = Float64Builder::new();
+                    for r in rows {
+                        match get(r) {
+                            Value::F64(x) if x.is_finite() => b.append_value(x),
+                            Value::F64(_) | Value::Null if nullable => b.append_null(),
+                            v => return Err(bad(&v)),
+                        }
+                    }
+                    Arc::new(b.finish())
+                }
+                ColumnType::Bool => {
+                    let mut b = BooleanBuilder::new();
+                    for r in rows {
+                        match get(r) {
+                            Value::Bool(x) => b.append_value(x),
+                            Value::Null if nullable => b.append_null(),
+                            v => return Err(bad(&v)),
+                        }
+                    }
+                    Arc::new(b.finish())
+                }
+                ColumnType::Bin => {
+                    let mut b = BinaryBuilder::new();
+                    for r in rows {
+                        match get(r) {
+                            Value::Bin(x) => b.append_value(x),
+                            Value::Null if nullable => b.append_null(),
+                            v => return Err(bad(&v)),
+                        }
+                    }
+                    Arc::new(b.finish())
+                }
+                ColumnType::StrList => {
+                    // The element field as the Delta schema has it.
+                    let element = match schema.field_with_name(name).map(|f| f.data_type().clone())
+                    {
+                        Ok(ArrowType::List(f)) => f.as_ref().clone(),
+                        _ => Field::new("element", ArrowType::Utf8, true),
+                    };
+                    let mut b = ListBuilder::new(StringBuilder::new()).with_field(element);
+                    for r in rows {
+                        match get(r) {
+                            Value::StrList(xs) => {
+                                for x in xs {
+                                    b.values().append_value(x);
+                                }
+                                b.append(true);
+                            }
+                            v => return Err(bad(&v)),
+                        }
+                    }
+                    Arc::new(b.finish())
+                }
+            };
+            arrays.push(array);
+        }
+        RecordBatch::try_new(schema, arrays).map_err(|e| Error::Schema {
+            table: self.name,
+            column: "*",
+            reason: e.to_string(),
+        })
+    }
+}

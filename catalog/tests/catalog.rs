@@ -1,0 +1,110 @@
+//! The catalog's Delta tables: append, dedupe, read back with Polars, snapshots and time
+//! travel, and frames of uncommitted sessions staying invisible.
+
+use mumi_catalog::{At, Catalog, Error, FrameRecord, SessionBatch, SessionRecord};
+
+fn session(id: &str, ingest: &str, frames: usize) -> SessionBatch {
+    let session = SessionRecord {
+        session_id: id.into(),
+        source: format!("/data/{id}.mcap"),
+        task: "tea_bag_placement".into(),
+        operator: "op".into(),
+        duration_s: frames as f64 / 10.0,
+        accepted: frames > 1,
+        reject_reasons: if frames > 1 {
+            vec![]
+        } else {
+            vec!["duration_s=0.100<2".into(), "truncated".into()]
+        },
+        board_detections: [12, 9],
+        anchor_rms_mm: [3.1, f64::NAN],
+        anchor_rms_deg: [0.3, 0.4],
+        vio_sigma_max_mm: [1.0, 1.2],
+        vio_sigma_p95_mm: [0.9, 1.1],
+        stamp_jump_ms: [0.0, 0.0],
+        dropped_frames_pct: [0.0, 0.0],
+        displacement_m: 1.0,
+        hand_reach_max_m: 0.5,
+        lateral_v_q99_mps: 0.01,
+        sync_max_ms: 7.0,
+        gripper_calibration_m: [0.1, 0.03],
+        gripper_detections: 5,
+        ingest_version: "test".into(),
+        ingest_id: ingest.into(),
+        ingested_at_ms: 1,
+    };
+    let frames = (0..frames)
+        .map(|i| FrameRecord {
+            frame_index: i as i32,
+            t_ns: 1_000_000_000 + i as i64 * 100_000_000,
+            chest: [i as f64, 0.0, 1.3, 1.0, 0.0, 0.0, 0.0],
+            hand: [i as f64 + 0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0],
+            rel: [0.1, 0.2, 0.4, 1.0, 0.0, 0.0, 0.0],
+            base: [i as f64, 0.0, 0.0],
+            gripper: if i == 0 { f64::NAN } else { 0.5 },
+            chest_jpeg: vec![0xff, 0xd8, i as u8],
+            hand_jpeg: vec![0xff, 0xd8],
+            chest_image_dt_ms: 1.0,
+            hand_image_dt_ms: -7.0,
+        })
+        .collect();
+    SessionBatch { session, frames }
+}
+
+#[test]
+fn append_read_snapshot_time_travel() {
+    let dir = tempfile::tempdir().unwrap();
+    let cat = Catalog::open(dir.path()).unwrap();
+    assert_eq!(cat.sessions(&At::Latest).unwrap().height(), 0);
+    let out = cat
+        .append(&[session("aaa", "run1", 5), session("bbb", "run1", 1)])
+        .unwrap();
+    assert_eq!(out.added, vec!["aaa", "bbb"]);
+    let s = cat.sessions(&At::Latest).unwrap();
+    assert_eq!(s.height(), 2);
+    let frames = cat.frames(&At::Latest, Some("aaa"), true).unwrap();
+    assert_eq!(frames.height(), 5);
+    assert_eq!(
+        frames.column("session_id").unwrap().str().unwrap().get(0),
+        Some("aaa")
+    );
+    assert_eq!(
+        frames
+            .column("chest_jpeg")
+            .unwrap()
+            .binary()
+            .unwrap()
+            .get(2),
+        Some(&[0xff, 0xd8, 2][..])
+    );
+    // NaN is stored as null.
+    assert_eq!(frames.column("gripper").unwrap().null_count(), 1);
+
+    // The same sessions again add nothing.
+    let again = cat.append(&[session("aaa", "run2", 5)]).unwrap();
+    assert!(again.added.is_empty());
+    assert_eq!(again.skipped, vec!["aaa"]);
+
+    let snap = cat.create_snapshot("v1").unwrap();
+    assert!(matches!(
+        cat.create_snapshot("v1"),
+        Err(Error::SnapshotExists { .. })
+    ));
+    cat.append(&[session("ccc", "run3", 3)]).unwrap();
+    assert_eq!(cat.sessions(&At::Latest).unwrap().height(), 3);
+    let pinned = At::Snapshot("v1".into());
+    assert_eq!(cat.sessions(&pinned).unwrap().height(), 2);
+    assert_eq!(cat.frames(&pinned, None, false).unwrap().height(), 6);
+    assert_eq!(cat.frames(&At::Latest, None, false).unwrap().height(), 9);
+    assert_eq!(cat.snapshot("v1").unwrap().versions, snap.versions);
+    let err = cat
+        .sessions(&At::Snapshot("nope".into()))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("nope"), "{err}");
+    assert_eq!(cat.snapshots().unwrap().len(), 1);
+
+    // Reopening sees the same catalog.
+    let cat2 = Catalog::open(dir.path()).unwrap();
+    assert_eq!(cat2.sessions(&At::Latest).unwrap().height(), 3);
+}
