@@ -11,7 +11,7 @@ mkdir -p "$out"
 # Stage 1: the synthetic capture rig — one session of each of the paper's four tasks.
 sessions="$out/sessions"
 sim_args=(--sessions 4 --seed 0)
-stamp="simulate ${sim_args[*]} $("$mumi" --version)"
+stamp="simulate ${sim_args[*]} $(stat -c %s-%Y "$mumi")"
 if [ "$(cat "$sessions/.done" 2>/dev/null)" != "$stamp" ]; then
     rm -rf "$sessions"
     echo "== simulate: four sessions, one per task"

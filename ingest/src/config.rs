@@ -56,7 +56,7 @@ pub struct QualityConfig {
     /// Largest base displacement from the first frame, m (the workspace). Default 4.
     pub displacement_max_m: f64,
     /// The arm base in the chest camera frame, m: where the robot's arm would be mounted
-    /// relative to its body camera. Default (0, 0.3, 0).
+    /// relative to its body camera (below and ahead of it). Default (0, 0.3, 0.1).
     pub arm_base_in_chest_m: [f64; 3],
     /// Largest hand distance from the arm base, m (Piper: 0.627). Default 0.627.
     pub hand_reach_max_m: f64,
@@ -82,7 +82,7 @@ impl Default for QualityConfig {
             anchor_rms_max_deg: 2.0,
             board_detections_min: 10,
             displacement_max_m: 4.0,
-            arm_base_in_chest_m: [0.0, 0.3, 0.0],
+            arm_base_in_chest_m: [0.0, 0.3, 0.1],
             hand_reach_max_m: 0.627,
             sync_max_ms: 25.0,
             lateral_v_q99_max_mps: 0.15,

@@ -29,6 +29,7 @@ pub mod msgs;
 mod process;
 mod read;
 mod recording;
+mod run;
 mod topics;
 mod write;
 
@@ -44,6 +45,7 @@ pub use crate::{
     process::{FrameRow, INGEST_VERSION, Metrics, NodeMetrics, Processed, process},
     read::{SourceKind, find_sessions, read_recording, resolve_static, source_kind},
     recording::{Damage, ImageFrame, ImuSample, Intrinsics, NodeRecording, OdomSample, Recording},
+    run::{BATCH_SESSIONS, IngestSummary, ingest, ingest_one, session_id_of, to_batch},
     topics::{Node, Stream, TopicNames},
     write::{ChunkCompression, SessionWriter},
 };

@@ -90,7 +90,7 @@ struct BagInfo {
 }
 
 /// The MCAP files of a session, in order.
-fn session_files(path: &Path) -> Result<Vec<PathBuf>> {
+pub(crate) fn session_files(path: &Path) -> Result<Vec<PathBuf>> {
     match source_kind(path) {
         Some(SourceKind::McapFile) => Ok(vec![path.to_path_buf()]),
         Some(SourceKind::Rosbag2) => {

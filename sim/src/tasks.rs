@@ -222,7 +222,7 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                     grip([book[0] - 0.08, book[1], book[2] + 0.18], 0.0, 0.8),
                 ),
                 Step::turn(2.5, turn).with_hand(CARRY),
-                Step::walk(2.0, 0.45),
+                Step::walk(2.0, 0.55),
                 Step::hand(
                     2.0,
                     grip([target[0], target[1], target[2] + 0.12], turn, 1.0),
@@ -242,7 +242,7 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                         0.7,
                     ),
                 ),
-                Step::walk(2.0, -0.45).with_hand(CARRY),
+                Step::walk(2.0, -0.55).with_hand(CARRY),
                 Step::turn(2.5, -turn),
             ]);
         }
@@ -268,7 +268,7 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                     .with_event(Event::Grasp("cup")),
                 Step::hand(1.0, grip([cup[0] - 0.08, cup[1], cup[2] + 0.15], 0.0, 0.8)),
                 Step::turn(2.5, turn).with_hand(CARRY),
-                Step::walk(2.0, 0.45),
+                Step::walk(2.0, 0.55),
                 Step::hand(
                     2.0,
                     grip([target[0], target[1], target[2] + 0.1], turn, 0.9),
@@ -288,7 +288,7 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                         0.7,
                     ),
                 ),
-                Step::walk(2.0, -0.45).with_hand(CARRY),
+                Step::walk(2.0, -0.55).with_hand(CARRY),
                 Step::turn(2.5, -turn),
                 // Then over to the switch: left along the table's front, and face the wall.
                 Step::turn(1.2, FRAC_PI_2),

@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+mod catalog;
+mod ingest;
 mod progress;
 mod simulate;
 
@@ -16,11 +18,15 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     Simulate(simulate::Args),
+    Ingest(ingest::Args),
+    Catalog(catalog::Args),
 }
 
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Simulate(args) => simulate::run(args),
+        Command::Ingest(args) => ingest::run(args),
+        Command::Catalog(args) => catalog::run(args),
     }
 }

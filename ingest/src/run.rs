@@ -1,0 +1,180 @@
+//! `mumi ingest`: sources → sessions → processing in parallel → catalog, one atomic commit per
+//! batch of sessions. A session that cannot be read or fails the gate is stored rejected with
+//! its reasons; the others land in the same run.
+
+use std::path::{Path, PathBuf};
+
+use indicatif::ProgressBar;
+use mumi_catalog::{At, Catalog, FrameRecord, SessionBatch, SessionRecord, now_ms};
+use mumi_kinematics::quat_to_wxyz;
+use nalgebra::Isometry3;
+use rayon::prelude::*;
+
+use crate::config::IngestConfig;
+use crate::process::{INGEST_VERSION, Processed, process};
+use crate::read::{find_sessions, read_recording};
+use crate::{Error, Result};
+
+/// Sessions per catalog commit. Default 8.
+pub const BATCH_SESSIONS: usize = 8;
+
+/// What an ingest run did.
+#[derive(Debug, Default)]
+pub struct IngestSummary {
+    /// Sessions found under the sources.
+    pub found: usize,
+    /// Sessions already in the catalog (same content hash), skipped.
+    pub skipped: Vec<PathBuf>,
+    /// Sessions written, with their verdicts.
+    pub written: Vec<Processed>,
+    /// Sources that hold no session, with the reason.
+    pub not_sessions: Vec<Error>,
+}
+
+fn stored(p: &Isometry3<f64>) -> [f64; 7] {
+    let t = p.translation.vector;
+    let q = quat_to_wxyz(&p.rotation);
+    [t.x, t.y, t.z, q[0], q[1], q[2], q[3]]
+}
+
+/// A processed session as catalog rows (consumes the frames' JPEG bytes).
+pub fn to_batch(p: &mut Processed, ingest_id: &str) -> SessionBatch {
+    let m = &p.metrics;
+    let pair = |f: fn(&crate::process::NodeMetrics) -> f64| [f(&m.chest), f(&m.hand)];
+    let session = SessionRecord {
+        session_id: p.session_id.clone(),
+        source: p.source.display().to_string(),
+        task: p.task.clone(),
+        operator: p.operator.clone(),
+        duration_s: p.duration_s,
+        accepted: p.accepted(),
+        reject_reasons: p.reject_reasons.clone(),
+        board_detections: [
+            m.chest.board_detections as i64,
+            m.hand.board_detections as i64,
+        ],
+        anchor_rms_mm: pair(|n| n.anchor_rms_mm),
+        anchor_rms_deg: pair(|n| n.anchor_rms_deg),
+        vio_sigma_max_mm: pair(|n| n.vio_sigma_max_mm),
+        vio_sigma_p95_mm: pair(|n| n.vio_sigma_p95_mm),
+        stamp_jump_ms: pair(|n| n.stamp_jump_max_ms),
+        dropped_frames_pct: pair(|n| n.dropped_frames_pct),
+        displacement_m: m.displacement_m,
+        hand_reach_max_m: m.hand_reach_max_m,
+        lateral_v_q99_mps: m.lateral_v_q99_mps,
+        sync_max_ms: m.sync_max_ms,
+        gripper_calibration_m: p.gripper_calibration_m,
+        gripper_detections: m.gripper_detections as i64,
+        ingest_version: INGEST_VERSION.into(),
+        ingest_id: ingest_id.into(),
+        ingested_at_ms: now_ms(),
+    };
+    let frames = p
+        .frames
+        .iter_mut()
+        .map(|f| FrameRecord {
+            frame_index: f.frame_index as i32,
+            t_ns: f.t_ns,
+            chest: stored(&f.chest),
+            hand: stored(&f.hand),
+            rel: stored(&f.rel),
+            base: [f.base.x_m, f.base.y_m, f.base.yaw_rad],
+            gripper: f.gripper,
+            chest_jpeg: std::mem::take(&mut f.chest_jpeg),
+            hand_jpeg: std::mem::take(&mut f.hand_jpeg),
+            chest_image_dt_ms: f.chest_image_dt_ms,
+            hand_image_dt_ms: f.hand_image_dt_ms,
+        })
+        .collect();
+    SessionBatch { session, frames }
+}
+
+/// The content hash a session's files give (its id), without decoding them.
+pub fn session_id_of(path: &Path) -> Result<String> {
+    let files = crate::read::session_files(path)?;
+    let mut hasher = blake3::Hasher::new();
+    for f in &files {
+        let bytes = std::fs::read(f).map_err(|source| Error::Io {
+            source,
+            path: f.clone(),
+        })?;
+        hasher.update(&bytes);
+    }
+    Ok(hasher.finalize().to_hex().chars().take(20).collect())
+}
+
+/// Reads and processes one session; a session that cannot be read becomes a rejected one.
+pub fn ingest_one(path: &Path, cfg: &IngestConfig) -> Processed {
+    match read_recording(path, &cfg.topics) {
+        Ok(rec) => process(rec, cfg),
+        Err(e) => {
+            let id = session_id_of(path).unwrap_or_else(|_| {
+                blake3::hash(path.display().to_string().as_bytes())
+                    .to_hex()
+                    .chars()
+                    .take(20)
+                    .collect()
+            });
+            let reason = match &e {
+                Error::NotMcap { .. } => "not_mcap".to_string(),
+                Error::Rosbag2 { .. } => "bad_rosbag2_metadata".to_string(),
+                other => format!("unreadable:{other}"),
+            };
+            Processed::unreadable(path, id, reason)
+        }
+    }
+}
+
+/// Ingests every session under `sources` into the catalog. `progress` counts sessions.
+pub fn ingest(
+    sources: &[PathBuf],
+    cfg: &IngestConfig,
+    catalog: &Catalog,
+    progress: &ProgressBar,
+) -> std::result::Result<IngestSummary, mumi_catalog::Error> {
+    let mut summary = IngestSummary::default();
+    let mut paths = Vec::new();
+    for source in sources {
+        match find_sessions(source) {
+            Ok(found) => paths.extend(found),
+            Err(e) => summary.not_sessions.push(e),
+        }
+    }
+    paths.sort();
+    paths.dedup();
+    summary.found = paths.len();
+    let known = catalog.session_ids(&At::Latest)?;
+    let ids: Vec<Option<String>> = paths.par_iter().map(|p| session_id_of(p).ok()).collect();
+    let mut todo = Vec::new();
+    for (path, id) in paths.into_iter().zip(ids) {
+        match id {
+            Some(id) if known.contains(&id) => summary.skipped.push(path),
+            _ => todo.push(path),
+        }
+    }
+    progress.set_length(todo.len() as u64);
+    let ingest_id = format!("{:x}-{}", now_ms(), std::process::id());
+    for chunk in todo.chunks(BATCH_SESSIONS) {
+        let mut processed: Vec<Processed> = chunk
+            .par_iter()
+            .map(|p| {
+                let out = ingest_one(p, cfg);
+                progress.inc(1);
+                out
+            })
+            .collect();
+        let batches: Vec<SessionBatch> = processed
+            .iter_mut()
+            .map(|p| to_batch(p, &ingest_id))
+            .collect();
+        let outcome = catalog.append(&batches)?;
+        for p in processed {
+            if outcome.added.contains(&p.session_id) {
+                summary.written.push(p);
+            } else {
+                summary.skipped.push(p.source.clone());
+            }
+        }
+    }
+    Ok(summary)
+}

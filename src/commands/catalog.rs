@@ -1,0 +1,310 @@
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::Subcommand;
+use mumi_catalog::{At, Catalog, DataFrame};
+use polars::prelude::*;
+
+/// Browse the catalog and manage snapshots.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Catalog root folder.
+    #[arg(long, global = true, default_value = "catalog")]
+    catalog: PathBuf,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// List sessions: id, task, verdict, length, reasons.
+    Ls {
+        /// Only accepted sessions.
+        #[arg(long, conflicts_with = "rejected")]
+        accepted: bool,
+        /// Only rejected sessions.
+        #[arg(long)]
+        rejected: bool,
+        /// Only sessions of this task.
+        #[arg(long)]
+        task: Option<String>,
+        /// Read the catalog as a snapshot pinned it.
+        #[arg(long)]
+        snapshot: Option<String>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Show one session: every metric, and a summary of its frames.
+    Show {
+        /// Session id (a unique prefix is enough).
+        session: String,
+        /// Read the catalog as a snapshot pinned it.
+        #[arg(long)]
+        snapshot: Option<String>,
+        /// Print JSON instead of tables.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Named snapshots: the versions of every table bound to a name.
+    Snapshot {
+        #[command(subcommand)]
+        command: SnapshotCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum SnapshotCommand {
+    /// Bind the current version of every table to NAME (refuses an existing NAME).
+    Create {
+        /// The snapshot's name.
+        name: String,
+    },
+    /// List snapshots.
+    Ls,
+}
+
+fn at(snapshot: &Option<String>) -> At {
+    snapshot.clone().map_or(At::Latest, At::Snapshot)
+}
+
+/// A frame as JSON rows (JPEG columns never included).
+fn json_rows(df: &DataFrame) -> serde_json::Value {
+    let cols = df.columns();
+    let rows: Vec<serde_json::Value> = (0..df.height())
+        .map(|i| {
+            let obj = cols
+                .iter()
+                .map(|c| {
+                    let v = match c.get(i) {
+                        Ok(AnyValue::Null) | Err(_) => serde_json::Value::Null,
+                        Ok(AnyValue::Boolean(b)) => b.into(),
+                        Ok(AnyValue::String(s)) => s.into(),
+                        Ok(AnyValue::StringOwned(s)) => s.as_str().into(),
+                        Ok(AnyValue::Int32(x)) => x.into(),
+                        Ok(AnyValue::Int64(x)) => x.into(),
+                        Ok(AnyValue::UInt32(x)) => x.into(),
+                        Ok(AnyValue::Float64(x)) => serde_json::Number::from_f64(x)
+                            .map_or(serde_json::Value::Null, Into::into),
+                        Ok(AnyValue::List(s)) => s
+                            .str()
+                            .map(|ca| {
+                                ca.iter()
+                                    .map(|x| x.unwrap_or_default().into())
+                                    .collect::<Vec<serde_json::Value>>()
+                                    .into()
+                            })
+                            .unwrap_or(serde_json::Value::Null),
+                        Ok(other) => other.to_string().into(),
+                    };
+                    (c.name().to_string(), v)
+                })
+                .collect::<serde_json::Map<_, _>>();
+            serde_json::Value::Object(obj)
+        })
+        .collect();
+    rows.into()
+}
+
+/// Prints a frame as an aligned plain-text table (lists joined with `; `).
+fn print_table(df: &DataFrame) {
+    let cols = df.columns();
+    let cell = |c: &Column, i: usize| -> String {
+        match c.get(i) {
+            Ok(AnyValue::Null) | Err(_) => String::new(),
+            Ok(AnyValue::String(s)) => s.to_owned(),
+            Ok(AnyValue::StringOwned(s)) => s.to_string(),
+            Ok(AnyValue::Float64(x)) => format!("{x:.2}"),
+            Ok(AnyValue::List(s)) => s
+                .str()
+                .map(|ca| ca.iter().flatten().collect::<Vec<_>>().join("; "))
+                .unwrap_or_default(),
+            Ok(other) => other.to_string(),
+        }
+    };
+    let table: Vec<Vec<String>> = (0..df.height())
+        .map(|i| cols.iter().map(|c| cell(c, i)).collect())
+        .collect();
+    let widths: Vec<usize> = cols
+        .iter()
+        .enumerate()
+        .map(|(j, c)| {
+            table
+                .iter()
+                .map(|r| r[j].chars().count())
+                .chain([c.name().len()])
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let line = |cells: Vec<String>| {
+        cells
+            .iter()
+            .zip(&widths)
+            .map(|(c, w)| format!("{c:<w$}"))
+            .collect::<Vec<_>>()
+            .join("  ")
+            .trim_end()
+            .to_owned()
+    };
+    println!(
+        "{}",
+        line(cols.iter().map(|c| c.name().to_string()).collect())
+    );
+    for row in table {
+        println!("{}", line(row));
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let catalog = Catalog::open(&args.catalog)
+        .with_context(|| format!("opening catalog {:?}", args.catalog))?;
+    match args.command {
+        Command::Ls {
+            accepted,
+            rejected,
+            task,
+            snapshot,
+            json,
+        } => {
+            let df = catalog.sessions(&at(&snapshot))?;
+            if df.height() == 0 {
+                println!("no sessions in {}", catalog.root().display());
+                return Ok(());
+            }
+            let mut lf = df.lazy();
+            if accepted {
+                lf = lf.filter(col("accepted"));
+            }
+            if rejected {
+                lf = lf.filter(col("accepted").not());
+            }
+            if let Some(t) = task {
+                lf = lf.filter(col("task").eq(lit(t)));
+            }
+            let out = lf
+                .select([
+                    col("session_id"),
+                    col("task"),
+                    col("accepted"),
+                    col("duration_s"),
+                    col("n_frames"),
+                    col("reject_reasons"),
+                    col("source"),
+                ])
+                .sort(["task", "source"], Default::default())
+                .collect()?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&json_rows(&out))?);
+            } else {
+                print_table(&out);
+            }
+        }
+        Command::Show {
+            session,
+            snapshot,
+            json,
+        } => {
+            let at = at(&snapshot);
+            let sessions = catalog.sessions(&at)?;
+            let ids = sessions.column("session_id")?.str()?.clone();
+            let matches: Vec<String> = ids
+                .iter()
+                .flatten()
+                .filter(|id| id.starts_with(&session))
+                .map(str::to_owned)
+                .collect();
+            let id = match matches.as_slice() {
+                [one] => one.clone(),
+                [] => bail!("no session {session:?} in {}", catalog.root().display()),
+                many => bail!(
+                    "{session:?} matches {} sessions: {}",
+                    many.len(),
+                    many.join(", ")
+                ),
+            };
+            let row = sessions
+                .lazy()
+                .filter(col("session_id").eq(lit(id.clone())))
+                .collect()?;
+            let frames = catalog.frames(&at, Some(&id), false)?;
+            let summary = frames
+                .clone()
+                .lazy()
+                .select([
+                    col("frame_index").count().alias("frames"),
+                    col("t_ns").min().alias("t_first_ns"),
+                    col("t_ns").max().alias("t_last_ns"),
+                    col("gripper").min().alias("gripper_min"),
+                    col("gripper").max().alias("gripper_max"),
+                    col("chest_image_dt_ms").max().alias("chest_dt_max_ms"),
+                    col("hand_image_dt_ms").min().alias("hand_dt_min_ms"),
+                ])
+                .collect()?;
+            if json {
+                let out = serde_json::json!({
+                    "session": json_rows(&row).get(0).cloned().unwrap_or_default(),
+                    "frames": json_rows(&summary).get(0).cloned().unwrap_or_default(),
+                });
+                println!("{}", serde_json::to_string_pretty(&out)?);
+            } else {
+                let names = row.get_column_names_owned();
+                let values: Vec<String> = row
+                    .columns()
+                    .iter()
+                    .map(|c| c.get(0).map(|v| v.to_string()).unwrap_or_default())
+                    .collect();
+                let kv = DataFrame::new_infer_height(vec![
+                    Column::new(
+                        "metric".into(),
+                        names.iter().map(|n| n.to_string()).collect::<Vec<_>>(),
+                    ),
+                    Column::new("value".into(), values),
+                ])?;
+                print_table(&kv);
+                println!();
+                print_table(&summary);
+                println!();
+                print_table(
+                    &frames
+                        .select([
+                            "frame_index",
+                            "t_ns",
+                            "base_x",
+                            "base_y",
+                            "base_yaw",
+                            "rel_x",
+                            "rel_y",
+                            "rel_z",
+                            "gripper",
+                        ])?
+                        .head(Some(10)),
+                );
+            }
+        }
+        Command::Snapshot {
+            command: SnapshotCommand::Create { name },
+        } => {
+            let s = catalog.create_snapshot(&name)?;
+            println!(
+                "snapshot {} = sessions v{}, frames v{}",
+                s.name, s.versions.sessions, s.versions.frames
+            );
+        }
+        Command::Snapshot {
+            command: SnapshotCommand::Ls,
+        } => {
+            let snaps = catalog.snapshots()?;
+            if snaps.is_empty() {
+                println!("no snapshots in {}", catalog.root().display());
+            }
+            for s in snaps {
+                println!(
+                    "{}  sessions v{}  frames v{}  created {} ms",
+                    s.name, s.versions.sessions, s.versions.frames, s.created_at_ms
+                );
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,230 @@
+//! End-to-end through the CLI: simulated sessions of all four tasks and of every fault, plus
+//! the shared fixtures, ingested in one run; the good ones land accepted, each fault is
+//! rejected with its reason, re-ingesting adds nothing; browse and snapshot the catalog.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn mumi(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_mumi"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "mumi {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn stdout(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn fixtures() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/fixtures")
+        .display()
+        .to_string()
+}
+
+#[test]
+fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
+    let dir = tempfile::tempdir().unwrap();
+    let sessions = dir.path().join("sessions");
+    let s = sessions.display().to_string();
+    mumi(&[
+        "simulate",
+        "--out",
+        &s,
+        "--sessions",
+        "4",
+        "--seconds",
+        "12",
+        "--seed",
+        "11",
+    ]);
+    for fault in [
+        "vio-diverged",
+        "no-board",
+        "truncated",
+        "time-jump",
+        "dropped-frames",
+    ] {
+        mumi(&[
+            "simulate",
+            "--out",
+            &s,
+            "--task",
+            "tea_bag_placement",
+            "--seconds",
+            "12",
+            "--seed",
+            "12",
+            "--fault",
+            fault,
+        ]);
+    }
+    let catalog = dir.path().join("catalog").display().to_string();
+    let out = stdout(&mumi(&["ingest", "--catalog", &catalog, &s, &fixtures()]));
+    assert!(
+        out.contains("11 session(s) found, 11 written (6 accepted, 5 rejected)"),
+        "{out}"
+    );
+    for (fault, reason) in [
+        ("vio-diverged", "vio_sigma_max_mm_hand="),
+        ("no-board", "board_detections_chest=0<"),
+        ("truncated", "truncated"),
+        ("time-jump", "stamp_jump_ms_hand="),
+        ("dropped-frames", "dropped_frames_pct_"),
+    ] {
+        let line = out
+            .lines()
+            .find(|l| l.contains(&format!("-{fault}.mcap")))
+            .unwrap_or_else(|| panic!("{fault}: {out}"));
+        assert!(
+            line.starts_with("rejected") && line.contains(reason),
+            "{fault}: {line}"
+        );
+    }
+    for task in [
+        "tea_bag_placement",
+        "turn_off_the_light",
+        "book_placement",
+        "household_manipulation",
+    ] {
+        let line = out
+            .lines()
+            .find(|l| l.contains("sim-s11-") && l.contains(task))
+            .unwrap_or_else(|| panic!("{task}: {out}"));
+        assert!(line.starts_with("accepted"), "{line}");
+    }
+
+    // The same sources again add nothing.
+    let again = stdout(&mumi(&["ingest", "--catalog", &catalog, &s, &fixtures()]));
+    assert!(
+        again.contains("11 session(s) found, 0 written (0 accepted, 0 rejected), 11 skipped"),
+        "{again}"
+    );
+
+    // Browse: JSON for machines.
+    let ls: serde_json::Value = serde_json::from_str(&stdout(&mumi(&[
+        "catalog",
+        "--catalog",
+        &catalog,
+        "ls",
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(ls.as_array().unwrap().len(), 11);
+    let rejected: serde_json::Value = serde_json::from_str(&stdout(&mumi(&[
+        "catalog",
+        "--catalog",
+        &catalog,
+        "ls",
+        "--rejected",
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(rejected.as_array().unwrap().len(), 5);
+    assert!(
+        rejected
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|r| !r["reject_reasons"].as_array().unwrap().is_empty())
+    );
+    let light: serde_json::Value = serde_json::from_str(&stdout(&mumi(&[
+        "catalog",
+        "--catalog",
+        &catalog,
+        "ls",
+        "--accepted",
+        "--task",
+        "turn_off_the_light",
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(light.as_array().unwrap().len(), 1);
+    let id = light[0]["session_id"].as_str().unwrap();
+    let show: serde_json::Value = serde_json::from_str(&stdout(&mumi(&[
+        "catalog",
+        "--catalog",
+        &catalog,
+        "show",
+        &id[..8],
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(show["session"]["task"], "turn_off_the_light");
+    assert_eq!(show["session"]["accepted"], true);
+    assert!(show["frames"]["frames"].as_u64().unwrap() >= 100);
+    assert!(show["session"]["anchor_rms_mm_hand"].as_f64().unwrap() < 10.0);
+
+    // Snapshots: create, refuse the same name, list; a later ingest leaves the snapshot as it was.
+    mumi(&[
+        "catalog",
+        "--catalog",
+        &catalog,
+        "snapshot",
+        "create",
+        "first",
+    ]);
+    let dup = Command::new(env!("CARGO_BIN_EXE_mumi"))
+        .args([
+            "catalog",
+            "--catalog",
+            &catalog,
+            "snapshot",
+            "create",
+            "first",
+        ])
+        .output()
+        .unwrap();
+    assert!(!dup.status.success());
+    assert!(String::from_utf8_lossy(&dup.stderr).contains("\"first\" exists"));
+    let more = dir.path().join("more").display().to_string();
+    mumi(&["simulate", "--out", &more, "--seconds", "6", "--seed", "13"]);
+    mumi(&["ingest", "--catalog", &catalog, &more]);
+    let now: serde_json::Value = serde_json::from_str(&stdout(&mumi(&[
+        "catalog",
+        "--catalog",
+        &catalog,
+        "ls",
+        "--json",
+    ])))
+    .unwrap();
+    let then: serde_json::Value = serde_json::from_str(&stdout(&mumi(&[
+        "catalog",
+        "--catalog",
+        &catalog,
+        "ls",
+        "--snapshot",
+        "first",
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(now.as_array().unwrap().len(), 12);
+    assert_eq!(then.as_array().unwrap().len(), 11);
+    assert!(
+        stdout(&mumi(&["catalog", "--catalog", &catalog, "snapshot", "ls"])).starts_with("first")
+    );
+}
+
+#[test]
+fn not_a_session_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let bogus = dir.path().join("x.txt");
+    std::fs::write(&bogus, "hello").unwrap();
+    let catalog = dir.path().join("catalog").display().to_string();
+    let out = Command::new(env!("CARGO_BIN_EXE_mumi"))
+        .args(["ingest", "--catalog", &catalog])
+        .arg(&bogus)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("x.txt"), "{err}");
+}
