@@ -1,0 +1,135 @@
+//! Catalog writes with real processes: `kill -9` in the middle of an ingest leaves every
+//! table readable at a consistent version, and two ingests into one root at once both land.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use mumi_catalog::{At, Catalog};
+
+fn mumi() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mumi"))
+}
+
+fn simulate(out: &Path, sessions: usize, seed: u64) {
+    let st = mumi()
+        .args(["simulate", "--out"])
+        .arg(out)
+        .args([
+            "--sessions",
+            &sessions.to_string(),
+            "--seed",
+            &seed.to_string(),
+            "--seconds",
+            "5",
+            "--width",
+            "320",
+            "--height",
+            "200",
+        ])
+        .status()
+        .unwrap();
+    assert!(st.success());
+}
+
+/// Every visible session has exactly its frames: nothing half-written shows.
+fn assert_consistent(root: &Path) -> usize {
+    let cat = Catalog::open(root).unwrap();
+    let sessions = cat.sessions(&At::Latest).unwrap();
+    let frames = cat.frames(&At::Latest, None, false).unwrap();
+    let mut expected = 0i64;
+    if sessions.height() > 0 {
+        expected = sessions
+            .column("n_frames")
+            .unwrap()
+            .i64()
+            .unwrap()
+            .iter()
+            .flatten()
+            .sum();
+    }
+    assert_eq!(
+        frames.height() as i64,
+        expected,
+        "frames visible vs sessions' n_frames"
+    );
+    sessions.height()
+}
+
+#[test]
+fn kill_9_mid_ingest_leaves_tables_readable_and_a_rerun_completes() {
+    let dir = tempfile::tempdir().unwrap();
+    let sessions = dir.path().join("sessions");
+    simulate(&sessions, 12, 21);
+    let root = dir.path().join("catalog");
+    // Kill at several moments: before any commit, between commits, after some batches.
+    for delay_ms in [300, 1200, 2500] {
+        let mut child = mumi()
+            .args(["ingest", "--catalog"])
+            .arg(&root)
+            .arg(&sessions)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        assert_consistent(&root);
+    }
+    let st = mumi()
+        .args(["ingest", "--catalog"])
+        .arg(&root)
+        .arg(&sessions)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    assert_eq!(assert_consistent(&root), 12);
+    // And once more: nothing new.
+    let st = mumi()
+        .args(["ingest", "--catalog"])
+        .arg(&root)
+        .arg(&sessions)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    assert_eq!(assert_consistent(&root), 12);
+}
+
+#[test]
+fn two_ingests_at_once_both_land() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    simulate(&a, 4, 31);
+    simulate(&b, 4, 32);
+    let root = dir.path().join("catalog");
+    let started = Instant::now();
+    let spawn = |src: &Path| {
+        mumi()
+            .args(["ingest", "--catalog"])
+            .arg(&root)
+            .arg(src)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (ca, cb) = (spawn(&a), spawn(&b));
+    let (oa, ob) = (
+        ca.wait_with_output().unwrap(),
+        cb.wait_with_output().unwrap(),
+    );
+    assert!(
+        oa.status.success(),
+        "{}",
+        String::from_utf8_lossy(&oa.stderr)
+    );
+    assert!(
+        ob.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ob.stderr)
+    );
+    assert_eq!(assert_consistent(&root), 8, "after {:?}", started.elapsed());
+}
