@@ -25,3 +25,19 @@ echo "Sessions in $sessions:"
 for f in "$sessions"/*.mcap; do
     printf '  %-58s %8s bytes   truth: %s\n' "$(basename "$f")" "$(stat -c %s "$f")" "$(basename "${f%.mcap}").truth.csv"
 done
+
+# Stage 2: ingest into the catalog (skips sessions already there), snapshot, report.
+catalog="$out/catalog"
+echo
+echo "== ingest: anchoring, decoupling, 10 Hz assembly, quality gate -> $catalog"
+"$mumi" ingest --catalog "$catalog" "$sessions"
+snapshot="demo"
+if ! "$mumi" catalog --catalog "$catalog" snapshot ls | grep -q "^$snapshot "; then
+    "$mumi" catalog --catalog "$catalog" snapshot create "$snapshot"
+fi
+echo
+"$mumi" catalog --catalog "$catalog" ls --snapshot "$snapshot"
+"$mumi" catalog --catalog "$catalog" report --snapshot "$snapshot" --out "$out/report.html"
+echo
+echo "Browse: $mumi catalog --catalog $catalog show <session-id>"
+echo "Report: $out/report.html"

@@ -11,7 +11,9 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("MUMI_LOG")
-                .unwrap_or_else(|_| "warn".into()),
+                // delta-rs logs benign misses (a table not created yet, binary columns
+                // without statistics) at warn and error level: keep its real errors only.
+                .unwrap_or_else(|_| "warn,deltalake_core=error,buoyant_kernel=off".into()),
         )
         .with_writer(std::io::stderr)
         .init();

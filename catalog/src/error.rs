@@ -57,6 +57,12 @@ pub enum Error {
         /// The catalog root.
         path: PathBuf,
     },
+    /// Drawing the report failed.
+    #[error("report: {reason}")]
+    Report {
+        /// What failed.
+        reason: String,
+    },
     /// A snapshot name that cannot be used.
     #[error("snapshot name {name:?} must be non-empty without spaces")]
     BadSnapshotName {

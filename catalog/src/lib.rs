@@ -26,12 +26,14 @@
 mod catalog;
 mod error;
 mod records;
+mod report;
 mod schema;
 
 pub use crate::{
     catalog::{AppendOutcome, At, Catalog, Snapshot, TableVersions, Version, now_ms},
     error::{Error, Result},
     records::{FrameRecord, SessionBatch, SessionRecord, StoredPose},
+    report::{Threshold, report},
     schema::{ColumnType, TableSpec, Value, frames_spec, sessions_spec, snapshots_spec},
 };
 pub use polars::prelude::DataFrame;

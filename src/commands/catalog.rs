@@ -46,6 +46,18 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Write the data-quality report: one self-contained HTML page.
+    Report {
+        /// The HTML file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Rig configuration whose thresholds the histograms show. Default: built-in defaults.
+        #[arg(long)]
+        rig: Option<PathBuf>,
+        /// Report the catalog as a snapshot pinned it.
+        #[arg(long)]
+        snapshot: Option<String>,
+    },
     /// Named snapshots: the versions of every table bound to a name.
     Snapshot {
         #[command(subcommand)]
@@ -281,6 +293,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         .head(Some(10)),
                 );
             }
+        }
+        Command::Report { out, rig, snapshot } => {
+            let cfg = match &rig {
+                Some(path) => mumi_ingest::IngestConfig::from_file(path)?,
+                None => mumi_ingest::IngestConfig::default(),
+            };
+            let html = mumi_catalog::report(&catalog, &at(&snapshot), &cfg.quality.thresholds())?;
+            std::fs::write(&out, html).with_context(|| format!("writing {out:?}"))?;
+            println!("wrote {}", out.display());
         }
         Command::Snapshot {
             command: SnapshotCommand::Create { name },
