@@ -29,8 +29,15 @@ done
 # Stage 2: ingest into the catalog (skips sessions already there), snapshot, report.
 catalog="$out/catalog"
 echo
-echo "== ingest: anchoring, decoupling, 10 Hz assembly, quality gate -> $catalog"
-"$mumi" ingest --catalog "$catalog" "$sessions"
+ingest_stamp="$stamp ingest $(stat -c %s-%Y "$mumi")"
+if [ "$(cat "$catalog/.done" 2>/dev/null)" != "$ingest_stamp" ]; then
+    rm -rf "$catalog"
+    echo "== ingest: anchoring, decoupling, 10 Hz assembly, quality gate -> $catalog"
+    "$mumi" ingest --catalog "$catalog" --rrd "$out/ingest.rrd" "$sessions"
+    echo "$ingest_stamp" > "$catalog/.done"
+else
+    echo "== ingest: up to date"
+fi
 snapshot="demo"
 if ! "$mumi" catalog --catalog "$catalog" snapshot ls | grep -q "^$snapshot "; then
     "$mumi" catalog --catalog "$catalog" snapshot create "$snapshot"
@@ -41,3 +48,4 @@ echo
 echo
 echo "Browse: $mumi catalog --catalog $catalog show <session-id>"
 echo "Report: $out/report.html"
+echo "Rerun:  rerun $out/ingest.rrd   (viewer 0.36.3)"

@@ -68,7 +68,22 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
         ]);
     }
     let catalog = dir.path().join("catalog").display().to_string();
-    let out = stdout(&mumi(&["ingest", "--catalog", &catalog, &s, &fixtures()]));
+    let rrd = dir.path().join("ingest.rrd");
+    let out = stdout(&mumi(&[
+        "ingest",
+        "--catalog",
+        &catalog,
+        "--rrd",
+        &rrd.display().to_string(),
+        &s,
+        &fixtures(),
+    ]));
+    let rrd_bytes = std::fs::read(&rrd).unwrap();
+    assert!(
+        rrd_bytes.starts_with(b"RRF2") && rrd_bytes.len() > 100_000,
+        "{} bytes of rrd",
+        rrd_bytes.len()
+    );
     assert!(
         out.contains("11 session(s) found, 11 written (6 accepted, 5 rejected)"),
         "{out}"

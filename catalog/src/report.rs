@@ -23,11 +23,16 @@ pub struct Threshold {
 }
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 fn plot_err(e: impl std::fmt::Display) -> Error {
-    Error::Report { reason: e.to_string() }
+    Error::Report {
+        reason: e.to_string(),
+    }
 }
 
 fn f64s(df: &DataFrame, name: &str) -> Vec<Option<f64>> {
@@ -39,15 +44,32 @@ fn f64s(df: &DataFrame, name: &str) -> Vec<Option<f64>> {
 }
 
 fn strs(df: &DataFrame, name: &str) -> Vec<String> {
-    df.column(name).ok().and_then(|c| c.str().ok().map(|ca| ca.iter().map(|s| s.unwrap_or_default().to_owned()).collect())).unwrap_or_default()
+    df.column(name)
+        .ok()
+        .and_then(|c| {
+            c.str().ok().map(|ca| {
+                ca.iter()
+                    .map(|s| s.unwrap_or_default().to_owned())
+                    .collect()
+            })
+        })
+        .unwrap_or_default()
 }
 
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
-    if hi - lo < 1e-9 { (lo - 0.5, hi + 0.5) } else { (lo, hi) }
+    if hi - lo < 1e-9 {
+        (lo - 0.5, hi + 0.5)
+    } else {
+        (lo, hi)
+    }
 }
 
 /// A histogram of a metric with its threshold as a red line.
@@ -74,7 +96,12 @@ fn histogram_svg(title: &str, values: &[f64], threshold: Option<&Threshold>) -> 
             .y_label_area_size(30)
             .build_cartesian_2d(lo..hi, 0u32..top + 1)
             .map_err(plot_err)?;
-        chart.configure_mesh().x_labels(5).y_labels(4).draw().map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_labels(5)
+            .y_labels(4)
+            .draw()
+            .map_err(plot_err)?;
         chart
             .draw_series(counts.iter().enumerate().map(|(i, &c)| {
                 let x0 = lo + i as f64 * width;
@@ -82,15 +109,23 @@ fn histogram_svg(title: &str, values: &[f64], threshold: Option<&Threshold>) -> 
             }))
             .map_err(plot_err)?;
         if let Some(t) = threshold {
-            chart.draw_series(LineSeries::new([(t.limit, 0), (t.limit, top + 1)], RED.stroke_width(2))).map_err(plot_err)?;
+            chart
+                .draw_series(LineSeries::new(
+                    [(t.limit, 0), (t.limit, top + 1)],
+                    RED.stroke_width(2),
+                ))
+                .map_err(plot_err)?;
         }
         root.present().map_err(plot_err)?;
     }
     Ok(svg)
 }
 
+/// A named polyline and its colour.
+type Series<'a> = (&'a str, Vec<(f64, f64)>, RGBColor);
+
 /// A line plot of one or more series over a shared x.
-fn lines_svg(title: &str, series: &[(&str, Vec<(f64, f64)>, RGBColor)], equal_aspect: bool) -> Result<String> {
+fn lines_svg(title: &str, series: &[Series], equal_aspect: bool) -> Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (300, 220)).into_drawing_area();
@@ -109,16 +144,31 @@ fn lines_svg(title: &str, series: &[(&str, Vec<(f64, f64)>, RGBColor)], equal_as
             .y_label_area_size(34)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(plot_err)?;
-        chart.configure_mesh().x_labels(4).y_labels(4).draw().map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_labels(4)
+            .y_labels(4)
+            .draw()
+            .map_err(plot_err)?;
         for (name, points, color) in series {
             chart
-                .draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    points.iter().copied(),
+                    color.stroke_width(2),
+                ))
                 .map_err(plot_err)?
                 .label(*name)
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 12, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 12, y)], color.stroke_width(2))
+                });
         }
         if series.len() > 1 {
-            chart.configure_series_labels().border_style(BLACK.mix(0.3)).background_style(WHITE.mix(0.8)).draw().map_err(plot_err)?;
+            chart
+                .configure_series_labels()
+                .border_style(BLACK.mix(0.3))
+                .background_style(WHITE.mix(0.8))
+                .draw()
+                .map_err(plot_err)?;
         }
         root.present().map_err(plot_err)?;
     }
@@ -129,14 +179,39 @@ fn lines_svg(title: &str, series: &[(&str, Vec<(f64, f64)>, RGBColor)], equal_as
 pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<String> {
     let sessions = catalog.sessions(at)?;
     let frames = catalog.frames(at, None, false)?;
-    let pe = |source| Error::Polars { source, path: catalog.root().to_path_buf() };
-    let sessions = if sessions.height() > 0 { sessions.sort(["task", "source"], Default::default()).map_err(pe)? } else { sessions };
+    let pe = |source| Error::Polars {
+        source,
+        path: catalog.root().to_path_buf(),
+    };
+    let sessions = if sessions.height() > 0 {
+        sessions
+            .sort(["task", "source"], Default::default())
+            .map_err(pe)?
+    } else {
+        sessions
+    };
     let n = sessions.height();
     let ids = strs(&sessions, "session_id");
-    let accepted: Vec<bool> = sessions.column("accepted").ok().and_then(|c| c.bool().ok().map(|b| b.iter().map(|x| x.unwrap_or(false)).collect())).unwrap_or_default();
-    let durations: Vec<f64> = f64s(&sessions, "duration_s").into_iter().map(|d| d.unwrap_or(0.0)).collect();
+    let accepted: Vec<bool> = sessions
+        .column("accepted")
+        .ok()
+        .and_then(|c| {
+            c.bool()
+                .ok()
+                .map(|b| b.iter().map(|x| x.unwrap_or(false)).collect())
+        })
+        .unwrap_or_default();
+    let durations: Vec<f64> = f64s(&sessions, "duration_s")
+        .into_iter()
+        .map(|d| d.unwrap_or(0.0))
+        .collect();
     let total: f64 = durations.iter().sum();
-    let passed: f64 = durations.iter().zip(&accepted).filter(|(_, a)| **a).map(|(d, _)| d).sum();
+    let passed: f64 = durations
+        .iter()
+        .zip(&accepted)
+        .filter(|(_, a)| **a)
+        .map(|(d, _)| d)
+        .sum();
 
     let mut html = String::new();
     let _ = write!(
@@ -154,7 +229,11 @@ pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<St
         },
         accepted.iter().filter(|a| **a).count(),
         accepted.iter().filter(|a| !**a).count(),
-        if total > 0.0 { 100.0 * passed / total } else { 0.0 },
+        if total > 0.0 {
+            100.0 * passed / total
+        } else {
+            0.0
+        },
         total
     );
 
@@ -166,7 +245,15 @@ pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<St
         .and_then(|c| {
             c.list().ok().map(|l| {
                 (0..l.len())
-                    .map(|i| l.get_as_series(i).and_then(|s| s.str().ok().map(|ca| ca.iter().flatten().collect::<Vec<_>>().join(", "))).unwrap_or_default())
+                    .map(|i| {
+                        l.get_as_series(i)
+                            .and_then(|s| {
+                                s.str()
+                                    .ok()
+                                    .map(|ca| ca.iter().flatten().collect::<Vec<_>>().join(", "))
+                            })
+                            .unwrap_or_default()
+                    })
                     .collect()
             })
         })
@@ -196,7 +283,12 @@ pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<St
         if values.is_empty() && n > 0 {
             continue;
         }
-        let title = format!("{} ({} {})", t.column, if t.upper { "max" } else { "min" }, t.limit);
+        let title = format!(
+            "{} ({} {})",
+            t.column,
+            if t.upper { "max" } else { "min" },
+            t.limit
+        );
         html.push_str(&histogram_svg(&title, &values, Some(t))?);
     }
     html.push_str("</div>");
@@ -206,7 +298,12 @@ pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<St
     for i in 0..n {
         let id = &ids[i];
         let f = if frames.height() > 0 {
-            frames.clone().lazy().filter(col("session_id").eq(lit(id.clone()))).collect().map_err(pe)?
+            frames
+                .clone()
+                .lazy()
+                .filter(col("session_id").eq(lit(id.clone())))
+                .collect()
+                .map_err(pe)?
         } else {
             frames.clone()
         };
@@ -223,20 +320,44 @@ pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<St
             continue;
         }
         let xy = |a: &str, b: &str| -> Vec<(f64, f64)> {
-            f64s(&f, a).into_iter().zip(f64s(&f, b)).filter_map(|(x, y)| Some((x?, y?))).collect()
+            f64s(&f, a)
+                .into_iter()
+                .zip(f64s(&f, b))
+                .filter_map(|(x, y)| Some((x?, y?)))
+                .collect()
         };
         let t0 = f64s(&f, "t_ns").first().copied().flatten().unwrap_or(0.0);
         let time_of = |name: &str| -> Vec<(f64, f64)> {
-            f64s(&f, "t_ns").into_iter().zip(f64s(&f, name)).filter_map(|(t, v)| Some(((t? - t0) * 1e-9, v?))).collect()
+            f64s(&f, "t_ns")
+                .into_iter()
+                .zip(f64s(&f, name))
+                .filter_map(|(t, v)| Some(((t? - t0) * 1e-9, v?)))
+                .collect()
         };
-        html.push_str(&lines_svg("base path, top view (m)", &[("base", xy("base_x", "base_y"), BLUE)], true)?);
+        html.push_str(&lines_svg(
+            "base path, top view (m)",
+            &[("base", xy("base_x", "base_y"), BLUE)],
+            true,
+        )?);
         html.push_str(&lines_svg(
             "hand relative to chest (m)",
-            &[("x right", time_of("rel_x"), RED), ("y down", time_of("rel_y"), GREEN), ("z forward", time_of("rel_z"), BLUE)],
+            &[
+                ("x right", time_of("rel_x"), RED),
+                ("y down", time_of("rel_y"), GREEN),
+                ("z forward", time_of("rel_z"), BLUE),
+            ],
             false,
         )?);
-        html.push_str(&lines_svg("hand path in chest, x–z (m)", &[("x, z", xy("rel_x", "rel_z"), MAGENTA)], true)?);
-        html.push_str(&lines_svg("gripper aperture over time (s)", &[("gripper", time_of("gripper"), BLACK)], false)?);
+        html.push_str(&lines_svg(
+            "hand path in chest, x–z (m)",
+            &[("x, z", xy("rel_x", "rel_z"), MAGENTA)],
+            true,
+        )?);
+        html.push_str(&lines_svg(
+            "gripper aperture over time (s)",
+            &[("gripper", time_of("gripper"), BLACK)],
+            false,
+        )?);
         html.push_str("</div>");
     }
     html.push_str("</body></html>\n");

@@ -96,19 +96,51 @@ impl Default for QualityConfig {
 impl QualityConfig {
     /// Each thresholded `sessions` column with its limit, for the quality report.
     pub fn thresholds(&self) -> Vec<mumi_catalog::Threshold> {
-        let t = |column: String, limit: f64, upper: bool| mumi_catalog::Threshold { column, limit, upper };
+        let t = |column: String, limit: f64, upper: bool| mumi_catalog::Threshold {
+            column,
+            limit,
+            upper,
+        };
         let mut out = Vec::new();
         for node in ["chest", "hand"] {
-            out.push(t(format!("vio_sigma_max_mm_{node}"), self.vio_sigma_max_mm, true));
-            out.push(t(format!("anchor_rms_mm_{node}"), self.anchor_rms_max_mm, true));
-            out.push(t(format!("anchor_rms_deg_{node}"), self.anchor_rms_max_deg, true));
-            out.push(t(format!("board_detections_{node}"), self.board_detections_min as f64, false));
-            out.push(t(format!("stamp_jump_ms_{node}"), self.stamp_jump_max_ms, true));
-            out.push(t(format!("dropped_frames_pct_{node}"), self.dropped_frames_max_pct, true));
+            out.push(t(
+                format!("vio_sigma_max_mm_{node}"),
+                self.vio_sigma_max_mm,
+                true,
+            ));
+            out.push(t(
+                format!("anchor_rms_mm_{node}"),
+                self.anchor_rms_max_mm,
+                true,
+            ));
+            out.push(t(
+                format!("anchor_rms_deg_{node}"),
+                self.anchor_rms_max_deg,
+                true,
+            ));
+            out.push(t(
+                format!("board_detections_{node}"),
+                self.board_detections_min as f64,
+                false,
+            ));
+            out.push(t(
+                format!("stamp_jump_ms_{node}"),
+                self.stamp_jump_max_ms,
+                true,
+            ));
+            out.push(t(
+                format!("dropped_frames_pct_{node}"),
+                self.dropped_frames_max_pct,
+                true,
+            ));
         }
         out.push(t("displacement_m".into(), self.displacement_max_m, true));
         out.push(t("hand_reach_max_m".into(), self.hand_reach_max_m, true));
-        out.push(t("lateral_v_q99_mps".into(), self.lateral_v_q99_max_mps, true));
+        out.push(t(
+            "lateral_v_q99_mps".into(),
+            self.lateral_v_q99_max_mps,
+            true,
+        ));
         out.push(t("sync_max_ms".into(), self.sync_max_ms, true));
         out.push(t("duration_s".into(), self.duration_min_s, false));
         out

@@ -138,6 +138,8 @@ pub struct Processed {
     pub anchors: [Option<Anchor>; 2],
     /// `T^{W_c}_{W_h}`.
     pub chest_world_from_hand_world: Option<Isometry3<f64>>,
+    /// Per node: `T^{I_i}_{C_i}`, when the recording had it.
+    pub imu_from_camera: [Option<Isometry3<f64>>; 2],
 }
 
 impl Processed {
@@ -162,6 +164,7 @@ impl Processed {
             detections: [Vec::new(), Vec::new()],
             anchors: [None, None],
             chest_world_from_hand_world: None,
+            imu_from_camera: [None, None],
         }
     }
 }
@@ -600,6 +603,7 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
         detections,
         anchors,
         chest_world_from_hand_world,
+        imu_from_camera: [rec.chest.imu_from_camera, rec.hand.imu_from_camera],
     }
 }
 

@@ -125,12 +125,15 @@ pub fn ingest_one(path: &Path, cfg: &IngestConfig) -> Processed {
     }
 }
 
-/// Ingests every session under `sources` into the catalog. `progress` counts sessions.
+/// Ingests every session under `sources` into the catalog. `progress` counts sessions;
+/// `observe` sees each processed session (frames with their images) before it is written,
+/// e.g. to record it for the viewer.
 pub fn ingest(
     sources: &[PathBuf],
     cfg: &IngestConfig,
     catalog: &Catalog,
     progress: &ProgressBar,
+    observe: &mut dyn FnMut(&Processed),
 ) -> std::result::Result<IngestSummary, mumi_catalog::Error> {
     let mut summary = IngestSummary::default();
     let mut paths = Vec::new();
@@ -163,6 +166,9 @@ pub fn ingest(
                 out
             })
             .collect();
+        for p in &processed {
+            observe(p);
+        }
         let batches: Vec<SessionBatch> = processed
             .iter_mut()
             .map(|p| to_batch(p, &ingest_id))

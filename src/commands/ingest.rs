@@ -16,9 +16,55 @@ pub struct Args {
     /// Rig configuration TOML (topics, detection, thresholds). Default: built-in defaults.
     #[arg(long)]
     rig: Option<PathBuf>,
+    /// Write a Rerun recording of every session ingested: both VIO trajectories, board
+    /// detections and anchors, the decoupled trajectories, gripper and images.
+    #[arg(long)]
+    rrd: Option<PathBuf>,
     /// Sessions or folders of sessions.
     #[arg(required = true)]
     sources: Vec<PathBuf>,
+}
+
+/// What the viewer shows of a processed session.
+fn view(p: &mumi_ingest::Processed) -> mumi_viz::IngestView<'_> {
+    let name = p
+        .source
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| p.session_id.clone());
+    let samples = |node: usize| -> Vec<mumi_kinematics::Isometry3<f64>> {
+        let imu_from_camera = p.imu_from_camera[node];
+        p.detections[node]
+            .iter()
+            .filter_map(|(t, b)| Some(p.vio[node].at(*t)? * imu_from_camera? * b.camera_from_board))
+            .collect()
+    };
+    mumi_viz::IngestView {
+        name,
+        chest_vio: &p.vio[0],
+        hand_vio: &p.vio[1],
+        chest_world_from_hand_world: p.chest_world_from_hand_world,
+        detections: [samples(0), samples(1)],
+        anchors: [
+            p.anchors[0].as_ref().map(|a| a.world_from_tag),
+            p.anchors[1].as_ref().map(|a| a.world_from_tag),
+        ],
+        frames: p
+            .frames
+            .iter()
+            .map(|f| mumi_viz::IngestFrame {
+                t_ns: f.t_ns,
+                chest: f.chest,
+                hand: f.hand,
+                rel: f.rel,
+                base: f.base,
+                gripper: f.gripper,
+                chest_jpeg: &f.chest_jpeg,
+                hand_jpeg: &f.hand_jpeg,
+            })
+            .collect(),
+        image_every: 5,
+    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -30,7 +76,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("opening catalog {:?}", args.catalog))?;
     let bar = super::progress::bar("ingest", "sessions");
     let started = std::time::Instant::now();
-    let summary = mumi_ingest::ingest(&args.sources, &cfg, &catalog, &bar)?;
+    let recorder = args
+        .rrd
+        .as_deref()
+        .map(|p| mumi_viz::Recorder::to_file("mumi_ingest", p))
+        .transpose()?;
+    let mut rrd_error = None;
+    let mut observe = |p: &mumi_ingest::Processed| {
+        if let (Some(rec), None) = (&recorder, &rrd_error)
+            && let Err(e) = mumi_viz::log_ingest(rec, &view(p))
+        {
+            rrd_error = Some(e);
+        }
+    };
+    let summary = mumi_ingest::ingest(&args.sources, &cfg, &catalog, &bar, &mut observe)?;
+    if let Some(e) = rrd_error {
+        return Err(e.into());
+    }
+    if let Some(rec) = &recorder {
+        rec.flush()?;
+    }
     bar.finish_and_clear();
     for e in &summary.not_sessions {
         eprintln!("warning: {e}");
