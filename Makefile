@@ -12,7 +12,10 @@ DEMO_DIR ?= out/demo
 CARGO ?= cargo
 MUMI = $(CARGO_TARGET_DIR)/debug/mumi
 
-.PHONY: setup build demo test lint bench clean-demo
+# Outside readers of the catalog, for the interop check (pinned, into .deps/py).
+PY_READERS = deltalake==1.7.0 polars==2.2.0
+
+.PHONY: setup build demo test interop lint clean-demo
 
 setup:
 	@bash scripts/setup.sh
@@ -25,6 +28,15 @@ demo: build
 
 test: setup
 	$(CARGO) test --workspace --no-fail-fast
+	$(MAKE) --no-print-directory interop
+
+# The Python deltalake package and Polars read a catalog `mumi ingest` wrote.
+interop: build
+	@[ -f .deps/py/.ready ] || { python3 -m pip install --quiet --target .deps/py $(PY_READERS) && touch .deps/py/.ready; }
+	@tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \
+	  "$(MUMI)" simulate --out "$$tmp/s" --sessions 2 --seconds 4 --width 320 --height 200 >/dev/null && \
+	  "$(MUMI)" ingest --catalog "$$tmp/c" "$$tmp/s" >/dev/null && \
+	  PYTHONPATH=.deps/py python3 scripts/interop_check.py "$$tmp/c"
 
 lint: setup
 	$(CARGO) fmt --all --check

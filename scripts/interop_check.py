@@ -1,0 +1,34 @@
+"""Outside readers read the catalog's Delta tables as they are (DESIGN.md §7).
+
+    python3 scripts/interop_check.py CATALOG_ROOT
+
+The Python `deltalake` package and Polars open every table and agree with the sessions'
+own frame counts. Exits non-zero with the reason on any mismatch.
+"""
+import sys
+
+import deltalake
+import polars as pl
+
+
+def main(root: str) -> None:
+    versions = {t: deltalake.DeltaTable(f"{root}/{t}").version() for t in ("sessions", "frames", "snapshots")}
+    sessions = pl.read_delta(f"{root}/sessions")
+    frames = pl.read_delta(f"{root}/frames", columns=["session_id", "ingest_id", "frame_index", "rel_x", "gripper"])
+    if sessions.height == 0:
+        sys.exit("interop: no sessions")
+    visible = frames.join(sessions.select(["session_id", "ingest_id"]), on=["session_id", "ingest_id"])
+    counts = dict(visible.group_by("session_id").len().iter_rows())
+    for sid, n in sessions.select(["session_id", "n_frames"]).iter_rows():
+        if counts.get(sid, 0) != n:
+            sys.exit(f"interop: session {sid} has {counts.get(sid, 0)} frames, sessions says {n}")
+    required = {"session_id", "source", "task", "accepted", "reject_reasons", "anchor_rms_mm_chest", "sync_max_ms", "ingest_version"}
+    missing = required - set(sessions.columns)
+    if missing:
+        sys.exit(f"interop: sessions lacks {sorted(missing)}")
+    print(f"interop: deltalake {deltalake.__version__} and polars {pl.__version__} read {sessions.height} sessions, "
+          f"{frames.height} frames; table versions {versions}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
