@@ -117,6 +117,30 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
         assert!(line.starts_with("accepted"), "{line}");
     }
 
+    // The catalog's chest-relative hand poses of the four task sessions against their truth.
+    let cat = mumi_catalog::Catalog::open(Path::new(&catalog)).unwrap();
+    for task in [
+        "tea_bag_placement",
+        "turn_off_the_light",
+        "book_placement",
+        "household_manipulation",
+    ] {
+        let stem = sessions.join(format!(
+            "sim-s11-{:03}-{task}",
+            [
+                "tea_bag_placement",
+                "turn_off_the_light",
+                "book_placement",
+                "household_manipulation"
+            ]
+            .iter()
+            .position(|t| *t == task)
+            .unwrap()
+        ));
+        let (mm, deg) = rel_error_against_truth(&cat, &stem);
+        assert!(mm <= 5.0 && deg <= 0.5, "{task}: {mm:.2} mm, {deg:.3}°");
+    }
+
     // The same sources again add nothing.
     let again = stdout(&mumi(&["ingest", "--catalog", &catalog, &s, &fixtures()]));
     assert!(
@@ -226,6 +250,81 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
     assert!(
         stdout(&mumi(&["catalog", "--catalog", &catalog, "snapshot", "ls"])).starts_with("first")
     );
+}
+
+/// RMS position (mm) and rotation (deg) error of a session's `rel_*` in the catalog against
+/// its `.truth.csv`, by stamp.
+fn rel_error_against_truth(cat: &mumi_catalog::Catalog, stem: &Path) -> (f64, f64) {
+    use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+    let source = stem.with_extension("mcap").display().to_string();
+    let sessions = cat.sessions(&mumi_catalog::At::Latest).unwrap();
+    let ids = sessions
+        .column("session_id")
+        .unwrap()
+        .str()
+        .unwrap()
+        .clone();
+    let sources = sessions.column("source").unwrap().str().unwrap().clone();
+    let id = ids
+        .iter()
+        .zip(sources.iter())
+        .find(|(_, s)| *s == Some(source.as_str()))
+        .and_then(|(i, _)| i)
+        .unwrap()
+        .to_owned();
+    let frames = cat
+        .frames(&mumi_catalog::At::Latest, Some(&id), false)
+        .unwrap();
+    let col = |n: &str| {
+        frames
+            .column(n)
+            .unwrap()
+            .f64()
+            .unwrap()
+            .iter()
+            .map(|v| v.unwrap())
+            .collect::<Vec<f64>>()
+    };
+    let t: Vec<i64> = frames
+        .column("t_ns")
+        .unwrap()
+        .i64()
+        .unwrap()
+        .iter()
+        .map(|v| v.unwrap())
+        .collect();
+    let (x, y, z, qw, qx, qy, qz) = (
+        col("rel_x"),
+        col("rel_y"),
+        col("rel_z"),
+        col("rel_qw"),
+        col("rel_qx"),
+        col("rel_qy"),
+        col("rel_qz"),
+    );
+    let truth: std::collections::HashMap<i64, Vec<f64>> =
+        std::fs::read_to_string(stem.with_extension("truth.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let v: Vec<&str> = l.split(',').collect();
+                (
+                    v[0].parse().unwrap(),
+                    v[15..22].iter().map(|x| x.parse().unwrap()).collect(),
+                )
+            })
+            .collect();
+    let (mut st, mut sr) = (0.0, 0.0);
+    for i in 0..t.len() {
+        let r = &truth[&t[i]];
+        st += (Vector3::new(x[i], y[i], z[i]) - Vector3::new(r[0], r[1], r[2])).norm_squared();
+        let q = UnitQuaternion::from_quaternion(Quaternion::new(qw[i], qx[i], qy[i], qz[i]));
+        let qt = UnitQuaternion::from_quaternion(Quaternion::new(r[3], r[4], r[5], r[6]));
+        sr += q.angle_to(&qt).powi(2);
+    }
+    let n = t.len() as f64;
+    ((st / n).sqrt() * 1e3, (sr / n).sqrt().to_degrees())
 }
 
 #[test]

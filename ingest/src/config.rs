@@ -24,7 +24,9 @@ use crate::{Error, Result};
 pub struct AssemblyConfig {
     /// Output rate, Hz. Default 10.
     pub rate_hz: f64,
-    /// Savitzky-Golay window on the 10 Hz pose sequences, samples (odd). Default 7.
+    /// Savitzky-Golay window on the 10 Hz pose sequences (the chest and the chest-relative
+    /// hand), samples (odd). Default 5: 7 smooths the fixtures' noise a little better but bends
+    /// motions twice as fast as the paper's operators.
     pub savgol_window: usize,
     /// Savitzky-Golay polynomial order. Default 2.
     pub savgol_order: usize,
@@ -34,7 +36,7 @@ impl Default for AssemblyConfig {
     fn default() -> Self {
         Self {
             rate_hz: 10.0,
-            savgol_window: 7,
+            savgol_window: 5,
             savgol_order: 2,
         }
     }

@@ -10,7 +10,9 @@ use mumi_kinematics::{SavitzkyGolay, Se2, Trajectory};
 
 use crate::anchor::{Anchor, robust_anchor_weighted};
 
-const WEIGHT_POW: f64 = 4.0;
+/// Anchor samples are weighted by `corners / distance^ANCHOR_WEIGHT_POW`: a board pose's
+/// error grows with distance and shrinks with the corners seen.
+const ANCHOR_WEIGHT_POW: f64 = 2.0;
 use crate::config::IngestConfig;
 use crate::detect::{BoardObservation, Detector};
 use crate::recording::{ImageFrame, OdomSample, Recording};
@@ -462,7 +464,7 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
             .iter()
             .filter_map(|(t, b)| {
                 let z = b.camera_from_board.translation.vector.norm().max(0.1);
-                let w = b.corners as f64 / z.powf(WEIGHT_POW);
+                let w = b.corners as f64 / z.powf(ANCHOR_WEIGHT_POW);
                 Some((
                     vio[node as usize].at(*t)? * imu_from_camera * b.camera_from_board,
                     w,
@@ -516,15 +518,20 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
         let stamps: Vec<i64> = rows.iter().map(|r| r.t_ns).collect();
         let chest_traj = Trajectory::new(stamps.clone(), rows.iter().map(|r| r.chest).collect())
             .unwrap_or_default();
-        let hand_traj = Trajectory::new(stamps.clone(), rows.iter().map(|r| r.hand).collect())
-            .unwrap_or_default();
-        let (chest_s, hand_s) =
+        // The pose sequences the labels use are smoothed: the chest (base) and the
+        // chest-relative hand, whose motion is free of the walking the world-frame hand has.
+        let rel_traj = Trajectory::new(
+            stamps.clone(),
+            rows.iter().map(|r| r.chest.inverse() * r.hand).collect(),
+        )
+        .unwrap_or_default();
+        let (chest_s, rel_s) =
             match SavitzkyGolay::new(cfg.assembly.savgol_window, cfg.assembly.savgol_order) {
                 Ok(sg) => (
                     sg.smooth_trajectory(&chest_traj),
-                    sg.smooth_trajectory(&hand_traj),
+                    sg.smooth_trajectory(&rel_traj),
                 ),
-                Err(_) => (chest_traj, hand_traj),
+                Err(_) => (chest_traj, rel_traj),
             };
         let gripper = gripper_series(&fingers, &stamps, rec.meta.as_ref());
         let mut chest_images = std::mem::take(&mut rec.chest.images);
@@ -538,7 +545,8 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
         };
         for (k, r) in rows.iter().enumerate() {
             let chest = chest_s.poses()[k];
-            let hand = hand_s.poses()[k];
+            let rel = rel_s.poses()[k];
+            let hand = chest * rel;
             let next_c = rows
                 .get(k + 1)
                 .is_some_and(|n| n.chest_image.0 == r.chest_image.0);
@@ -550,7 +558,7 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
                 t_ns: r.t_ns,
                 chest,
                 hand,
-                rel: chest.inverse() * hand,
+                rel,
                 base: Se2::from_camera_pose(&chest),
                 gripper: gripper[k],
                 chest_jpeg: take(&mut chest_images, r.chest_image.0, next_c),

@@ -93,3 +93,62 @@ fn session_b_decouples_within_bounds() {
     assert!(p.frames.iter().all(|f| f.t_ns % 100_000_000 == 0));
     assert!(p.metrics.sync_max_ms <= 16.7 + 7.0);
 }
+
+/// Damage made in memory on a good recording: each gets its named reason.
+#[test]
+fn backwards_stamps_nan_poses_and_empty_images_are_named() {
+    let read =
+        || read_recording(&fixtures().join("session-a.mcap"), &TopicNames::default()).unwrap();
+    let cfg = IngestConfig::default();
+
+    let mut rec = read();
+    rec.chest.imu.swap(100, 101);
+    let p = process(rec, &cfg);
+    assert!(
+        p.reject_reasons
+            .iter()
+            .any(|r| r.starts_with("stamps_backwards_chest=")),
+        "{:?}",
+        p.reject_reasons
+    );
+
+    let mut rec = read();
+    rec.hand.odometry[10].world_from_imu.translation.vector.x = f64::NAN;
+    let p = process(rec, &cfg);
+    assert!(
+        p.reject_reasons.iter().any(|r| r == "nan_poses_hand=1>0"),
+        "{:?}",
+        p.reject_reasons
+    );
+    // The NaN sample is dropped; the rest still decouples.
+    assert!(p.frames.len() >= 29);
+
+    let mut rec = read();
+    for img in rec.chest.images.iter_mut().step_by(3) {
+        img.data.clear();
+    }
+    let p = process(rec, &cfg);
+    assert!(
+        p.reject_reasons
+            .iter()
+            .any(|r| r.starts_with("bad_images_chest=")),
+        "{:?}",
+        p.reject_reasons
+    );
+
+    let mut rec = read();
+    rec.hand.odometry.clear();
+    rec.problems.push(mumi_ingest::Error::MissingTopic {
+        topic: "/hand/ov_msckf/odomimu".into(),
+        path: "session-a.mcap".into(),
+    });
+    let p = process(rec, &cfg);
+    assert!(
+        p.reject_reasons
+            .iter()
+            .any(|r| r == "missing_topic:/hand/ov_msckf/odomimu"),
+        "{:?}",
+        p.reject_reasons
+    );
+    assert!(p.frames.is_empty());
+}
