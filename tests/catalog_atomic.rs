@@ -27,6 +27,7 @@ fn simulate(out: &Path, sessions: usize, seed: u64) {
             "--height",
             "200",
         ])
+        .stdout(Stdio::null())
         .status()
         .unwrap();
     assert!(st.success());

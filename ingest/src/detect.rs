@@ -354,22 +354,11 @@ mod tests {
     use opencv::imgproc;
 
     fn fixture_meta() -> SessionMeta {
-        let rec: std::collections::BTreeMap<String, String> = [
-            ("task", "t"),
-            ("board_dictionary", "DICT_4X4_50"),
-            ("board_squares_x", "5"),
-            ("board_squares_y", "7"),
-            ("board_square_m", "0.1"),
-            ("board_marker_m", "0.075"),
-            ("finger_marker_ids", "40,41"),
-            ("finger_marker_m", "0.016"),
-            ("gripper_open_m", "0.1"),
-            ("gripper_closed_m", "0.03"),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_owned(), v.to_owned()))
-        .collect();
-        SessionMeta::from_record(&rec, std::path::Path::new("test")).unwrap()
+        SessionMeta::from_record(
+            &crate::meta::tests::fixture_record(),
+            std::path::Path::new("test"),
+        )
+        .unwrap()
     }
 
     /// OpenCV aruco smoke test: draw a ChArUco board, view it through a known homography,

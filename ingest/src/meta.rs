@@ -176,10 +176,11 @@ impl SessionMeta {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn fixture_record() -> BTreeMap<String, String> {
+    /// The fixtures' metadata record.
+    pub(crate) fn fixture_record() -> BTreeMap<String, String> {
         [
             ("task", "tea_bag_placement"),
             ("operator", "synthetic"),

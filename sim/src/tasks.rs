@@ -104,6 +104,40 @@ fn grip(point_m: [f64; 3], yaw_rad: f64, pitch_rad: f64) -> HandTarget {
     }
 }
 
+/// Walk `approach` metres to table A, pick `name` up at `pick` (the hand pitched down by
+/// `pitch_rad`, closing to `grasp_aperture`), turn right to table B, place it at `place`,
+/// and come back to face table A.
+fn pick_and_place_on_table_b(
+    name: &'static str,
+    approach: f64,
+    pick: [f64; 3],
+    place: [f64; 3],
+    pitch_rad: f64,
+    grasp_aperture: f64,
+) -> Vec<Step> {
+    let turn = -1.2;
+    let at = |p: [f64; 3], dx: f64, dy: f64, dz: f64| [p[0] + dx, p[1] + dy, p[2] + dz];
+    vec![
+        Step::walk(3.0, approach).with_hand(CARRY),
+        Step::hand(2.0, grip(at(pick, -0.03, 0.0, 0.09), 0.0, pitch_rad)),
+        Step::hand(1.2, grip(at(pick, 0.0, 0.0, 0.01), 0.0, pitch_rad)),
+        Step::wait(0.8)
+            .with_gripper(grasp_aperture)
+            .with_event(Event::Grasp(name)),
+        Step::hand(1.0, grip(at(pick, -0.08, 0.0, 0.16), 0.0, 0.8)),
+        Step::turn(2.5, turn).with_hand(CARRY),
+        Step::walk(2.0, 0.55),
+        Step::hand(2.0, grip(at(place, 0.0, 0.0, 0.11), turn, pitch_rad)),
+        Step::hand(1.2, grip(at(place, 0.0, 0.0, 0.01), turn, pitch_rad)),
+        Step::wait(0.8)
+            .with_gripper(1.0)
+            .with_event(Event::Release(name)),
+        Step::hand(1.0, grip(at(place, -0.05, 0.1, 0.2), turn, 0.7)),
+        Step::walk(2.0, -0.55).with_hand(CARRY),
+        Step::turn(2.5, -turn),
+    ]
+}
+
 /// Builds a task's script; `rng` jitters object placement (±2 cm, ±5°) and the start pose
 /// (±5 cm, ±3°) as human resets do.
 pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
@@ -206,45 +240,9 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                 [0.21, 0.15, 0.03],
                 [60, 60, 180],
             )?];
-            let turn = -1.2;
-            steps.extend([
-                Step::walk(3.0, approach).with_hand(CARRY),
-                Step::hand(
-                    2.0,
-                    grip([book[0] - 0.02, book[1], book[2] + 0.1], 0.0, 1.0),
-                ),
-                Step::hand(1.2, grip([book[0], book[1], book[2] + 0.012], 0.0, 1.0)),
-                Step::wait(0.8)
-                    .with_gripper(0.25)
-                    .with_event(Event::Grasp("book")),
-                Step::hand(
-                    1.0,
-                    grip([book[0] - 0.08, book[1], book[2] + 0.18], 0.0, 0.8),
-                ),
-                Step::turn(2.5, turn).with_hand(CARRY),
-                Step::walk(2.0, 0.55),
-                Step::hand(
-                    2.0,
-                    grip([target[0], target[1], target[2] + 0.12], turn, 1.0),
-                ),
-                Step::hand(
-                    1.2,
-                    grip([target[0], target[1], target[2] + 0.02], turn, 1.0),
-                ),
-                Step::wait(0.8)
-                    .with_gripper(1.0)
-                    .with_event(Event::Release("book")),
-                Step::hand(
-                    1.0,
-                    grip(
-                        [target[0] - 0.05, target[1] + 0.1, target[2] + 0.2],
-                        turn,
-                        0.7,
-                    ),
-                ),
-                Step::walk(2.0, -0.55).with_hand(CARRY),
-                Step::turn(2.5, -turn),
-            ]);
+            steps.extend(pick_and_place_on_table_b(
+                "book", approach, book, target, 1.0, 0.25,
+            ));
         }
         Task::HouseholdManipulation => {
             let cup = [2.16 + j(rng, 0.02), -0.3 + j(rng, 0.02), top_a + 0.05];
@@ -258,38 +256,10 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
             )?];
             let [sy, sz] = layout::SWITCH_YZ;
             let switch = [layout::BACK_WALL_X - 0.012, sy, sz];
-            let turn = -1.2;
+            steps.extend(pick_and_place_on_table_b(
+                "cup", approach, cup, target, 0.9, 0.4,
+            ));
             steps.extend([
-                Step::walk(3.0, approach).with_hand(CARRY),
-                Step::hand(2.0, grip([cup[0] - 0.04, cup[1], cup[2] + 0.08], 0.0, 0.9)),
-                Step::hand(1.2, grip([cup[0], cup[1], cup[2] + 0.01], 0.0, 0.9)),
-                Step::wait(0.8)
-                    .with_gripper(0.4)
-                    .with_event(Event::Grasp("cup")),
-                Step::hand(1.0, grip([cup[0] - 0.08, cup[1], cup[2] + 0.15], 0.0, 0.8)),
-                Step::turn(2.5, turn).with_hand(CARRY),
-                Step::walk(2.0, 0.55),
-                Step::hand(
-                    2.0,
-                    grip([target[0], target[1], target[2] + 0.1], turn, 0.9),
-                ),
-                Step::hand(
-                    1.2,
-                    grip([target[0], target[1], target[2] + 0.005], turn, 0.9),
-                ),
-                Step::wait(0.8)
-                    .with_gripper(1.0)
-                    .with_event(Event::Release("cup")),
-                Step::hand(
-                    1.0,
-                    grip(
-                        [target[0] - 0.05, target[1] + 0.1, target[2] + 0.2],
-                        turn,
-                        0.7,
-                    ),
-                ),
-                Step::walk(2.0, -0.55).with_hand(CARRY),
-                Step::turn(2.5, -turn),
                 // Then over to the switch: left along the table's front, and face the wall.
                 Step::turn(1.2, FRAC_PI_2),
                 Step::walk(2.5, (sy - 0.2) - (start.y_m)),
