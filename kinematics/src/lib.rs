@@ -37,6 +37,8 @@
 //! - [`d_so3`], [`hemisphere`]: rotation distance and sign convention.
 //! - [`Trajectory`], [`interpolate`]: timed SE(3) poses, lerp + slerp at arbitrary times.
 //! - [`SavitzkyGolay`]: polynomial smoothing of scalar and pose sequences.
+//! - [`project_nonholonomic`], [`UnicycleStep`]: a planar path as a differential drive can
+//!   follow it (paper eq. 5).
 #![warn(missing_docs)]
 
 mod error;
@@ -44,6 +46,7 @@ mod interp;
 mod savgol;
 mod se2;
 mod so3;
+mod unicycle;
 
 pub use crate::{
     error::{Error, Result},
@@ -51,6 +54,7 @@ pub use crate::{
     savgol::SavitzkyGolay,
     se2::{Se2, d_se2, wrap_angle},
     so3::{d_so3, hemisphere, quat_from_wxyz, quat_to_wxyz},
+    unicycle::{UnicycleStep, project_nonholonomic},
 };
 pub use nalgebra::{
     Isometry3, Matrix3, Point3, Quaternion, Translation3, UnitQuaternion, Vector2, Vector3,

@@ -1,4 +1,33 @@
-//! The action representation (paper §IV-A): encoding labels from decoupled trajectories and
-//! decoding chunks back into trajectories, label variants, chunking and normalisation.
+//! Labeling: the action representation (paper §IV-A) and the labels built with it.
 //!
-//! This crate holds no code yet: the labeling/training issue fills it.
+//! ## Concepts
+//!
+//! ### One codec
+//! [`encode`] turns two consecutive [`State`]s into the [`Action`] between them; [`step`] and
+//! [`decode`] integrate actions from a state. Labeling encodes with it and deployment decodes
+//! with it, so labels and execution cannot drift apart. A state is the base SE(2) pose relative
+//! to the session's first frame, the hand pose (chest-relative for the paper's variant) and the
+//! gripper; an action is the base increment in the base frame, the hand translation and
+//! rotation increments (`q_{t+1} = Δq ⊗ q_t`, `Δq_w ≥ 0`) and the gripper target — 11 numbers
+//! each (see [`codec`]).
+//!
+//! ### Labels
+//! [`label_session`] projects the base path onto unicycle motion first (paper eq. 5: forward
+//! speed and yaw rate kept, lateral speed dropped and measured), then encodes. [`chunk`] cuts
+//! `T_p` actions with a validity mask; [`Normalizer`] maps each dimension to `[-1, 1]`.
+#![warn(missing_docs)]
+
+pub mod codec;
+mod labels;
+
+pub use crate::{
+    codec::{Action, DIM, State, decode, encode, encode_trajectory, step},
+    labels::{
+        FrameInput, MIN_RANGE, Normalizer, SessionLabels, Stats, Variant, chunk, label_session,
+    },
+};
+
+/// Prediction horizon `T_p` (paper §IV-A). Default chunk length.
+pub const HORIZON: usize = 16;
+/// Execution horizon `T_a`.
+pub const EXECUTED: usize = 8;
