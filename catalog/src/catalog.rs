@@ -10,7 +10,7 @@ use polars::prelude::*;
 use tokio::runtime::Runtime;
 
 use crate::records::SessionBatch;
-use crate::schema::{TableSpec, Value, frames_spec, sessions_spec, snapshots_spec};
+use crate::schema::{TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec};
 use crate::{Error, Result};
 
 /// A table's version.
@@ -92,7 +92,12 @@ impl Catalog {
                 path: root.clone(),
             })?;
         let catalog = Self { root, rt };
-        for spec in [sessions_spec(), frames_spec(), snapshots_spec()] {
+        for spec in [
+            sessions_spec(),
+            frames_spec(),
+            snapshots_spec(),
+            labels_spec(),
+        ] {
             catalog.ensure(&spec)?;
         }
         Ok(catalog)
@@ -162,10 +167,11 @@ impl Catalog {
         self.rt.block_on(async {
             let s = self.load("sessions", None).await?.version().unwrap_or(0);
             let f = self.load("frames", None).await?.version().unwrap_or(0);
+            let l = self.load("labels", None).await?.version().unwrap_or(0);
             Ok(TableVersions {
                 sessions: s,
                 frames: f,
-                labels: None,
+                labels: Some(l),
             })
         })
     }
@@ -270,13 +276,70 @@ impl Catalog {
 
     /// Resolves what to read into per-table versions (`None`: newest).
     pub fn resolve(&self, at: &At) -> Result<(Option<Version>, Option<Version>)> {
+        let (s, f, _) = self.resolve_all(at)?;
+        Ok((s, f))
+    }
+
+    /// Like [`resolve`](Self::resolve), with the `labels` version too. A snapshot made
+    /// before the labels table existed pins its empty first version.
+    fn resolve_all(&self, at: &At) -> Result<(Option<Version>, Option<Version>, Option<Version>)> {
         match at {
-            At::Latest => Ok((None, None)),
+            At::Latest => Ok((None, None, None)),
             At::Snapshot(name) => {
                 let s = self.snapshot(name)?;
-                Ok((Some(s.versions.sessions), Some(s.versions.frames)))
+                Ok((
+                    Some(s.versions.sessions),
+                    Some(s.versions.frames),
+                    Some(s.versions.labels.unwrap_or(0)),
+                ))
             }
         }
+    }
+
+    /// Appends one label set in one commit; refuses a name that exists.
+    pub fn append_labels(&self, label_set: &str, rows: &[Vec<Value>]) -> Result<Version> {
+        if self.label_sets(&At::Latest)?.iter().any(|s| s == label_set) {
+            return Err(Error::LabelSetExists {
+                name: label_set.into(),
+            });
+        }
+        self.rt
+            .block_on(self.append_rows(&labels_spec(), rows, "label"))
+    }
+
+    /// The label sets as of `at`, sorted.
+    pub fn label_sets(&self, at: &At) -> Result<Vec<String>> {
+        let (_, _, lv) = self.resolve_all(at)?;
+        let df = self.read_table("labels", &labels_spec(), lv, Some(&["label_set"]))?;
+        let mut names: Vec<String> = match df.column("label_set").and_then(|c| c.str().cloned()) {
+            Ok(ca) if df.height() > 0 => ca.iter().flatten().map(str::to_owned).collect(),
+            _ => Vec::new(),
+        };
+        names.sort();
+        names.dedup();
+        Ok(names)
+    }
+
+    /// One label set's rows as of `at`, ordered by session and frame; an error naming the set
+    /// when it does not resolve there.
+    pub fn labels(&self, at: &At, label_set: &str) -> Result<DataFrame> {
+        let (_, _, lv) = self.resolve_all(at)?;
+        if !self.label_sets(at)?.iter().any(|s| s == label_set) {
+            return Err(Error::NoLabelSet {
+                name: label_set.into(),
+                path: self.root.join("labels"),
+            });
+        }
+        let df = self.read_table("labels", &labels_spec(), lv, None)?;
+        let pe = |source| Error::Polars {
+            source,
+            path: self.root.join("labels"),
+        };
+        df.lazy()
+            .filter(col("label_set").eq(lit(label_set.to_owned())))
+            .sort(["session_id", "frame_index"], Default::default())
+            .collect()
+            .map_err(pe)
     }
 
     /// Reads a table's files into one frame, with Hive partition columns added back.

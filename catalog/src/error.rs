@@ -57,6 +57,20 @@ pub enum Error {
         /// The catalog root.
         path: PathBuf,
     },
+    /// A label set name that is taken.
+    #[error("label set {name:?} exists; label sets are immutable, choose another name")]
+    LabelSetExists {
+        /// The name.
+        name: String,
+    },
+    /// A label set that does not resolve.
+    #[error("no label set {name:?} at {path:?} (see `mumi label` to build one)")]
+    NoLabelSet {
+        /// The name.
+        name: String,
+        /// The labels table.
+        path: PathBuf,
+    },
     /// Drawing the report failed.
     #[error("report: {reason}")]
     Report {

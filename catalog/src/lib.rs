@@ -7,6 +7,7 @@
 //! ```text
 //! ROOT/sessions/   one row per session: identity, metrics, verdict     (sessions_spec)
 //! ROOT/frames/     one row per 10 Hz step, partitioned by session_id   (frames_spec)
+//! ROOT/labels/     one row per frame and label set, partitioned by set (labels_spec)
 //! ROOT/snapshots/  name → versions of the other tables                 (snapshots_spec)
 //! ```
 //! Plain Delta tables (deltalake-core, no DataFusion): DuckDB, Spark, Polars and the Python
@@ -34,6 +35,8 @@ pub use crate::{
     error::{Error, Result},
     records::{FrameRecord, SessionBatch, SessionRecord, StoredPose},
     report::{Threshold, report},
-    schema::{ColumnType, TableSpec, Value, frames_spec, sessions_spec, snapshots_spec},
+    schema::{
+        ColumnType, TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec,
+    },
 };
 pub use polars::prelude::DataFrame;

@@ -30,6 +30,8 @@ pub enum ColumnType {
     Bin,
     /// List of strings.
     StrList,
+    /// List of 64-bit floats.
+    F64List,
 }
 
 /// One value of a row.
@@ -49,6 +51,8 @@ pub enum Value {
     Bin(Vec<u8>),
     /// Strings.
     StrList(Vec<String>),
+    /// Floats.
+    F64List(Vec<f64>),
     /// Null.
     Null,
 }
@@ -160,6 +164,33 @@ pub fn frames_spec() -> TableSpec {
     }
 }
 
+/// The `labels` table: one row per frame and label set, partitioned by label set. Each row
+/// carries its set's variant, normalisation statistics (JSON) and the snapshot (with its
+/// table versions) the set was built from.
+pub fn labels_spec() -> TableSpec {
+    use ColumnType::*;
+    TableSpec {
+        name: "labels",
+        columns: vec![
+            ("label_set", Str, false),
+            ("variant", Str, false),
+            ("snapshot", Str, false),
+            ("snapshot_sessions_version", I64, false),
+            ("snapshot_frames_version", I64, false),
+            ("session_id", Str, false),
+            ("frame_index", I32, false),
+            ("t_ns", I64, false),
+            ("state", F64List, false),
+            ("delta_state", F64List, false),
+            ("action", F64List, false),
+            ("valid", Bool, false),
+            ("stats", Str, false),
+            ("labeling_version", Str, false),
+        ],
+        partition_by: vec!["label_set"],
+    }
+}
+
 /// The `snapshots` table: a name bound to the versions of the other tables.
 pub fn snapshots_spec() -> TableSpec {
     use ColumnType::*;
@@ -191,6 +222,9 @@ impl TableSpec {
                     ColumnType::Bin => DataType::BINARY,
                     ColumnType::StrList => {
                         DataType::Array(Box::new(ArrayType::new(DataType::STRING, true)))
+                    }
+                    ColumnType::F64List => {
+                        DataType::Array(Box::new(ArrayType::new(DataType::DOUBLE, true)))
                     }
                 };
                 StructField::new(name, dt, nullable)
@@ -295,6 +329,24 @@ impl TableSpec {
                                 for x in xs {
                                     b.values().append_value(x);
                                 }
+                                b.append(true);
+                            }
+                            v => return Err(bad(&v)),
+                        }
+                    }
+                    Arc::new(b.finish())
+                }
+                ColumnType::F64List => {
+                    let element = match schema.field_with_name(name).map(|f| f.data_type().clone())
+                    {
+                        Ok(ArrowType::List(f)) => f.as_ref().clone(),
+                        _ => Field::new("element", ArrowType::Float64, true),
+                    };
+                    let mut b = ListBuilder::new(Float64Builder::new()).with_field(element);
+                    for r in rows {
+                        match get(r) {
+                            Value::F64List(xs) => {
+                                b.values().append_slice(&xs);
                                 b.append(true);
                             }
                             v => return Err(bad(&v)),

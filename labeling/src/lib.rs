@@ -17,10 +17,12 @@
 //! `T_p` actions with a validity mask; [`Normalizer`] maps each dimension to `[-1, 1]`.
 #![warn(missing_docs)]
 
+mod build;
 pub mod codec;
 mod labels;
 
 pub use crate::{
+    build::{DT_S, Error, LABELING_VERSION, LabelSetSummary, build_label_set},
     codec::{Action, DIM, State, decode, encode, encode_trajectory, step},
     labels::{
         FrameInput, MIN_RANGE, Normalizer, SessionLabels, Stats, Variant, chunk, label_session,

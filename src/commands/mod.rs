@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 mod catalog;
 mod ingest;
+mod label;
 mod progress;
 mod simulate;
 
@@ -20,6 +21,7 @@ enum Command {
     Simulate(simulate::Args),
     Ingest(ingest::Args),
     Catalog(catalog::Args),
+    Label(label::Args),
 }
 
 /// Runs the parsed command.
@@ -28,5 +30,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(args) => simulate::run(args),
         Command::Ingest(args) => ingest::run(args),
         Command::Catalog(args) => catalog::run(args),
+        Command::Label(args) => label::run(args),
     }
 }

@@ -1,0 +1,64 @@
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use mumi_catalog::Catalog;
+use mumi_labeling::Variant;
+
+/// Build a label set from a pinned snapshot: for each accepted session, the base path
+/// projected onto unicycle motion, states, one-step motion history and 11-D actions, with
+/// normalisation statistics over the snapshot's accepted sessions. Snapshot afterwards
+/// (`mumi catalog snapshot create`) to pin the labels for training.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Catalog root folder.
+    #[arg(long)]
+    catalog: PathBuf,
+    /// The snapshot to label.
+    #[arg(long)]
+    snapshot: String,
+    /// The hand's frame: `chest` (the paper's chest-relative pose) or `global` (in the chest
+    /// VIO world, the ablation baseline).
+    #[arg(long, default_value = "chest")]
+    frame: String,
+    /// The label set's name (refused if it exists).
+    #[arg(long)]
+    name: String,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let Some(variant) = Variant::from_name(&args.frame) else {
+        bail!("--frame {:?}: expected chest or global", args.frame);
+    };
+    let catalog = Catalog::open(&args.catalog)
+        .with_context(|| format!("opening catalog {:?}", args.catalog))?;
+    let s = mumi_labeling::build_label_set(&catalog, &args.snapshot, variant, &args.name)?;
+    println!(
+        "label set {} ({} frame) from snapshot {}: {} sessions, {} frames; labels v{}",
+        s.name,
+        s.variant.name(),
+        s.snapshot,
+        s.sessions,
+        s.frames,
+        s.labels_version
+    );
+    let verdict = if s.lateral_q99_mps < 0.03 {
+        "under"
+    } else {
+        "OVER"
+    };
+    println!(
+        "lateral speed dropped by the non-holonomic projection: q0.99 = {:.4} m/s ({verdict} 0.03)",
+        s.lateral_q99_mps
+    );
+    if s.gripper_filled > 0 {
+        println!(
+            "gripper unknown in {} frames, filled from neighbours",
+            s.gripper_filled
+        );
+    }
+    println!(
+        "pin it for training: mumi catalog --catalog {} snapshot create NAME",
+        args.catalog.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,160 @@
+//! End-to-end: `mumi label` from a snapshot, both variants, pinned by a later snapshot; bad
+//! names refused; the labels decode back to the states they were built from.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use mumi_catalog::{At, Catalog};
+use mumi_labeling::{Action, State, decode};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mumi"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "mumi {args:?}:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn list(df: &mumi_catalog::DataFrame, col: &str, row: usize) -> Vec<f64> {
+    let s = df
+        .column(col)
+        .unwrap()
+        .list()
+        .unwrap()
+        .get_as_series(row)
+        .unwrap();
+    s.f64().unwrap().iter().map(|v| v.unwrap()).collect()
+}
+
+#[test]
+fn label_sets_from_snapshots() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = dir.path().join("s").display().to_string();
+    let c = dir.path().join("c").display().to_string();
+    ok(&[
+        "simulate",
+        "--out",
+        &s,
+        "--sessions",
+        "2",
+        "--seed",
+        "4",
+        "--seconds",
+        "10",
+    ]);
+    ok(&["ingest", "--catalog", &c, &s]);
+    ok(&["catalog", "--catalog", &c, "snapshot", "create", "raw"]);
+    let out = ok(&[
+        "label",
+        "--catalog",
+        &c,
+        "--snapshot",
+        "raw",
+        "--frame",
+        "chest",
+        "--name",
+        "chest-v1",
+    ]);
+    assert!(out.contains("2 sessions"), "{out}");
+    assert!(out.contains("(under 0.03)"), "{out}");
+    ok(&[
+        "label",
+        "--catalog",
+        &c,
+        "--snapshot",
+        "raw",
+        "--frame",
+        "global",
+        "--name",
+        "global-v1",
+    ]);
+
+    // Refusals, each naming what is wrong.
+    for (args, needle) in [
+        (vec!["--snapshot", "raw", "--name", "chest-v1"], "chest-v1"),
+        (vec!["--snapshot", "nope", "--name", "x"], "nope"),
+        (
+            vec!["--snapshot", "raw", "--name", "y", "--frame", "hip"],
+            "hip",
+        ),
+    ] {
+        let mut a = vec!["label", "--catalog", &c];
+        a.extend(args.iter().copied());
+        let out = run(&a);
+        assert!(!out.status.success());
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(needle),
+            "{a:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+
+    ok(&["catalog", "--catalog", &c, "snapshot", "create", "train"]);
+    let cat = Catalog::open(Path::new(&c)).unwrap();
+    let train = At::Snapshot("train".into());
+    assert_eq!(
+        cat.label_sets(&train).unwrap(),
+        vec!["chest-v1", "global-v1"]
+    );
+    // The first snapshot predates the labels.
+    assert!(
+        cat.label_sets(&At::Snapshot("raw".into()))
+            .unwrap()
+            .is_empty()
+    );
+    let labels = cat.labels(&train, "chest-v1").unwrap();
+    let frames = cat.frames(&train, None, false).unwrap();
+    assert_eq!(labels.height(), frames.height());
+
+    // The actions decode back to the states, session by session (in f32, as a policy sees them).
+    let sessions = labels.column("session_id").unwrap().str().unwrap().clone();
+    let mut start = 0;
+    while start < labels.height() {
+        let id = sessions.get(start).unwrap().to_owned();
+        let end = (start..labels.height())
+            .find(|&i| sessions.get(i) != Some(id.as_str()))
+            .unwrap_or(labels.height());
+        let s0 = State::from_slice(&list(&labels, "state", start)).unwrap();
+        let actions: Vec<Action> = (start..end - 1)
+            .map(|i| {
+                Action::from_slice(
+                    &list(&labels, "action", i)
+                        .iter()
+                        .map(|&x| f64::from(x as f32))
+                        .collect::<Vec<_>>(),
+                )
+                .unwrap()
+            })
+            .collect();
+        let decoded = decode(&s0, &actions);
+        for (k, d) in decoded.iter().enumerate() {
+            let s = State::from_slice(&list(&labels, "state", start + k + 1)).unwrap();
+            assert!(
+                (d.hand_p_m - s.hand_p_m).norm() < 1e-4
+                    && (d.base.translation() - s.base.translation()).norm() < 1e-4
+            );
+        }
+        start = end;
+    }
+    let stats: mumi_labeling::Stats = serde_json::from_str(
+        labels
+            .column("stats")
+            .unwrap()
+            .str()
+            .unwrap()
+            .get(0)
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(stats.action.min.len(), 11);
+}
