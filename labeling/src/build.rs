@@ -59,6 +59,9 @@ pub struct LabelSetSummary {
     pub labels_version: u64,
 }
 
+/// A session's id, its frames' (index, stamp) and its labels.
+type Labelled = (String, Vec<(i32, i64)>, SessionLabels);
+
 fn column_f64(df: &DataFrame, name: &str) -> Result<Vec<f64>, Error> {
     let err = |reason: String| Error::Column {
         column: name.into(),
@@ -141,7 +144,7 @@ pub fn build_label_set(
         });
     }
 
-    let mut per_session: Vec<(String, Vec<(i32, i64)>, SessionLabels)> = Vec::new();
+    let mut per_session: Vec<Labelled> = Vec::new();
     for id in &ids {
         let f = catalog.frames(&at, Some(id), false)?;
         let (chest_base, rel, hand) = (
