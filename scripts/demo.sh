@@ -44,6 +44,14 @@ if ! "$mumi" catalog --catalog "$catalog" snapshot ls | grep -q "^$snapshot "; t
 fi
 echo
 "$mumi" catalog --catalog "$catalog" ls --snapshot "$snapshot"
+
+# Stage 3: labels (chest-relative, the paper's) from the snapshot, pinned by a second one.
+if ! "$mumi" catalog --catalog "$catalog" labels | grep -qx "demo-chest"; then
+    echo
+    echo "== label: decoupled 11-D actions from snapshot $snapshot"
+    "$mumi" label --catalog "$catalog" --snapshot "$snapshot" --frame chest --name demo-chest
+    "$mumi" catalog --catalog "$catalog" snapshot create demo-labels
+fi
 "$mumi" catalog --catalog "$catalog" report --snapshot "$snapshot" --out "$out/report.html"
 echo
 echo "Browse: $mumi catalog --catalog $catalog show <session-id>"

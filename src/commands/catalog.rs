@@ -58,6 +58,12 @@ enum Command {
         #[arg(long)]
         snapshot: Option<String>,
     },
+    /// List the label sets (built with `mumi label`).
+    Labels {
+        /// Read the catalog as a snapshot pinned it.
+        #[arg(long)]
+        snapshot: Option<String>,
+    },
     /// Named snapshots: the versions of every table bound to a name.
     Snapshot {
         #[command(subcommand)]
@@ -303,13 +309,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             std::fs::write(&out, html).with_context(|| format!("writing {out:?}"))?;
             println!("wrote {}", out.display());
         }
+        Command::Labels { snapshot } => {
+            for name in catalog.label_sets(&at(&snapshot))? {
+                println!("{name}");
+            }
+        }
         Command::Snapshot {
             command: SnapshotCommand::Create { name },
         } => {
             let s = catalog.create_snapshot(&name)?;
             println!(
-                "snapshot {} = sessions v{}, frames v{}",
-                s.name, s.versions.sessions, s.versions.frames
+                "snapshot {} = sessions v{}, frames v{}, labels v{}",
+                s.name,
+                s.versions.sessions,
+                s.versions.frames,
+                s.versions.labels.unwrap_or(0)
             );
         }
         Command::Snapshot {
@@ -321,8 +335,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             for s in snaps {
                 println!(
-                    "{}  sessions v{}  frames v{}  created {} ms",
-                    s.name, s.versions.sessions, s.versions.frames, s.created_at_ms
+                    "{}  sessions v{}  frames v{}  labels v{}  created {} ms",
+                    s.name,
+                    s.versions.sessions,
+                    s.versions.frames,
+                    s.versions.labels.unwrap_or(0),
+                    s.created_at_ms
                 );
             }
         }
