@@ -2,6 +2,10 @@
 //!
 //! ## Concepts
 //!
+//! ### Diffusion
+//! [`Schedule`]: `K = 100` squaredcos_cap_v2 betas, ε-prediction, DDIM (η = 0) on 10 evenly
+//! spaced steps with the final ᾱ set to one, clean samples clipped to the normalised range.
+//!
 //! ### Devices
 //! Every entry point takes a [`DeviceChoice`]: `auto` picks CUDA when libtorch sees a GPU and
 //! the CPU otherwise; `cpu` and `cuda` force one. The CPU libtorch that `scripts/setup.sh`
@@ -9,5 +13,9 @@
 #![warn(missing_docs)]
 
 mod device;
+mod schedule;
 
-pub use crate::device::{DeviceChoice, DeviceError};
+pub use crate::{
+    device::{DeviceChoice, DeviceError},
+    schedule::{Schedule, ScheduleConfig},
+};
