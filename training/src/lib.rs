@@ -14,8 +14,10 @@
 
 mod device;
 mod schedule;
+mod unet;
 
 pub use crate::{
     device::{DeviceChoice, DeviceError},
     schedule::{Schedule, ScheduleConfig},
+    unet::{ConditionalUnet1d, Conv1dBlock, FilmResBlock, UnetConfig, sinusoidal_embedding},
 };

@@ -1,0 +1,308 @@
+//! The denoiser (paper §IV-B): a 1D temporal U-Net as Diffusion Policy's ConditionalUnet1D.
+//! Conv1d–GroupNorm(8)–Mish blocks; every residual block is FiLM-modulated (per-channel scale
+//! and bias) by `[sinusoidal step embedding → MLP ; global condition]`; stride-2 convolutions
+//! down, transposed convolutions up, with skips.
+//!
+//! Shapes: the noisy chunk is `(batch, horizon, action_dim)`, the global condition
+//! `(batch, cond_dim)`, the step `(batch,)`; the output has the chunk's shape.
+
+use serde::{Deserialize, Serialize};
+use tch::{Kind, Tensor, nn, nn::Module};
+
+/// U-Net settings. Defaults: Diffusion Policy's (and the paper's) network.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UnetConfig {
+    /// Channels per level, down the U. Default [256, 512, 1024].
+    pub down_dims: Vec<i64>,
+    /// Convolution kernel. Default 5.
+    pub kernel: i64,
+    /// Groups of the GroupNorms. Default 8.
+    pub groups: i64,
+    /// Width of the diffusion-step embedding. Default 256.
+    pub step_embed_dim: i64,
+}
+
+impl Default for UnetConfig {
+    fn default() -> Self {
+        Self {
+            down_dims: vec![256, 512, 1024],
+            kernel: 5,
+            groups: 8,
+            step_embed_dim: 256,
+        }
+    }
+}
+
+/// Conv1d → GroupNorm → Mish.
+#[derive(Debug)]
+pub struct Conv1dBlock {
+    conv: nn::Conv1D,
+    norm: nn::GroupNorm,
+}
+
+impl Conv1dBlock {
+    /// A block of `c_in` → `c_out` channels.
+    pub fn new(p: &nn::Path, c_in: i64, c_out: i64, kernel: i64, groups: i64) -> Self {
+        let cfg = nn::ConvConfig {
+            padding: kernel / 2,
+            ..Default::default()
+        };
+        Self {
+            conv: nn::conv1d(p / "conv", c_in, c_out, kernel, cfg),
+            norm: nn::group_norm(p / "norm", groups, c_out, Default::default()),
+        }
+    }
+
+    /// `(batch, c_in, horizon)` → `(batch, c_out, horizon)`.
+    pub fn forward(&self, x: &Tensor) -> Tensor {
+        self.norm.forward(&self.conv.forward(x)).mish()
+    }
+}
+
+/// Two conv blocks with FiLM in between and a residual connection.
+#[derive(Debug)]
+pub struct FilmResBlock {
+    block1: Conv1dBlock,
+    block2: Conv1dBlock,
+    film: nn::Linear,
+    residual: Option<nn::Conv1D>,
+    c_out: i64,
+}
+
+impl FilmResBlock {
+    /// A block of `c_in` → `c_out` channels conditioned on `cond_dim` numbers.
+    pub fn new(p: &nn::Path, cfg: &UnetConfig, cond_dim: i64, c_in: i64, c_out: i64) -> Self {
+        Self {
+            block1: Conv1dBlock::new(&(p / "block1"), c_in, c_out, cfg.kernel, cfg.groups),
+            block2: Conv1dBlock::new(&(p / "block2"), c_out, c_out, cfg.kernel, cfg.groups),
+            film: nn::linear(p / "film", cond_dim, 2 * c_out, Default::default()),
+            residual: (c_in != c_out)
+                .then(|| nn::conv1d(p / "residual", c_in, c_out, 1, Default::default())),
+            c_out,
+        }
+    }
+
+    /// `x`: `(batch, c_in, horizon)`, `cond`: `(batch, cond_dim)`.
+    pub fn forward(&self, x: &Tensor, cond: &Tensor) -> Tensor {
+        let h = self.block1.forward(x);
+        let film = self.film.forward(&cond.mish()).unsqueeze(-1); // (batch, 2 c_out, 1)
+        let scale = film.narrow(1, 0, self.c_out);
+        let bias = film.narrow(1, self.c_out, self.c_out);
+        let h = self.block2.forward(&(&h * scale + bias));
+        let skip = match &self.residual {
+            Some(conv) => conv.forward(x),
+            None => x.shallow_clone(),
+        };
+        h + skip
+    }
+}
+
+/// The sinusoidal embedding of diffusion steps, `(batch,)` → `(batch, dim)`.
+pub fn sinusoidal_embedding(steps: &Tensor, dim: i64) -> Tensor {
+    let half = dim / 2;
+    let scale = (10_000f64).ln() / (half - 1).max(1) as f64;
+    let freqs = (Tensor::arange(half, (Kind::Float, steps.device())) * -scale).exp();
+    let args = steps.to_kind(Kind::Float).unsqueeze(-1) * freqs.unsqueeze(0);
+    Tensor::cat(&[args.sin(), args.cos()], -1)
+}
+
+struct Level {
+    res1: FilmResBlock,
+    res2: FilmResBlock,
+    resample: Option<Resample>,
+}
+
+enum Resample {
+    Down(nn::Conv1D),
+    Up(nn::ConvTranspose1D),
+}
+
+impl Resample {
+    fn forward(&self, x: &Tensor) -> Tensor {
+        match self {
+            Resample::Down(c) => c.forward(x),
+            Resample::Up(c) => c.forward(x),
+        }
+    }
+}
+
+/// The conditional 1D U-Net: predicts the noise of a noisy action chunk.
+pub struct ConditionalUnet1d {
+    step_mlp1: nn::Linear,
+    step_mlp2: nn::Linear,
+    down: Vec<Level>,
+    mid1: FilmResBlock,
+    mid2: FilmResBlock,
+    up: Vec<Level>,
+    final_block: Conv1dBlock,
+    final_conv: nn::Conv1D,
+    step_embed_dim: i64,
+}
+
+impl ConditionalUnet1d {
+    /// A U-Net over chunks of `action_dim` numbers per step, conditioned on `global_cond_dim`.
+    pub fn new(p: &nn::Path, cfg: &UnetConfig, action_dim: i64, global_cond_dim: i64) -> Self {
+        let e = cfg.step_embed_dim;
+        let cond_dim = e + global_cond_dim;
+        let mut dims = vec![action_dim];
+        dims.extend(cfg.down_dims.iter().copied());
+        let pairs: Vec<(i64, i64)> = dims.windows(2).map(|w| (w[0], w[1])).collect();
+        let n = pairs.len();
+        let down = pairs
+            .iter()
+            .enumerate()
+            .map(|(i, &(c_in, c_out))| {
+                let q = p / "down" / i;
+                Level {
+                    res1: FilmResBlock::new(&(&q / "res1"), cfg, cond_dim, c_in, c_out),
+                    res2: FilmResBlock::new(&(&q / "res2"), cfg, cond_dim, c_out, c_out),
+                    resample: (i + 1 < n).then(|| {
+                        Resample::Down(nn::conv1d(
+                            &q / "downsample",
+                            c_out,
+                            c_out,
+                            3,
+                            nn::ConvConfig {
+                                stride: 2,
+                                padding: 1,
+                                ..Default::default()
+                            },
+                        ))
+                    }),
+                }
+            })
+            .collect();
+        let mid = *cfg.down_dims.last().unwrap_or(&action_dim);
+        let up = pairs[1..]
+            .iter()
+            .rev()
+            .enumerate()
+            .map(|(i, &(c_in, c_out))| {
+                let q = p / "up" / i;
+                Level {
+                    res1: FilmResBlock::new(&(&q / "res1"), cfg, cond_dim, c_out * 2, c_in),
+                    res2: FilmResBlock::new(&(&q / "res2"), cfg, cond_dim, c_in, c_in),
+                    // Every up level undoes one of the n − 1 downsamplings.
+                    resample: Some(Resample::Up(nn::conv_transpose1d(
+                        &q / "upsample",
+                        c_in,
+                        c_in,
+                        4,
+                        nn::ConvTransposeConfig {
+                            stride: 2,
+                            padding: 1,
+                            ..Default::default()
+                        },
+                    ))),
+                }
+            })
+            .collect();
+        let start = cfg.down_dims.first().copied().unwrap_or(action_dim);
+        Self {
+            step_mlp1: nn::linear(p / "step_mlp1", e, 4 * e, Default::default()),
+            step_mlp2: nn::linear(p / "step_mlp2", 4 * e, e, Default::default()),
+            down,
+            mid1: FilmResBlock::new(&(p / "mid1"), cfg, cond_dim, mid, mid),
+            mid2: FilmResBlock::new(&(p / "mid2"), cfg, cond_dim, mid, mid),
+            up,
+            final_block: Conv1dBlock::new(
+                &(p / "final_block"),
+                start,
+                start,
+                cfg.kernel,
+                cfg.groups,
+            ),
+            final_conv: nn::conv1d(p / "final_conv", start, action_dim, 1, Default::default()),
+            step_embed_dim: e,
+        }
+    }
+
+    /// The global part of every FiLM input, `[step embedding ; global condition]`.
+    fn condition(&self, steps: &Tensor, global_cond: &Tensor) -> Tensor {
+        let emb = sinusoidal_embedding(steps, self.step_embed_dim);
+        let emb = self.step_mlp2.forward(&self.step_mlp1.forward(&emb).mish());
+        Tensor::cat(&[emb, global_cond.shallow_clone()], -1)
+    }
+
+    /// Predicted noise for `noisy` `(batch, horizon, action_dim)` at `steps` `(batch,)` given
+    /// `global_cond` `(batch, cond)`.
+    pub fn forward(&self, noisy: &Tensor, steps: &Tensor, global_cond: &Tensor) -> Tensor {
+        let cond = self.condition(steps, global_cond);
+        let mut x = noisy.transpose(1, 2); // (batch, action_dim, horizon)
+        let mut skips = Vec::with_capacity(self.down.len());
+        for level in &self.down {
+            x = level.res2.forward(&level.res1.forward(&x, &cond), &cond);
+            skips.push(x.shallow_clone());
+            if let Some(r) = &level.resample {
+                x = r.forward(&x);
+            }
+        }
+        x = self.mid2.forward(&self.mid1.forward(&x, &cond), &cond);
+        for level in &self.up {
+            let skip = skips.pop().unwrap_or_else(|| x.shallow_clone());
+            x = Tensor::cat(&[x, skip], 1);
+            x = level.res2.forward(&level.res1.forward(&x, &cond), &cond);
+            if let Some(r) = &level.resample {
+                x = r.forward(&x);
+            }
+        }
+        self.final_conv
+            .forward(&self.final_block.forward(&x))
+            .transpose(1, 2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shapes_round_trip_through_the_u() {
+        tch::manual_seed(0);
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let cfg = UnetConfig {
+            down_dims: vec![32, 64, 128],
+            kernel: 5,
+            groups: 8,
+            step_embed_dim: 32,
+        };
+        let net = ConditionalUnet1d::new(&vs.root(), &cfg, 11, 20);
+        let x = Tensor::randn([3, 16, 11], (Kind::Float, tch::Device::Cpu));
+        let k = Tensor::from_slice(&[0i64, 50, 99]);
+        let c = Tensor::randn([3, 20], (Kind::Float, tch::Device::Cpu));
+        let y = net.forward(&x, &k, &c);
+        assert_eq!(y.size(), vec![3, 16, 11]);
+        // Different steps condition the output differently.
+        let y2 = net.forward(&x, &Tensor::from_slice(&[1i64, 50, 99]), &c);
+        let d0 = (y.get(0) - y2.get(0)).abs().max().double_value(&[]);
+        let d1 = (y.get(1) - y2.get(1)).abs().max().double_value(&[]);
+        assert!(d0 > 0.0 && d1 == 0.0, "{d0} {d1}");
+    }
+
+    #[test]
+    fn default_network_has_the_papers_size() {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        // Condition: two 512-d ResNet-18 features + s_t (11) + Δs_{t-1} (11).
+        let _net = ConditionalUnet1d::new(&vs.root(), &UnetConfig::default(), 11, 2 * 512 + 22);
+        let params: i64 = vs
+            .trainable_variables()
+            .iter()
+            .map(|t| t.numel() as i64)
+            .sum();
+        // Diffusion Policy's ConditionalUnet1D at these sizes has about 65-80 M parameters.
+        assert!(
+            (60_000_000..90_000_000).contains(&params),
+            "{params} parameters"
+        );
+    }
+
+    #[test]
+    fn sinusoidal_embedding_known_values() {
+        let e = sinusoidal_embedding(&Tensor::from_slice(&[0i64, 1]), 4);
+        let v: Vec<f32> = Vec::try_from(e.flatten(0, -1)).unwrap();
+        // half = 2, freqs = [1, 1e-4]: step 0 → [0, 0, 1, 1]; step 1 → [sin 1, sin 1e-4, cos 1, cos 1e-4].
+        assert_eq!(&v[..4], &[0.0, 0.0, 1.0, 1.0]);
+        assert!((v[4] - 1f32.sin()).abs() < 1e-6 && (v[5] - 1e-4).abs() < 1e-7);
+    }
+}
