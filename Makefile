@@ -15,7 +15,7 @@ MUMI = $(CARGO_TARGET_DIR)/debug/mumi
 # Outside readers of the catalog, for the interop check (pinned, into .deps/py).
 PY_READERS = deltalake==1.7.0 polars==2.2.0
 
-.PHONY: setup build demo test interop lint clean-demo
+.PHONY: setup build demo test interop interop-check lint clean-demo
 
 setup:
 	@bash scripts/setup.sh
@@ -26,12 +26,17 @@ build: setup
 demo: build
 	bash scripts/demo.sh "$(MUMI)" "$(DEMO_DIR)"
 
+# `cargo test` builds the `mumi` binary the end-to-end tests run; the interop check uses that
+# one (a plain `cargo build` would resolve dev-dependency features apart and build again).
 test: setup
 	$(CARGO) test --workspace --no-fail-fast
-	$(MAKE) --no-print-directory interop
+	$(MAKE) --no-print-directory interop-check
 
 # The Python deltalake package and Polars read a catalog `mumi ingest` wrote.
 interop: build
+	$(MAKE) --no-print-directory interop-check
+
+interop-check:
 	@[ -f .deps/py/.ready ] || { python3 -m pip install --quiet --target .deps/py $(PY_READERS) && touch .deps/py/.ready; }
 	@tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \
 	  "$(MUMI)" simulate --out "$$tmp/s" --sessions 2 --seconds 4 --width 320 --height 200 >/dev/null && \

@@ -13,11 +13,13 @@
 #![warn(missing_docs)]
 
 mod device;
+mod resnet;
 mod schedule;
 mod unet;
 
 pub use crate::{
     device::{DeviceChoice, DeviceError},
+    resnet::{BasicBlock, FEATURES, ResNet18Gn},
     schedule::{Schedule, ScheduleConfig},
     unet::{ConditionalUnet1d, Conv1dBlock, FilmResBlock, UnetConfig, sinusoidal_embedding},
 };
