@@ -290,6 +290,7 @@ mod tests {
             .iter()
             .map(|t| t.numel() as i64)
             .sum();
+        eprintln!("default U-Net: {params} parameters");
         // Diffusion Policy's ConditionalUnet1D at these sizes has about 65-80 M parameters.
         assert!(
             (60_000_000..90_000_000).contains(&params),
