@@ -13,12 +13,14 @@
 #![warn(missing_docs)]
 
 mod device;
+mod policy;
 mod resnet;
 mod schedule;
 mod unet;
 
 pub use crate::{
     device::{DeviceChoice, DeviceError},
+    policy::{Batch, DiffusionPolicy, PolicyConfig},
     resnet::{BasicBlock, FEATURES, ResNet18Gn},
     schedule::{Schedule, ScheduleConfig},
     unet::{ConditionalUnet1d, Conv1dBlock, FilmResBlock, UnetConfig, sinusoidal_embedding},

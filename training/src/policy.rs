@@ -1,0 +1,245 @@
+//! The cross-view diffusion policy (paper §IV-B): one ResNet-18-GN shared by the chest and
+//! hand images; their pooled features concatenated with the normalised state `s_t` and the
+//! one-step history `Δs_{t-1}` form the global condition of the FiLM U-Net, which predicts the
+//! noise of a normalised action chunk. Training minimises `‖ε − ε_θ(a^k, k, o_t)‖²` over the
+//! valid steps of a chunk; inference runs DDIM from Gaussian noise.
+//!
+//! Shapes: images `(batch, 3, h, w)` in `[0, 1]`; state and history `(batch, 11)`; chunks
+//! `(batch, horizon, 11)`; masks `(batch, horizon)`.
+
+use serde::{Deserialize, Serialize};
+use tch::{Kind, Tensor, nn};
+
+use crate::resnet::{FEATURES, ResNet18Gn};
+use crate::schedule::{Schedule, ScheduleConfig};
+use crate::unet::{ConditionalUnet1d, UnetConfig};
+
+/// The policy's network settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PolicyConfig {
+    /// The denoiser. Default [`UnetConfig::default`].
+    pub unet: UnetConfig,
+    /// The diffusion schedule. Default [`ScheduleConfig::default`].
+    pub schedule: ScheduleConfig,
+    /// Action chunk length `T_p`. Default 16.
+    pub horizon: i64,
+    /// Action and state width. Default 11.
+    pub action_dim: i64,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        Self {
+            unet: UnetConfig::default(),
+            schedule: ScheduleConfig::default(),
+            horizon: 16,
+            action_dim: 11,
+        }
+    }
+}
+
+/// One batch of observations (and, for training, target chunks).
+pub struct Batch<'a> {
+    /// Chest images.
+    pub chest: &'a Tensor,
+    /// Hand images.
+    pub hand: &'a Tensor,
+    /// Normalised `s_t`.
+    pub state: &'a Tensor,
+    /// Normalised `Δs_{t-1}`.
+    pub delta_state: &'a Tensor,
+}
+
+/// The policy network.
+pub struct DiffusionPolicy {
+    encoder: ResNet18Gn,
+    unet: ConditionalUnet1d,
+    schedule: Schedule,
+    cfg: PolicyConfig,
+}
+
+impl DiffusionPolicy {
+    /// The network under `p` (weights named `encoder/…`, `unet/…`).
+    pub fn new(p: &nn::Path, cfg: &PolicyConfig) -> Self {
+        let cond = 2 * FEATURES + 2 * cfg.action_dim;
+        Self {
+            encoder: ResNet18Gn::new(&(p / "encoder")),
+            unet: ConditionalUnet1d::new(&(p / "unet"), &cfg.unet, cfg.action_dim, cond),
+            schedule: Schedule::new(&cfg.schedule),
+            cfg: cfg.clone(),
+        }
+    }
+
+    /// The schedule.
+    pub fn schedule(&self) -> &Schedule {
+        &self.schedule
+    }
+
+    /// The global condition `[f(I_c) ; f(I_h) ; s_t ; Δs_{t-1}]`, `(batch, 2·512 + 22)`: the
+    /// shared encoder sees both images in one pass.
+    pub fn condition(&self, obs: &Batch) -> Tensor {
+        let batch = obs.chest.size()[0];
+        let features = self
+            .encoder
+            .forward(&Tensor::cat(&[obs.chest, obs.hand], 0));
+        let (chest, hand) = (
+            features.narrow(0, 0, batch),
+            features.narrow(0, batch, batch),
+        );
+        Tensor::cat(
+            &[
+                chest,
+                hand,
+                obs.state.to_kind(Kind::Float),
+                obs.delta_state.to_kind(Kind::Float),
+            ],
+            1,
+        )
+    }
+
+    /// The ε-prediction loss of normalised target chunks `(batch, horizon, dim)` with their
+    /// validity masks `(batch, horizon)`: a random step per sample, Gaussian noise, the mean
+    /// squared error over valid steps.
+    pub fn loss(&self, obs: &Batch, chunks: &Tensor, mask: &Tensor) -> Tensor {
+        let (batch, _horizon, _dim) = chunks.size3().unwrap_or((0, 0, 0));
+        let device = chunks.device();
+        let k = Tensor::randint(
+            self.schedule.train_steps() as i64,
+            [batch],
+            (Kind::Int64, device),
+        );
+        let noise = chunks.randn_like();
+        let ac = Tensor::from_slice(
+            &self
+                .schedule
+                .alphas_cumprod
+                .iter()
+                .map(|&a| a as f32)
+                .collect::<Vec<_>>(),
+        )
+        .to_device(device);
+        let a = ac.index_select(0, &k).view([batch, 1, 1]);
+        let noisy = chunks * a.sqrt() + &noise * a.neg().g_add_scalar(1.0).sqrt();
+        let cond = self.condition(obs);
+        let pred = self.unet.forward(&noisy, &k, &cond);
+        let m = mask.to_kind(Kind::Float).unsqueeze(-1);
+        let err = (pred - noise).square() * &m;
+        err.sum(Kind::Float) / (m.sum(Kind::Float) * chunks.size()[2] as f64).clamp_min(1.0)
+    }
+
+    /// A normalised action chunk per observation by DDIM from Gaussian noise, `(batch,
+    /// horizon, dim)`. The condition is computed once for all steps.
+    pub fn sample(&self, obs: &Batch) -> Tensor {
+        let cond = self.condition(obs);
+        let batch = cond.size()[0];
+        let device = cond.device();
+        let mut x = Tensor::randn(
+            [batch, self.cfg.horizon, self.cfg.action_dim],
+            (Kind::Float, device),
+        );
+        let steps = self.schedule.ddim_timesteps();
+        for (i, &k) in steps.iter().enumerate() {
+            let kt = Tensor::full([batch], k as i64, (Kind::Int64, device));
+            let eps = self.unet.forward(&x, &kt, &cond);
+            x = self.ddim_update(&x, &eps, k, steps.get(i + 1).copied());
+        }
+        x
+    }
+
+    /// [`Schedule::ddim_step`] on tensors.
+    fn ddim_update(&self, x: &Tensor, eps: &Tensor, k: usize, prev: Option<usize>) -> Tensor {
+        let a = self.schedule.alphas_cumprod[k];
+        let a_prev = prev.map_or(1.0, |p| self.schedule.alphas_cumprod[p]);
+        let mut x0 = (x - eps * (1.0 - a).sqrt()) / a.sqrt();
+        let mut e = eps.shallow_clone();
+        if self.cfg.schedule.clip_sample {
+            x0 = x0.clamp(-1.0, 1.0);
+            e = (x - &x0 * a.sqrt()) / (1.0 - a).sqrt();
+        }
+        x0 * a_prev.sqrt() + e * (1.0 - a_prev).sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::nn::OptimizerConfig;
+
+    fn tiny() -> PolicyConfig {
+        PolicyConfig {
+            unet: UnetConfig {
+                down_dims: vec![32, 64],
+                kernel: 3,
+                groups: 8,
+                step_embed_dim: 32,
+            },
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn ddim_update_matches_the_f64_schedule() {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let p = DiffusionPolicy::new(&vs.root(), &tiny());
+        let x = Tensor::from_slice(&[0.2f64, -0.5, 3.0]).to_kind(Kind::Double);
+        let e = Tensor::from_slice(&[0.1f64, 0.4, -1.0]).to_kind(Kind::Double);
+        let got: Vec<f64> = Vec::try_from(p.ddim_update(&x, &e, 50, Some(40))).unwrap();
+        let want = p
+            .schedule()
+            .ddim_step(&[0.2, -0.5, 3.0], &[0.1, 0.4, -1.0], 50, Some(40));
+        for (a, b) in got.iter().zip(&want) {
+            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        }
+    }
+
+    /// Training on two observations and their chunks lowers the ε-prediction loss, and
+    /// sampling gives finite chunks in the normalised range. (Matching the chunks by DDIM
+    /// needs a longer overfit: the trainer's test.)
+    #[test]
+    fn loss_falls_and_samples_are_bounded() {
+        tch::manual_seed(1);
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let policy = DiffusionPolicy::new(&vs.root(), &tiny());
+        let mut opt = nn::AdamW::default().build(&vs, 3e-3).unwrap();
+        let dev = tch::Device::Cpu;
+        // The two observations differ in their images' pattern and in their state.
+        let chest = Tensor::rand([2, 3, 16, 16], (Kind::Float, dev));
+        let hand = chest.flip([3]);
+        let state = Tensor::cat(
+            &[
+                Tensor::ones([1, 11], (Kind::Float, dev)),
+                -Tensor::ones([1, 11], (Kind::Float, dev)),
+            ],
+            0,
+        );
+        let delta = Tensor::zeros([2, 11], (Kind::Float, dev));
+        let obs = Batch {
+            chest: &chest,
+            hand: &hand,
+            state: &state,
+            delta_state: &delta,
+        };
+        let target = Tensor::cat(
+            &[
+                Tensor::full([1, 16, 11], 0.5, (Kind::Float, dev)),
+                Tensor::full([1, 16, 11], -0.5, (Kind::Float, dev)),
+            ],
+            0,
+        );
+        let mask = Tensor::ones([2, 16], (Kind::Float, dev));
+        let mut losses = Vec::new();
+        for _ in 0..60 {
+            let l = policy.loss(&obs, &target, &mask);
+            losses.push(l.double_value(&[]));
+            opt.backward_step(&l);
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let (early, late) = (mean(&losses[..10]), mean(&losses[50..]));
+        assert!(late < 0.7 * early, "loss {early} → {late}");
+        let sample = tch::no_grad(|| policy.sample(&obs));
+        assert_eq!(sample.size(), vec![2, 16, 11]);
+        let max = sample.abs().max().double_value(&[]);
+        assert!(max.is_finite() && max <= 1.0 + 1e-6, "{max}");
+    }
+}
