@@ -102,6 +102,11 @@ impl DiffusionPolicy {
     /// validity masks `(batch, horizon)`: a random step per sample, Gaussian noise, the mean
     /// squared error over valid steps.
     pub fn loss(&self, obs: &Batch, chunks: &Tensor, mask: &Tensor) -> Tensor {
+        self.loss_given_condition(&self.condition(obs), chunks, mask)
+    }
+
+    /// [`loss`](Self::loss) for a global condition already computed.
+    pub fn loss_given_condition(&self, cond: &Tensor, chunks: &Tensor, mask: &Tensor) -> Tensor {
         let (batch, _horizon, _dim) = chunks.size3().unwrap_or((0, 0, 0));
         let device = chunks.device();
         let k = Tensor::randint(
@@ -121,8 +126,7 @@ impl DiffusionPolicy {
         .to_device(device);
         let a = ac.index_select(0, &k).view([batch, 1, 1]);
         let noisy = chunks * a.sqrt() + &noise * a.neg().g_add_scalar(1.0).sqrt();
-        let cond = self.condition(obs);
-        let pred = self.unet.forward(&noisy, &k, &cond);
+        let pred = self.unet.forward(&noisy, &k, cond);
         let m = mask.to_kind(Kind::Float).unsqueeze(-1);
         let err = (pred - noise).square() * &m;
         err.sum(Kind::Float) / (m.sum(Kind::Float) * chunks.size()[2] as f64).clamp_min(1.0)
@@ -131,7 +135,11 @@ impl DiffusionPolicy {
     /// A normalised action chunk per observation by DDIM from Gaussian noise, `(batch,
     /// horizon, dim)`. The condition is computed once for all steps.
     pub fn sample(&self, obs: &Batch) -> Tensor {
-        let cond = self.condition(obs);
+        self.sample_given_condition(&self.condition(obs))
+    }
+
+    /// [`sample`](Self::sample) for a global condition already computed.
+    pub fn sample_given_condition(&self, cond: &Tensor) -> Tensor {
         let batch = cond.size()[0];
         let device = cond.device();
         let mut x = Tensor::randn(
@@ -141,7 +149,7 @@ impl DiffusionPolicy {
         let steps = self.schedule.ddim_timesteps();
         for (i, &k) in steps.iter().enumerate() {
             let kt = Tensor::full([batch], k as i64, (Kind::Int64, device));
-            let eps = self.unet.forward(&x, &kt, &cond);
+            let eps = self.unet.forward(&x, &kt, cond);
             x = self.ddim_update(&x, &eps, k, steps.get(i + 1).copied());
         }
         x
@@ -241,5 +249,33 @@ mod tests {
         assert_eq!(sample.size(), vec![2, 16, 11]);
         let max = sample.abs().max().double_value(&[]);
         assert!(max.is_finite() && max <= 1.0 + 1e-6, "{max}");
+    }
+
+    /// The denoiser and DDIM overfit two conditions to two chunks: samples land on the chunk
+    /// of their condition.
+    #[test]
+    fn denoiser_overfits_two_modes() {
+        const ITERS: usize = 1500;
+        tch::manual_seed(3);
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let policy = DiffusionPolicy::new(&vs.root(), &tiny());
+        let mut opt = nn::AdamW::default().build(&vs, 2e-3).unwrap();
+        let dev = tch::Device::Cpu;
+        let cond_dim = 2 * FEATURES + 22;
+        let one = Tensor::ones([16, cond_dim], (Kind::Float, dev));
+        let cond = Tensor::cat(&[&one, &(-&one)], 0);
+        let up = Tensor::linspace(-0.6, 0.6, 16, (Kind::Float, dev))
+            .view([1, 16, 1])
+            .expand([16, 16, 11], false);
+        let target = Tensor::cat(&[up.shallow_clone(), -up], 0);
+        let mask = Tensor::ones([32, 16], (Kind::Float, dev));
+        for _ in 0..ITERS {
+            let l = policy.loss_given_condition(&cond, &target, &mask);
+            opt.backward_step(&l);
+        }
+        let sample = tch::no_grad(|| policy.sample_given_condition(&cond));
+        let err = (sample - &target).abs().mean(Kind::Float).double_value(&[]);
+        eprintln!("denoiser overfit: mean |sample − target| = {err:.4}");
+        assert!(err < 0.1, "mean |sample − target| = {err}");
     }
 }
