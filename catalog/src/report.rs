@@ -258,7 +258,16 @@ pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<St
             })
         })
         .unwrap_or_default();
-    let (tasks, sources) = (strs(&sessions, "task"), strs(&sessions, "source"));
+    let (mut tasks, mut sources) = (strs(&sessions, "task"), strs(&sessions, "source"));
+    // A column missing from an older catalog reads as empty: pad every column to n rows.
+    let mut ids = ids;
+    let mut accepted = accepted;
+    let mut durations = durations;
+    ids.resize(n, String::new());
+    tasks.resize(n, String::new());
+    sources.resize(n, String::new());
+    accepted.resize(n, false);
+    durations.resize(n, 0.0);
     let n_frames = f64s(&sessions, "n_frames");
     for i in 0..n {
         let _ = write!(
