@@ -342,3 +342,18 @@ fn not_a_session_is_named() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("x.txt"), "{err}");
 }
+
+#[test]
+fn browsing_a_missing_catalog_is_an_error_not_a_new_catalog() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("typo");
+    let out = Command::new(env!("CARGO_BIN_EXE_mumi"))
+        .args(["catalog", "--catalog"])
+        .arg(&root)
+        .arg("ls")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no catalog at"));
+    assert!(!root.exists());
+}

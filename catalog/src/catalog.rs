@@ -74,6 +74,17 @@ fn delta<'a>(table: &'static str, root: &'a Path) -> impl Fn(DeltaTableError) ->
 }
 
 impl Catalog {
+    /// Opens an existing catalog; an error naming `root` when there is none (a mistyped
+    /// path should not silently become an empty catalog).
+    pub fn open_existing(root: &Path) -> Result<Self> {
+        if !root.join("sessions").join("_delta_log").is_dir() {
+            return Err(Error::NoCatalog {
+                path: root.to_path_buf(),
+            });
+        }
+        Self::open(root)
+    }
+
     /// Opens the catalog at `root`, creating it and its tables when missing.
     pub fn open(root: &Path) -> Result<Self> {
         std::fs::create_dir_all(root).map_err(|source| Error::Io {

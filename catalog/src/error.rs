@@ -57,6 +57,12 @@ pub enum Error {
         /// The catalog root.
         path: PathBuf,
     },
+    /// No catalog at a root (for commands that only read).
+    #[error("no catalog at {path:?} (create one with `mumi ingest --catalog`)")]
+    NoCatalog {
+        /// The root given.
+        path: PathBuf,
+    },
     /// A label set name that is taken.
     #[error("label set {name:?} exists; label sets are immutable, choose another name")]
     LabelSetExists {

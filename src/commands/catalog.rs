@@ -175,7 +175,7 @@ fn print_table(df: &DataFrame) {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let catalog = Catalog::open(&args.catalog)
+    let catalog = Catalog::open_existing(&args.catalog)
         .with_context(|| format!("opening catalog {:?}", args.catalog))?;
     match args.command {
         Command::Ls {

@@ -29,7 +29,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let Some(variant) = Variant::from_name(&args.frame) else {
         bail!("--frame {:?}: expected chest or global", args.frame);
     };
-    let catalog = Catalog::open(&args.catalog)
+    let catalog = Catalog::open_existing(&args.catalog)
         .with_context(|| format!("opening catalog {:?}", args.catalog))?;
     let s = mumi_labeling::build_label_set(&catalog, &args.snapshot, variant, &args.name)?;
     println!(
