@@ -12,6 +12,7 @@
 //! installs has no CUDA half, so `auto` is the CPU there.
 #![warn(missing_docs)]
 
+mod config;
 mod device;
 mod policy;
 mod resnet;
@@ -19,6 +20,7 @@ mod schedule;
 mod unet;
 
 pub use crate::{
+    config::{ConfigError, EmaConfig, Preset, TrainConfig},
     device::{DeviceChoice, DeviceError},
     policy::{Batch, DiffusionPolicy, PolicyConfig},
     resnet::{BasicBlock, FEATURES, ResNet18Gn},

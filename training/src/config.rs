@@ -1,0 +1,266 @@
+//! Training settings (paper §V-A) as one TOML, with the paper's defaults and named presets,
+//! and the schedules they imply: linear warm-up then cosine learning rate, and Diffusion
+//! Policy's EMA warm-up.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::policy::PolicyConfig;
+use crate::unet::UnetConfig;
+
+/// EMA of the weights (Diffusion Policy's `EMAModel`): `decay = 1 − (1 + step / inv_gamma)^−power`,
+/// clamped to `[min_decay, max_decay]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EmaConfig {
+    /// Warm-up power. Default 0.75.
+    pub power: f64,
+    /// Warm-up time scale, steps. Default 1.
+    pub inv_gamma: f64,
+    /// Smallest decay. Default 0.
+    pub min_decay: f64,
+    /// Largest decay. Default 0.9999 (the paper's).
+    pub max_decay: f64,
+}
+
+impl Default for EmaConfig {
+    fn default() -> Self {
+        Self {
+            power: 0.75,
+            inv_gamma: 1.0,
+            min_decay: 0.0,
+            max_decay: 0.9999,
+        }
+    }
+}
+
+impl EmaConfig {
+    /// The decay at optimiser step `step` (0 for the first update).
+    pub fn decay(&self, step: u64) -> f64 {
+        if step == 0 {
+            return 0.0;
+        }
+        let d = 1.0 - (1.0 + step as f64 / self.inv_gamma).powf(-self.power);
+        d.clamp(self.min_decay, self.max_decay)
+    }
+}
+
+/// Everything a training run is made of. Defaults: the paper's (§V-A).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Seed of weights, noise, sampling order and the split. Default 0.
+    pub seed: u64,
+    /// Samples per step. Default 64.
+    pub batch_size: usize,
+    /// Passes over the training split. Default 20.
+    pub epochs: usize,
+    /// Peak learning rate (AdamW). Default 1e-4.
+    pub lr: f64,
+    /// AdamW betas. Default (0.95, 0.999).
+    pub betas: [f64; 2],
+    /// AdamW weight decay. Default 1e-6.
+    pub weight_decay: f64,
+    /// Linear warm-up steps, then cosine decay to zero. Default 500.
+    pub warmup_steps: u64,
+    /// EMA of the weights, used for evaluation and saved.
+    pub ema: EmaConfig,
+    /// Images are resized to this square, px, before cropping. Default 240.
+    pub image_resize: i64,
+    /// Crop size: random for training, centred for evaluation, px. Default 224.
+    pub image_crop: i64,
+    /// Share of sessions held out for validation (at least one when there are two). Default 0.1.
+    pub val_fraction: f64,
+    /// The network.
+    pub policy: PolicyConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            batch_size: 64,
+            epochs: 20,
+            lr: 1e-4,
+            betas: [0.95, 0.999],
+            weight_decay: 1e-6,
+            warmup_steps: 500,
+            ema: EmaConfig::default(),
+            image_resize: 240,
+            image_crop: 224,
+            val_fraction: 0.1,
+            policy: PolicyConfig::default(),
+        }
+    }
+}
+
+/// A named preset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Preset {
+    /// The paper's network and schedule.
+    Paper,
+    /// A smaller U-Net of the same structure, for CPU inference within ~100 ms.
+    Fast,
+    /// Trains in minutes on 2 CPU cores: small images, a small U-Net, few epochs.
+    Tiny,
+}
+
+impl Preset {
+    /// The preset of a name: `paper`, `fast` or `tiny`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "paper" | "default" => Some(Preset::Paper),
+            "fast" => Some(Preset::Fast),
+            "tiny" => Some(Preset::Tiny),
+            _ => None,
+        }
+    }
+
+    /// Its settings.
+    pub fn config(self) -> TrainConfig {
+        match self {
+            Preset::Paper => TrainConfig::default(),
+            Preset::Fast => TrainConfig {
+                policy: PolicyConfig {
+                    unet: UnetConfig {
+                        down_dims: vec![64, 128, 256],
+                        ..UnetConfig::default()
+                    },
+                    ..PolicyConfig::default()
+                },
+                ..TrainConfig::default()
+            },
+            Preset::Tiny => TrainConfig {
+                batch_size: 16,
+                epochs: 30,
+                lr: 1e-3,
+                warmup_steps: 20,
+                image_resize: 72,
+                image_crop: 64,
+                policy: PolicyConfig {
+                    unet: UnetConfig {
+                        down_dims: vec![32, 64],
+                        kernel: 3,
+                        groups: 8,
+                        step_embed_dim: 32,
+                    },
+                    ..PolicyConfig::default()
+                },
+                ..TrainConfig::default()
+            },
+        }
+    }
+}
+
+/// A training TOML that does not load.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path:?}")]
+    Io {
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+        /// The file.
+        path: std::path::PathBuf,
+    },
+    /// The TOML does not parse or has unknown fields.
+    #[error("training config: {reason}: {path:?}")]
+    Parse {
+        /// What is wrong.
+        reason: String,
+        /// The file.
+        path: std::path::PathBuf,
+    },
+}
+
+impl TrainConfig {
+    /// Reads a TOML; every field is optional and defaults to the paper's value.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            source,
+            path: path.to_path_buf(),
+        })?;
+        let cfg: Self = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            reason: e.to_string(),
+            path: path.to_path_buf(),
+        })?;
+        if cfg.image_crop > cfg.image_resize || cfg.batch_size == 0 {
+            return Err(ConfigError::Parse {
+                reason: format!(
+                    "image_crop {} must not exceed image_resize {}, batch_size must be ≥ 1",
+                    cfg.image_crop, cfg.image_resize
+                ),
+                path: path.to_path_buf(),
+            });
+        }
+        Ok(cfg)
+    }
+
+    /// The learning rate at optimiser step `step` of `total`: linear warm-up over
+    /// `warmup_steps`, then cosine down to zero at `total`.
+    pub fn lr_at(&self, step: u64, total: u64) -> f64 {
+        if step < self.warmup_steps {
+            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
+        }
+        let span = total.saturating_sub(self.warmup_steps).max(1) as f64;
+        let progress = ((step - self.warmup_steps) as f64 / span).min(1.0);
+        self.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn paper_defaults() {
+        let c = TrainConfig::default();
+        assert_eq!((c.batch_size, c.epochs, c.warmup_steps), (64, 20, 500));
+        assert_eq!(c.lr, 1e-4);
+        assert_eq!(c.weight_decay, 1e-6);
+        assert_eq!(c.ema.max_decay, 0.9999);
+        assert_eq!(c.policy.unet.down_dims, vec![256, 512, 1024]);
+        assert_eq!(c.policy.schedule.train_steps, 100);
+        assert_eq!(c.policy.schedule.inference_steps, 10);
+    }
+
+    #[test]
+    fn warmup_then_cosine() {
+        let c = TrainConfig::default();
+        assert_relative_eq!(c.lr_at(0, 10_000), 1e-4 / 500.0);
+        assert_relative_eq!(c.lr_at(499, 10_000), 1e-4);
+        assert_relative_eq!(c.lr_at(500, 10_000), 1e-4);
+        assert_relative_eq!(c.lr_at(500 + 4750, 10_000), 0.5e-4, epsilon = 1e-12);
+        assert!(c.lr_at(10_000, 10_000) < 1e-12);
+    }
+
+    #[test]
+    fn ema_warms_up_to_its_cap() {
+        let e = EmaConfig::default();
+        assert_eq!(e.decay(0), 0.0);
+        // 1 − 2^−0.75
+        assert_relative_eq!(e.decay(1), 1.0 - 2f64.powf(-0.75), epsilon = 1e-12);
+        assert!(e.decay(100) < e.decay(1000));
+        assert_eq!(e.decay(100_000_000), 0.9999);
+    }
+
+    #[test]
+    fn toml_overrides_and_names_bad_fields() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("train.toml");
+        std::fs::write(&p, "epochs = 3\n[policy.unet]\ndown_dims = [64, 128]\n").unwrap();
+        let c = TrainConfig::from_file(&p).unwrap();
+        assert_eq!(c.epochs, 3);
+        assert_eq!(c.policy.unet.down_dims, vec![64, 128]);
+        assert_eq!(c.batch_size, 64);
+        std::fs::write(&p, "epoch = 3\n").unwrap();
+        let err = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(err.contains("epoch") && err.contains("train.toml"), "{err}");
+        assert_eq!(Preset::from_name("tiny").unwrap().config().image_crop, 64);
+        assert!(Preset::from_name("huge").is_none());
+    }
+}
