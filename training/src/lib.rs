@@ -14,6 +14,7 @@
 
 mod config;
 mod device;
+mod ema;
 mod policy;
 mod resnet;
 mod schedule;
@@ -22,6 +23,7 @@ mod unet;
 pub use crate::{
     config::{ConfigError, EmaConfig, Preset, TrainConfig},
     device::{DeviceChoice, DeviceError},
+    ema::Ema,
     policy::{Batch, DiffusionPolicy, PolicyConfig},
     resnet::{BasicBlock, FEATURES, ResNet18Gn},
     schedule::{Schedule, ScheduleConfig},
