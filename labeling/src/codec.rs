@@ -48,34 +48,49 @@ pub struct Action {
 impl State {
     /// As 11 numbers.
     pub fn to_vec(&self) -> [f64; DIM] {
-        let q = self.hand_q;
-        [
-            self.base.x_m,
-            self.base.y_m,
-            self.base.yaw_rad,
-            self.hand_p_m.x,
-            self.hand_p_m.y,
-            self.hand_p_m.z,
-            q.w,
-            q.i,
-            q.j,
-            q.k,
-            self.gripper,
-        ]
+        pack(&self.base, &self.hand_p_m, &self.hand_q, self.gripper)
     }
 
     /// From 11 numbers (the quaternion is normalised; a zero one is the identity).
     pub fn from_slice(v: &[f64]) -> Option<Self> {
-        if v.len() != DIM {
-            return None;
-        }
+        let (base, hand_p_m, hand_q, gripper) = unpack(v)?;
         Some(Self {
-            base: Se2::new(v[0], v[1], v[2]),
-            hand_p_m: Vector3::new(v[3], v[4], v[5]),
-            hand_q: unit(v[6], v[7], v[8], v[9]),
-            gripper: v[10],
+            base,
+            hand_p_m,
+            hand_q,
+            gripper,
         })
     }
+}
+
+/// States and actions share one layout: SE(2) (3), a vector (3), a quaternion w x y z (4), g.
+fn pack(se2: &Se2, v: &Vector3<f64>, q: &UnitQuaternion<f64>, g: f64) -> [f64; DIM] {
+    [
+        se2.x_m,
+        se2.y_m,
+        se2.yaw_rad,
+        v.x,
+        v.y,
+        v.z,
+        q.w,
+        q.i,
+        q.j,
+        q.k,
+        g,
+    ]
+}
+
+/// The parts of [`pack`]'s layout; the quaternion normalised (a zero one is the identity).
+fn unpack(v: &[f64]) -> Option<(Se2, Vector3<f64>, UnitQuaternion<f64>, f64)> {
+    if v.len() != DIM {
+        return None;
+    }
+    Some((
+        Se2::new(v[0], v[1], v[2]),
+        Vector3::new(v[3], v[4], v[5]),
+        unit(v[6], v[7], v[8], v[9]),
+        v[10],
+    ))
 }
 
 fn unit(w: f64, x: f64, y: f64, z: f64) -> UnitQuaternion<f64> {
@@ -90,33 +105,18 @@ fn unit(w: f64, x: f64, y: f64, z: f64) -> UnitQuaternion<f64> {
 impl Action {
     /// As 11 numbers.
     pub fn to_vec(&self) -> [f64; DIM] {
-        let q = self.dq;
-        [
-            self.base.x_m,
-            self.base.y_m,
-            self.base.yaw_rad,
-            self.dp_m.x,
-            self.dp_m.y,
-            self.dp_m.z,
-            q.w,
-            q.i,
-            q.j,
-            q.k,
-            self.gripper,
-        ]
+        pack(&self.base, &self.dp_m, &self.dq, self.gripper)
     }
 
     /// From 11 numbers, as a policy predicts them: the rotation increment is normalised
     /// and put on the `w ≥ 0` hemisphere.
     pub fn from_slice(v: &[f64]) -> Option<Self> {
-        if v.len() != DIM {
-            return None;
-        }
+        let (base, dp_m, dq, gripper) = unpack(v)?;
         Some(Self {
-            base: Se2::new(v[0], v[1], v[2]),
-            dp_m: Vector3::new(v[3], v[4], v[5]),
-            dq: hemisphere(unit(v[6], v[7], v[8], v[9])),
-            gripper: v[10],
+            base,
+            dp_m,
+            dq: hemisphere(dq),
+            gripper,
         })
     }
 

@@ -104,6 +104,22 @@ fn grip(point_m: [f64; 3], yaw_rad: f64, pitch_rad: f64) -> HandTarget {
     }
 }
 
+/// Reach the closed gripper to the wall switch at `switch` (G, m) and press it.
+fn press_switch(switch: [f64; 3]) -> [Step; 2] {
+    [
+        Step::hand(
+            2.0,
+            grip([switch[0] - 0.08, switch[1], switch[2]], 0.15, 0.1),
+        )
+        .with_gripper(0.0),
+        Step::hand(
+            1.0,
+            grip([switch[0] + 0.004, switch[1], switch[2]], 0.15, 0.1),
+        )
+        .with_event(Event::Press("switch")),
+    ]
+}
+
 /// Walk `approach` metres to table A, pick `name` up at `pick` (the hand pitched down by
 /// `pitch_rad`, closing to `grasp_aperture`), turn right to table B, place it at `place`,
 /// and come back to face table A.
@@ -208,16 +224,9 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                 Step::turn(1.2, heading - start.yaw_rad).with_hand(CARRY),
                 Step::walk(3.2, (dx * dx + dy * dy).sqrt()),
                 Step::turn(1.2, -heading),
-                Step::hand(
-                    2.0,
-                    grip([switch[0] - 0.08, switch[1], switch[2]], 0.15, 0.1),
-                )
-                .with_gripper(0.0),
-                Step::hand(
-                    1.0,
-                    grip([switch[0] + 0.004, switch[1], switch[2]], 0.15, 0.1),
-                )
-                .with_event(Event::Press("switch")),
+            ]);
+            steps.extend(press_switch(switch));
+            steps.extend([
                 Step::hand(
                     1.0,
                     grip(
@@ -265,16 +274,9 @@ pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
                 Step::walk(2.5, (sy - 0.2) - (start.y_m)),
                 Step::turn(1.2, -FRAC_PI_2),
                 Step::walk(1.5, (layout::BACK_WALL_X - 0.5) - stand_x),
-                Step::hand(
-                    2.0,
-                    grip([switch[0] - 0.08, switch[1], switch[2]], 0.15, 0.1),
-                )
-                .with_gripper(0.0),
-                Step::hand(
-                    1.0,
-                    grip([switch[0] + 0.004, switch[1], switch[2]], 0.15, 0.1),
-                )
-                .with_event(Event::Press("switch")),
+            ]);
+            steps.extend(press_switch(switch));
+            steps.extend([
                 Step::hand(1.0, CARRY).with_gripper(1.0),
                 Step::walk(2.0, -0.4),
             ]);
