@@ -17,7 +17,7 @@ use crate::{Error, Result};
 pub type Version = u64;
 
 /// The versions of the catalog's tables at one moment.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct TableVersions {
     /// `sessions`.
     pub sessions: Version,

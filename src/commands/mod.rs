@@ -2,11 +2,14 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod catalog;
+mod eval;
 mod ingest;
 mod label;
 mod progress;
 mod simulate;
+mod train;
 
 /// Mobile UMI: robot-free two-camera demonstrations to a mobile-manipulation policy.
 #[derive(Debug, Parser)]
@@ -22,6 +25,9 @@ enum Command {
     Ingest(ingest::Args),
     Catalog(catalog::Args),
     Label(label::Args),
+    Train(train::Args),
+    Eval(eval::Args),
+    Bench(bench::Args),
 }
 
 /// Runs the parsed command.
@@ -31,5 +37,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Ingest(args) => ingest::run(args),
         Command::Catalog(args) => catalog::run(args),
         Command::Label(args) => label::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }

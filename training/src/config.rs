@@ -70,7 +70,8 @@ pub struct TrainConfig {
     pub image_resize: i64,
     /// Crop size: random for training, centred for evaluation, px. Default 224.
     pub image_crop: i64,
-    /// Share of sessions held out for validation (at least one when there are two). Default 0.1.
+    /// Share of sessions held out for validation (at least one when there are two; 0 holds
+    /// none out). Default 0.1.
     pub val_fraction: f64,
     /// The network.
     pub policy: PolicyConfig,
@@ -102,7 +103,8 @@ pub enum Preset {
     Paper,
     /// A smaller U-Net of the same structure, for CPU inference within ~100 ms.
     Fast,
-    /// Trains in minutes on 2 CPU cores: small images, a small U-Net, few epochs.
+    /// Trains in minutes on 2 CPU cores: 64² images, ResNet-18's structure at a quarter of its
+    /// width, a two-level U-Net.
     Tiny,
 }
 
@@ -139,6 +141,7 @@ impl Preset {
                 image_resize: 72,
                 image_crop: 64,
                 policy: PolicyConfig {
+                    encoder_width: 16,
                     unet: UnetConfig {
                         down_dims: vec![32, 64],
                         kernel: 3,

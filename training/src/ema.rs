@@ -53,6 +53,11 @@ impl Ema {
     pub fn steps(&self) -> u64 {
         self.step
     }
+
+    /// Sets the update count (resuming a checkpoint), which drives the warm-up decay.
+    pub fn set_steps(&mut self, steps: u64) {
+        self.step = steps;
+    }
 }
 
 #[cfg(test)]

@@ -13,19 +13,31 @@
 #![warn(missing_docs)]
 
 mod config;
+mod dataset;
 mod device;
 mod ema;
+mod error;
+mod eval;
+mod inference;
 mod policy;
 mod resnet;
+mod run;
 mod schedule;
+mod trainer;
 mod unet;
 
 pub use crate::{
     config::{ConfigError, EmaConfig, Preset, TrainConfig},
+    dataset::{DataSource, Dataset, DecodeProgress, SessionSpan, Split, crop, decode_chw},
     device::{DeviceChoice, DeviceError},
     ema::Ema,
+    error::Error,
+    eval::{OfflineMetrics, evaluate},
+    inference::{Observation, Policy, Precision, PredictTiming, Prediction},
     policy::{Batch, DiffusionPolicy, PolicyConfig},
     resnet::{BasicBlock, FEATURES, ResNet18Gn},
+    run::{EpochMetrics, MODEL_FILE, Progress, RUN_JSON, RunInfo, STATE_FILE, TRAINING_VERSION},
     schedule::{Schedule, ScheduleConfig},
+    trainer::{Event, TrainOptions, train},
     unet::{ConditionalUnet1d, Conv1dBlock, FilmResBlock, UnetConfig, sinusoidal_embedding},
 };

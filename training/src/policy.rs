@@ -10,7 +10,7 @@
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor, nn};
 
-use crate::resnet::{FEATURES, ResNet18Gn};
+use crate::resnet::ResNet18Gn;
 use crate::schedule::{Schedule, ScheduleConfig};
 use crate::unet::{ConditionalUnet1d, UnetConfig};
 
@@ -26,6 +26,9 @@ pub struct PolicyConfig {
     pub horizon: i64,
     /// Action and state width. Default 11.
     pub action_dim: i64,
+    /// Channels after the encoder's stem: 64 is ResNet-18 (512 features); the tiny preset
+    /// narrows it. Default 64.
+    pub encoder_width: i64,
 }
 
 impl Default for PolicyConfig {
@@ -35,6 +38,7 @@ impl Default for PolicyConfig {
             schedule: ScheduleConfig::default(),
             horizon: 16,
             action_dim: 11,
+            encoder_width: 64,
         }
     }
 }
@@ -62,9 +66,10 @@ pub struct DiffusionPolicy {
 impl DiffusionPolicy {
     /// The network under `p` (weights named `encoder/…`, `unet/…`).
     pub fn new(p: &nn::Path, cfg: &PolicyConfig) -> Self {
-        let cond = 2 * FEATURES + 2 * cfg.action_dim;
+        let encoder = ResNet18Gn::with_width(&(p / "encoder"), cfg.encoder_width);
+        let cond = 2 * encoder.features() + 2 * cfg.action_dim;
         Self {
-            encoder: ResNet18Gn::new(&(p / "encoder")),
+            encoder,
             unet: ConditionalUnet1d::new(&(p / "unet"), &cfg.unet, cfg.action_dim, cond),
             schedule: Schedule::new(&cfg.schedule),
             cfg: cfg.clone(),
@@ -80,9 +85,10 @@ impl DiffusionPolicy {
     /// shared encoder sees both images in one pass.
     pub fn condition(&self, obs: &Batch) -> Tensor {
         let batch = obs.chest.size()[0];
+        let kind = self.unet.kind();
         let features = self
             .encoder
-            .forward(&Tensor::cat(&[obs.chest, obs.hand], 0));
+            .forward(&Tensor::cat(&[obs.chest, obs.hand], 0).to_kind(kind));
         let (chest, hand) = (
             features.narrow(0, 0, batch),
             features.narrow(0, batch, batch),
@@ -91,8 +97,8 @@ impl DiffusionPolicy {
             &[
                 chest,
                 hand,
-                obs.state.to_kind(Kind::Float),
-                obs.delta_state.to_kind(Kind::Float),
+                obs.state.to_kind(kind),
+                obs.delta_state.to_kind(kind),
             ],
             1,
         )
@@ -155,6 +161,51 @@ impl DiffusionPolicy {
         x
     }
 
+    /// Every DDIM step's FiLM part from the step alone ([`ConditionalUnet1d::step_films`]),
+    /// in schedule order: fixed by the weights, computed once after loading them.
+    pub fn prepare_steps(&self, device: tch::Device) -> Vec<Vec<Tensor>> {
+        tch::no_grad(|| {
+            self.schedule
+                .ddim_timesteps()
+                .iter()
+                .map(|&k| self.unet.step_films(k, device))
+                .collect()
+        })
+    }
+
+    /// [`sample_given_condition`](Self::sample_given_condition) with the step parts of the FiLM
+    /// projections from [`prepare_steps`](Self::prepare_steps) and the global parts computed
+    /// once here, so a denoising step costs the convolutions only. Works in the weights'
+    /// kind (f32 or bf16); the DDIM update stays in f32.
+    pub fn sample_prepared(&self, cond: &Tensor, step_films: &[Vec<Tensor>]) -> Tensor {
+        let kind = self.unet.kind();
+        let batch = cond.size()[0];
+        let device = cond.device();
+        let global = self.unet.global_films(&cond.to_kind(kind));
+        let mut x = Tensor::randn(
+            [batch, self.cfg.horizon, self.cfg.action_dim],
+            (Kind::Float, device),
+        );
+        let steps = self.schedule.ddim_timesteps();
+        for (i, &k) in steps.iter().enumerate() {
+            let films: Vec<Tensor> = match step_films.get(i) {
+                Some(s) => global.iter().zip(s).map(|(g, s)| g + s).collect(),
+                None => global.iter().map(Tensor::shallow_clone).collect(),
+            };
+            let eps = self
+                .unet
+                .forward_films(&x.to_kind(kind), &films)
+                .to_kind(Kind::Float);
+            x = self.ddim_update(&x, &eps, k, steps.get(i + 1).copied());
+        }
+        x
+    }
+
+    /// The network settings.
+    pub fn config(&self) -> &PolicyConfig {
+        &self.cfg
+    }
+
     /// [`Schedule::ddim_step`] on tensors.
     fn ddim_update(&self, x: &Tensor, eps: &Tensor, k: usize, prev: Option<usize>) -> Tensor {
         let a = self.schedule.alphas_cumprod[k];
@@ -172,6 +223,7 @@ impl DiffusionPolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::resnet::FEATURES;
     use tch::nn::OptimizerConfig;
 
     fn tiny() -> PolicyConfig {
@@ -249,6 +301,23 @@ mod tests {
         assert_eq!(sample.size(), vec![2, 16, 11]);
         let max = sample.abs().max().double_value(&[]);
         assert!(max.is_finite() && max <= 1.0 + 1e-6, "{max}");
+    }
+
+    /// The prepared sampler (step and global FiLM parts apart) gives the plain sampler's
+    /// chunks for the same noise.
+    #[test]
+    fn prepared_sampling_equals_plain_sampling() {
+        tch::manual_seed(5);
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let policy = DiffusionPolicy::new(&vs.root(), &tiny());
+        let cond = Tensor::randn([3, 2 * FEATURES + 22], (Kind::Float, tch::Device::Cpu));
+        let steps = policy.prepare_steps(tch::Device::Cpu);
+        tch::manual_seed(9);
+        let a = tch::no_grad(|| policy.sample_given_condition(&cond));
+        tch::manual_seed(9);
+        let b = tch::no_grad(|| policy.sample_prepared(&cond, &steps));
+        let d = (a - b).abs().max().double_value(&[]);
+        assert!(d < 1e-4, "{d}");
     }
 
     /// The denoiser and DDIM overfit two conditions to two chunks: samples land on the chunk

@@ -26,7 +26,7 @@ fn conv(p: nn::Path, c_in: i64, c_out: i64, k: i64, stride: i64, padding: i64) -
 }
 
 fn norm(p: nn::Path, c: i64) -> nn::GroupNorm {
-    nn::group_norm(p, c / 16, c, Default::default())
+    nn::group_norm(p, (c / 16).max(1), c, Default::default())
 }
 
 /// The basic residual block of ResNet-18.
@@ -74,14 +74,22 @@ pub struct ResNet18Gn {
     conv1: nn::Conv2D,
     norm1: nn::GroupNorm,
     layers: Vec<BasicBlock>,
+    features: i64,
 }
 
 impl ResNet18Gn {
-    /// The encoder under `p`.
+    /// The encoder under `p` (torchvision's widths: 64 channels after the stem).
     pub fn new(p: &nn::Path) -> Self {
+        Self::with_width(p, 64)
+    }
+
+    /// ResNet-18's structure with `width` channels after the stem (64 in ResNet-18), doubling
+    /// at every stage, pooled to `8 · width` features. Narrow widths are for CPU-sized
+    /// presets; GroupNorms keep 16 channels per group (at least one group).
+    pub fn with_width(p: &nn::Path, width: i64) -> Self {
         let mut layers = Vec::with_capacity(8);
-        let mut c_in = 64;
-        for (i, (c_out, stride)) in [(64, 1), (128, 2), (256, 2), (512, 2)]
+        let mut c_in = width;
+        for (i, (c_out, stride)) in [(width, 1), (2 * width, 2), (4 * width, 2), (8 * width, 2)]
             .into_iter()
             .enumerate()
         {
@@ -91,10 +99,16 @@ impl ResNet18Gn {
             c_in = c_out;
         }
         Self {
-            conv1: conv(p / "conv1", 3, 64, 7, 2, 3),
-            norm1: norm(p / "norm1", 64),
+            conv1: conv(p / "conv1", 3, width, 7, 2, 3),
+            norm1: norm(p / "norm1", width),
             layers,
+            features: 8 * width,
         }
+    }
+
+    /// Features out: 512 for ResNet-18's width.
+    pub fn features(&self) -> i64 {
+        self.features
     }
 
     /// `(batch, 3, h, w)` in `[0, 1]` → `(batch, 512)`.

@@ -85,8 +85,32 @@ impl FilmResBlock {
 
     /// `x`: `(batch, c_in, horizon)`, `cond`: `(batch, cond_dim)`.
     pub fn forward(&self, x: &Tensor, cond: &Tensor) -> Tensor {
+        self.forward_film(x, &self.film.forward(&cond.mish()))
+    }
+
+    /// The FiLM output's part from the first `split` inputs (no bias), `(batch, 2 c_out)`,
+    /// for an input `m` already through Mish.
+    fn film_head(&self, m: &Tensor, split: i64) -> Tensor {
+        m.matmul(&self.film.ws.narrow(1, 0, split).tr())
+    }
+
+    /// The part from the inputs after `split`, with the bias.
+    fn film_tail(&self, m: &Tensor, split: i64) -> Tensor {
+        let w = self
+            .film
+            .ws
+            .narrow(1, split, self.film.ws.size()[1] - split);
+        let out = m.matmul(&w.tr());
+        match &self.film.bs {
+            Some(b) => out + b,
+            None => out,
+        }
+    }
+
+    /// [`forward`](Self::forward) with the FiLM output `(batch, 2 c_out)` given.
+    pub fn forward_film(&self, x: &Tensor, film: &Tensor) -> Tensor {
         let h = self.block1.forward(x);
-        let film = self.film.forward(&cond.mish()).unsqueeze(-1); // (batch, 2 c_out, 1)
+        let film = film.unsqueeze(-1); // (batch, 2 c_out, 1)
         let scale = film.narrow(1, 0, self.c_out);
         let bias = film.narrow(1, self.c_out, self.c_out);
         let h = self.block2.forward(&(&h * scale + bias));
@@ -228,21 +252,84 @@ impl ConditionalUnet1d {
     /// Predicted noise for `noisy` `(batch, horizon, action_dim)` at `steps` `(batch,)` given
     /// `global_cond` `(batch, cond)`.
     pub fn forward(&self, noisy: &Tensor, steps: &Tensor, global_cond: &Tensor) -> Tensor {
-        let cond = self.condition(steps, global_cond);
+        let cond = self.condition(steps, global_cond).mish();
+        let films: Vec<Tensor> = self
+            .blocks()
+            .iter()
+            .map(|b| b.film.forward(&cond))
+            .collect();
+        self.forward_films(noisy, &films)
+    }
+
+    /// The FiLM residual blocks in the order [`forward_films`](Self::forward_films) uses them.
+    fn blocks(&self) -> Vec<&FilmResBlock> {
+        let mut out = Vec::new();
+        for level in &self.down {
+            out.extend([&level.res1, &level.res2]);
+        }
+        out.extend([&self.mid1, &self.mid2]);
+        for level in &self.up {
+            out.extend([&level.res1, &level.res2]);
+        }
+        out
+    }
+
+    /// Every block's FiLM part from the diffusion step `k` alone (the step embedding through
+    /// its MLP), `(1, 2 c)` each: fixed once the weights are, so inference computes it once
+    /// per step of its schedule at load time.
+    pub fn step_films(&self, k: usize, device: tch::Device) -> Vec<Tensor> {
+        let kt = Tensor::from_slice(&[k as i64]).to_device(device);
+        let emb = sinusoidal_embedding(&kt, self.step_embed_dim).to_kind(self.kind());
+        let emb = self
+            .step_mlp2
+            .forward(&self.step_mlp1.forward(&emb).mish())
+            .mish();
+        self.blocks()
+            .iter()
+            .map(|b| b.film_head(&emb, self.step_embed_dim))
+            .collect()
+    }
+
+    /// Every block's FiLM part from the global condition (with the bias), `(batch, 2 c)`:
+    /// the same in all denoising steps of one prediction.
+    pub fn global_films(&self, global_cond: &Tensor) -> Vec<Tensor> {
+        let m = global_cond.mish();
+        self.blocks()
+            .iter()
+            .map(|b| b.film_tail(&m, self.step_embed_dim))
+            .collect()
+    }
+
+    /// The floating-point kind of the weights.
+    pub fn kind(&self) -> Kind {
+        self.final_conv.ws.kind()
+    }
+
+    /// The denoiser with every block's FiLM output given (`films[b]`: `(batch, 2 c_b)`, in
+    /// block order): the step and the global condition enter only through them.
+    pub fn forward_films(&self, noisy: &Tensor, films: &[Tensor]) -> Tensor {
+        let mut film = films.iter();
+        let mut next = |x: &Tensor, b: &FilmResBlock| match film.next() {
+            Some(f) => b.forward_film(x, f),
+            None => x.shallow_clone(),
+        };
         let mut x = noisy.transpose(1, 2); // (batch, action_dim, horizon)
         let mut skips = Vec::with_capacity(self.down.len());
         for level in &self.down {
-            x = level.res2.forward(&level.res1.forward(&x, &cond), &cond);
+            x = next(&x, &level.res1);
+            x = next(&x, &level.res2);
             skips.push(x.shallow_clone());
             if let Some(r) = &level.resample {
                 x = r.forward(&x);
             }
         }
-        x = self.mid2.forward(&self.mid1.forward(&x, &cond), &cond);
+        x = next(&x, &self.mid1);
+        x = next(&x, &self.mid2);
         for level in &self.up {
             let skip = skips.pop().unwrap_or_else(|| x.shallow_clone());
             x = Tensor::cat(&[x, skip], 1);
-            x = level.res2.forward(&level.res1.forward(&x, &cond), &cond);
+            x = next(&x, &level.res1);
+            x = next(&x, &level.res2);
             if let Some(r) = &level.resample {
                 x = r.forward(&x);
             }
@@ -278,6 +365,31 @@ mod tests {
         let d0 = (y.get(0) - y2.get(0)).abs().max().double_value(&[]);
         let d1 = (y.get(1) - y2.get(1)).abs().max().double_value(&[]);
         assert!(d0 > 0.0 && d1 == 0.0, "{d0} {d1}");
+    }
+
+    #[test]
+    fn split_films_equal_the_full_forward() {
+        tch::manual_seed(2);
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let cfg = UnetConfig {
+            down_dims: vec![16, 32],
+            kernel: 3,
+            groups: 8,
+            step_embed_dim: 16,
+        };
+        let net = ConditionalUnet1d::new(&vs.root(), &cfg, 11, 10);
+        let x = Tensor::randn([2, 16, 11], (Kind::Float, tch::Device::Cpu));
+        let c = Tensor::randn([2, 10], (Kind::Float, tch::Device::Cpu));
+        let full = net.forward(&x, &Tensor::from_slice(&[37i64, 37]), &c);
+        let films: Vec<Tensor> = net
+            .step_films(37, tch::Device::Cpu)
+            .iter()
+            .zip(net.global_films(&c))
+            .map(|(s, g)| g + s)
+            .collect();
+        let split = net.forward_films(&x, &films);
+        let d = (full - split).abs().max().double_value(&[]);
+        assert!(d < 1e-5, "{d}");
     }
 
     #[test]

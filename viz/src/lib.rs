@@ -87,6 +87,23 @@ impl Recorder {
         self.rec.set_timestamp_nanos_since_epoch(TIMELINE, t_ns);
     }
 
+    /// Sets a sequence timeline (e.g. `step`, `tick`) for what is logged next.
+    pub fn set_sequence(&self, timeline: &'static str, index: i64) {
+        self.rec.set_time_sequence(timeline, index);
+    }
+
+    /// A 3D line strip at the current time, m.
+    pub fn strip(&self, entity: &str, points: &[[f32; 3]], rgb: [u8; 3]) -> Result<()> {
+        self.rec
+            .log(
+                entity,
+                &rerun::LineStrips3D::new([points.to_vec()])
+                    .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])])
+                    .with_radii([0.003]),
+            )
+            .map_err(|e| self.err(e))
+    }
+
     /// A static 3D path through poses' positions, m.
     pub fn path(&self, entity: &str, poses: &[Isometry3<f64>], rgb: [u8; 3]) -> Result<()> {
         let strip: Vec<[f32; 3]> = poses.iter().map(position).collect();

@@ -1,0 +1,66 @@
+//! The crate's error.
+
+use std::path::PathBuf;
+
+/// What can go wrong deploying.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A CAN interface failed.
+    #[error("CAN interface {iface}: {source}")]
+    Can {
+        /// The interface.
+        iface: String,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A frame that cannot be sent.
+    #[error("CAN interface {iface}: {reason}")]
+    BadFrame {
+        /// The interface.
+        iface: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A file that could not be read or written.
+    #[error("{path:?}: {source}")]
+    Io {
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+        /// The file.
+        path: PathBuf,
+    },
+    /// A robot config that does not load.
+    #[error("robot config {path:?}: {reason}")]
+    Config {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The policy failed.
+    #[error(transparent)]
+    Policy(#[from] mumi_training::Error),
+    /// The simulated robot failed.
+    #[error(transparent)]
+    Sim(#[from] mumi_sim::Error),
+    /// A replay source that cannot be served.
+    #[error("replay of session {session:?}: {reason}")]
+    Replay {
+        /// The session.
+        session: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The catalog failed.
+    #[error(transparent)]
+    Catalog(#[from] mumi_catalog::Error),
+    /// The robot reported a fault or stopped answering.
+    #[error("robot: {reason}")]
+    Robot {
+        /// What happened.
+        reason: String,
+    },
+}

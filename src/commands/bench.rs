@@ -1,0 +1,211 @@
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::bail;
+use mumi_labeling::{Action, Normalizer, State, Stats};
+use mumi_training::{DeviceChoice, Observation, Policy, Precision, Preset};
+use serde::Serialize;
+
+/// Benchmarks on this machine.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum What {
+    /// Latency of the full `predict` (two JPEGs decoded and cropped, the shared encoder, 10
+    /// DDIM steps), warm, p50 and p95; with bf16, the largest chunk difference from f32 on
+    /// the same weights and noise.
+    Policy(PolicyArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct PolicyArgs {
+    /// A trained run folder.
+    #[arg(long, conflicts_with = "preset")]
+    run: Option<PathBuf>,
+    /// A preset's network with random weights: paper, fast or tiny (default: paper).
+    #[arg(long)]
+    preset: Option<String>,
+    /// Timed predictions.
+    #[arg(long, default_value_t = 20)]
+    iters: usize,
+    /// f32 or bf16 weights.
+    #[arg(long, default_value = "f32")]
+    precision: String,
+    /// auto, cpu or cuda.
+    #[arg(long, default_value = "auto")]
+    device: String,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    network: String,
+    precision: Precision,
+    device: String,
+    threads: i32,
+    parameters: i64,
+    image_px: i64,
+    iters: usize,
+    p50_ms: f64,
+    p95_ms: f64,
+    mean_preprocess_ms: f64,
+    mean_encoder_ms: f64,
+    mean_denoise_ms: f64,
+    /// Largest |bf16 − f32| of a normalised chunk, same weights and noise.
+    max_abs_diff_vs_f32: Option<f64>,
+}
+
+/// A chest and a hand JPEG of a simulated session one second in (the rig's default 640x400
+/// cameras), what a robot's frames cost to decode.
+fn test_frames() -> anyhow::Result<[Vec<u8>; 2]> {
+    let cfg = mumi_sim::RigConfig::default();
+    let spec = mumi_sim::plan(1, 0, None, None, None).remove(0);
+    let (scene, _) = mumi_sim::scene(&spec, &cfg)?;
+    let t = 1.0;
+    let state = scene.motion.at(t);
+    let mut out = [Vec::new(), Vec::new()];
+    for (slot, (node, pose)) in out.iter_mut().zip([
+        (mumi_ingest::Node::Chest, state.world_from_chest),
+        (mumi_ingest::Node::Hand, state.world_from_hand),
+    ]) {
+        let img = scene.render(&cfg.intrinsics(node), &pose, t, &state)?;
+        *slot = mumi_sim::render::encode_jpeg(&img, 90)?;
+    }
+    Ok(out)
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+fn unit_stats() -> Stats {
+    let n = Normalizer {
+        min: vec![-1.0; 11],
+        max: vec![1.0; 11],
+    };
+    Stats {
+        state: n.clone(),
+        delta_state: n.clone(),
+        action: n,
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let What::Policy(a) = args.what;
+    let Some(precision) = Precision::from_name(&a.precision) else {
+        bail!("--precision {:?}: expected f32 or bf16", a.precision);
+    };
+    if a.iters == 0 {
+        bail!("--iters must be at least 1");
+    }
+    let device = a.device.parse::<DeviceChoice>()?.resolve()?;
+    let (name, load): (String, Box<dyn Fn(Precision) -> anyhow::Result<Policy>>) =
+        match (&a.run, a.preset.as_deref()) {
+            (Some(run), _) => {
+                let run = run.clone();
+                (
+                    run.display().to_string(),
+                    Box::new(move |p| Ok(Policy::load(&run, device, p)?)),
+                )
+            }
+            (None, preset) => {
+                let name = preset.unwrap_or("paper");
+                let Some(p) = Preset::from_name(name) else {
+                    bail!("--preset {name:?}: expected paper, fast or tiny");
+                };
+                let cfg = p.config();
+                (
+                    format!("preset {name} (random weights)"),
+                    Box::new(move |prec| Ok(Policy::untrained(&cfg, unit_stats(), device, prec))),
+                )
+            }
+        };
+    let policy = load(precision)?;
+    let [chest, hand] = test_frames()?;
+    let obs = Observation {
+        chest_jpeg: &chest,
+        hand_jpeg: &hand,
+        state: State {
+            base: mumi_kinematics::Se2::new(0.1, 0.0, 0.05),
+            hand_p_m: nalgebra::Vector3::new(0.2, 0.3, 0.5),
+            hand_q: nalgebra::UnitQuaternion::identity(),
+            gripper: 0.8,
+        },
+        delta_state: Action::hold(0.8),
+    };
+    let mut total = Vec::with_capacity(a.iters);
+    let mut parts = [0.0f64; 3];
+    for _ in 0..a.iters {
+        let t = Instant::now();
+        let p = policy.predict(&obs)?;
+        total.push(t.elapsed().as_secs_f64() * 1e3);
+        parts[0] += p.timing.preprocess_ms;
+        parts[1] += p.timing.encoder_ms;
+        parts[2] += p.timing.denoise_ms;
+    }
+    total.sort_by(f64::total_cmp);
+    let diff = if precision == Precision::Bf16 {
+        let f32p = load(Precision::F32)?;
+        let c = policy.config().image_crop;
+        let img = tch::Tensor::rand([1, 3, c, c], (tch::Kind::Float, device));
+        let s = tch::Tensor::rand([1, 11], (tch::Kind::Float, device)) * 2.0 - 1.0;
+        let d = tch::Tensor::zeros([1, 11], (tch::Kind::Float, device));
+        policy.seed(7);
+        let x = policy.sample_normalised(&img, &img.flip([3]), &s, &d);
+        f32p.seed(7);
+        let y = f32p.sample_normalised(&img, &img.flip([3]), &s, &d);
+        Some((x - y).abs().max().double_value(&[]))
+    } else {
+        None
+    };
+    let n = a.iters as f64;
+    let report = Report {
+        network: name,
+        precision,
+        device: format!("{device:?}").to_lowercase(),
+        threads: tch::get_num_threads(),
+        parameters: policy
+            .var_store()
+            .variables()
+            .values()
+            .map(|t| t.numel() as i64)
+            .sum(),
+        image_px: policy.config().image_crop,
+        iters: a.iters,
+        p50_ms: quantile(&total, 0.5),
+        p95_ms: quantile(&total, 0.95),
+        mean_preprocess_ms: parts[0] / n,
+        mean_encoder_ms: parts[1] / n,
+        mean_denoise_ms: parts[2] / n,
+        max_abs_diff_vs_f32: diff,
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{} [{:?}, {}, {} threads, {} parameters, 2 x {}²]: predict p50 {:.1} ms, p95 {:.1} ms over {} (preprocess {:.1}, encoder {:.1}, 10 DDIM steps {:.1} ms)",
+            report.network,
+            report.precision,
+            report.device,
+            report.threads,
+            report.parameters,
+            report.image_px,
+            report.p50_ms,
+            report.p95_ms,
+            report.iters,
+            report.mean_preprocess_ms,
+            report.mean_encoder_ms,
+            report.mean_denoise_ms
+        );
+        if let Some(d) = diff {
+            println!("bf16 vs f32, same weights and noise: max |Δ| of the normalised chunk {d:.4}");
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,114 @@
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use mumi_catalog::Catalog;
+use mumi_training::{DeviceChoice, OfflineMetrics, Policy, Precision, RunInfo};
+
+/// Evaluate a trained policy.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum What {
+    /// Action error of DDIM chunks against the labels of the run's validation sessions
+    /// (decoded to poses from each frame's state), from the run's own snapshot.
+    Offline(OfflineArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct OfflineArgs {
+    /// The run folder.
+    #[arg(long)]
+    run: PathBuf,
+    /// Catalog root, if it moved since training (default: the one in run.json).
+    #[arg(long)]
+    catalog: Option<PathBuf>,
+    /// Chunks to evaluate at most (evenly spaced over the validation frames).
+    #[arg(long, default_value_t = 256)]
+    samples: usize,
+    /// f32 or bf16 weights.
+    #[arg(long, default_value = "f32")]
+    precision: String,
+    /// auto, cpu or cuda.
+    #[arg(long, default_value = "auto")]
+    device: String,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Prints offline metrics as text.
+pub fn print_offline(m: &OfflineMetrics) {
+    println!(
+        "offline evaluation ({} chunks): normalised L1 {:.4}; base {:.1} mm {:.2}°; hand {:.1} mm {:.2}° (endpoint {:.1} mm); gripper {:.3}",
+        m.samples,
+        m.normalised_l1,
+        m.base_mm,
+        m.base_deg,
+        m.hand_mm,
+        m.hand_deg,
+        m.hand_endpoint_mm,
+        m.gripper
+    );
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let What::Offline(a) = args.what;
+    let info = RunInfo::read(&a.run)?;
+    let Some(precision) = Precision::from_name(&a.precision) else {
+        bail!("--precision {:?}: expected f32 or bf16", a.precision);
+    };
+    let device = a.device.parse::<DeviceChoice>()?.resolve()?;
+    let root = a
+        .catalog
+        .clone()
+        .unwrap_or_else(|| info.data.catalog.clone());
+    let catalog =
+        Catalog::open_existing(&root).with_context(|| format!("opening catalog {root:?}"))?;
+    let data = mumi_training::Dataset::load(
+        &catalog,
+        &info.data.snapshot,
+        &info.data.label_set,
+        info.config.image_resize,
+        info.config.policy.horizon as usize,
+        &root.join("_cache").join("images"),
+        &|_, _| {},
+    )?;
+    if data.source != info.data {
+        bail!(
+            "catalog {root:?} resolves snapshot {:?} to other data than run {:?} was trained on",
+            info.data.snapshot,
+            a.run
+        );
+    }
+    let policy = Policy::load(&a.run, device, precision)?;
+    let split = if info.split.val.is_empty() {
+        &info.split.train
+    } else {
+        &info.split.val
+    };
+    let all = data.samples_of(split);
+    let n = all.len().min(a.samples);
+    let rows: Vec<usize> = (0..n).map(|i| all[i * all.len() / n.max(1)]).collect();
+    let m = mumi_training::evaluate(policy.network(), &data, &rows, &info.config, device);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&m)?);
+    } else {
+        println!(
+            "run {} on {} {} sessions of snapshot {}",
+            a.run.display(),
+            split.len(),
+            if info.split.val.is_empty() {
+                "training (no validation)"
+            } else {
+                "validation"
+            },
+            info.data.snapshot
+        );
+        print_offline(&m);
+    }
+    Ok(())
+}

@@ -1,0 +1,190 @@
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use mumi_catalog::Catalog;
+use mumi_training::{DeviceChoice, Event, Preset, TrainConfig, TrainOptions};
+
+/// Train the cross-view diffusion policy on a pinned snapshot's label set. Everything the run
+/// is made of lands in OUT/run.json beside the EMA weights (model.safetensors) and the
+/// checkpoint for --resume; one snapshot and seed on one CPU give bit-identical weights.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Catalog root folder.
+    #[arg(long)]
+    catalog: PathBuf,
+    /// The snapshot that pins the frames and the label set.
+    #[arg(long)]
+    snapshot: String,
+    /// The label set (`mumi label --name`).
+    #[arg(long)]
+    labels: String,
+    /// Run folder to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Training TOML (every field optional; defaults are the paper's).
+    #[arg(long, conflicts_with = "preset")]
+    config: Option<PathBuf>,
+    /// A named preset instead of a TOML: paper, fast or tiny.
+    #[arg(long)]
+    preset: Option<String>,
+    /// Overrides the config's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// auto, cpu or cuda.
+    #[arg(long, default_value = "auto")]
+    device: String,
+    /// Continue the checkpoint in OUT.
+    #[arg(long)]
+    resume: bool,
+    /// Stop after this many more epochs (the schedule stays the config's; --resume later).
+    #[arg(long)]
+    stop_after_epochs: Option<usize>,
+    /// Image cache folder. Default: CATALOG/_cache/images.
+    #[arg(long)]
+    cache: Option<PathBuf>,
+    /// Write a Rerun recording of the losses, learning rate and sampled chunks.
+    #[arg(long)]
+    rrd: Option<PathBuf>,
+}
+
+/// The config of `--config` or `--preset` (default: the paper's), with `--seed`.
+pub fn config(
+    path: Option<&PathBuf>,
+    preset: Option<&str>,
+    seed: Option<u64>,
+) -> anyhow::Result<TrainConfig> {
+    let mut cfg = match (path, preset) {
+        (Some(p), _) => TrainConfig::from_file(p)?,
+        (None, Some(name)) => match Preset::from_name(name) {
+            Some(p) => p.config(),
+            None => bail!("--preset {name:?}: expected paper, fast or tiny"),
+        },
+        (None, None) => TrainConfig::default(),
+    };
+    if let Some(s) = seed {
+        cfg.seed = s;
+    }
+    Ok(cfg)
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let cfg = config(args.config.as_ref(), args.preset.as_deref(), args.seed)?;
+    let device = args.device.parse::<DeviceChoice>()?.resolve()?;
+    let catalog = Catalog::open_existing(&args.catalog)
+        .with_context(|| format!("opening catalog {:?}", args.catalog))?;
+    let cache = args
+        .cache
+        .clone()
+        .unwrap_or_else(|| args.catalog.join("_cache").join("images"));
+    let bar = super::progress::bar("decoding images", "frames");
+    let data = mumi_training::Dataset::load(
+        &catalog,
+        &args.snapshot,
+        &args.labels,
+        cfg.image_resize,
+        cfg.policy.horizon as usize,
+        &cache,
+        &|done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        },
+    )?;
+    bar.finish_and_clear();
+    println!(
+        "{} frames of {} sessions from snapshot {} (label set {}, {} frame)",
+        data.len(),
+        data.sessions.len(),
+        data.source.snapshot,
+        data.source.label_set,
+        data.source.variant
+    );
+    let rec = match &args.rrd {
+        Some(p) => Some(mumi_viz::Recorder::to_file("mumi-train", p)?),
+        None => None,
+    };
+    let bar = super::progress::bar("training", "steps");
+    // Epoch lines above the bar on a terminal, plain lines otherwise.
+    let say = |line: String| {
+        if bar.is_hidden() {
+            println!("{line}");
+        } else {
+            bar.println(line);
+        }
+    };
+    let mut observe = |e: &Event| match e {
+        Event::Step {
+            epoch,
+            step,
+            total,
+            loss,
+            lr,
+            samples_per_s,
+        } => {
+            bar.set_length(*total);
+            bar.set_position(*step);
+            bar.set_message(format!(
+                "epoch {epoch} loss {loss:.4} lr {lr:.1e} {samples_per_s:.1} samples/s"
+            ));
+            if let Some(r) = &rec {
+                r.set_sequence("step", *step as i64);
+                let _ = r.scalar("train/loss", *loss);
+                let _ = r.scalar("train/lr", *lr);
+            }
+        }
+        Event::Epoch(m) => {
+            say(format!(
+                "epoch {:>3}: train loss {:.4}, val loss {}, {:.1} samples/s, {:.1} s",
+                m.epoch,
+                m.train_loss,
+                m.val_loss.map_or("-".into(), |v| format!("{v:.4}")),
+                m.samples_per_s,
+                m.seconds
+            ));
+            if let (Some(r), Some(v)) = (&rec, m.val_loss) {
+                let _ = r.scalar("val/loss", v);
+            }
+        }
+        Event::Chunks {
+            epoch,
+            sampled,
+            label,
+        } => {
+            if let Some(r) = &rec {
+                r.set_sequence("epoch", *epoch as i64);
+                let f = |v: &Vec<[f64; 3]>| -> Vec<[f32; 3]> {
+                    v.iter().map(|p| p.map(|x| x as f32)).collect()
+                };
+                for (i, (s, l)) in sampled.iter().zip(label).enumerate() {
+                    let _ = r.strip(&format!("chunks/{i}/sampled"), &f(s), [230, 120, 40]);
+                    let _ = r.strip(&format!("chunks/{i}/label"), &f(l), [60, 160, 230]);
+                }
+            }
+        }
+        Event::Offline(_) => {}
+    };
+    let opts = TrainOptions {
+        device,
+        resume: args.resume,
+        stop_after_epochs: args.stop_after_epochs,
+        ..TrainOptions::default()
+    };
+    let info = mumi_training::train(&data, &cfg, &args.out, &opts, &mut observe)?;
+    bar.finish_and_clear();
+    if let Some(r) = &rec {
+        r.flush()?;
+    }
+    println!(
+        "run {}: {} parameters, {}/{} epochs, {} steps; train sessions {}, validation {:?}",
+        args.out.display(),
+        info.parameters,
+        info.progress.epochs_done,
+        cfg.epochs,
+        info.progress.steps_done,
+        info.split.train.len(),
+        info.split.val
+    );
+    if let Some(m) = &info.offline {
+        super::eval::print_offline(m);
+    }
+    Ok(())
+}

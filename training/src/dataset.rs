@@ -1,0 +1,622 @@
+//! The training data of one pinned snapshot and label set: every labelled frame's two images
+//! (decoded in parallel once, resized to a square, cached on disk under a key of the
+//! snapshot), its normalised state and history, and its normalised action chunk with the
+//! validity mask. Sessions are split into training and validation by a seeded shuffle.
+//!
+//! Shapes: images `(frames, 3, size, size)` u8 RGB; states `(frames, 11)`; chunks
+//! `(frames, horizon, 11)`; masks `(frames, horizon)`; all f32 but the images.
+
+use std::collections::HashMap;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use mumi_catalog::{At, Catalog, DataFrame, TableVersions};
+use mumi_labeling::{Action, DIM, SessionLabels, State, Stats, chunk};
+use opencv::core::{Mat, Size};
+use opencv::prelude::*;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use tch::{Kind, Tensor};
+
+use crate::error::Error;
+
+/// Which snapshot and label set a run trains on, and what they resolved to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DataSource {
+    /// Catalog root.
+    pub catalog: PathBuf,
+    /// The pinned snapshot.
+    pub snapshot: String,
+    /// Its table versions.
+    pub versions: TableVersions,
+    /// The label set.
+    pub label_set: String,
+    /// Its hand frame (`chest` or `global`).
+    pub variant: String,
+    /// The snapshot the labels were built from.
+    pub labels_from_snapshot: String,
+    /// The labeling code that built them.
+    pub labeling_version: String,
+}
+
+/// The sessions of each split, by id.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Split {
+    /// Training sessions.
+    pub train: Vec<String>,
+    /// Validation sessions (none when the snapshot has a single session).
+    pub val: Vec<String>,
+}
+
+impl Split {
+    /// Shuffles `sessions` with `seed` and holds out `round(n · fraction)` of them, at least
+    /// one when there are two or more and `fraction > 0`; `fraction = 0` trains on all.
+    pub fn by_session(sessions: &[String], fraction: f64, seed: u64) -> Self {
+        let mut ids = sessions.to_vec();
+        ids.sort();
+        ids.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ SPLIT_SALT));
+        let n = ids.len();
+        let n_val = if n < 2 || fraction <= 0.0 {
+            0
+        } else {
+            ((n as f64 * fraction).round() as usize).clamp(1, n - 1)
+        };
+        let val = {
+            let mut v = ids[..n_val].to_vec();
+            v.sort();
+            v
+        };
+        let mut train = ids[n_val..].to_vec();
+        train.sort();
+        Self { train, val }
+    }
+}
+
+/// Mixed into the split's seed so the split's stream differs from the weights'.
+const SPLIT_SALT: u64 = 0x5eed_5017;
+
+/// One session's frames inside a [`Dataset`].
+#[derive(Debug, Clone)]
+pub struct SessionSpan {
+    /// Session id.
+    pub id: String,
+    /// First row in the dataset's tensors.
+    pub start: usize,
+    /// Rows.
+    pub len: usize,
+    /// Rows whose action is valid (the training samples), absolute indices.
+    pub samples: Vec<usize>,
+}
+
+/// Every labelled frame of a snapshot's label set, ready for batches.
+pub struct Dataset {
+    /// Where it came from.
+    pub source: DataSource,
+    /// Normalisation statistics of the label set.
+    pub stats: Stats,
+    /// The sessions, in id order.
+    pub sessions: Vec<SessionSpan>,
+    /// Side of the stored square images, px.
+    pub image_size: i64,
+    /// Chest images, `(frames, 3, size, size)` u8.
+    pub chest: Tensor,
+    /// Hand images, `(frames, 3, size, size)` u8.
+    pub hand: Tensor,
+    /// Normalised `s_t`, `(frames, 11)`.
+    pub state: Tensor,
+    /// Normalised `Δs_{t-1}`, `(frames, 11)`.
+    pub delta_state: Tensor,
+    /// Normalised action chunks, `(frames, horizon, 11)`.
+    pub chunks: Tensor,
+    /// Chunk validity, `(frames, horizon)` f32 (1 valid).
+    pub mask: Tensor,
+    /// Raw (not normalised) states, for decoding chunks back to poses.
+    pub raw_states: Vec<State>,
+}
+
+/// Progress of image decoding: `(done, total)` frames.
+pub type DecodeProgress<'a> = &'a (dyn Fn(usize, usize) + Sync);
+
+fn column<'a>(
+    df: &'a DataFrame,
+    name: &str,
+    table: &Path,
+) -> Result<&'a mumi_catalog::Column, Error> {
+    df.column(name).map_err(|e| Error::Column {
+        column: name.into(),
+        path: table.to_path_buf(),
+        reason: e.to_string(),
+    })
+}
+
+fn strings(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<String>, Error> {
+    let c = column(df, name, table)?;
+    let ca = c.str().map_err(|e| Error::Column {
+        column: name.into(),
+        path: table.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    Ok(ca
+        .iter()
+        .map(|s| s.unwrap_or_default().to_owned())
+        .collect())
+}
+
+fn rows_f64(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<[f64; DIM]>, Error> {
+    let bad = |reason: String| Error::Column {
+        column: name.into(),
+        path: table.to_path_buf(),
+        reason,
+    };
+    let c = column(df, name, table)?;
+    let list = c.list().map_err(|e| bad(e.to_string()))?;
+    let mut out = Vec::with_capacity(df.height());
+    for i in 0..list.len() {
+        let s = list
+            .get_as_series(i)
+            .ok_or_else(|| bad(format!("row {i} is null")))?;
+        let v: Vec<f64> = s
+            .f64()
+            .map_err(|e| bad(e.to_string()))?
+            .iter()
+            .map(|x| x.unwrap_or(f64::NAN))
+            .collect();
+        let row: [f64; DIM] = v
+            .try_into()
+            .map_err(|v: Vec<f64>| bad(format!("row {i} has {} numbers, not {DIM}", v.len())))?;
+        out.push(row);
+    }
+    Ok(out)
+}
+
+/// Decodes a JPEG to RGB, resized to `size`², as CHW bytes.
+pub fn decode_chw(jpeg: &[u8], size: i64) -> Result<Vec<u8>, String> {
+    let cv = |e: opencv::Error| e.to_string();
+    let buf = Mat::from_slice(jpeg).map_err(cv)?;
+    let bgr = opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_COLOR).map_err(cv)?;
+    if bgr.empty() {
+        return Err(format!("{} bytes do not decode as an image", jpeg.len()));
+    }
+    let mut small = Mat::default();
+    opencv::imgproc::resize(
+        &bgr,
+        &mut small,
+        Size::new(size as i32, size as i32),
+        0.0,
+        0.0,
+        opencv::imgproc::INTER_AREA,
+    )
+    .map_err(cv)?;
+    let hwc = small.data_bytes().map_err(cv)?;
+    let plane = (size * size) as usize;
+    let mut chw = vec![0u8; 3 * plane];
+    for (i, px) in hwc.chunks_exact(3).enumerate() {
+        // BGR → RGB planes.
+        chw[i] = px[2];
+        chw[plane + i] = px[1];
+        chw[2 * plane + i] = px[0];
+    }
+    Ok(chw)
+}
+
+const CACHE_MAGIC: &[u8; 8] = b"MUMIIMG1";
+
+impl Dataset {
+    /// Loads `label_set` as pinned by `snapshot`, with images resized to `image_size`² and
+    /// chunks of `horizon`. Images come from `cache_dir` when it holds them for this snapshot,
+    /// else they are decoded in parallel and stored there. Refuses a snapshot or a label set
+    /// that does not resolve.
+    pub fn load(
+        catalog: &Catalog,
+        snapshot: &str,
+        label_set: &str,
+        image_size: i64,
+        horizon: usize,
+        cache_dir: &Path,
+        progress: DecodeProgress,
+    ) -> Result<Self, Error> {
+        let pinned = catalog.snapshot(snapshot)?;
+        let at = At::Snapshot(snapshot.to_owned());
+        let labels = catalog.labels(&at, label_set)?;
+        let table = catalog.root().join("labels");
+        let ids = strings(&labels, "session_id", &table)?;
+        let frame_index: Vec<i32> = {
+            let c = column(&labels, "frame_index", &table)?;
+            c.i32()
+                .map_err(|e| Error::Column {
+                    column: "frame_index".into(),
+                    path: table.clone(),
+                    reason: e.to_string(),
+                })?
+                .iter()
+                .map(|v| v.unwrap_or(-1))
+                .collect()
+        };
+        let valid: Vec<bool> = column(&labels, "valid", &table)?
+            .bool()
+            .map_err(|e| Error::Column {
+                column: "valid".into(),
+                path: table.clone(),
+                reason: e.to_string(),
+            })?
+            .iter()
+            .map(|v| v.unwrap_or(false))
+            .collect();
+        let states = rows_f64(&labels, "state", &table)?;
+        let deltas = rows_f64(&labels, "delta_state", &table)?;
+        let actions = rows_f64(&labels, "action", &table)?;
+        let first = |name: &str| -> Result<String, Error> {
+            Ok(strings(&labels, name, &table)?
+                .into_iter()
+                .next()
+                .unwrap_or_default())
+        };
+        let stats: Stats = serde_json::from_str(&first("stats")?).map_err(|e| Error::Column {
+            column: "stats".into(),
+            path: table.clone(),
+            reason: e.to_string(),
+        })?;
+        let source = DataSource {
+            catalog: catalog.root().to_path_buf(),
+            snapshot: snapshot.to_owned(),
+            versions: pinned.versions.clone(),
+            label_set: label_set.to_owned(),
+            variant: first("variant")?,
+            labels_from_snapshot: first("snapshot")?,
+            labeling_version: first("labeling_version")?,
+        };
+
+        // Sessions in id order (the labels are sorted by session and frame).
+        let mut sessions: Vec<SessionSpan> = Vec::new();
+        for (row, id) in ids.iter().enumerate() {
+            match sessions.last_mut() {
+                Some(s) if &s.id == id => s.len += 1,
+                _ => sessions.push(SessionSpan {
+                    id: id.clone(),
+                    start: row,
+                    len: 1,
+                    samples: Vec::new(),
+                }),
+            }
+            if valid[row] {
+                if let Some(s) = sessions.last_mut() {
+                    s.samples.push(row);
+                }
+            }
+        }
+
+        // Chunks per session with the labeling's own padding and mask.
+        let n = ids.len();
+        let mut chunk_rows = Vec::with_capacity(n * horizon * DIM);
+        let mut mask_rows = Vec::with_capacity(n * horizon);
+        let mut raw_states = Vec::with_capacity(n);
+        for s in &sessions {
+            let range = s.start..s.start + s.len;
+            let labels = SessionLabels {
+                // `rows_f64` checked every row's width, so these parse.
+                states: states[range.clone()]
+                    .iter()
+                    .filter_map(|r| State::from_slice(r))
+                    .collect(),
+                delta_states: Vec::new(),
+                actions: actions[range.clone()]
+                    .iter()
+                    .map(|r| Action::from_slice(r).unwrap_or(Action::hold(1.0)))
+                    .collect(),
+                valid: valid[range.clone()].to_vec(),
+                lateral_mps: Vec::new(),
+                gripper_filled: 0,
+            };
+            raw_states.extend(labels.states.iter().copied());
+            for t in 0..s.len {
+                let (acts, mask) = chunk(&labels, t, horizon);
+                for a in &acts {
+                    chunk_rows.extend(stats.action.normalize(&a.to_vec()).map(|x| x as f32));
+                }
+                mask_rows.extend(mask.iter().map(|&m| if m { 1f32 } else { 0.0 }));
+            }
+        }
+        let norm = |rows: &[[f64; DIM]], nz: &mumi_labeling::Normalizer| -> Tensor {
+            let flat: Vec<f32> = rows
+                .iter()
+                .flat_map(|r| nz.normalize(r).map(|x| x as f32))
+                .collect();
+            Tensor::from_slice(&flat).view([n as i64, DIM as i64])
+        };
+        let state = norm(&states, &stats.state);
+        let delta_state = norm(&deltas, &stats.delta_state);
+        let chunks = Tensor::from_slice(&chunk_rows).view([n as i64, horizon as i64, DIM as i64]);
+        let mask = Tensor::from_slice(&mask_rows).view([n as i64, horizon as i64]);
+
+        let (chest, hand) = images(
+            catalog,
+            &at,
+            &pinned.versions,
+            &sessions,
+            &frame_index,
+            image_size,
+            cache_dir,
+            progress,
+        )?;
+        Ok(Self {
+            source,
+            stats,
+            sessions,
+            image_size,
+            chest,
+            hand,
+            state,
+            delta_state,
+            chunks,
+            mask,
+            raw_states,
+        })
+    }
+
+    /// Frames held.
+    pub fn len(&self) -> usize {
+        self.raw_states.len()
+    }
+
+    /// Whether it holds no frame.
+    pub fn is_empty(&self) -> bool {
+        self.raw_states.is_empty()
+    }
+
+    /// Session ids, in order.
+    pub fn session_ids(&self) -> Vec<String> {
+        self.sessions.iter().map(|s| s.id.clone()).collect()
+    }
+
+    /// The training samples (rows with a valid action) of the named sessions.
+    pub fn samples_of(&self, ids: &[String]) -> Vec<usize> {
+        self.sessions
+            .iter()
+            .filter(|s| ids.contains(&s.id))
+            .flat_map(|s| s.samples.iter().copied())
+            .collect()
+    }
+}
+
+/// The cache key of a snapshot's images: the snapshot, its table versions, the sessions
+/// (the ingest run of each is in the frames it pins) and the image size.
+fn cache_key(
+    versions: &TableVersions,
+    snapshot: &str,
+    sessions: &[SessionSpan],
+    size: i64,
+) -> String {
+    let mut h = blake3::Hasher::new();
+    h.update(snapshot.as_bytes());
+    h.update(&versions.sessions.to_le_bytes());
+    h.update(&versions.frames.to_le_bytes());
+    h.update(&size.to_le_bytes());
+    for s in sessions {
+        h.update(s.id.as_bytes());
+        h.update(&(s.len as u64).to_le_bytes());
+    }
+    let hex = h.finalize().to_hex();
+    format!("{snapshot}-{size}px-{}", &hex[..16])
+}
+
+#[allow(clippy::too_many_arguments)]
+fn images(
+    catalog: &Catalog,
+    at: &At,
+    versions: &TableVersions,
+    sessions: &[SessionSpan],
+    frame_index: &[i32],
+    size: i64,
+    cache_dir: &Path,
+    progress: DecodeProgress,
+) -> Result<(Tensor, Tensor), Error> {
+    let n: usize = sessions.iter().map(|s| s.len).sum();
+    let per = (3 * size * size) as usize;
+    let path = cache_dir.join(format!(
+        "{}.u8",
+        cache_key(versions, &at_name(at), sessions, size)
+    ));
+    let shape = [n as i64, 3, size, size];
+    if let Some(bytes) = read_cache(&path, n, per) {
+        progress(n, n);
+        let (c, h) = bytes.split_at(n * per);
+        return Ok((
+            Tensor::from_slice(c).view(shape),
+            Tensor::from_slice(h).view(shape),
+        ));
+    }
+
+    let mut chest = vec![0u8; n * per];
+    let mut hand = vec![0u8; n * per];
+    let table = catalog.root().join("frames");
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    for s in sessions {
+        let frames = catalog.frames(at, Some(&s.id), true)?;
+        let idx: Vec<i32> = column(&frames, "frame_index", &table)?
+            .i32()
+            .map_err(|e| Error::Column {
+                column: "frame_index".into(),
+                path: table.clone(),
+                reason: e.to_string(),
+            })?
+            .iter()
+            .map(|v| v.unwrap_or(-1))
+            .collect();
+        let row_of: HashMap<i32, usize> = idx.iter().enumerate().map(|(r, &i)| (i, r)).collect();
+        let bins = |name: &str| -> Result<Vec<Vec<u8>>, Error> {
+            let c = column(&frames, name, &table)?;
+            Ok(c.binary()
+                .map_err(|e| Error::Column {
+                    column: name.into(),
+                    path: table.clone(),
+                    reason: e.to_string(),
+                })?
+                .iter()
+                .map(|b| b.unwrap_or_default().to_vec())
+                .collect())
+        };
+        let (cj, hj) = (bins("chest_jpeg")?, bins("hand_jpeg")?);
+        let out_c = &mut chest[s.start * per..(s.start + s.len) * per];
+        let out_h = &mut hand[s.start * per..(s.start + s.len) * per];
+        out_c
+            .par_chunks_mut(per)
+            .zip(out_h.par_chunks_mut(per))
+            .enumerate()
+            .try_for_each(|(k, (c, h))| -> Result<(), Error> {
+                let fi = frame_index[s.start + k];
+                let row = *row_of.get(&fi).ok_or_else(|| Error::MissingFrame {
+                    session: s.id.clone(),
+                    frame_index: fi,
+                })?;
+                for (out, jpegs, cam) in [(c, &cj, "chest"), (h, &hj, "hand")] {
+                    let img = decode_chw(&jpegs[row], size).map_err(|reason| Error::Image {
+                        session: s.id.clone(),
+                        frame_index: fi,
+                        camera: cam,
+                        reason,
+                    })?;
+                    out.copy_from_slice(&img);
+                }
+                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                progress(d, n);
+                Ok(())
+            })?;
+    }
+    write_cache(&path, n, per, &chest, &hand);
+    Ok((
+        Tensor::from_slice(&chest).view(shape),
+        Tensor::from_slice(&hand).view(shape),
+    ))
+}
+
+fn at_name(at: &At) -> String {
+    match at {
+        At::Snapshot(s) => s.clone(),
+        At::Latest => "latest".into(),
+    }
+}
+
+fn read_cache(path: &Path, n: usize, per: usize) -> Option<Vec<u8>> {
+    let mut f = std::fs::File::open(path).ok()?;
+    let mut head = [0u8; 24];
+    f.read_exact(&mut head).ok()?;
+    let count = u64::from_le_bytes(head[8..16].try_into().ok()?) as usize;
+    let size = u64::from_le_bytes(head[16..24].try_into().ok()?) as usize;
+    if &head[..8] != CACHE_MAGIC || count != n || size != per {
+        return None;
+    }
+    let mut bytes = Vec::with_capacity(2 * n * per);
+    f.read_to_end(&mut bytes).ok()?;
+    (bytes.len() == 2 * n * per).then_some(bytes)
+}
+
+/// Writes the cache atomically (a temporary file renamed); a cache that cannot be written
+/// only costs the next run the decoding, so failures are logged, not raised.
+fn write_cache(path: &Path, n: usize, per: usize, chest: &[u8], hand: &[u8]) {
+    let write = || -> std::io::Result<()> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+        let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        f.write_all(CACHE_MAGIC)?;
+        f.write_all(&(n as u64).to_le_bytes())?;
+        f.write_all(&(per as u64).to_le_bytes())?;
+        f.write_all(chest)?;
+        f.write_all(hand)?;
+        f.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    if let Err(e) = write() {
+        tracing::warn!("image cache {path:?} not written: {e}");
+    }
+}
+
+/// Images as the network sees them: `(batch, 3, crop, crop)` f32 in `[0, 1]`. With `offsets`
+/// each image is cropped at its own `(row, col)`; without, at the centre.
+pub fn crop(images: &Tensor, crop: i64, offsets: Option<&[(i64, i64)]>) -> Tensor {
+    let size = images.size()[2];
+    let out = match offsets {
+        None => {
+            let o = (size - crop) / 2;
+            images.narrow(2, o, crop).narrow(3, o, crop)
+        }
+        Some(offs) => {
+            let parts: Vec<Tensor> = offs
+                .iter()
+                .enumerate()
+                .map(|(i, &(r, c))| images.get(i as i64).narrow(1, r, crop).narrow(2, c, crop))
+                .collect();
+            Tensor::stack(&parts, 0)
+        }
+    };
+    out.to_kind(Kind::Float) / 255.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::Vector;
+
+    #[test]
+    fn split_is_by_session_seeded_and_complete() {
+        let ids: Vec<String> = (0..10).map(|i| format!("s{i}")).collect();
+        let a = Split::by_session(&ids, 0.2, 7);
+        assert_eq!((a.train.len(), a.val.len()), (8, 2));
+        assert_eq!(a, Split::by_session(&ids, 0.2, 7));
+        let mut all: Vec<String> = a.train.iter().chain(&a.val).cloned().collect();
+        all.sort();
+        let mut want = ids.clone();
+        want.sort();
+        assert_eq!(all, want);
+        assert_ne!(a.val, Split::by_session(&ids, 0.2, 8).val);
+        // At least one held out from two; none from one.
+        assert_eq!(Split::by_session(&ids[..2], 0.1, 0).val.len(), 1);
+        assert!(Split::by_session(&ids[..1], 0.1, 0).val.is_empty());
+        assert!(Split::by_session(&ids, 0.0, 0).val.is_empty());
+    }
+
+    #[test]
+    fn decode_resizes_to_rgb_planes() {
+        // A 40x20 image, left half pure red, right half pure blue.
+        let mut img = Mat::new_rows_cols_with_default(
+            20,
+            40,
+            opencv::core::CV_8UC3,
+            opencv::core::Scalar::new(0.0, 0.0, 255.0, 0.0),
+        )
+        .unwrap();
+        let mut right = Mat::roi_mut(&mut img, opencv::core::Rect::new(20, 0, 20, 20)).unwrap();
+        right
+            .set_to(
+                &opencv::core::Scalar::new(255.0, 0.0, 0.0, 0.0),
+                &opencv::core::no_array(),
+            )
+            .unwrap();
+        let mut jpeg = Vector::<u8>::new();
+        opencv::imgcodecs::imencode(".png", &img, &mut jpeg, &Vector::new()).unwrap();
+        let chw = decode_chw(jpeg.as_slice(), 8).unwrap();
+        assert_eq!(chw.len(), 3 * 64);
+        let (r, b) = (&chw[..64], &chw[128..]);
+        assert_eq!((r[0], b[0]), (255, 0)); // top-left: red
+        assert_eq!((r[7], b[7]), (0, 255)); // top-right: blue
+        assert!(decode_chw(b"not an image", 8).is_err());
+    }
+
+    #[test]
+    fn crops_centre_and_at_offsets() {
+        let img = Tensor::arange(2 * 3 * 4 * 4, (Kind::Uint8, tch::Device::Cpu)).view([2, 3, 4, 4]);
+        let c = crop(&img, 2, None);
+        assert_eq!(c.size(), vec![2, 3, 2, 2]);
+        assert_eq!(c.double_value(&[0, 0, 0, 0]) * 255.0, 5.0); // row 1, col 1
+        let o = crop(&img, 2, Some(&[(0, 0), (2, 2)]));
+        assert_eq!(o.double_value(&[0, 0, 0, 0]) * 255.0, 0.0);
+        assert_eq!(
+            o.double_value(&[1, 0, 0, 0]).mul_add(255.0, 0.0),
+            48.0 + 10.0
+        );
+    }
+}

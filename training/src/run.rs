@@ -1,0 +1,130 @@
+//! A run folder: what training writes and what inference and `--resume` read.
+//!
+//! ```text
+//! RUN/
+//!   run.json             RunInfo: data source (snapshot, table versions, label set), split,
+//!                        config, seed, normalisation statistics, code version, progress,
+//!                        metrics
+//!   model.safetensors    the EMA weights (what evaluation and deployment load)
+//!   train_state.safetensors  the raw weights, the EMA, AdamW's moments: for --resume
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use mumi_labeling::Stats;
+use serde::{Deserialize, Serialize};
+
+use crate::config::TrainConfig;
+use crate::dataset::{DataSource, Split};
+use crate::error::Error;
+use crate::eval::OfflineMetrics;
+
+/// Version of the training code, stored in every run.
+pub const TRAINING_VERSION: &str = concat!("mumi-training/", env!("CARGO_PKG_VERSION"));
+
+/// `run.json`.
+pub const RUN_JSON: &str = "run.json";
+/// The EMA weights.
+pub const MODEL_FILE: &str = "model.safetensors";
+/// Raw weights, EMA and optimiser state.
+pub const STATE_FILE: &str = "train_state.safetensors";
+
+/// How far a run got.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    /// Epochs finished (and checkpointed).
+    pub epochs_done: usize,
+    /// Optimiser steps taken.
+    pub steps_done: u64,
+    /// Steps the whole run takes.
+    pub total_steps: u64,
+    /// Steps per epoch.
+    pub steps_per_epoch: u64,
+}
+
+/// One epoch's figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochMetrics {
+    /// Epoch, from 0.
+    pub epoch: usize,
+    /// Mean ε-prediction loss over the epoch's steps.
+    pub train_loss: f64,
+    /// ε-prediction loss of the EMA weights on the validation samples (fixed noise);
+    /// `None` without validation sessions.
+    pub val_loss: Option<f64>,
+    /// Learning rate at the epoch's last step.
+    pub lr: f64,
+    /// Training samples per second.
+    pub samples_per_s: f64,
+    /// Wall time, s.
+    pub seconds: f64,
+}
+
+/// Everything `run.json` holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunInfo {
+    /// The code that trained it ([`TRAINING_VERSION`]).
+    pub code_version: String,
+    /// The data it was trained on.
+    pub data: DataSource,
+    /// Sessions per split.
+    pub split: Split,
+    /// The settings (seed included).
+    pub config: TrainConfig,
+    /// Normalisation statistics (the label set's).
+    pub stats: Stats,
+    /// Where it trained (`cpu`, `cuda:0`).
+    pub device: String,
+    /// Trainable parameters.
+    pub parameters: i64,
+    /// Training samples per epoch.
+    pub train_samples: usize,
+    /// How far it got.
+    pub progress: Progress,
+    /// Per-epoch figures.
+    pub epochs: Vec<EpochMetrics>,
+    /// Offline evaluation of the final EMA weights on the validation sessions.
+    pub offline: Option<OfflineMetrics>,
+}
+
+impl RunInfo {
+    /// Reads `RUN/run.json`.
+    pub fn read(run: &Path) -> Result<Self, Error> {
+        let path = run.join(RUN_JSON);
+        let text = std::fs::read_to_string(&path).map_err(|source| Error::Io {
+            source,
+            path: path.clone(),
+        })?;
+        serde_json::from_str(&text).map_err(|e| Error::Run {
+            path,
+            reason: e.to_string(),
+        })
+    }
+
+    /// Writes `RUN/run.json` atomically.
+    pub fn write(&self, run: &Path) -> Result<(), Error> {
+        let text = serde_json::to_string_pretty(self).map_err(|e| Error::Run {
+            path: run.join(RUN_JSON),
+            reason: e.to_string(),
+        })?;
+        write_atomic(&run.join(RUN_JSON), text.as_bytes())
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file renamed over it.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Error> {
+    let tmp = tmp_path(path);
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|source| Error::Io {
+            source,
+            path: path.to_path_buf(),
+        })
+}
+
+/// A sibling temporary name of `path`.
+pub(crate) fn tmp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp{}", std::process::id()));
+    path.with_file_name(name)
+}

@@ -1,0 +1,558 @@
+//! The training loop (paper §V-A): AdamW with linear warm-up then cosine learning rate, an EMA
+//! of the weights, random crops, a checkpoint after every epoch.
+//!
+//! Reproducible by construction: the sampling order of epoch `e` and the crops of step `s`
+//! come from ChaCha streams of `(seed, e)` and `(seed, s)`, and libtorch's generator is
+//! re-seeded from `(seed, s)` before every step, so a run resumed from a checkpoint takes the
+//! very steps an uninterrupted one would, and two runs of one snapshot and seed on the same
+//! CPU give bit-identical weights. AdamW is written out here (not libtorch's) so that its
+//! moments are plain tensors saved with the checkpoint.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::{Device, Kind, Tensor, nn};
+
+use crate::config::TrainConfig;
+use crate::dataset::{Dataset, Split, crop};
+use crate::ema::Ema;
+use crate::error::Error;
+use crate::eval::{OfflineMetrics, evaluate};
+use crate::policy::{Batch, DiffusionPolicy};
+use crate::run::{
+    EpochMetrics, MODEL_FILE, Progress, RunInfo, STATE_FILE, TRAINING_VERSION, tmp_path,
+};
+
+/// How a run is driven (not part of its result).
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    /// Where tensors live.
+    pub device: Device,
+    /// Continue the checkpoint in the run folder instead of starting one.
+    pub resume: bool,
+    /// Validation samples used for the per-epoch loss and the final offline evaluation
+    /// (evenly spaced over the validation sessions). Default 256.
+    pub eval_samples: usize,
+    /// Stop after this many epochs in this call (the run's schedule stays the config's);
+    /// `None`: train to the end. For checkpoint tests and time-boxed sessions.
+    pub stop_after_epochs: Option<usize>,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        Self {
+            device: Device::Cpu,
+            resume: false,
+            eval_samples: 256,
+            stop_after_epochs: None,
+        }
+    }
+}
+
+/// What the loop reports as it goes.
+#[derive(Debug, Clone)]
+pub enum Event {
+    /// After every optimiser step.
+    Step {
+        /// Epoch, from 0.
+        epoch: usize,
+        /// Steps done so far (this one included).
+        step: u64,
+        /// Steps of the whole run.
+        total: u64,
+        /// This step's loss.
+        loss: f64,
+        /// This step's learning rate.
+        lr: f64,
+        /// Training samples per second over the epoch so far.
+        samples_per_s: f64,
+    },
+    /// After every epoch, with the EMA's validation loss.
+    Epoch(EpochMetrics),
+    /// After every epoch: DDIM chunks of the EMA weights beside their labels for a few
+    /// validation (or training) samples, denormalised and decoded to hand positions, m, in
+    /// the hand's parent frame.
+    Chunks {
+        /// Epoch, from 0.
+        epoch: usize,
+        /// Per sample: sampled hand positions along the chunk.
+        sampled: Vec<Vec<[f64; 3]>>,
+        /// Per sample: labelled hand positions (valid steps).
+        label: Vec<Vec<[f64; 3]>>,
+    },
+    /// The final offline evaluation.
+    Offline(OfflineMetrics),
+}
+
+/// The network on a var store, built the same way for training, EMA and inference.
+pub(crate) fn network(vs: &nn::VarStore, cfg: &TrainConfig) -> DiffusionPolicy {
+    DiffusionPolicy::new(&vs.root(), &cfg.policy)
+}
+
+/// Tensors of one batch on `device`: images cropped (randomly with `offsets`, else centred).
+pub(crate) struct BatchTensors {
+    pub chest: Tensor,
+    pub hand: Tensor,
+    pub state: Tensor,
+    pub delta_state: Tensor,
+    pub chunks: Tensor,
+    pub mask: Tensor,
+}
+
+impl BatchTensors {
+    pub(crate) fn gather(
+        data: &Dataset,
+        rows: &[usize],
+        crop_px: i64,
+        offsets: Option<&[(i64, i64)]>,
+        device: Device,
+    ) -> Self {
+        let idx = Tensor::from_slice(&rows.iter().map(|&r| r as i64).collect::<Vec<_>>());
+        let pick = |t: &Tensor| t.index_select(0, &idx);
+        Self {
+            chest: crop(&pick(&data.chest), crop_px, offsets).to_device(device),
+            hand: crop(&pick(&data.hand), crop_px, offsets).to_device(device),
+            state: pick(&data.state).to_device(device),
+            delta_state: pick(&data.delta_state).to_device(device),
+            chunks: pick(&data.chunks).to_device(device),
+            mask: pick(&data.mask).to_device(device),
+        }
+    }
+
+    pub(crate) fn obs(&self) -> Batch<'_> {
+        Batch {
+            chest: &self.chest,
+            hand: &self.hand,
+            state: &self.state,
+            delta_state: &self.delta_state,
+        }
+    }
+}
+
+/// A 64-bit seed of `(seed, stream, index)` (SplitMix64 mixing).
+pub(crate) fn seed_of(seed: u64, stream: u64, index: u64) -> u64 {
+    let mut z = seed
+        .wrapping_add(stream.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+        .wrapping_add(index.wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+const ORDER: u64 = 1;
+const CROPS: u64 = 2;
+const TORCH: u64 = 3;
+const EVAL: u64 = 4;
+
+/// AdamW (decoupled weight decay) over named parameters in a fixed (sorted) order.
+struct AdamW {
+    params: Vec<(String, Tensor)>,
+    m: Vec<Tensor>,
+    v: Vec<Tensor>,
+    betas: [f64; 2],
+    weight_decay: f64,
+    steps: u64,
+}
+
+const ADAM_EPS: f64 = 1e-8;
+
+impl AdamW {
+    fn new(vs: &nn::VarStore, cfg: &TrainConfig) -> Self {
+        let params: Vec<(String, Tensor)> = vs
+            .variables()
+            .into_iter()
+            .collect::<BTreeMap<_, _>>()
+            .into_iter()
+            .filter(|(_, t)| t.requires_grad())
+            .collect();
+        let zeros = |p: &[(String, Tensor)]| p.iter().map(|(_, t)| t.zeros_like()).collect();
+        Self {
+            m: zeros(&params),
+            v: zeros(&params),
+            params,
+            betas: cfg.betas,
+            weight_decay: cfg.weight_decay,
+            steps: 0,
+        }
+    }
+
+    fn zero_grad(&mut self) {
+        for (_, p) in &mut self.params {
+            p.zero_grad();
+        }
+    }
+
+    fn step(&mut self, lr: f64) {
+        self.steps += 1;
+        let [b1, b2] = self.betas;
+        let bc1 = 1.0 - b1.powi(self.steps as i32);
+        let bc2 = 1.0 - b2.powi(self.steps as i32);
+        tch::no_grad(|| {
+            for (((_, p), m), v) in self.params.iter_mut().zip(&mut self.m).zip(&mut self.v) {
+                let g = p.grad();
+                if !g.defined() {
+                    continue;
+                }
+                let _ = p.g_mul_scalar_(1.0 - lr * self.weight_decay);
+                let _ = m.g_mul_scalar_(b1).g_add_(&(&g * (1.0 - b1)));
+                let _ = v.g_mul_scalar_(b2).g_add_(&(g.square() * (1.0 - b2)));
+                let denom = (v.sqrt() / bc2.sqrt()).g_add_scalar(ADAM_EPS);
+                let _ = p.g_sub_(&(&*m / denom * (lr / bc1)));
+            }
+        });
+    }
+
+    fn named_state(&self) -> Vec<(String, Tensor)> {
+        let mut out = Vec::with_capacity(2 * self.params.len());
+        for (((name, _), m), v) in self.params.iter().zip(&self.m).zip(&self.v) {
+            out.push((format!("adam_m/{name}"), m.shallow_clone()));
+            out.push((format!("adam_v/{name}"), v.shallow_clone()));
+        }
+        out
+    }
+}
+
+/// The checkpoint: raw weights, EMA weights, AdamW moments and step counts.
+fn save_state(run: &Path, vs: &nn::VarStore, ema: &Ema, opt: &AdamW) -> Result<(), Error> {
+    let mut named: Vec<(String, Tensor)> = Vec::new();
+    for (name, t) in vs.variables() {
+        named.push((format!("model/{name}"), t));
+    }
+    for (name, t) in ema.weights().variables() {
+        named.push((format!("ema/{name}"), t));
+    }
+    named.extend(opt.named_state());
+    named.push((
+        "steps".into(),
+        Tensor::from_slice(&[opt.steps as i64, ema.steps() as i64]),
+    ));
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    let path = run.join(STATE_FILE);
+    let tmp = tmp_path(&path);
+    Tensor::write_safetensors(&named, &tmp).map_err(Error::torch(format!("writing {tmp:?}")))?;
+    std::fs::rename(&tmp, &path).map_err(|source| Error::Io { source, path })?;
+    // The EMA weights in name order: same weights, same bytes.
+    let model = run.join(MODEL_FILE);
+    let tmp = tmp_path(&model);
+    let weights: BTreeMap<String, Tensor> = ema.weights().variables().into_iter().collect();
+    let weights: Vec<(String, Tensor)> = weights.into_iter().collect();
+    Tensor::write_safetensors(&weights, &tmp).map_err(Error::torch(format!("writing {tmp:?}")))?;
+    std::fs::rename(&tmp, &model).map_err(|source| Error::Io {
+        source,
+        path: model,
+    })
+}
+
+fn load_state(run: &Path, vs: &nn::VarStore, ema: &mut Ema, opt: &mut AdamW) -> Result<(), Error> {
+    let path = run.join(STATE_FILE);
+    let named: BTreeMap<String, Tensor> = Tensor::read_safetensors(&path)
+        .map_err(Error::torch(format!("reading {path:?}")))?
+        .into_iter()
+        .collect();
+    let missing = |name: &str| Error::Run {
+        path: path.clone(),
+        reason: format!("no tensor {name:?} (the checkpoint is of another network)"),
+    };
+    let copy = |dst: &Tensor, name: &str| -> Result<(), Error> {
+        let src = named.get(name).ok_or_else(|| missing(name))?;
+        if src.size() != dst.size() {
+            return Err(Error::Run {
+                path: path.clone(),
+                reason: format!(
+                    "{name:?} is {:?}, the network's is {:?}",
+                    src.size(),
+                    dst.size()
+                ),
+            });
+        }
+        tch::no_grad(|| dst.shallow_clone().copy_(src));
+        Ok(())
+    };
+    for (name, t) in vs.variables() {
+        copy(&t, &format!("model/{name}"))?;
+    }
+    for (name, t) in ema.weights().variables() {
+        copy(&t, &format!("ema/{name}"))?;
+    }
+    for (((name, _), m), v) in opt.params.iter().zip(&opt.m).zip(&opt.v) {
+        copy(m, &format!("adam_m/{name}"))?;
+        copy(v, &format!("adam_v/{name}"))?;
+    }
+    let steps: Vec<i64> = named
+        .get("steps")
+        .ok_or_else(|| missing("steps"))
+        .and_then(|t| Vec::<i64>::try_from(t).map_err(Error::torch("reading steps")))?;
+    opt.steps = steps.first().copied().unwrap_or(0) as u64;
+    ema.set_steps(steps.get(1).copied().unwrap_or(0) as u64);
+    Ok(())
+}
+
+/// The validation rows used for losses and evaluation: at most `max`, evenly spaced.
+pub(crate) fn eval_rows(data: &Dataset, split: &Split, max: usize) -> Vec<usize> {
+    let all = data.samples_of(&split.val);
+    if all.len() <= max {
+        return all;
+    }
+    (0..max).map(|i| all[i * all.len() / max]).collect()
+}
+
+/// The EMA's ε-loss on `rows` with noise fixed by the seed.
+fn val_loss(
+    policy: &DiffusionPolicy,
+    data: &Dataset,
+    rows: &[usize],
+    cfg: &TrainConfig,
+    device: Device,
+) -> Option<f64> {
+    if rows.is_empty() {
+        return None;
+    }
+    tch::manual_seed(seed_of(cfg.seed, EVAL, 0) as i64);
+    let mut sum = 0.0;
+    tch::no_grad(|| {
+        for part in rows.chunks(cfg.batch_size) {
+            let b = BatchTensors::gather(data, part, cfg.image_crop, None, device);
+            let l = policy.loss(&b.obs(), &b.chunks, &b.mask).double_value(&[]);
+            sum += l * part.len() as f64;
+        }
+    });
+    Some(sum / rows.len() as f64)
+}
+
+/// Hand positions along a chunk decoded from row `row`'s state.
+fn decode_hand(data: &Dataset, row: usize, chunk: &[[f64; 11]]) -> Vec<[f64; 3]> {
+    let actions: Vec<mumi_labeling::Action> = chunk
+        .iter()
+        .filter_map(|a| mumi_labeling::Action::from_slice(&data.stats.action.denormalize(a)))
+        .collect();
+    let from = data.raw_states[row];
+    std::iter::once(from)
+        .chain(mumi_labeling::decode(&from, &actions))
+        .map(|s| [s.hand_p_m.x, s.hand_p_m.y, s.hand_p_m.z])
+        .collect()
+}
+
+fn rows_of(t: &Tensor) -> Vec<[f64; 11]> {
+    let v: Vec<f32> = Vec::try_from(t.to_kind(Kind::Float).flatten(0, -1)).unwrap_or_default();
+    v.chunks_exact(11)
+        .map(|c| std::array::from_fn(|d| f64::from(c[d])))
+        .collect()
+}
+
+fn chunk_event(
+    policy: &DiffusionPolicy,
+    data: &Dataset,
+    rows: &[usize],
+    cfg: &TrainConfig,
+    epoch: usize,
+    device: Device,
+) -> Event {
+    tch::manual_seed(seed_of(cfg.seed, EVAL, 1) as i64);
+    let b = BatchTensors::gather(data, rows, cfg.image_crop, None, device);
+    let sampled = tch::no_grad(|| policy.sample(&b.obs())).to_device(Device::Cpu);
+    let mut out_s = Vec::new();
+    let mut out_l = Vec::new();
+    for (i, &row) in rows.iter().enumerate() {
+        let s = rows_of(&sampled.get(i as i64));
+        let l = rows_of(&data.chunks.get(row as i64));
+        let mask: Vec<f32> = Vec::try_from(data.mask.get(row as i64)).unwrap_or_default();
+        let valid: Vec<[f64; 11]> = l
+            .into_iter()
+            .zip(mask)
+            .filter(|(_, m)| *m > 0.5)
+            .map(|(a, _)| a)
+            .collect();
+        out_s.push(decode_hand(data, row, &s));
+        out_l.push(decode_hand(data, row, &valid));
+    }
+    Event::Chunks {
+        epoch,
+        sampled: out_s,
+        label: out_l,
+    }
+}
+
+/// Trains `cfg` on `data` into the run folder `run`, reporting through `observe`, and returns
+/// the run's `run.json`. Refuses a folder that holds a run unless resuming it, and a resume
+/// whose data or settings differ from the checkpoint's.
+pub fn train(
+    data: &Dataset,
+    cfg: &TrainConfig,
+    run: &Path,
+    opts: &TrainOptions,
+    observe: &mut dyn FnMut(&Event),
+) -> Result<RunInfo, Error> {
+    let device = opts.device;
+    let ids = data.session_ids();
+    let split = Split::by_session(&ids, cfg.val_fraction, cfg.seed);
+    let train_rows = data.samples_of(&split.train);
+    if train_rows.is_empty() {
+        return Err(Error::NoSamples {
+            label_set: data.source.label_set.clone(),
+            sessions: split.train,
+        });
+    }
+    let val_rows = eval_rows(data, &split, opts.eval_samples);
+    let steps_per_epoch = train_rows.len().div_ceil(cfg.batch_size) as u64;
+    let total = steps_per_epoch * cfg.epochs as u64;
+
+    std::fs::create_dir_all(run).map_err(|source| Error::Io {
+        source,
+        path: run.to_path_buf(),
+    })?;
+    tch::manual_seed(cfg.seed as i64);
+    let vs = nn::VarStore::new(device);
+    let policy = network(&vs, cfg);
+    let shadow = nn::VarStore::new(device);
+    let ema_policy = network(&shadow, cfg);
+    let mut ema =
+        Ema::new(shadow, &vs, &cfg.ema).map_err(Error::torch("copying weights to the EMA"))?;
+    let mut opt = AdamW::new(&vs, cfg);
+    let parameters: i64 = vs
+        .trainable_variables()
+        .iter()
+        .map(|t| t.numel() as i64)
+        .sum();
+
+    let existing = run.join(crate::run::RUN_JSON).exists();
+    let mut info = if opts.resume {
+        let old = RunInfo::read(run)?;
+        if old.data != data.source || old.config != *cfg || old.split != split {
+            return Err(Error::Run {
+                path: run.to_path_buf(),
+                reason: "--resume with other data or settings than the checkpoint's".into(),
+            });
+        }
+        load_state(run, &vs, &mut ema, &mut opt)?;
+        if opt.steps != old.progress.steps_done {
+            return Err(Error::Run {
+                path: run.join(STATE_FILE),
+                reason: format!(
+                    "checkpoint at step {}, run.json at {}",
+                    opt.steps, old.progress.steps_done
+                ),
+            });
+        }
+        old
+    } else {
+        if existing {
+            return Err(Error::Run {
+                path: run.to_path_buf(),
+                reason: "holds a run already: --resume it or choose another --out".into(),
+            });
+        }
+        RunInfo {
+            code_version: TRAINING_VERSION.into(),
+            data: data.source.clone(),
+            split: split.clone(),
+            config: cfg.clone(),
+            stats: data.stats.clone(),
+            device: format!("{device:?}").to_lowercase(),
+            parameters,
+            train_samples: train_rows.len(),
+            progress: Progress {
+                epochs_done: 0,
+                steps_done: 0,
+                total_steps: total,
+                steps_per_epoch,
+            },
+            epochs: Vec::new(),
+            offline: None,
+        }
+    };
+
+    let max_crop = (cfg.image_resize - cfg.image_crop).max(0);
+    let first = info.progress.epochs_done;
+    let last = opts
+        .stop_after_epochs
+        .map_or(cfg.epochs, |n| (first + n).min(cfg.epochs));
+    for epoch in first..last {
+        let started = Instant::now();
+        let mut order = train_rows.clone();
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed_of(
+            cfg.seed,
+            ORDER,
+            epoch as u64,
+        )));
+        let mut loss_sum = 0.0;
+        let mut lr = 0.0;
+        let mut seen = 0usize;
+        for part in order.chunks(cfg.batch_size) {
+            let step = opt.steps;
+            let mut rng = ChaCha8Rng::seed_from_u64(seed_of(cfg.seed, CROPS, step));
+            let offsets: Vec<(i64, i64)> = part
+                .iter()
+                .map(|_| {
+                    (
+                        rng.random_range(0..=max_crop),
+                        rng.random_range(0..=max_crop),
+                    )
+                })
+                .collect();
+            let b = BatchTensors::gather(data, part, cfg.image_crop, Some(&offsets), device);
+            tch::manual_seed(seed_of(cfg.seed, TORCH, step) as i64);
+            opt.zero_grad();
+            let loss = policy.loss(&b.obs(), &b.chunks, &b.mask);
+            loss.backward();
+            lr = cfg.lr_at(step, total);
+            opt.step(lr);
+            ema.update(&vs);
+            let l = loss.double_value(&[]);
+            loss_sum += l;
+            seen += part.len();
+            observe(&Event::Step {
+                epoch,
+                step: opt.steps,
+                total,
+                loss: l,
+                lr,
+                samples_per_s: seen as f64 / started.elapsed().as_secs_f64().max(1e-9),
+            });
+        }
+        let seconds = started.elapsed().as_secs_f64();
+        let metrics = EpochMetrics {
+            epoch,
+            train_loss: loss_sum / steps_per_epoch as f64,
+            val_loss: val_loss(&ema_policy, data, &val_rows, cfg, device),
+            lr,
+            samples_per_s: seen as f64 / seconds.max(1e-9),
+            seconds,
+        };
+        observe(&Event::Epoch(metrics.clone()));
+        let shown: Vec<usize> = if val_rows.is_empty() {
+            train_rows
+                .iter()
+                .step_by(train_rows.len().div_ceil(4).max(1))
+                .copied()
+                .collect()
+        } else {
+            val_rows
+                .iter()
+                .step_by(val_rows.len().div_ceil(4).max(1))
+                .copied()
+                .collect()
+        };
+        observe(&chunk_event(&ema_policy, data, &shown, cfg, epoch, device));
+        info.epochs.push(metrics);
+        info.progress.epochs_done = epoch + 1;
+        info.progress.steps_done = opt.steps;
+        save_state(run, &vs, &ema, &opt)?;
+        info.write(run)?;
+    }
+    if info.progress.epochs_done == cfg.epochs && info.offline.is_none() {
+        let rows = if val_rows.is_empty() {
+            &train_rows[..train_rows.len().min(opts.eval_samples)]
+        } else {
+            &val_rows[..]
+        };
+        let metrics = evaluate(&ema_policy, data, rows, cfg, device);
+        observe(&Event::Offline(metrics.clone()));
+        info.offline = Some(metrics);
+        info.write(run)?;
+    }
+    Ok(info)
+}
