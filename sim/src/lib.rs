@@ -30,6 +30,7 @@ mod fiducials;
 pub mod motion;
 pub mod render;
 mod rig;
+pub mod robot;
 pub mod tasks;
 pub mod world;
 
@@ -40,5 +41,6 @@ pub use crate::{
         Fault, RigConfig, Scene, SessionOutput, SessionSpec, TRUTH_COLUMNS, VioNoise, plan, scene,
         session_seed, simulate, simulate_session,
     },
+    robot::{Goal, RobotCommand, SimRobot, SimRobotConfig},
     tasks::Task,
 };

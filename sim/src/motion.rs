@@ -344,6 +344,12 @@ impl Motion {
         )
     }
 
+    /// `G ← chest camera` of a body standing still at `base` (no gait): where a robot's body
+    /// camera at the chest mount looks from.
+    pub fn chest_at(&self, base: Se2) -> Isometry3<f64> {
+        self.world_from_body(base) * self.body_from_chest()
+    }
+
     /// `body ← chest camera`.
     fn body_from_chest(&self) -> Isometry3<f64> {
         Isometry3::from_parts(

@@ -390,9 +390,28 @@ impl Scene {
         t: f64,
         state: &OperatorState,
     ) -> Result<opencv::core::Mat> {
-        let mut dynamic: Vec<Quad> = self.gripper_quads(&state.world_from_hand, state.aperture);
-        for (object, pose) in self.world.objects.iter().zip(self.object_poses(t)) {
-            dynamic.extend(object.quads_at(&pose));
+        self.render_with(
+            k,
+            world_from_camera,
+            &state.world_from_hand,
+            state.aperture,
+            &self.object_poses(t),
+        )
+    }
+
+    /// Renders a camera with the hand (gripper) and the objects where the caller says: the
+    /// simulated robot's own state instead of the demonstration's.
+    pub fn render_with(
+        &self,
+        k: &Intrinsics,
+        world_from_camera: &Isometry3<f64>,
+        world_from_hand: &Isometry3<f64>,
+        aperture: f64,
+        object_poses: &[Isometry3<f64>],
+    ) -> Result<opencv::core::Mat> {
+        let mut dynamic: Vec<Quad> = self.gripper_quads(world_from_hand, aperture);
+        for (object, pose) in self.world.objects.iter().zip(object_poses) {
+            dynamic.extend(object.quads_at(pose));
         }
         let all: Vec<&Quad> = self
             .world

@@ -32,9 +32,13 @@ struct PolicyArgs {
     /// Timed predictions.
     #[arg(long, default_value_t = 20)]
     iters: usize,
-    /// f32 or bf16 weights.
+    /// f32, bf16 (all weights) or mixed (bf16 encoder, f32 denoiser).
     #[arg(long, default_value = "f32")]
     precision: String,
+    /// Project `[step ; condition]` whole in every FiLM (as training does) instead of the
+    /// step parts cached at load and the condition's once per call.
+    #[arg(long)]
+    no_film_cache: bool,
     /// auto, cpu or cuda.
     #[arg(long, default_value = "auto")]
     device: String,
@@ -47,6 +51,7 @@ struct PolicyArgs {
 struct Report {
     network: String,
     precision: Precision,
+    film_cache: bool,
     device: String,
     threads: i32,
     parameters: i64,
@@ -57,7 +62,7 @@ struct Report {
     mean_preprocess_ms: f64,
     mean_encoder_ms: f64,
     mean_denoise_ms: f64,
-    /// Largest |bf16 − f32| of a normalised chunk, same weights and noise.
+    /// Largest |this − f32| of a normalised chunk, same weights and noise.
     max_abs_diff_vs_f32: Option<f64>,
 }
 
@@ -99,7 +104,7 @@ fn unit_stats() -> Stats {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let What::Policy(a) = args.what;
     let Some(precision) = Precision::from_name(&a.precision) else {
-        bail!("--precision {:?}: expected f32 or bf16", a.precision);
+        bail!("--precision {:?}: expected f32, bf16 or mixed", a.precision);
     };
     if a.iters == 0 {
         bail!("--iters must be at least 1");
@@ -126,7 +131,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 )
             }
         };
-    let policy = load(precision)?;
+    let reference = load(Precision::F32)?;
+    let mut policy = match precision {
+        Precision::F32 => load(Precision::F32)?,
+        other => reference.converted(other)?,
+    };
+    policy.set_film_cache(!a.no_film_cache);
     let [chest, hand] = test_frames()?;
     let obs = Observation {
         chest_jpeg: &chest,
@@ -150,8 +160,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         parts[2] += p.timing.denoise_ms;
     }
     total.sort_by(f64::total_cmp);
-    let diff = if precision == Precision::Bf16 {
-        let f32p = load(Precision::F32)?;
+    let diff = if precision != Precision::F32 {
+        let f32p = &reference;
         let c = policy.config().image_crop;
         let img = tch::Tensor::rand([1, 3, c, c], (tch::Kind::Float, device));
         let s = tch::Tensor::rand([1, 11], (tch::Kind::Float, device)) * 2.0 - 1.0;
@@ -168,6 +178,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let report = Report {
         network: name,
         precision,
+        film_cache: !a.no_film_cache,
         device: format!("{device:?}").to_lowercase(),
         threads: tch::get_num_threads(),
         parameters: policy
@@ -204,7 +215,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             report.mean_denoise_ms
         );
         if let Some(d) = diff {
-            println!("bf16 vs f32, same weights and noise: max |Δ| of the normalised chunk {d:.4}");
+            println!(
+                "{:?} vs f32, same weights and noise: max |Δ| of the normalised chunk {d:.4}",
+                report.precision
+            );
         }
     }
     Ok(())

@@ -29,7 +29,7 @@ struct OfflineArgs {
     /// Chunks to evaluate at most (evenly spaced over the validation frames).
     #[arg(long, default_value_t = 256)]
     samples: usize,
-    /// f32 or bf16 weights.
+    /// f32, bf16 or mixed weights.
     #[arg(long, default_value = "f32")]
     precision: String,
     /// auto, cpu or cuda.
@@ -59,7 +59,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let What::Offline(a) = args.what;
     let info = RunInfo::read(&a.run)?;
     let Some(precision) = Precision::from_name(&a.precision) else {
-        bail!("--precision {:?}: expected f32 or bf16", a.precision);
+        bail!("--precision {:?}: expected f32, bf16 or mixed", a.precision);
     };
     let device = a.device.parse::<DeviceChoice>()?.resolve()?;
     let root = a

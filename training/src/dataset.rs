@@ -611,12 +611,10 @@ mod tests {
         let img = Tensor::arange(2 * 3 * 4 * 4, (Kind::Uint8, tch::Device::Cpu)).view([2, 3, 4, 4]);
         let c = crop(&img, 2, None);
         assert_eq!(c.size(), vec![2, 3, 2, 2]);
-        assert_eq!(c.double_value(&[0, 0, 0, 0]) * 255.0, 5.0); // row 1, col 1
+        let px = |t: &Tensor, i: i64| (t.double_value(&[i, 0, 0, 0]) * 255.0).round();
+        assert_eq!(px(&c, 0), 5.0); // row 1, col 1
         let o = crop(&img, 2, Some(&[(0, 0), (2, 2)]));
-        assert_eq!(o.double_value(&[0, 0, 0, 0]) * 255.0, 0.0);
-        assert_eq!(
-            o.double_value(&[1, 0, 0, 0]).mul_add(255.0, 0.0),
-            48.0 + 10.0
-        );
+        assert_eq!(px(&o, 0), 0.0);
+        assert_eq!(px(&o, 1), 48.0 + 10.0);
     }
 }

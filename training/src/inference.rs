@@ -9,7 +9,12 @@
 //! DDIM arithmetic stays f32).
 
 use std::path::Path;
+use std::sync::Mutex;
 use std::time::Instant;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 
 use mumi_labeling::{Action, DIM, State, Stats};
 use serde::{Deserialize, Serialize};
@@ -28,16 +33,20 @@ pub enum Precision {
     /// 32-bit floats, as trained. Default.
     #[default]
     F32,
-    /// bfloat16 weights and activations, f32 DDIM updates.
+    /// bfloat16 weights and activations everywhere, f32 DDIM updates.
     Bf16,
+    /// bfloat16 for the image encoder (large convolutions, where AMX/AVX512-BF16 pay off),
+    /// f32 for the denoiser (small batch-1 convolutions, where bf16 kernels cost more).
+    Mixed,
 }
 
 impl Precision {
-    /// `f32` or `bf16`.
+    /// `f32`, `bf16` or `mixed`.
     pub fn from_name(name: &str) -> Option<Self> {
         match name {
             "f32" => Some(Self::F32),
             "bf16" => Some(Self::Bf16),
+            "mixed" => Some(Self::Mixed),
             _ => None,
         }
     }
@@ -85,6 +94,8 @@ pub struct Policy {
     cfg: TrainConfig,
     device: Device,
     precision: Precision,
+    film_cache: bool,
+    rng: Mutex<ChaCha8Rng>,
 }
 
 impl Policy {
@@ -121,6 +132,24 @@ impl Policy {
         Self::ready(vs, net, stats, cfg.clone(), device, precision)
     }
 
+    /// The same weights in another precision (convert from an f32 policy: converting down
+    /// and back loses digits), warmed up.
+    pub fn converted(&self, precision: Precision) -> Result<Self, Error> {
+        let mut vs = nn::VarStore::new(self.device);
+        let net = DiffusionPolicy::new(&vs.root(), &self.cfg.policy);
+        vs.copy(&self.vs)
+            .map_err(Error::torch("copying the weights"))?;
+        vs.set_kind(Kind::Float);
+        Ok(Self::ready(
+            vs,
+            net,
+            self.stats.clone(),
+            self.cfg.clone(),
+            self.device,
+            precision,
+        ))
+    }
+
     fn ready(
         mut vs: nn::VarStore,
         net: DiffusionPolicy,
@@ -130,8 +159,13 @@ impl Policy {
         precision: Precision,
     ) -> Self {
         vs.freeze();
-        if precision == Precision::Bf16 {
-            vs.bfloat16();
+        match precision {
+            Precision::F32 => {}
+            Precision::Bf16 => vs.bfloat16(),
+            Precision::Mixed => {
+                let mut encoder = vs.root() / "encoder";
+                encoder.bfloat16();
+            }
         }
         let step_films = net.prepare_steps(device);
         let policy = Self {
@@ -142,6 +176,8 @@ impl Policy {
             cfg,
             device,
             precision,
+            film_cache: true,
+            rng: Mutex::new(ChaCha8Rng::seed_from_u64(0)),
         };
         policy.warm_up();
         policy
@@ -182,7 +218,9 @@ impl Policy {
 
     /// Seeds the sampler's noise.
     pub fn seed(&self, seed: u64) {
-        tch::manual_seed(seed as i64);
+        if let Ok(mut rng) = self.rng.lock() {
+            *rng = ChaCha8Rng::seed_from_u64(seed);
+        }
     }
 
     /// A normalised chunk `(batch, horizon, 11)` for preprocessed inputs: images `(batch, 3,
@@ -201,8 +239,36 @@ impl Policy {
                 state,
                 delta_state,
             });
-            self.net.sample_prepared(&cond, &self.step_films)
+            self.denoise(&cond)
         })
+    }
+
+    /// Turns the FiLM split off (every step projects `[step ; condition]` whole, as the
+    /// training graph does) or on (the default), to measure what it saves.
+    pub fn set_film_cache(&mut self, on: bool) {
+        self.film_cache = on;
+    }
+
+    /// Initial DDIM noise from the policy's own seeded generator (not libtorch's global one,
+    /// which other threads share), so a seed fixes a policy's chunks.
+    fn noise(&self, batch: i64) -> Tensor {
+        let n = (batch * self.cfg.policy.horizon * self.cfg.policy.action_dim) as usize;
+        let values: Vec<f32> = match self.rng.lock() {
+            Ok(mut rng) => (0..n).map(|_| StandardNormal.sample(&mut *rng)).collect(),
+            Err(_) => vec![0.0; n],
+        };
+        Tensor::from_slice(&values)
+            .view([batch, self.cfg.policy.horizon, self.cfg.policy.action_dim])
+            .to_device(self.device)
+    }
+
+    fn denoise(&self, cond: &Tensor) -> Tensor {
+        let noise = self.noise(cond.size()[0]);
+        if self.film_cache {
+            self.net.sample_prepared(cond, &self.step_films, &noise)
+        } else {
+            self.net.sample_given_condition(cond, &noise)
+        }
     }
 
     fn image(&self, jpeg: &[u8], camera: &str) -> Result<Tensor, Error> {
@@ -240,7 +306,7 @@ impl Policy {
             // Finish the encoder before timing the denoiser.
             let _ = cond.sum(Kind::Float).double_value(&[]);
             let t2 = Instant::now();
-            (self.net.sample_prepared(&cond, &self.step_films), t2)
+            (self.denoise(&cond), t2)
         });
         let flat: Vec<f32> = Vec::try_from(chunk.to_device(Device::Cpu).flatten(0, -1))
             .map_err(Error::torch("reading the chunk"))?;
@@ -262,5 +328,83 @@ impl Policy {
                 denoise_ms: ms(t2, t3),
             },
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Preset;
+    use mumi_labeling::Normalizer;
+
+    fn unit_stats() -> Stats {
+        let n = Normalizer {
+            min: vec![-1.0; DIM],
+            max: vec![1.0; DIM],
+        };
+        Stats {
+            state: n.clone(),
+            delta_state: n.clone(),
+            action: n,
+        }
+    }
+
+    /// bf16 changes chunks by at most a stated tolerance of the f32 result (same weights,
+    /// same noise): 0.1 (5 % of the normalised range) for the mixed precision, 0.2 for bf16
+    /// everywhere.
+    #[test]
+    fn lower_precision_stays_within_tolerance_of_f32() {
+        let cfg = Preset::Tiny.config();
+        let f32p = Policy::untrained(&cfg, unit_stats(), Device::Cpu, Precision::F32);
+        let c = cfg.image_crop;
+        tch::manual_seed(11);
+        let img = Tensor::rand([2, 3, c, c], (Kind::Float, Device::Cpu));
+        let s = Tensor::rand([2, DIM as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let d = Tensor::zeros([2, DIM as i64], (Kind::Float, Device::Cpu));
+        f32p.seed(3);
+        let want = f32p.sample_normalised(&img, &img.flip([3]), &s, &d);
+        for (precision, tol) in [(Precision::Mixed, 0.1), (Precision::Bf16, 0.2)] {
+            let p = f32p.converted(precision).unwrap();
+            p.seed(3);
+            let got = p.sample_normalised(&img, &img.flip([3]), &s, &d);
+            let diff = (got - &want).abs().max().double_value(&[]);
+            assert!(diff < tol, "{precision:?}: max |Δ| {diff}");
+        }
+    }
+
+    #[test]
+    fn predict_gives_a_denormalised_chunk_and_names_bad_images() {
+        let cfg = Preset::Tiny.config();
+        let p = Policy::untrained(&cfg, unit_stats(), Device::Cpu, Precision::F32);
+        let state = State::from_slice(&[0.0, 0.0, 0.0, 0.2, 0.1, 0.5, 1.0, 0.0, 0.0, 0.0, 1.0])
+            .expect("11 numbers");
+        let bad = Observation {
+            chest_jpeg: b"not a jpeg",
+            hand_jpeg: b"not a jpeg",
+            state,
+            delta_state: Action::hold(1.0),
+        };
+        let e = p.predict(&bad).unwrap_err().to_string();
+        assert!(e.contains("chest image"), "{e}");
+        let mut img = opencv::core::Vector::<u8>::new();
+        let mat = opencv::core::Mat::new_rows_cols_with_default(
+            40,
+            64,
+            opencv::core::CV_8UC3,
+            opencv::core::Scalar::all(128.0),
+        )
+        .expect("a grey image");
+        opencv::imgcodecs::imencode(".jpg", &mat, &mut img, &opencv::core::Vector::new())
+            .expect("encodes");
+        let obs = Observation {
+            chest_jpeg: img.as_slice(),
+            hand_jpeg: img.as_slice(),
+            ..bad
+        };
+        let out = p.predict(&obs).unwrap();
+        assert_eq!(out.actions.len(), 16);
+        // Unit statistics: denormalised = normalised, clipped to [-1, 1].
+        assert!(out.actions.iter().all(|a| a.base.x_m.abs() <= 1.0 + 1e-6));
+        assert!(out.timing.denoise_ms > 0.0);
     }
 }

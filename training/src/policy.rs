@@ -85,10 +85,11 @@ impl DiffusionPolicy {
     /// shared encoder sees both images in one pass.
     pub fn condition(&self, obs: &Batch) -> Tensor {
         let batch = obs.chest.size()[0];
-        let kind = self.unet.kind();
+        // The encoder runs in its weights' kind; the condition is f32.
         let features = self
             .encoder
-            .forward(&Tensor::cat(&[obs.chest, obs.hand], 0).to_kind(kind));
+            .forward(&Tensor::cat(&[obs.chest, obs.hand], 0))
+            .to_kind(Kind::Float);
         let (chest, hand) = (
             features.narrow(0, 0, batch),
             features.narrow(0, batch, batch),
@@ -97,8 +98,8 @@ impl DiffusionPolicy {
             &[
                 chest,
                 hand,
-                obs.state.to_kind(kind),
-                obs.delta_state.to_kind(kind),
+                obs.state.to_kind(Kind::Float),
+                obs.delta_state.to_kind(Kind::Float),
             ],
             1,
         )
@@ -138,24 +139,33 @@ impl DiffusionPolicy {
         err.sum(Kind::Float) / (m.sum(Kind::Float) * chunks.size()[2] as f64).clamp_min(1.0)
     }
 
-    /// A normalised action chunk per observation by DDIM from Gaussian noise, `(batch,
-    /// horizon, dim)`. The condition is computed once for all steps.
-    pub fn sample(&self, obs: &Batch) -> Tensor {
-        self.sample_given_condition(&self.condition(obs))
+    /// Gaussian noise of a chunk batch, `(batch, horizon, dim)`, from libtorch's generator.
+    pub fn noise(&self, batch: i64, device: tch::Device) -> Tensor {
+        Tensor::randn(
+            [batch, self.cfg.horizon, self.cfg.action_dim],
+            (Kind::Float, device),
+        )
+    }
+
+    /// A normalised action chunk per observation by DDIM from the Gaussian `noise`
+    /// `(batch, horizon, dim)`. The condition is computed once for all steps.
+    pub fn sample(&self, obs: &Batch, noise: &Tensor) -> Tensor {
+        self.sample_given_condition(&self.condition(obs), noise)
     }
 
     /// [`sample`](Self::sample) for a global condition already computed.
-    pub fn sample_given_condition(&self, cond: &Tensor) -> Tensor {
+    pub fn sample_given_condition(&self, cond: &Tensor, noise: &Tensor) -> Tensor {
         let batch = cond.size()[0];
         let device = cond.device();
-        let mut x = Tensor::randn(
-            [batch, self.cfg.horizon, self.cfg.action_dim],
-            (Kind::Float, device),
-        );
+        let mut x = noise.to_kind(Kind::Float).to_device(device);
         let steps = self.schedule.ddim_timesteps();
         for (i, &k) in steps.iter().enumerate() {
             let kt = Tensor::full([batch], k as i64, (Kind::Int64, device));
-            let eps = self.unet.forward(&x, &kt, cond);
+            let kind = self.unet.kind();
+            let eps = self
+                .unet
+                .forward(&x.to_kind(kind), &kt, &cond.to_kind(kind))
+                .to_kind(Kind::Float);
             x = self.ddim_update(&x, &eps, k, steps.get(i + 1).copied());
         }
         x
@@ -177,15 +187,16 @@ impl DiffusionPolicy {
     /// projections from [`prepare_steps`](Self::prepare_steps) and the global parts computed
     /// once here, so a denoising step costs the convolutions only. Works in the weights'
     /// kind (f32 or bf16); the DDIM update stays in f32.
-    pub fn sample_prepared(&self, cond: &Tensor, step_films: &[Vec<Tensor>]) -> Tensor {
+    pub fn sample_prepared(
+        &self,
+        cond: &Tensor,
+        step_films: &[Vec<Tensor>],
+        noise: &Tensor,
+    ) -> Tensor {
         let kind = self.unet.kind();
-        let batch = cond.size()[0];
         let device = cond.device();
         let global = self.unet.global_films(&cond.to_kind(kind));
-        let mut x = Tensor::randn(
-            [batch, self.cfg.horizon, self.cfg.action_dim],
-            (Kind::Float, device),
-        );
+        let mut x = noise.to_kind(Kind::Float).to_device(device);
         let steps = self.schedule.ddim_timesteps();
         for (i, &k) in steps.iter().enumerate() {
             let films: Vec<Tensor> = match step_films.get(i) {
@@ -297,7 +308,7 @@ mod tests {
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         let (early, late) = (mean(&losses[..10]), mean(&losses[50..]));
         assert!(late < 0.7 * early, "loss {early} → {late}");
-        let sample = tch::no_grad(|| policy.sample(&obs));
+        let sample = tch::no_grad(|| policy.sample(&obs, &policy.noise(2, dev)));
         assert_eq!(sample.size(), vec![2, 16, 11]);
         let max = sample.abs().max().double_value(&[]);
         assert!(max.is_finite() && max <= 1.0 + 1e-6, "{max}");
@@ -312,10 +323,9 @@ mod tests {
         let policy = DiffusionPolicy::new(&vs.root(), &tiny());
         let cond = Tensor::randn([3, 2 * FEATURES + 22], (Kind::Float, tch::Device::Cpu));
         let steps = policy.prepare_steps(tch::Device::Cpu);
-        tch::manual_seed(9);
-        let a = tch::no_grad(|| policy.sample_given_condition(&cond));
-        tch::manual_seed(9);
-        let b = tch::no_grad(|| policy.sample_prepared(&cond, &steps));
+        let noise = policy.noise(3, tch::Device::Cpu);
+        let a = tch::no_grad(|| policy.sample_given_condition(&cond, &noise));
+        let b = tch::no_grad(|| policy.sample_prepared(&cond, &steps, &noise));
         let d = (a - b).abs().max().double_value(&[]);
         assert!(d < 1e-4, "{d}");
     }
@@ -342,7 +352,7 @@ mod tests {
             let l = policy.loss_given_condition(&cond, &target, &mask);
             opt.backward_step(&l);
         }
-        let sample = tch::no_grad(|| policy.sample_given_condition(&cond));
+        let sample = tch::no_grad(|| policy.sample_given_condition(&cond, &policy.noise(32, dev)));
         let err = (sample - &target).abs().mean(Kind::Float).double_value(&[]);
         eprintln!("denoiser overfit: mean |sample − target| = {err:.4}");
         assert!(err < 0.1, "mean |sample − target| = {err}");

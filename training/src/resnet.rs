@@ -120,7 +120,8 @@ impl ResNet18Gn {
         let std = Tensor::from_slice(&[0.229f32, 0.224, 0.225])
             .view([1, 3, 1, 1])
             .to_device(device);
-        let x = (images.to_kind(Kind::Float) - mean) / std;
+        // Normalised in f32, then in the weights' kind (f32, or bf16 at inference).
+        let x = ((images.to_kind(Kind::Float) - mean) / std).to_kind(self.conv1.ws.kind());
         let mut x = self
             .norm1
             .forward(&self.conv1.forward(&x))

@@ -244,7 +244,7 @@ impl ConditionalUnet1d {
 
     /// The global part of every FiLM input, `[step embedding ; global condition]`.
     fn condition(&self, steps: &Tensor, global_cond: &Tensor) -> Tensor {
-        let emb = sinusoidal_embedding(steps, self.step_embed_dim);
+        let emb = sinusoidal_embedding(steps, self.step_embed_dim).to_kind(self.kind());
         let emb = self.step_mlp2.forward(&self.step_mlp1.forward(&emb).mish());
         Tensor::cat(&[emb, global_cond.shallow_clone()], -1)
     }

@@ -1,0 +1,240 @@
+//! End-to-end: `mumi train` on two simulated sessions. The tiny network overfits them (loss
+//! and DDIM chunks against labels); one snapshot and seed give bit-identical weights, also
+//! through `--resume` and after more sessions land in the catalog; bad snapshots, label sets
+//! and run folders are refused; `eval offline` and `bench policy` read the run.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mumi"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "mumi {args:?}:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn fails(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(!out.status.success(), "mumi {args:?} should fail");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn ok_v(args: &[String]) -> String {
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+fn fails_v(args: &[String]) -> String {
+    fails(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+/// The tiny preset at 32² images and batch 32, `epochs` long, trained on both sessions.
+fn config(dir: &Path, name: &str, epochs: usize) -> String {
+    let p = dir.join(name);
+    std::fs::write(
+        &p,
+        format!(
+            "epochs = {epochs}\nbatch_size = 32\nlr = 2e-3\nwarmup_steps = 20\n\
+             image_resize = 36\nimage_crop = 32\nval_fraction = 0.0\n\
+             [policy]\nencoder_width = 16\n\
+             [policy.unet]\ndown_dims = [32, 64]\nkernel = 3\nstep_embed_dim = 32\n"
+        ),
+    )
+    .unwrap();
+    p.display().to_string()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn bytes(path: &Path) -> Vec<u8> {
+    std::fs::read(path).unwrap()
+}
+
+#[test]
+fn train_overfits_and_reruns_are_bit_identical() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = d.join("s").display().to_string();
+    let c = d.join("c").display().to_string();
+    ok(&[
+        "simulate",
+        "--out",
+        &s,
+        "--sessions",
+        "2",
+        "--seed",
+        "4",
+        "--seconds",
+        "6",
+    ]);
+    ok(&["ingest", "--catalog", &c, &s]);
+    ok(&["catalog", "--catalog", &c, "snapshot", "create", "raw"]);
+    ok(&[
+        "label",
+        "--catalog",
+        &c,
+        "--snapshot",
+        "raw",
+        "--name",
+        "chest",
+    ]);
+    ok(&["catalog", "--catalog", &c, "snapshot", "create", "pinned"]);
+
+    // Refusals name what does not resolve.
+    let short = config(d, "short.toml", 2);
+    let out = |name: &str| d.join(name).display().to_string();
+    let train = |snapshot: &str, labels: &str, run: &str, extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = [
+            "train",
+            "--catalog",
+            &c,
+            "--snapshot",
+            snapshot,
+            "--labels",
+            labels,
+            "--out",
+            run,
+            "--config",
+            &short,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let e = fails_v(&train("nope", "chest", &out("x"), &[]));
+    assert!(e.contains("nope"), "{e}");
+    let e = fails_v(&train("pinned", "missing", &out("x"), &[]));
+    assert!(e.contains("missing"), "{e}");
+    // The labels were made after snapshot raw: raw does not pin them.
+    let e = fails_v(&train("raw", "chest", &out("x"), &[]));
+    assert!(e.contains("chest"), "{e}");
+
+    // Bit-identical reruns, through --resume too.
+    let go = |run: &str, extra: &[&str]| ok_v(&train("pinned", "chest", run, extra));
+    let (a, b, r) = (out("a"), out("b"), out("r"));
+    go(&a, &[]);
+    go(&b, &[]);
+    let model = |run: &str| bytes(&Path::new(run).join("model.safetensors"));
+    let state = |run: &str| bytes(&Path::new(run).join("train_state.safetensors"));
+    assert!(
+        model(&a) == model(&b),
+        "two runs of one snapshot and seed differ"
+    );
+    assert!(state(&a) == state(&b));
+    go(&r, &["--stop-after-epochs", "1"]);
+    assert_eq!(
+        json(&Path::new(&r).join("run.json"))["progress"]["epochs_done"],
+        1
+    );
+    assert!(model(&r) != model(&a));
+    let e = fails_v(&train("pinned", "chest", &r, &[]));
+    assert!(e.contains("--resume"), "{e}");
+    go(&r, &["--resume"]);
+    assert!(
+        model(&r) == model(&a),
+        "a resumed run differs from an uninterrupted one"
+    );
+    let info = json(&Path::new(&a).join("run.json"));
+    assert_eq!(info["data"]["snapshot"], "pinned");
+    assert_eq!(info["data"]["label_set"], "chest");
+    assert_eq!(info["config"]["seed"], 0);
+    assert!(info["data"]["versions"]["frames"].is_u64());
+    assert!(
+        info["code_version"]
+            .as_str()
+            .unwrap()
+            .starts_with("mumi-training/")
+    );
+    assert!(info["stats"]["action"]["min"].is_array());
+    assert_eq!(info["split"]["train"].as_array().unwrap().len(), 2);
+    // A different seed gives different weights.
+    let seeded = out("seeded");
+    go(&seeded, &["--seed", "1"]);
+    assert!(model(&seeded) != model(&a));
+
+    // Rows ingested after the snapshot change nothing.
+    let s2 = d.join("s2").display().to_string();
+    ok(&[
+        "simulate",
+        "--out",
+        &s2,
+        "--sessions",
+        "1",
+        "--seed",
+        "9",
+        "--seconds",
+        "6",
+    ]);
+    ok(&["ingest", "--catalog", &c, &s2]);
+    let later = out("later");
+    go(&later, &[]);
+    assert!(
+        model(&later) == model(&a),
+        "new sessions changed a pinned run"
+    );
+
+    // Overfit: the loss falls and DDIM chunks come close to the labels.
+    let long = config(d, "long.toml", 400);
+    let fit = out("fit");
+    let text = ok(&[
+        "train",
+        "--catalog",
+        &c,
+        "--snapshot",
+        "pinned",
+        "--labels",
+        "chest",
+        "--out",
+        &fit,
+        "--config",
+        &long,
+    ]);
+    assert!(text.contains("offline evaluation"), "{text}");
+    let info = json(&Path::new(&fit).join("run.json"));
+    let epochs = info["epochs"].as_array().unwrap();
+    let loss = |i: usize| epochs[i]["train_loss"].as_f64().unwrap();
+    let last: f64 = (390..400).map(loss).sum::<f64>() / 10.0;
+    let offline = &info["offline"];
+    let l1 = offline["normalised_l1"].as_f64().unwrap();
+    eprintln!(
+        "overfit: loss {:.3} → {last:.4}; DDIM chunks: normalised L1 {l1:.3}, hand {:.1} mm, gripper {:.3}",
+        loss(0),
+        offline["hand_mm"].as_f64().unwrap(),
+        offline["gripper"].as_f64().unwrap()
+    );
+    assert!(
+        last < 0.08 && last < loss(0) / 10.0,
+        "loss {} → {last}",
+        loss(0)
+    );
+    // Predicting the mean action scores about 0.44 here; an untrained network about 0.6.
+    assert!(l1 < 0.33, "normalised L1 {l1}");
+
+    // The run is readable by eval and bench.
+    let e = ok(&["eval", "offline", "--run", &fit, "--json"]);
+    let m: serde_json::Value = serde_json::from_str(&e).unwrap();
+    assert!(
+        (m["normalised_l1"].as_f64().unwrap() - l1).abs() < 1e-9,
+        "{e}"
+    );
+    let b = ok(&["bench", "policy", "--run", &fit, "--iters", "3", "--json"]);
+    let r: serde_json::Value = serde_json::from_str(&b).unwrap();
+    assert!(
+        r["p50_ms"].as_f64().unwrap() > 0.0 && r["iters"] == 3,
+        "{b}"
+    );
+}
