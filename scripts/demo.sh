@@ -53,7 +53,24 @@ if ! "$mumi" catalog --catalog "$catalog" labels | grep -qx "demo-chest"; then
     "$mumi" catalog --catalog "$catalog" snapshot create demo-labels
 fi
 "$mumi" catalog --catalog "$catalog" report --snapshot "$snapshot" --out "$out/report.html"
+
+# Stage 4: train the tiny preset on the pinned labels (minutes on 2 cores), evaluate offline.
+run="$out/run-tiny"
+if [ ! -f "$run/model.safetensors" ] || [ "$(cat "$run/.done" 2>/dev/null)" != "$ingest_stamp" ]; then
+    rm -rf "$run"
+    echo
+    echo "== train: tiny preset on snapshot demo-labels, label set demo-chest -> $run"
+    "$mumi" train --catalog "$catalog" --snapshot demo-labels --labels demo-chest \
+        --preset tiny --out "$run" --rrd "$out/train.rrd"
+    echo "$ingest_stamp" > "$run/.done"
+else
+    echo
+    echo "== train: up to date ($run)"
+fi
+echo
+"$mumi" eval offline --run "$run"
+"$mumi" bench policy --run "$run" --iters 10
 echo
 echo "Browse: $mumi catalog --catalog $catalog show <session-id>"
 echo "Report: $out/report.html"
-echo "Rerun:  rerun $out/ingest.rrd   (viewer 0.36.3)"
+echo "Rerun:  rerun $out/ingest.rrd $out/train.rrd   (viewer 0.36.3)"

@@ -1,11 +1,50 @@
 //! Deployment (paper §IV-C, §IV-D): the asynchronous receding-horizon executor with state
 //! matching, safety filters, and the robot backends (sim; AgileX Tracer 2.0 + Piper over
 //! SocketCAN).
+//!
+//! ## Concepts
+//!
+//! ### Asynchronous receding horizon
+//! A fixed-rate control loop executes the current chunk's waypoints while the next chunk is
+//! inferred from a newer observation; when it arrives it takes over ([`Executor`]). The
+//! request is timed from the measured latency so that a chunk has executed `T_a` waypoints
+//! when the next lands, and never runs dry under normal latency; with no waypoint left the
+//! base stops at once and the arm holds.
+//!
+//! ### State matching
+//! The new chunk is rolled forward from its observation-time state with the labeling codec,
+//! and the current state is matched into it (eq. 6, [`match_index`]); waypoints the robot has
+//! already passed are dropped. `time` and `none` are the baselines.
+//!
+//! ### Robots and sources
+//! A [`Robot`] observes (odometry, proprioception, two JPEGs) and takes commands: the sim's
+//! mobile manipulator ([`SimBackend`]), the AgileX hardware over CAN ([`AgileX`]), or the sim
+//! with the CAN frames written to a candump log ([`DryRun`]). A [`ChunkSource`] is a trained
+//! run ([`LearnedPolicy`]) or a session's own labels replayed ([`ReplayPolicy`]).
 #![warn(missing_docs)]
 
 pub mod can;
+mod config;
+mod episode;
 mod error;
+mod executor;
+mod matching;
 pub mod piper;
+mod robot;
+mod safety;
+mod source;
 pub mod tracer;
 
-pub use crate::error::Error;
+pub use crate::{
+    config::{Limits, Mount, Pose, RobotConfig, Tracking},
+    episode::{
+        Aggregate, DeployEvent, EpisodeSummary, LatencyMs, MeanStd, hand_pose, run_realtime,
+        run_simulated,
+    },
+    error::Error,
+    executor::{Chunk, Command, Executor, Splice},
+    matching::{Matching, MatchingWeights, match_index},
+    robot::{AgileX, DryRun, Outcome, Robot, RobotState, SIM_STEP_S, SimBackend},
+    safety::{BaseCommand, SafetyFilter, Watchdog},
+    source::{ChunkSource, LearnedPolicy, Obs, ReplayPolicy},
+};

@@ -63,7 +63,9 @@ pub fn evaluate(
     let (mut steps, mut chunks) = (0usize, 0usize);
     for part in eval_rows.chunks(cfg.batch_size.max(1)) {
         let b = BatchTensors::gather(data, part, cfg.image_crop, None, device);
-        let sampled = tch::no_grad(|| policy.sample(&b.obs(), &policy.noise(b.state.size()[0], device))).to_device(Device::Cpu);
+        let sampled =
+            tch::no_grad(|| policy.sample(&b.obs(), &policy.noise(b.state.size()[0], device)))
+                .to_device(Device::Cpu);
         for (i, &row) in part.iter().enumerate() {
             let s = rows(&sampled.get(i as i64));
             let l = rows(&data.chunks.get(row as i64));

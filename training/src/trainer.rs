@@ -353,7 +353,9 @@ fn chunk_event(
 ) -> Event {
     tch::manual_seed(seed_of(cfg.seed, EVAL, 1) as i64);
     let b = BatchTensors::gather(data, rows, cfg.image_crop, None, device);
-    let sampled = tch::no_grad(|| policy.sample(&b.obs(), &policy.noise(b.state.size()[0], device))).to_device(Device::Cpu);
+    let sampled =
+        tch::no_grad(|| policy.sample(&b.obs(), &policy.noise(b.state.size()[0], device)))
+            .to_device(Device::Cpu);
     let mut out_s = Vec::new();
     let mut out_l = Vec::new();
     for (i, &row) in rows.iter().enumerate() {

@@ -1,0 +1,242 @@
+//! The robot config: the executor's settings, the safety limits and the mount calibration
+//! that maps chest-relative hand poses to arm targets. One TOML; every field optional with
+//! the defaults below (the paper's where it gives them).
+
+use std::path::Path;
+
+use mumi_kinematics::{Isometry3, Translation3, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+
+use crate::error::Error;
+use crate::matching::{Matching, MatchingWeights};
+
+/// A rigid transform as stored in TOML: translation (m) and quaternion (w, x, y, z).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    /// Translation, m.
+    pub xyz_m: [f64; 3],
+    /// Rotation, (w, x, y, z).
+    pub wxyz: [f64; 4],
+}
+
+impl Pose {
+    /// The isometry.
+    pub fn isometry(&self) -> Isometry3<f64> {
+        let [w, x, y, z] = self.wxyz;
+        Isometry3::from_parts(
+            Translation3::new(self.xyz_m[0], self.xyz_m[1], self.xyz_m[2]),
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
+        )
+    }
+
+    /// A pure translation.
+    pub fn translation(xyz_m: [f64; 3]) -> Self {
+        Self {
+            xyz_m,
+            wxyz: [1.0, 0.0, 0.0, 0.0],
+        }
+    }
+}
+
+/// Safety limits (paper §III-E for the lateral filter).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Limits {
+    /// Largest lateral base command before clipping, m/s. Default 0.05.
+    pub lateral_clip_mps: f64,
+    /// Low-pass time constant of the lateral command, s. Default 0.2.
+    pub lateral_tau_s: f64,
+    /// Forward speed limit, m/s. Default 0.8.
+    pub v_max_mps: f64,
+    /// Yaw rate limit, rad/s. Default 1.5.
+    pub omega_max_radps: f64,
+    /// Forward acceleration limit, m/s². Default 1.0.
+    pub accel_max_mps2: f64,
+    /// Yaw acceleration limit, rad/s². Default 3.0.
+    pub yaw_accel_max_radps2: f64,
+    /// Hand target speed limit, m/s. Default 0.6.
+    pub hand_speed_max_mps: f64,
+    /// Hand target rotation rate limit, rad/s. Default 2.5.
+    pub hand_rate_max_radps: f64,
+    /// Arm reach from its base, m (the Piper's). Default 0.627.
+    pub reach_m: f64,
+    /// With no valid waypoint or no fresh command for this long the base is brought to zero
+    /// and the arm held, s. Default 0.2.
+    pub watchdog_s: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            lateral_clip_mps: 0.05,
+            lateral_tau_s: 0.2,
+            v_max_mps: 0.8,
+            omega_max_radps: 1.5,
+            accel_max_mps2: 1.0,
+            yaw_accel_max_radps2: 3.0,
+            hand_speed_max_mps: 0.6,
+            hand_rate_max_radps: 2.5,
+            reach_m: crate::piper::REACH_M,
+            watchdog_s: 0.2,
+        }
+    }
+}
+
+/// Mount calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Mount {
+    /// `body camera ← arm base` (the chest camera's frame is the policy's hand frame).
+    /// Default: the arm base 0.3 m below and 0.1 m ahead of the camera, axes aligned
+    /// (ingest's `arm_base_in_chest_m`).
+    pub chest_from_arm_base: Pose,
+    /// `end effector ← wrist camera`. Default identity.
+    pub ee_from_camera: Pose,
+    /// Gripper stroke at aperture 1, m. Default 0.07.
+    pub gripper_stroke_m: f64,
+}
+
+impl Default for Mount {
+    fn default() -> Self {
+        Self {
+            chest_from_arm_base: Pose::translation([0.0, 0.3, 0.1]),
+            ee_from_camera: Pose::translation([0.0, 0.0, 0.0]),
+            gripper_stroke_m: 0.07,
+        }
+    }
+}
+
+impl Mount {
+    /// The arm target `arm base ← end effector` of a chest-relative hand camera pose.
+    pub fn arm_target(&self, chest_from_hand: &Isometry3<f64>) -> Isometry3<f64> {
+        self.chest_from_arm_base.isometry().inverse()
+            * chest_from_hand
+            * self.ee_from_camera.isometry().inverse()
+    }
+
+    /// The chest-relative hand camera pose of arm feedback `arm base ← end effector`.
+    pub fn hand_of(&self, arm_base_from_ee: &Isometry3<f64>) -> Isometry3<f64> {
+        self.chest_from_arm_base.isometry() * arm_base_from_ee * self.ee_from_camera.isometry()
+    }
+}
+
+/// Gains of the base's waypoint tracking: feedforward between waypoints plus feedback on
+/// the error to the waypoint the robot should be at (Kanayama's unicycle law).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Tracking {
+    /// Along-track error gain, 1/s. Default 2.0.
+    pub k_x: f64,
+    /// Cross-track error gain, 1/m². Default 8.0.
+    pub k_y: f64,
+    /// Heading error gain (scaled by speed), 1/m. Default 3.0.
+    pub k_yaw: f64,
+    /// Heading error gain at standstill, 1/s. Default 1.5.
+    pub k_turn: f64,
+}
+
+impl Default for Tracking {
+    fn default() -> Self {
+        Self {
+            k_x: 2.0,
+            k_y: 8.0,
+            k_yaw: 3.0,
+            k_turn: 1.5,
+        }
+    }
+}
+
+/// Everything the executor and the robot backends are set with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Control rate, Hz (the labels' 10 Hz). Default 10.
+    pub control_hz: f64,
+    /// Waypoints executed per chunk before the next one is due, `T_a`. Default 8.
+    pub executed: usize,
+    /// How a new chunk is spliced in. Default state.
+    pub matching: Matching,
+    /// Weights of eq. 6. Default (1.0, 1.0, 0.2, 0.1), 0.5 m turning radius.
+    pub weights: MatchingWeights,
+    /// A splice whose first base waypoint lies more than this behind the current pose
+    /// along the heading counts as a backward correction, m. Default 0.005.
+    pub backward_tolerance_m: f64,
+    /// Base tracking gains.
+    pub tracking: Tracking,
+    /// Safety limits.
+    pub limits: Limits,
+    /// Mount calibration.
+    pub mount: Mount,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        Self {
+            control_hz: 10.0,
+            executed: mumi_labeling::EXECUTED,
+            matching: Matching::State,
+            weights: MatchingWeights::default(),
+            backward_tolerance_m: 0.005,
+            tracking: Tracking::default(),
+            limits: Limits::default(),
+            mount: Mount::default(),
+        }
+    }
+}
+
+impl RobotConfig {
+    /// Reads a TOML; unknown fields are errors naming them.
+    pub fn from_file(path: &Path) -> Result<Self, Error> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            source,
+            path: path.to_path_buf(),
+        })?;
+        toml::from_str(&text).map_err(|e| Error::Config {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })
+    }
+
+    /// The control period, s.
+    pub fn dt_s(&self) -> f64 {
+        1.0 / self.control_hz
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mount_maps_there_and_back() {
+        let m = Mount {
+            chest_from_arm_base: Pose {
+                xyz_m: [0.05, 0.3, 0.1],
+                wxyz: [0.9, 0.1, 0.0, 0.42],
+            },
+            ee_from_camera: Pose::translation([0.0, -0.06, 0.03]),
+            gripper_stroke_m: 0.07,
+        };
+        let hand = Isometry3::from_parts(
+            Translation3::new(0.2, 0.25, 0.5),
+            UnitQuaternion::from_euler_angles(0.2, 0.3, -0.4),
+        );
+        let back = m.hand_of(&m.arm_target(&hand));
+        assert!((back.translation.vector - hand.translation.vector).norm() < 1e-12);
+        assert!(back.rotation.angle_to(&hand.rotation) < 1e-12);
+    }
+
+    #[test]
+    fn toml_overrides_and_names_unknown_fields() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("robot.toml");
+        std::fs::write(&p, "matching = \"time\"\n[limits]\nv_max_mps = 0.5\n").unwrap();
+        let c = RobotConfig::from_file(&p).unwrap();
+        assert_eq!(c.matching, Matching::Time);
+        assert_eq!(c.limits.v_max_mps, 0.5);
+        assert_eq!(c.limits.reach_m, 0.627);
+        std::fs::write(&p, "[limits]\nv_max = 0.5\n").unwrap();
+        let e = RobotConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("v_max") && e.contains("robot.toml"), "{e}");
+    }
+}

@@ -1,0 +1,481 @@
+//! Running episodes: the executor, a robot and a chunk source in a loop, in simulated time
+//! (a discrete-event run: a chunk requested at `t` is spliced at the first tick after
+//! `t + Δ_in + Δ_net`, as a background thread's chunk would be) or in real time (a 10 Hz
+//! control loop on wall-clock deadlines and inference on a background thread). Both produce
+//! the same [`EpisodeSummary`].
+
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use mumi_kinematics::Isometry3;
+use mumi_labeling::{Action, State, encode};
+use serde::{Deserialize, Serialize};
+
+use crate::config::RobotConfig;
+use crate::error::Error;
+use crate::executor::{Chunk, Command, Executor, Splice};
+use crate::robot::{Outcome, Robot, RobotState};
+use crate::source::{ChunkSource, Obs};
+
+/// Mean and standard deviation.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation (population).
+    pub std: f64,
+}
+
+impl MeanStd {
+    /// Of `xs` (zeros when empty).
+    pub fn of(xs: impl IntoIterator<Item = f64>) -> Self {
+        let v: Vec<f64> = xs.into_iter().collect();
+        if v.is_empty() {
+            return Self::default();
+        }
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        Self {
+            mean,
+            std: var.sqrt(),
+        }
+    }
+}
+
+/// The latency split, ms.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct LatencyMs {
+    /// Image acquisition Δ_in.
+    pub input: MeanStd,
+    /// Network inference Δ_net.
+    pub network: MeanStd,
+    /// Command dispatch Δ_exe.
+    pub dispatch: MeanStd,
+    /// Δ = Δ_in + Δ_net + Δ_exe.
+    pub total: MeanStd,
+}
+
+/// One episode's figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSummary {
+    /// Every sub-goal reached.
+    pub success: bool,
+    /// Length, s.
+    pub duration_s: f64,
+    /// Chunks spliced in.
+    pub splices: usize,
+    /// Mean `i*`.
+    pub i_star_mean: f64,
+    /// Standard deviation of `i*`.
+    pub i_star_std: f64,
+    /// Waypoints dropped per splice (those before `i*`).
+    pub dropped_per_splice: f64,
+    /// Splices whose first executed base waypoint lies behind the robot.
+    pub backward_corrections: usize,
+    /// Largest jerk of the commanded forward speed, m/s³.
+    pub max_jerk: f64,
+    /// RMS base distance to the waypoint commanded one tick before, m.
+    pub tracking_rmse_m: f64,
+    /// The latency split.
+    pub latency_ms: LatencyMs,
+    /// Control ticks that started more than 10 % of a period late (real time only).
+    pub deadline_misses: usize,
+    /// 0.99-quantile of |period − nominal|, ms (real time only; 0 in simulated time).
+    pub period_jitter_p99_ms: f64,
+    /// Mean time the executor spends splicing a chunk in, ms.
+    pub splice_overhead_ms: f64,
+    /// Ticks with no waypoint (the base stopped, the arm held).
+    pub stop_ticks: usize,
+}
+
+/// Means over episodes (`success` as the success rate).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Aggregate {
+    /// Episodes.
+    pub episodes: usize,
+    /// Share of successful episodes.
+    pub success: f64,
+    /// Mean length, s.
+    pub duration_s: f64,
+    /// Mean of the episodes' mean `i*`.
+    pub i_star_mean: f64,
+    /// Mean of the episodes' `i*` standard deviation.
+    pub i_star_std: f64,
+    /// Mean dropped waypoints per splice.
+    pub dropped_per_splice: f64,
+    /// Mean backward corrections per episode.
+    pub backward_corrections: f64,
+    /// Mean of the episodes' largest jerk.
+    pub max_jerk: f64,
+    /// Mean tracking RMSE, m.
+    pub tracking_rmse_m: f64,
+    /// Means of the latency split.
+    pub latency_ms: LatencyMs,
+    /// Mean deadline misses per episode.
+    pub deadline_misses: f64,
+}
+
+impl Aggregate {
+    /// The means of `episodes`.
+    pub fn of(episodes: &[EpisodeSummary]) -> Self {
+        let m = |f: &dyn Fn(&EpisodeSummary) -> f64| MeanStd::of(episodes.iter().map(f)).mean;
+        let l = |f: &dyn Fn(&LatencyMs) -> MeanStd| MeanStd {
+            mean: m(&|e| f(&e.latency_ms).mean),
+            std: m(&|e| f(&e.latency_ms).std),
+        };
+        Self {
+            episodes: episodes.len(),
+            success: m(&|e| if e.success { 1.0 } else { 0.0 }),
+            duration_s: m(&|e| e.duration_s),
+            i_star_mean: m(&|e| e.i_star_mean),
+            i_star_std: m(&|e| e.i_star_std),
+            dropped_per_splice: m(&|e| e.dropped_per_splice),
+            backward_corrections: m(&|e| e.backward_corrections as f64),
+            max_jerk: m(&|e| e.max_jerk),
+            tracking_rmse_m: m(&|e| e.tracking_rmse_m),
+            latency_ms: LatencyMs {
+                input: l(&|x| x.input),
+                network: l(&|x| x.network),
+                dispatch: l(&|x| x.dispatch),
+                total: l(&|x| x.total),
+            },
+            deadline_misses: m(&|e| e.deadline_misses as f64),
+        }
+    }
+}
+
+/// What a run reports as it goes (for Rerun recordings and progress).
+#[derive(Debug, Clone)]
+pub enum DeployEvent {
+    /// A control tick.
+    Tick {
+        /// Episode time, s.
+        t_s: f64,
+        /// The robot's state, base relative to the episode's start.
+        state: State,
+        /// What was commanded.
+        command: Command,
+    },
+    /// A chunk spliced in, with its rolled-out waypoints (base relative to the start).
+    Splice {
+        /// What the splice did.
+        splice: Splice,
+        /// `ŝ_0 … ŝ_H`.
+        rolled: Vec<State>,
+    },
+    /// Images an observation used.
+    Images {
+        /// Episode time, s.
+        t_s: f64,
+        /// Chest and hand JPEGs.
+        jpegs: [Vec<u8>; 2],
+    },
+}
+
+/// The policy's state of the robot's: base relative to the episode's first pose, the hand
+/// in the body camera frame.
+fn policy_state(start: &RobotState, now: &RobotState) -> State {
+    State {
+        base: start.base.between(&now.base),
+        hand_p_m: now.chest_from_hand.translation.vector,
+        hand_q: now.chest_from_hand.rotation,
+        gripper: now.gripper,
+    }
+}
+
+fn rolled(chunk: &Chunk) -> Vec<State> {
+    std::iter::once(chunk.obs_state)
+        .chain(mumi_labeling::decode(&chunk.obs_state, &chunk.actions))
+        .collect()
+}
+
+fn summary(
+    ex: &Executor,
+    outcome: Outcome,
+    duration_s: f64,
+    misses: usize,
+    periods_ms: &[f64],
+    overhead_ms: &[f64],
+    nominal_ms: f64,
+) -> EpisodeSummary {
+    let s = ex.splices();
+    let i = MeanStd::of(s.iter().map(|s| s.i_star as f64));
+    let mut jitter: Vec<f64> = periods_ms.iter().map(|p| (p - nominal_ms).abs()).collect();
+    jitter.sort_by(f64::total_cmp);
+    EpisodeSummary {
+        success: outcome == Outcome::Success,
+        duration_s,
+        splices: s.len(),
+        i_star_mean: i.mean,
+        i_star_std: i.std,
+        dropped_per_splice: MeanStd::of(s.iter().map(|s| s.dropped as f64)).mean,
+        backward_corrections: s.iter().filter(|s| s.backward).count(),
+        max_jerk: ex.max_jerk(),
+        tracking_rmse_m: ex.tracking_rmse_m(),
+        latency_ms: LatencyMs {
+            input: MeanStd::of(s.iter().map(|s| s.input_ms)),
+            network: MeanStd::of(s.iter().map(|s| s.network_ms)),
+            dispatch: MeanStd::of(s.iter().map(|s| s.dispatch_ms)),
+            total: MeanStd::of(s.iter().map(Splice::total_ms)),
+        },
+        deadline_misses: misses,
+        period_jitter_p99_ms: jitter
+            .get(((jitter.len().max(1) - 1) as f64 * 0.99).round() as usize)
+            .copied()
+            .unwrap_or(0.0),
+        splice_overhead_ms: MeanStd::of(overhead_ms.iter().copied()).mean,
+        stop_ticks: ex.stops(),
+    }
+}
+
+/// Runs one episode in simulated time until the robot's outcome is decided or `max_s`.
+pub fn run_simulated(
+    robot: &mut dyn Robot,
+    source: &mut dyn ChunkSource,
+    cfg: &RobotConfig,
+    max_s: f64,
+    observe: &mut dyn FnMut(&DeployEvent),
+) -> Result<EpisodeSummary, Error> {
+    let dt = cfg.dt_s();
+    let mut ex = Executor::new(cfg);
+    let start = robot.state()?;
+    let mut prev = policy_state(&start, &start);
+    let mut inflight: Option<(f64, Chunk)> = None;
+    let mut overhead = Vec::new();
+    let mut k = 0u64;
+    let outcome = loop {
+        let now = k as f64 * dt;
+        let rs = robot.state()?;
+        let s = policy_state(&start, &rs);
+        let delta = if k == 0 {
+            Action::hold(s.gripper)
+        } else {
+            encode(&prev, &s)
+        };
+        if inflight
+            .as_ref()
+            .is_some_and(|(ready, _)| *ready <= now + 1e-9)
+            && let Some((_, chunk)) = inflight.take()
+        {
+            let t = Instant::now();
+            let splice = ex.splice(&chunk, now, &s);
+            overhead.push(t.elapsed().as_secs_f64() * 1e3);
+            observe(&DeployEvent::Splice {
+                splice,
+                rolled: rolled(&chunk),
+            });
+        }
+        if ex.wants_inference() {
+            let (images, input_s) = if source.needs_images() {
+                let (jpegs, input_s) = robot.images()?;
+                observe(&DeployEvent::Images {
+                    t_s: now,
+                    jpegs: jpegs.clone(),
+                });
+                (Some(jpegs), input_s)
+            } else {
+                (None, robot.input_s())
+            };
+            let obs = Obs {
+                t_s: now,
+                state: s,
+                delta_state: delta,
+                images,
+            };
+            let (actions, network_s) = source.infer(&obs)?;
+            ex.requested();
+            if !actions.is_empty() && network_s.is_finite() {
+                inflight = Some((
+                    now + input_s + network_s,
+                    Chunk {
+                        obs_time_s: now,
+                        obs_state: s,
+                        actions,
+                        input_s,
+                        network_s,
+                    },
+                ));
+            }
+        }
+        let command = ex.tick(&s, &rs.chest_from_hand);
+        let dispatch = robot.send(&command)?;
+        ex.dispatched(dispatch);
+        observe(&DeployEvent::Tick {
+            t_s: now,
+            state: s,
+            command,
+        });
+        robot.advance(dt)?;
+        prev = s;
+        k += 1;
+        let o = robot.outcome();
+        if o != Outcome::Running {
+            break o;
+        }
+        if now + dt >= max_s {
+            break Outcome::TimedOut;
+        }
+    };
+    Ok(summary(
+        &ex,
+        outcome,
+        k as f64 * dt,
+        0,
+        &[],
+        &overhead,
+        dt * 1e3,
+    ))
+}
+
+/// A request to the inference thread.
+struct Request {
+    obs: Obs,
+    input_s: f64,
+}
+
+/// Runs one episode in real time: ticks on wall-clock deadlines of the control period,
+/// inference on a background thread (a source's stated network time is waited out when
+/// longer than the computation). Stops at the robot's outcome or after `max_s`.
+pub fn run_realtime(
+    robot: &mut dyn Robot,
+    source: Box<dyn ChunkSource>,
+    cfg: &RobotConfig,
+    max_s: f64,
+    observe: &mut dyn FnMut(&DeployEvent),
+) -> Result<EpisodeSummary, Error> {
+    let dt = cfg.dt_s();
+    let needs_images = source.needs_images();
+    let (req_tx, req_rx) = mpsc::channel::<Request>();
+    let (res_tx, res_rx) = mpsc::channel::<Result<Option<Chunk>, Error>>();
+    let worker = std::thread::spawn(move || {
+        let mut source = source;
+        for req in req_rx {
+            let t = Instant::now();
+            let out = source.infer(&req.obs).map(|(actions, network_s)| {
+                if actions.is_empty() || !network_s.is_finite() {
+                    return None; // a stalled policy never answers
+                }
+                let spent = t.elapsed().as_secs_f64();
+                if network_s > spent {
+                    std::thread::sleep(Duration::from_secs_f64(network_s - spent));
+                }
+                Some(Chunk {
+                    obs_time_s: req.obs.t_s,
+                    obs_state: req.obs.state,
+                    actions,
+                    input_s: req.input_s,
+                    network_s: network_s.max(spent),
+                })
+            });
+            if res_tx.send(out).is_err() {
+                break;
+            }
+        }
+    });
+    let mut ex = Executor::new(cfg);
+    let start = robot.state()?;
+    let mut prev = policy_state(&start, &start);
+    let (mut misses, mut periods, mut overhead) = (0usize, Vec::new(), Vec::new());
+    let t0 = Instant::now();
+    let mut last_tick: Option<Instant> = None;
+    let mut k = 0u64;
+    let result = (|| -> Result<Outcome, Error> {
+        loop {
+            let deadline = t0 + Duration::from_secs_f64(k as f64 * dt);
+            let now_i = Instant::now();
+            if deadline > now_i {
+                std::thread::sleep(deadline - now_i);
+            }
+            let woke = Instant::now();
+            if woke.duration_since(deadline).as_secs_f64() > 0.1 * dt {
+                misses += 1;
+            }
+            if let Some(l) = last_tick {
+                periods.push(woke.duration_since(l).as_secs_f64() * 1e3);
+            }
+            last_tick = Some(woke);
+            let now = woke.duration_since(t0).as_secs_f64();
+            let rs = robot.state()?;
+            let s = policy_state(&start, &rs);
+            let delta = if k == 0 {
+                Action::hold(s.gripper)
+            } else {
+                encode(&prev, &s)
+            };
+            while let Ok(r) = res_rx.try_recv() {
+                if let Some(chunk) = r? {
+                    let t = Instant::now();
+                    let splice = ex.splice(&chunk, now, &s);
+                    overhead.push(t.elapsed().as_secs_f64() * 1e3);
+                    observe(&DeployEvent::Splice {
+                        splice,
+                        rolled: rolled(&chunk),
+                    });
+                }
+            }
+            if ex.wants_inference() {
+                let t = Instant::now();
+                let images = if needs_images {
+                    robot.images().ok().map(|(j, _)| j)
+                } else {
+                    None
+                };
+                let input_s = t.elapsed().as_secs_f64();
+                let obs = Obs {
+                    t_s: now,
+                    state: s,
+                    delta_state: delta,
+                    images,
+                };
+                ex.requested();
+                if req_tx.send(Request { obs, input_s }).is_err() {
+                    return Err(Error::Robot {
+                        reason: "the inference thread stopped".into(),
+                    });
+                }
+            }
+            let command = ex.tick(&s, &rs.chest_from_hand);
+            let dispatch = robot.send(&command)?;
+            ex.dispatched(dispatch);
+            observe(&DeployEvent::Tick {
+                t_s: now,
+                state: s,
+                command,
+            });
+            robot.advance(dt)?;
+            prev = s;
+            k += 1;
+            let o = robot.outcome();
+            if o != Outcome::Running {
+                return Ok(o);
+            }
+            if now + dt >= max_s {
+                return Ok(Outcome::TimedOut);
+            }
+        }
+    })();
+    drop(req_tx);
+    let _ = worker.join();
+    let outcome = match result {
+        Ok(o) => o,
+        Err(e) => {
+            let _ = robot.emergency_stop();
+            return Err(e);
+        }
+    };
+    Ok(summary(
+        &ex,
+        outcome,
+        t0.elapsed().as_secs_f64(),
+        misses,
+        &periods,
+        &overhead,
+        dt * 1e3,
+    ))
+}
+
+/// The hand pose of a state as an isometry (for recordings).
+pub fn hand_pose(s: &State) -> Isometry3<f64> {
+    Isometry3::from_parts(s.hand_p_m.into(), s.hand_q)
+}

@@ -1,0 +1,353 @@
+//! The receding-horizon executor (paper §IV-C, §IV-D), free of clocks and threads: the
+//! runners call [`Executor::tick`] at the control rate and [`Executor::splice`] when a chunk
+//! arrives; it decides when the next inference is due, turns waypoints into filtered
+//! commands, and keeps the per-splice record every summary is built from.
+//!
+//! A chunk's actions are rolled forward from the observation-time state with the labeling
+//! codec into waypoints (states); each tick commands the base towards the next waypoint over
+//! one period and the arm to its hand pose. With no waypoint left, the base is stopped at once
+//! and the arm held.
+
+use std::collections::VecDeque;
+
+use mumi_kinematics::{Isometry3, Translation3, wrap_angle};
+use mumi_labeling::{Action, State, decode};
+use serde::{Deserialize, Serialize};
+
+use crate::config::RobotConfig;
+use crate::matching::match_index;
+use crate::safety::{BaseCommand, SafetyFilter};
+
+/// A chunk from the policy.
+#[derive(Debug, Clone)]
+pub struct Chunk {
+    /// When its observation was taken, s.
+    pub obs_time_s: f64,
+    /// The observation-time state.
+    pub obs_state: State,
+    /// The actions, `T_p` of them.
+    pub actions: Vec<Action>,
+    /// Image acquisition time, s (Δ_in).
+    pub input_s: f64,
+    /// Network time, s (Δ_net).
+    pub network_s: f64,
+}
+
+/// What one splice did.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Splice {
+    /// When the chunk took over, s.
+    pub t_s: f64,
+    /// The first executed action.
+    pub i_star: usize,
+    /// Waypoints dropped before it (= `i*`).
+    pub dropped: usize,
+    /// Waypoints of the previous chunk left unexecuted.
+    pub replaced: usize,
+    /// The first executed base waypoint lies behind the current pose along the heading.
+    pub backward: bool,
+    /// Δ_in, ms.
+    pub input_ms: f64,
+    /// Δ_net, ms.
+    pub network_ms: f64,
+    /// Δ_exe, ms (filled with the first command of the chunk).
+    pub dispatch_ms: f64,
+}
+
+impl Splice {
+    /// Δ_in + Δ_net + Δ_exe, ms.
+    pub fn total_ms(&self) -> f64 {
+        self.input_ms + self.network_ms + self.dispatch_ms
+    }
+}
+
+/// One control tick's output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// Filtered base command.
+    pub base: BaseCommand,
+    /// Filtered chest-relative hand target.
+    pub chest_from_hand: Isometry3<f64>,
+    /// Gripper target in `[0, 1]`.
+    pub gripper: f64,
+    /// The waypoint commanded (`None`: stopped, no waypoint left).
+    pub target: Option<State>,
+}
+
+impl Command {
+    /// Whether the base is commanded to stand still.
+    pub fn is_stop(&self) -> bool {
+        self.target.is_none()
+    }
+}
+
+/// The executor.
+#[derive(Debug, Clone)]
+pub struct Executor {
+    cfg: RobotConfig,
+    filter: SafetyFilter,
+    waypoints: VecDeque<State>,
+    executed: usize,
+    in_flight: bool,
+    latency_estimate_s: f64,
+    splices: Vec<Splice>,
+    awaiting_dispatch: Option<usize>,
+    last_target: Option<State>,
+    reference: Option<State>,
+    tracking_sq: Vec<f64>,
+    commanded_v: Vec<f64>,
+    stops: usize,
+}
+
+impl Executor {
+    /// An executor with nothing to execute yet.
+    pub fn new(cfg: &RobotConfig) -> Self {
+        Self {
+            filter: SafetyFilter::new(&cfg.limits, cfg.dt_s()),
+            cfg: cfg.clone(),
+            waypoints: VecDeque::new(),
+            executed: 0,
+            in_flight: false,
+            latency_estimate_s: 0.15,
+            splices: Vec::new(),
+            awaiting_dispatch: None,
+            last_target: None,
+            reference: None,
+            tracking_sq: Vec::new(),
+            commanded_v: Vec::new(),
+            stops: 0,
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &RobotConfig {
+        &self.cfg
+    }
+
+    /// Whether an inference should be requested now: none is running, and the current chunk
+    /// will have executed `T_a` waypoints by the time one requested now is expected back (or
+    /// there is no chunk).
+    pub fn wants_inference(&self) -> bool {
+        if self.in_flight {
+            return false;
+        }
+        if self.waypoints.is_empty() {
+            return true;
+        }
+        let lead = (self.latency_estimate_s / self.cfg.dt_s()).ceil() as usize;
+        self.executed + lead >= self.cfg.executed
+    }
+
+    /// Marks an inference as requested.
+    pub fn requested(&mut self) {
+        self.in_flight = true;
+    }
+
+    /// Waypoints left.
+    pub fn remaining(&self) -> usize {
+        self.waypoints.len()
+    }
+
+    /// A chunk arrives at `now_s` with the robot at `current`: matched, spliced in.
+    pub fn splice(&mut self, chunk: &Chunk, now_s: f64, current: &State) -> Splice {
+        self.in_flight = false;
+        let elapsed = (now_s - chunk.obs_time_s).max(0.0);
+        self.latency_estimate_s = 0.7 * self.latency_estimate_s + 0.3 * elapsed;
+        let rolled: Vec<State> = std::iter::once(chunk.obs_state)
+            .chain(decode(&chunk.obs_state, &chunk.actions))
+            .collect();
+        let i_star = match_index(
+            self.cfg.matching,
+            &rolled,
+            current,
+            elapsed,
+            self.cfg.dt_s(),
+            &self.cfg.weights,
+        );
+        let replaced = self.waypoints.len();
+        self.waypoints = rolled[i_star + 1..].iter().copied().collect();
+        self.reference = Some(rolled[i_star]);
+        self.executed = 0;
+        let backward = self.waypoints.front().is_some_and(|first| {
+            current.base.between(&first.base).x_m < -self.cfg.backward_tolerance_m
+        });
+        let s = Splice {
+            t_s: now_s,
+            i_star,
+            dropped: i_star,
+            replaced,
+            backward,
+            input_ms: chunk.input_s * 1e3,
+            network_ms: chunk.network_s * 1e3,
+            dispatch_ms: 0.0,
+        };
+        self.splices.push(s);
+        self.awaiting_dispatch = Some(self.splices.len() - 1);
+        s
+    }
+
+    /// The command of this tick for the robot at `current` (its hand at `chest_from_hand`).
+    pub fn tick(&mut self, current: &State, chest_from_hand: &Isometry3<f64>) -> Command {
+        let dt = self.cfg.dt_s();
+        if let Some(prev) = self.last_target {
+            let d = prev.base.translation() - current.base.translation();
+            self.tracking_sq.push(d.norm_squared());
+        }
+        let cmd = match self.waypoints.pop_front() {
+            Some(target) => {
+                self.executed += 1;
+                // Feedforward from the waypoint the robot should be at now to the next, plus
+                // feedback on the error to the former (a unicycle tracking law, Kanayama
+                // et al. 1990).
+                let reference = self.reference.unwrap_or(*current);
+                let step = reference.base.between(&target.base);
+                let (v_ff, w_ff) = (step.x_m / dt, wrap_angle(step.yaw_rad) / dt);
+                let e = current.base.between(&reference.base);
+                let e_yaw = wrap_angle(e.yaw_rad);
+                let g = &self.cfg.tracking;
+                let base = self.filter.base(BaseCommand {
+                    v_mps: v_ff * e_yaw.cos() + g.k_x * e.x_m,
+                    omega_radps: w_ff
+                        + v_ff * (g.k_y * e.y_m + g.k_yaw * e_yaw.sin())
+                        + g.k_turn * e_yaw,
+                    lateral_mps: step.y_m / dt + g.k_x * e.y_m,
+                });
+                self.reference = Some(target);
+                let want =
+                    Isometry3::from_parts(Translation3::from(target.hand_p_m), target.hand_q);
+                let hand = self.filter.hand(&want, &self.cfg.mount);
+                self.last_target = Some(target);
+                Command {
+                    base,
+                    chest_from_hand: hand,
+                    gripper: target.gripper.clamp(0.0, 1.0),
+                    target: Some(target),
+                }
+            }
+            None => {
+                self.stops += 1;
+                self.last_target = None;
+                self.reference = None;
+                self.filter.hold_hand(chest_from_hand);
+                Command {
+                    base: self.filter.stop(),
+                    chest_from_hand: *chest_from_hand,
+                    gripper: current.gripper,
+                    target: None,
+                }
+            }
+        };
+        self.commanded_v.push(cmd.base.v_mps);
+        cmd
+    }
+
+    /// Records the dispatch time of the first command after a splice, s.
+    pub fn dispatched(&mut self, dispatch_s: f64) {
+        if let Some(i) = self.awaiting_dispatch.take() {
+            self.splices[i].dispatch_ms = dispatch_s * 1e3;
+        }
+    }
+
+    /// Every splice so far.
+    pub fn splices(&self) -> &[Splice] {
+        &self.splices
+    }
+
+    /// Ticks with no waypoint to execute.
+    pub fn stops(&self) -> usize {
+        self.stops
+    }
+
+    /// RMS distance between the robot and the waypoint commanded one tick before, m.
+    pub fn tracking_rmse_m(&self) -> f64 {
+        if self.tracking_sq.is_empty() {
+            return 0.0;
+        }
+        (self.tracking_sq.iter().sum::<f64>() / self.tracking_sq.len() as f64).sqrt()
+    }
+
+    /// Largest jerk of the commanded forward speed, m/s³.
+    pub fn max_jerk(&self) -> f64 {
+        let dt = self.cfg.dt_s();
+        self.commanded_v
+            .windows(3)
+            .map(|w| ((w[2] - 2.0 * w[1] + w[0]) / (dt * dt)).abs())
+            .fold(0.0, f64::max)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::matching::Matching;
+    use mumi_kinematics::Se2;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    fn state(x: f64) -> State {
+        State {
+            base: Se2::new(x, 0.0, 0.0),
+            hand_p_m: Vector3::new(0.0, 0.2, 0.4),
+            hand_q: UnitQuaternion::identity(),
+            gripper: 1.0,
+        }
+    }
+
+    fn forward_chunk(obs_x: f64, t: f64) -> Chunk {
+        Chunk {
+            obs_time_s: t,
+            obs_state: state(obs_x),
+            actions: vec![
+                Action {
+                    base: Se2::new(0.03, 0.0, 0.0),
+                    ..Action::hold(1.0)
+                };
+                16
+            ],
+            input_s: 0.033,
+            network_s: 0.087,
+        }
+    }
+
+    #[test]
+    fn splices_match_and_count_backward_corrections() {
+        for (mode, i_star, backward) in [
+            (Matching::State, 1, false),
+            (Matching::Time, 1, false),
+            (Matching::None, 0, true),
+        ] {
+            let cfg = RobotConfig {
+                matching: mode,
+                ..RobotConfig::default()
+            };
+            let mut ex = Executor::new(&cfg);
+            // Observed at x = 0, arriving 142 ms later with the robot at 4.26 cm.
+            let s = ex.splice(&forward_chunk(0.0, 0.0), 0.142, &state(0.0426));
+            assert_eq!((s.i_star, s.backward), (i_star, backward), "{mode:?}");
+            assert_eq!(ex.remaining(), 16 - i_star);
+        }
+    }
+
+    #[test]
+    fn runs_dry_into_a_stop_and_asks_for_chunks_in_time() {
+        let mut ex = Executor::new(&RobotConfig::default());
+        assert!(ex.wants_inference());
+        ex.requested();
+        assert!(!ex.wants_inference());
+        ex.splice(&forward_chunk(0.0, 0.0), 0.0, &state(0.0));
+        let hand = Isometry3::identity();
+        let mut asked_at = None;
+        for k in 0..17 {
+            if ex.wants_inference() && asked_at.is_none() {
+                asked_at = Some(k);
+            }
+            let c = ex.tick(&state(0.03 * k as f64), &hand);
+            assert_eq!(c.is_stop(), k == 16, "tick {k}");
+        }
+        // With the 150 ms first estimate: 2 ticks of lead before T_a = 8.
+        assert_eq!(asked_at, Some(6));
+        assert_eq!(ex.stops(), 1);
+        // The stop is immediate: no deceleration ramp.
+        let c = ex.tick(&state(0.5), &hand);
+        assert_eq!(c.base.v_mps, 0.0);
+    }
+}

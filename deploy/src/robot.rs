@@ -1,0 +1,415 @@
+//! Robots: what the runners observe and command. [`SimBackend`] is the sim's mobile
+//! manipulator; [`AgileX`] drives a Tracer 2.0 base and a Piper arm over two CAN buses;
+//! [`DryRun`] closes the loop on the sim while encoding every command as the AgileX frames it
+//! would send (to a candump log).
+//!
+//! Frames: the base pose is odometry in the robot's odometry frame (the executor makes it
+//! relative to the episode's first pose); the hand pose is the wrist camera in the body
+//! (chest) camera frame, mapped to and from the arm with the mount calibration.
+
+use std::time::{Duration, Instant};
+
+use mumi_kinematics::{Isometry3, Se2};
+use mumi_sim::{RigConfig, RobotCommand, SimRobot, SimRobotConfig, Task};
+
+use crate::can::CanBus;
+use crate::config::Mount;
+use crate::error::Error;
+use crate::executor::Command;
+use crate::piper::{self, EndPose, EndPoseAssembler, GripperCommand};
+use crate::tracer::{self, MotionCommand};
+
+/// What the robot reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotState {
+    /// Base odometry pose.
+    pub base: Se2,
+    /// Wrist camera in the body camera frame.
+    pub chest_from_hand: Isometry3<f64>,
+    /// Gripper aperture in `[0, 1]`.
+    pub gripper: f64,
+}
+
+/// How an episode stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Still going.
+    Running,
+    /// Every sub-goal reached.
+    Success,
+    /// Out of time.
+    TimedOut,
+}
+
+/// A robot.
+pub trait Robot {
+    /// Odometry and proprioception.
+    fn state(&mut self) -> Result<RobotState, Error>;
+    /// The body and wrist camera JPEGs, and how long acquiring them took, s.
+    fn images(&mut self) -> Result<([Vec<u8>; 2], f64), Error>;
+    /// The image acquisition time Δ_in the robot's cameras take, s (reported for sources
+    /// that need no images).
+    fn input_s(&self) -> f64;
+    /// Sends a command; returns the dispatch time Δ_exe, s.
+    fn send(&mut self, cmd: &Command) -> Result<f64, Error>;
+    /// Emergency stop: base to zero, arm stopped.
+    fn emergency_stop(&mut self) -> Result<(), Error>;
+    /// Lets `dt_s` pass: the simulator steps its physics; hardware reads its feedback.
+    fn advance(&mut self, dt_s: f64) -> Result<(), Error>;
+    /// How the episode stands (hardware: always running).
+    fn outcome(&self) -> Outcome;
+}
+
+/// The simulated robot.
+pub struct SimBackend {
+    robot: SimRobot,
+    /// Time to render both cameras is real; this is the acquisition time reported (Δ_in), s.
+    input_s: f64,
+}
+
+/// Physics substep of the simulated robot, s.
+pub const SIM_STEP_S: f64 = 0.005;
+
+impl SimBackend {
+    /// A simulated robot for `task` (room and start pose from `seed`); images are reported
+    /// as taking `input_s` to acquire.
+    pub fn new(
+        task: Task,
+        seed: u64,
+        rig: &RigConfig,
+        cfg: &SimRobotConfig,
+        input_s: f64,
+    ) -> Result<Self, Error> {
+        Ok(Self {
+            robot: SimRobot::new(task, seed, rig, cfg)?,
+            input_s,
+        })
+    }
+
+    /// The simulated robot.
+    pub fn sim(&self) -> &SimRobot {
+        &self.robot
+    }
+}
+
+impl Robot for SimBackend {
+    fn input_s(&self) -> f64 {
+        self.input_s
+    }
+
+    fn state(&mut self) -> Result<RobotState, Error> {
+        Ok(RobotState {
+            base: self.robot.odometry(),
+            chest_from_hand: self.robot.chest_from_hand(),
+            gripper: self.robot.gripper(),
+        })
+    }
+
+    fn images(&mut self) -> Result<([Vec<u8>; 2], f64), Error> {
+        Ok((self.robot.render()?, self.input_s))
+    }
+
+    fn send(&mut self, cmd: &Command) -> Result<f64, Error> {
+        self.robot.command(RobotCommand {
+            v_mps: cmd.base.v_mps,
+            omega_radps: cmd.base.omega_radps,
+            chest_from_hand: cmd.chest_from_hand,
+            gripper: cmd.gripper,
+        });
+        Ok(self.robot.config().actuation_delay_s)
+    }
+
+    fn emergency_stop(&mut self) -> Result<(), Error> {
+        self.robot.emergency_stop();
+        Ok(())
+    }
+
+    fn advance(&mut self, dt_s: f64) -> Result<(), Error> {
+        let n = (dt_s / SIM_STEP_S).round().max(1.0) as usize;
+        for _ in 0..n {
+            self.robot.step(dt_s / n as f64);
+        }
+        Ok(())
+    }
+
+    fn outcome(&self) -> Outcome {
+        if self.robot.success() {
+            Outcome::Success
+        } else if self.robot.timed_out() {
+            Outcome::TimedOut
+        } else {
+            Outcome::Running
+        }
+    }
+}
+
+/// The AgileX Tracer 2.0 base and Piper arm over CAN.
+pub struct AgileX {
+    base_bus: Box<dyn CanBus>,
+    arm_bus: Box<dyn CanBus>,
+    mount: Mount,
+    odom: Se2,
+    velocity: (f64, f64),
+    arm: Option<EndPose>,
+    assembler: EndPoseAssembler,
+    gripper: f64,
+    fault: Option<String>,
+    last_feedback: Instant,
+}
+
+impl AgileX {
+    /// Takes the buses, puts the base under CAN command, enables the arm's motors and puts
+    /// the arm in end-pose mode.
+    pub fn connect(
+        mut base_bus: Box<dyn CanBus>,
+        mut arm_bus: Box<dyn CanBus>,
+        mount: &Mount,
+    ) -> Result<Self, Error> {
+        base_bus.send(&tracer::enable_can_control())?;
+        arm_bus.send(&piper::motor_enable(true))?;
+        arm_bus.send(&piper::end_pose_mode(50))?;
+        Ok(Self {
+            base_bus,
+            arm_bus,
+            mount: mount.clone(),
+            odom: Se2::identity(),
+            velocity: (0.0, 0.0),
+            arm: None,
+            assembler: EndPoseAssembler::default(),
+            gripper: 1.0,
+            fault: None,
+            last_feedback: Instant::now(),
+        })
+    }
+
+    /// The frames of one command, base first.
+    pub fn frames(&self, cmd: &Command) -> (crate::can::CanFrame, Vec<crate::can::CanFrame>) {
+        let base = MotionCommand {
+            v_mps: cmd.base.v_mps,
+            omega_radps: cmd.base.omega_radps,
+        }
+        .encode();
+        let pose = EndPose::from_isometry(&self.mount.arm_target(&cmd.chest_from_hand));
+        let mut arm: Vec<_> = pose.encode().into();
+        arm.push(
+            GripperCommand {
+                stroke_m: cmd.gripper.clamp(0.0, 1.0) * self.mount.gripper_stroke_m,
+                effort_nm: 1.0,
+                enable: true,
+            }
+            .encode(),
+        );
+        (base, arm)
+    }
+
+    fn read_feedback(&mut self) -> Result<(), Error> {
+        while let Some(f) = self.base_bus.recv(Duration::ZERO)? {
+            self.last_feedback = Instant::now();
+            match tracer::Feedback::decode(&f) {
+                Some(tracer::Feedback::Motion { v_mps, omega_radps }) => {
+                    self.velocity = (v_mps, omega_radps);
+                }
+                Some(tracer::Feedback::System {
+                    vehicle_state,
+                    error_code,
+                    ..
+                }) if vehicle_state != 0 || error_code != 0 => {
+                    self.fault = Some(format!(
+                        "Tracer reports state {vehicle_state}, error {error_code:#06x}"
+                    ));
+                }
+                _ => {}
+            }
+        }
+        while let Some(f) = self.arm_bus.recv(Duration::ZERO)? {
+            match piper::Feedback::decode(&f) {
+                Some(piper::Feedback::EndPosePart { part, raw }) => {
+                    if let Some(p) = self.assembler.push(part, raw) {
+                        self.arm = Some(p);
+                    }
+                }
+                Some(piper::Feedback::Gripper { stroke_m, .. }) => {
+                    self.gripper = (stroke_m / self.mount.gripper_stroke_m).clamp(0.0, 1.0);
+                }
+                Some(piper::Feedback::Status {
+                    arm_status,
+                    error_code,
+                    ..
+                }) if arm_status != 0 || error_code != 0 => {
+                    self.fault = Some(format!(
+                        "Piper reports status {arm_status}, error {error_code:#06x}"
+                    ));
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Robot for AgileX {
+    fn input_s(&self) -> f64 {
+        0.0
+    }
+
+    fn state(&mut self) -> Result<RobotState, Error> {
+        if let Some(reason) = self.fault.take() {
+            return Err(Error::Robot { reason });
+        }
+        let arm = self.arm.ok_or_else(|| Error::Robot {
+            reason: "no end-pose feedback (0x2A2-0x2A4) from the arm yet".into(),
+        })?;
+        Ok(RobotState {
+            base: self.odom,
+            chest_from_hand: self.mount.hand_of(&arm.to_isometry()),
+            gripper: self.gripper,
+        })
+    }
+
+    fn images(&mut self) -> Result<([Vec<u8>; 2], f64), Error> {
+        Err(Error::Robot {
+            reason: "camera capture is not part of the AgileX backend: use a run with \
+                     `deploy robot --dry-run` (cameras from the sim) until a camera source is \
+                     configured"
+                .into(),
+        })
+    }
+
+    fn send(&mut self, cmd: &Command) -> Result<f64, Error> {
+        let t = Instant::now();
+        let (base, arm) = self.frames(cmd);
+        self.base_bus.send(&base)?;
+        for f in &arm {
+            self.arm_bus.send(f)?;
+        }
+        Ok(t.elapsed().as_secs_f64())
+    }
+
+    fn emergency_stop(&mut self) -> Result<(), Error> {
+        self.base_bus.send(
+            &MotionCommand {
+                v_mps: 0.0,
+                omega_radps: 0.0,
+            }
+            .encode(),
+        )?;
+        self.arm_bus.send(&piper::emergency_stop(true))
+    }
+
+    fn advance(&mut self, dt_s: f64) -> Result<(), Error> {
+        self.read_feedback()?;
+        // Integrate the reported velocities (unicycle, mid-step heading).
+        let (v, w) = self.velocity;
+        let yaw = self.odom.yaw_rad + 0.5 * w * dt_s;
+        self.odom = Se2::new(
+            self.odom.x_m + v * dt_s * yaw.cos(),
+            self.odom.y_m + v * dt_s * yaw.sin(),
+            self.odom.yaw_rad + w * dt_s,
+        );
+        if self.last_feedback.elapsed() > Duration::from_secs(1) {
+            return Err(Error::Robot {
+                reason: format!(
+                    "no feedback from the base on {} for 1 s",
+                    self.base_bus.name()
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    fn outcome(&self) -> Outcome {
+        Outcome::Running
+    }
+}
+
+/// The sim in the loop, with every command also encoded as AgileX frames on (dry-run) buses.
+pub struct DryRun {
+    sim: SimBackend,
+    base_bus: Box<dyn CanBus>,
+    arm_bus: Box<dyn CanBus>,
+    mount: Mount,
+    frames_sent: usize,
+}
+
+impl DryRun {
+    /// Sends the AgileX set-up frames to the buses and wraps the simulated robot.
+    pub fn new(
+        sim: SimBackend,
+        mut base_bus: Box<dyn CanBus>,
+        mut arm_bus: Box<dyn CanBus>,
+        mount: &Mount,
+    ) -> Result<Self, Error> {
+        base_bus.send(&tracer::enable_can_control())?;
+        arm_bus.send(&piper::motor_enable(true))?;
+        arm_bus.send(&piper::end_pose_mode(50))?;
+        Ok(Self {
+            sim,
+            base_bus,
+            arm_bus,
+            mount: mount.clone(),
+            frames_sent: 3,
+        })
+    }
+
+    /// Frames written so far.
+    pub fn frames_sent(&self) -> usize {
+        self.frames_sent
+    }
+
+    /// The simulated robot.
+    pub fn sim(&self) -> &SimBackend {
+        &self.sim
+    }
+}
+
+impl Robot for DryRun {
+    fn input_s(&self) -> f64 {
+        self.sim.input_s()
+    }
+
+    fn state(&mut self) -> Result<RobotState, Error> {
+        self.sim.state()
+    }
+
+    fn images(&mut self) -> Result<([Vec<u8>; 2], f64), Error> {
+        self.sim.images()
+    }
+
+    fn send(&mut self, cmd: &Command) -> Result<f64, Error> {
+        let t = Instant::now();
+        let base = MotionCommand {
+            v_mps: cmd.base.v_mps,
+            omega_radps: cmd.base.omega_radps,
+        }
+        .encode();
+        self.base_bus.send(&base)?;
+        for f in EndPose::from_isometry(&self.mount.arm_target(&cmd.chest_from_hand)).encode() {
+            self.arm_bus.send(&f)?;
+        }
+        self.arm_bus.send(
+            &GripperCommand {
+                stroke_m: cmd.gripper.clamp(0.0, 1.0) * self.mount.gripper_stroke_m,
+                effort_nm: 1.0,
+                enable: true,
+            }
+            .encode(),
+        )?;
+        self.frames_sent += 5;
+        let dispatch = t.elapsed().as_secs_f64();
+        Ok(dispatch + self.sim.send(cmd)?)
+    }
+
+    fn emergency_stop(&mut self) -> Result<(), Error> {
+        self.arm_bus.send(&piper::emergency_stop(true))?;
+        self.frames_sent += 1;
+        self.sim.emergency_stop()
+    }
+
+    fn advance(&mut self, dt_s: f64) -> Result<(), Error> {
+        self.sim.advance(dt_s)
+    }
+
+    fn outcome(&self) -> Outcome {
+        self.sim.outcome()
+    }
+}
