@@ -328,6 +328,9 @@ pub fn run_simulated(
     ))
 }
 
+/// Keep-alive sends per control tick in real time: 5 at 10 Hz is the Tracer's 50 Hz.
+pub const KEEPALIVE_PER_TICK: usize = 5;
+
 /// A request to the inference thread.
 struct Request {
     obs: Obs,
@@ -443,7 +446,19 @@ pub fn run_realtime(
                 state: s,
                 command,
             });
-            robot.advance(dt)?;
+            // Between ticks: the base's keep-alive at the command rate.
+            let sub = KEEPALIVE_PER_TICK;
+            for j in 1..=sub {
+                robot.advance(dt / sub as f64)?;
+                if j < sub {
+                    let at = deadline + Duration::from_secs_f64(dt * j as f64 / sub as f64);
+                    let n = Instant::now();
+                    if at > n {
+                        std::thread::sleep(at - n);
+                    }
+                    robot.keepalive(cfg.limits.watchdog_s)?;
+                }
+            }
             prev = s;
             k += 1;
             let o = robot.outcome();

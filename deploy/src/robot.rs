@@ -52,6 +52,11 @@ pub trait Robot {
     fn input_s(&self) -> f64;
     /// Sends a command; returns the dispatch time Δ_exe, s.
     fn send(&mut self, cmd: &Command) -> Result<f64, Error>;
+    /// Between control ticks: hardware whose base stops without fresh commands (the Tracer
+    /// wants ≥ 50 Hz) repeats the last one, or zero once it is older than `watchdog_s`.
+    fn keepalive(&mut self, _watchdog_s: f64) -> Result<(), Error> {
+        Ok(())
+    }
     /// Emergency stop: base to zero, arm stopped.
     fn emergency_stop(&mut self) -> Result<(), Error>;
     /// Lets `dt_s` pass: the simulator steps its physics; hardware reads its feedback.
@@ -155,6 +160,22 @@ pub struct AgileX {
     gripper: f64,
     fault: Option<String>,
     last_feedback: Instant,
+    last_base: Option<(Instant, MotionCommand)>,
+}
+
+/// The base frame to repeat: the last command while fresh, zero after `watchdog_s`.
+fn keepalive_frame(
+    last: Option<(Instant, MotionCommand)>,
+    watchdog_s: f64,
+) -> crate::can::CanFrame {
+    match last {
+        Some((at, cmd)) if at.elapsed().as_secs_f64() <= watchdog_s => cmd.encode(),
+        _ => MotionCommand {
+            v_mps: 0.0,
+            omega_radps: 0.0,
+        }
+        .encode(),
+    }
 }
 
 impl AgileX {
@@ -179,6 +200,7 @@ impl AgileX {
             gripper: 1.0,
             fault: None,
             last_feedback: Instant::now(),
+            last_base: None,
         })
     }
 
@@ -275,9 +297,15 @@ impl Robot for AgileX {
         })
     }
 
+    fn keepalive(&mut self, watchdog_s: f64) -> Result<(), Error> {
+        self.base_bus
+            .send(&keepalive_frame(self.last_base, watchdog_s))
+    }
+
     fn send(&mut self, cmd: &Command) -> Result<f64, Error> {
         let t = Instant::now();
         let (base, arm) = self.frames(cmd);
+        self.last_base = MotionCommand::decode(&base).map(|c| (t, c));
         self.base_bus.send(&base)?;
         for f in &arm {
             self.arm_bus.send(f)?;
@@ -329,6 +357,7 @@ pub struct DryRun {
     arm_bus: Box<dyn CanBus>,
     mount: Mount,
     frames_sent: usize,
+    last_base: Option<(Instant, MotionCommand)>,
 }
 
 impl DryRun {
@@ -348,6 +377,7 @@ impl DryRun {
             arm_bus,
             mount: mount.clone(),
             frames_sent: 3,
+            last_base: None,
         })
     }
 
@@ -375,13 +405,20 @@ impl Robot for DryRun {
         self.sim.images()
     }
 
+    fn keepalive(&mut self, watchdog_s: f64) -> Result<(), Error> {
+        self.frames_sent += 1;
+        self.base_bus
+            .send(&keepalive_frame(self.last_base, watchdog_s))
+    }
+
     fn send(&mut self, cmd: &Command) -> Result<f64, Error> {
         let t = Instant::now();
-        let base = MotionCommand {
+        let command = MotionCommand {
             v_mps: cmd.base.v_mps,
             omega_radps: cmd.base.omega_radps,
-        }
-        .encode();
+        };
+        self.last_base = Some((t, command));
+        let base = command.encode();
         self.base_bus.send(&base)?;
         for f in EndPose::from_isometry(&self.mount.arm_target(&cmd.chest_from_hand)).encode() {
             self.arm_bus.send(&f)?;

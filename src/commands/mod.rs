@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 mod bench;
 mod catalog;
+mod deploy;
 mod eval;
 mod ingest;
 mod label;
@@ -28,6 +29,7 @@ enum Command {
     Train(train::Args),
     Eval(eval::Args),
     Bench(bench::Args),
+    Deploy(deploy::Args),
 }
 
 /// Runs the parsed command.
@@ -40,5 +42,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Deploy(args) => deploy::run(args),
     }
 }

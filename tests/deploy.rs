@@ -1,0 +1,208 @@
+//! End-to-end: `mumi deploy sim` with a replayed session and with a trained run (summary JSON,
+//! Rerun recording), and `mumi deploy robot --dry-run` writing the AgileX frames it would
+//! send as a candump log.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mumi"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "mumi {args:?}:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let p = |n: &str| d.join(n).display().to_string();
+    let (s, c) = (p("s"), p("c"));
+    ok(&[
+        "simulate",
+        "--out",
+        &s,
+        "--sessions",
+        "2",
+        "--seed",
+        "4",
+        "--seconds",
+        "6",
+    ]);
+    ok(&["ingest", "--catalog", &c, &s]);
+    ok(&["catalog", "--catalog", &c, "snapshot", "create", "raw"]);
+    ok(&[
+        "label",
+        "--catalog",
+        &c,
+        "--snapshot",
+        "raw",
+        "--name",
+        "chest",
+    ]);
+    ok(&["catalog", "--catalog", &c, "snapshot", "create", "pinned"]);
+    let ls = ok(&["catalog", "--catalog", &c, "ls", "--json"]);
+    let rows: serde_json::Value = serde_json::from_str(&ls).unwrap();
+    let id = rows[0]["session_id"].as_str().unwrap().to_owned();
+
+    // Replay: every summary field, per episode and aggregated.
+    let (summary, rrd) = (p("replay.json"), p("replay.rrd"));
+    let replay = format!("replay:{}", &id[..8]);
+    let text = ok(&[
+        "deploy",
+        "sim",
+        "--catalog",
+        &c,
+        "--policy",
+        &replay,
+        "--episodes",
+        "2",
+        "--latency-ms",
+        "142",
+        "--summary",
+        &summary,
+        "--rrd",
+        &rrd,
+    ]);
+    assert!(text.contains("2 episodes"), "{text}");
+    let r = json(Path::new(&summary));
+    assert_eq!(r["episodes"].as_array().unwrap().len(), 2);
+    for obj in [&r["episodes"][0], &r["aggregate"]] {
+        for key in [
+            "success",
+            "duration_s",
+            "i_star_mean",
+            "i_star_std",
+            "dropped_per_splice",
+            "backward_corrections",
+            "max_jerk",
+            "tracking_rmse_m",
+            "deadline_misses",
+        ] {
+            assert!(!obj[key].is_null(), "{key} missing in {obj}");
+        }
+        for part in ["input", "network", "dispatch", "total"] {
+            assert!(
+                obj["latency_ms"][part]["mean"].is_number(),
+                "{part} in {obj}"
+            );
+            assert!(obj["latency_ms"][part]["std"].is_number());
+        }
+    }
+    let total = r["aggregate"]["latency_ms"]["total"]["mean"]
+        .as_f64()
+        .unwrap();
+    assert!((total - 142.0).abs() < 1.0, "{total}");
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
+    assert!(
+        !run(&["deploy", "sim", "--catalog", &c, "--policy", "replay:zzz"])
+            .status
+            .success()
+    );
+
+    // A trained run, closed loop in sim, then the dry run on the robot.
+    let cfg = d.join("train.toml");
+    std::fs::write(
+        &cfg,
+        "epochs = 1\nbatch_size = 16\nimage_resize = 36\nimage_crop = 32\n\
+         [policy]\nencoder_width = 16\n[policy.unet]\ndown_dims = [32, 64]\nkernel = 3\nstep_embed_dim = 32\n",
+    )
+    .unwrap();
+    let run_dir = p("run");
+    ok(&[
+        "train",
+        "--catalog",
+        &c,
+        "--snapshot",
+        "pinned",
+        "--labels",
+        "chest",
+        "--out",
+        &run_dir,
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    let learned = p("learned.json");
+    ok(&[
+        "deploy",
+        "sim",
+        "--run",
+        &run_dir,
+        "--task",
+        "turn_off_the_light",
+        "--max-s",
+        "5",
+        "--summary",
+        &learned,
+    ]);
+    let l = json(Path::new(&learned));
+    assert!(l["episodes"][0]["splices"].as_u64().unwrap() >= 3, "{l}");
+
+    let out = run(&[
+        "deploy",
+        "robot",
+        "--run",
+        &run_dir,
+        "--base-can",
+        "can0",
+        "--arm-can",
+        "can1",
+    ]);
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("camera") && e.contains("--dry-run"), "{e}");
+
+    let dump = p("robot.candump");
+    ok(&[
+        "deploy",
+        "robot",
+        "--run",
+        &run_dir,
+        "--base-can",
+        "can0",
+        "--arm-can",
+        "can1",
+        "--dry-run",
+        "--candump",
+        &dump,
+        "--max-s",
+        "2",
+    ]);
+    let text = std::fs::read_to_string(&dump).unwrap();
+    let mut per_id: HashMap<(String, u16), usize> = HashMap::new();
+    let mut stamps = Vec::new();
+    for line in text.lines() {
+        let (t, iface, f) = mumi_deploy::can::CanFrame::parse_candump(line)
+            .unwrap_or_else(|| panic!("not a candump line: {line:?}"));
+        assert_eq!(f.data.len(), 8, "{line}");
+        stamps.push(t);
+        *per_id.entry((iface, f.id)).or_default() += 1;
+    }
+    let n = |iface: &str, id: u16| per_id.get(&(iface.into(), id)).copied().unwrap_or(0);
+    assert_eq!(n("can0", 0x421), 1, "{per_id:?}");
+    assert_eq!(n("can1", 0x471), 1);
+    assert_eq!(n("can1", 0x151), 1);
+    // Motion commands at ≥ 50 Hz over the 2 s (ticks and keep-alives).
+    assert!(n("can0", 0x111) >= 90, "{} motion frames", n("can0", 0x111));
+    for id in [0x152, 0x153, 0x154, 0x159] {
+        assert!(n("can1", id) >= 15, "{id:#x}: {}", n("can1", id));
+    }
+    assert_eq!(n("can1", 0x150), 1); // the emergency stop at the end
+    assert!(stamps.windows(2).all(|w| w[1] >= w[0]));
+}
