@@ -70,7 +70,25 @@ fi
 echo
 "$mumi" eval offline --run "$run"
 "$mumi" bench policy --run "$run" --iters 10
+
+# Stage 5: the trained policy closed loop on the simulated robot (asynchronous execution,
+# state matching, safety filter), and the replay of a demonstration through the same
+# executor at the paper's 142 ms latency.
+echo
+echo "== deploy: tiny run on the simulated robot, turn_off_the_light, 2 episodes"
+"$mumi" deploy sim --run "$run" --task turn_off_the_light --episodes 2 --max-s 30 \
+    --rrd "$out/deploy.rrd" --summary "$out/deploy.json"
+session=$("$mumi" catalog --catalog "$catalog" ls --snapshot "$snapshot" --json \
+    | python3 -c 'import json,sys; print(json.load(sys.stdin)[0]["session_id"])' 2>/dev/null || true)
+if [ -n "$session" ]; then
+    echo
+    echo "== deploy: replay of session $session at 142 ms, state matching vs none"
+    "$mumi" deploy sim --catalog "$catalog" --policy "replay:$session" --labels demo-chest \
+        --latency-ms 142 --matching state --summary "$out/replay-state.json" | tail -1
+    "$mumi" deploy sim --catalog "$catalog" --policy "replay:$session" --labels demo-chest \
+        --latency-ms 142 --matching none --summary "$out/replay-none.json" | tail -1
+fi
 echo
 echo "Browse: $mumi catalog --catalog $catalog show <session-id>"
 echo "Report: $out/report.html"
-echo "Rerun:  rerun $out/ingest.rrd $out/train.rrd   (viewer 0.36.3)"
+echo "Rerun:  rerun $out/ingest.rrd $out/train.rrd $out/deploy.rrd   (viewer 0.36.3)"

@@ -224,6 +224,37 @@ fn train_overfits_and_reruns_are_bit_identical() {
     // Predicting the mean action scores about 0.44 here; an untrained network about 0.6.
     assert!(l1 < 0.33, "normalised L1 {l1}");
 
+    // The ACT baseline trains through the same pipeline and evaluates the same way.
+    let act_cfg = d.join("act.toml");
+    std::fs::write(
+        &act_cfg,
+        "epochs = 2\nbatch_size = 16\nimage_resize = 36\nimage_crop = 32\nval_fraction = 0.0\n\
+         [policy]\nmodel = \"act\"\nencoder_width = 16\n\
+         [policy.act]\nd_model = 64\nheads = 4\nencoder_layers = 1\ndecoder_layers = 1\nff_dim = 128\n",
+    )
+    .unwrap();
+    let act = out("act");
+    ok(&[
+        "train",
+        "--catalog",
+        &c,
+        "--snapshot",
+        "pinned",
+        "--labels",
+        "chest",
+        "--out",
+        &act,
+        "--config",
+        act_cfg.to_str().unwrap(),
+    ]);
+    let info = json(&Path::new(&act).join("run.json"));
+    assert_eq!(info["config"]["policy"]["model"], "act");
+    let loss = |i: usize| info["epochs"][i]["train_loss"].as_f64().unwrap();
+    assert!(loss(1) < loss(0), "ACT loss {} → {}", loss(0), loss(1));
+    let e = ok(&["eval", "offline", "--run", &act, "--json"]);
+    let m: serde_json::Value = serde_json::from_str(&e).unwrap();
+    assert!(m["normalised_l1"].as_f64().unwrap().is_finite(), "{e}");
+
     // The run is readable by eval and bench.
     let e = ok(&["eval", "offline", "--run", &fit, "--json"]);
     let m: serde_json::Value = serde_json::from_str(&e).unwrap();

@@ -26,7 +26,7 @@ struct PolicyArgs {
     /// A trained run folder.
     #[arg(long, conflicts_with = "preset")]
     run: Option<PathBuf>,
-    /// A preset's network with random weights: paper, fast or tiny (default: paper).
+    /// A preset's network with random weights: paper, fast, tiny, act or act-tiny (default: paper).
     #[arg(long)]
     preset: Option<String>,
     /// Timed predictions.
@@ -122,7 +122,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (None, preset) => {
                 let name = preset.unwrap_or("paper");
                 let Some(p) = Preset::from_name(name) else {
-                    bail!("--preset {name:?}: expected paper, fast or tiny");
+                    bail!("--preset {name:?}: expected paper, fast, tiny, act or act-tiny");
                 };
                 let cfg = p.config();
                 (

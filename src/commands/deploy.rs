@@ -127,6 +127,9 @@ struct RobotArgs {
     summary: Option<PathBuf>,
 }
 
+/// Makes each episode's chunk source.
+type SourceFactory = Box<dyn FnMut() -> anyhow::Result<Box<dyn ChunkSource>>>;
+
 /// The paper's split of the latency (§IV-D): image input and dispatch, ms.
 const INPUT_MS: f64 = 33.0;
 const DISPATCH_MS: f64 = 22.0;
@@ -332,10 +335,7 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     cfg.matching = matching;
     let p = &a.policy;
     let mut replay_s = None;
-    let (mut make, default_task): (
-        Box<dyn FnMut() -> anyhow::Result<Box<dyn ChunkSource>>>,
-        Task,
-    ) = match (&p.run, &p.policy) {
+    let (mut make, default_task): (SourceFactory, Task) = match (&p.run, &p.policy) {
         (Some(run), _) => {
             let run = run.clone();
             let (prec, dev, lat) = (p.precision.clone(), p.device.clone(), p.latency_ms);

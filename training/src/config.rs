@@ -6,7 +6,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::policy::PolicyConfig;
+use crate::act::ActConfig;
+use crate::policy::{ModelKind, PolicyConfig};
 use crate::unet::UnetConfig;
 
 /// EMA of the weights (Diffusion Policy's `EMAModel`): `decay = 1 − (1 + step / inv_gamma)^−power`,
@@ -106,15 +107,22 @@ pub enum Preset {
     /// Trains in minutes on 2 CPU cores: 64² images, ResNet-18's structure at a quarter of its
     /// width, a two-level U-Net.
     Tiny,
+    /// The ACT baseline with the paper's images and optimiser (§V-A: 4-layer encoder-decoder,
+    /// chunk 16, KL weight 10).
+    Act,
+    /// ACT at the tiny preset's images and encoder, a 2-layer 128-wide transformer.
+    ActTiny,
 }
 
 impl Preset {
-    /// The preset of a name: `paper`, `fast` or `tiny`.
+    /// The preset of a name: `paper`, `fast`, `tiny`, `act` or `act-tiny`.
     pub fn from_name(name: &str) -> Option<Self> {
         match name {
             "paper" | "default" => Some(Preset::Paper),
             "fast" => Some(Preset::Fast),
             "tiny" => Some(Preset::Tiny),
+            "act" => Some(Preset::Act),
+            "act-tiny" => Some(Preset::ActTiny),
             _ => None,
         }
     }
@@ -133,6 +141,31 @@ impl Preset {
                 },
                 ..TrainConfig::default()
             },
+            Preset::Act => TrainConfig {
+                policy: PolicyConfig {
+                    model: ModelKind::Act,
+                    ..PolicyConfig::default()
+                },
+                ..TrainConfig::default()
+            },
+            Preset::ActTiny => {
+                let tiny = Preset::Tiny.config();
+                TrainConfig {
+                    policy: PolicyConfig {
+                        model: ModelKind::Act,
+                        act: ActConfig {
+                            d_model: 128,
+                            heads: 4,
+                            encoder_layers: 2,
+                            decoder_layers: 2,
+                            ff_dim: 256,
+                            ..ActConfig::default()
+                        },
+                        ..tiny.policy.clone()
+                    },
+                    ..tiny
+                }
+            }
             Preset::Tiny => TrainConfig {
                 batch_size: 16,
                 epochs: 30,

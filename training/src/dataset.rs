@@ -262,7 +262,7 @@ impl Dataset {
         let source = DataSource {
             catalog: catalog.root().to_path_buf(),
             snapshot: snapshot.to_owned(),
-            versions: pinned.versions.clone(),
+            versions: pinned.versions,
             label_set: label_set.to_owned(),
             variant: first("variant")?,
             labels_from_snapshot: first("snapshot")?,
@@ -281,10 +281,10 @@ impl Dataset {
                     samples: Vec::new(),
                 }),
             }
-            if valid[row] {
-                if let Some(s) = sessions.last_mut() {
-                    s.samples.push(row);
-                }
+            if valid[row]
+                && let Some(s) = sessions.last_mut()
+            {
+                s.samples.push(row);
             }
         }
 

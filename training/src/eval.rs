@@ -8,7 +8,7 @@ use mumi_labeling::{Action, State, decode};
 
 use crate::config::TrainConfig;
 use crate::dataset::Dataset;
-use crate::policy::DiffusionPolicy;
+use crate::policy::Net;
 use crate::trainer::{BatchTensors, seed_of};
 
 /// Errors of sampled chunks against labels, means over the valid steps of every chunk.
@@ -52,7 +52,7 @@ fn states(data: &Dataset, from: &State, normalised: &[[f64; 11]]) -> Vec<State> 
 /// Samples a chunk for every row (batches of the config's size, noise fixed by its seed)
 /// and measures it against the row's label.
 pub fn evaluate(
-    policy: &DiffusionPolicy,
+    policy: &Net,
     data: &Dataset,
     eval_rows: &[usize],
     cfg: &TrainConfig,

@@ -23,7 +23,7 @@ use tch::{Device, Kind, Tensor, nn};
 use crate::config::TrainConfig;
 use crate::dataset::{crop, decode_chw};
 use crate::error::Error;
-use crate::policy::{Batch, DiffusionPolicy};
+use crate::policy::{Batch, Net};
 use crate::run::{MODEL_FILE, RunInfo};
 
 /// Number format of the weights at inference.
@@ -88,7 +88,7 @@ pub struct Prediction {
 /// A loaded, warm policy.
 pub struct Policy {
     vs: nn::VarStore,
-    net: DiffusionPolicy,
+    net: Net,
     step_films: Vec<Vec<Tensor>>,
     stats: Stats,
     cfg: TrainConfig,
@@ -104,7 +104,7 @@ impl Policy {
     pub fn load(run: &Path, device: Device, precision: Precision) -> Result<Self, Error> {
         let info = RunInfo::read(run)?;
         let mut vs = nn::VarStore::new(device);
-        let net = DiffusionPolicy::new(&vs.root(), &info.config.policy);
+        let net = Net::new(&vs.root(), &info.config.policy, info.config.image_crop);
         let path = run.join(MODEL_FILE);
         vs.load(&path)
             .map_err(Error::torch(format!("loading {path:?}")))?;
@@ -128,7 +128,7 @@ impl Policy {
     ) -> Self {
         tch::manual_seed(cfg.seed as i64);
         let vs = nn::VarStore::new(device);
-        let net = DiffusionPolicy::new(&vs.root(), &cfg.policy);
+        let net = Net::new(&vs.root(), &cfg.policy, cfg.image_crop);
         Self::ready(vs, net, stats, cfg.clone(), device, precision)
     }
 
@@ -136,7 +136,7 @@ impl Policy {
     /// and back loses digits), warmed up.
     pub fn converted(&self, precision: Precision) -> Result<Self, Error> {
         let mut vs = nn::VarStore::new(self.device);
-        let net = DiffusionPolicy::new(&vs.root(), &self.cfg.policy);
+        let net = Net::new(&vs.root(), &self.cfg.policy, self.cfg.image_crop);
         vs.copy(&self.vs)
             .map_err(Error::torch("copying the weights"))?;
         vs.set_kind(Kind::Float);
@@ -152,7 +152,7 @@ impl Policy {
 
     fn ready(
         mut vs: nn::VarStore,
-        net: DiffusionPolicy,
+        net: Net,
         stats: Stats,
         cfg: TrainConfig,
         device: Device,
@@ -167,7 +167,10 @@ impl Policy {
                 encoder.bfloat16();
             }
         }
-        let step_films = net.prepare_steps(device);
+        let step_films = match &net {
+            Net::Diffusion(d) => d.prepare_steps(device),
+            Net::Act(_) => Vec::new(),
+        };
         let policy = Self {
             vs,
             net,
@@ -207,7 +210,7 @@ impl Policy {
     }
 
     /// The network (for offline evaluation).
-    pub fn network(&self) -> &DiffusionPolicy {
+    pub fn network(&self) -> &Net {
         &self.net
     }
 
@@ -233,13 +236,13 @@ impl Policy {
         delta_state: &Tensor,
     ) -> Tensor {
         tch::no_grad(|| {
-            let cond = self.net.condition(&Batch {
+            self.chunk(&Batch {
                 chest,
                 hand,
                 state,
                 delta_state,
-            });
-            self.denoise(&cond)
+            })
+            .0
         })
     }
 
@@ -262,12 +265,24 @@ impl Policy {
             .to_device(self.device)
     }
 
-    fn denoise(&self, cond: &Tensor) -> Tensor {
-        let noise = self.noise(cond.size()[0]);
-        if self.film_cache {
-            self.net.sample_prepared(cond, &self.step_films, &noise)
-        } else {
-            self.net.sample_given_condition(cond, &noise)
+    /// The chunk of one batch of preprocessed observations: the encoder once, then the
+    /// denoiser (diffusion) or the decoder (ACT). Returns it and when the encoder finished.
+    fn chunk(&self, obs: &Batch) -> (Tensor, Instant) {
+        match &self.net {
+            Net::Diffusion(d) => {
+                let cond = d.condition(obs);
+                // Finish the encoder before timing the denoiser.
+                let _ = cond.sum(Kind::Float).double_value(&[]);
+                let t = Instant::now();
+                let noise = self.noise(cond.size()[0]);
+                let x = if self.film_cache {
+                    d.sample_prepared(&cond, &self.step_films, &noise)
+                } else {
+                    d.sample_given_condition(&cond, &noise)
+                };
+                (x, t)
+            }
+            Net::Act(a) => (a.predict(obs), Instant::now()),
         }
     }
 
@@ -297,16 +312,12 @@ impl Policy {
         let delta = self.row(&self.stats.delta_state.normalize(&obs.delta_state.to_vec()));
         let t1 = Instant::now();
         let (chunk, t2) = tch::no_grad(|| {
-            let cond = self.net.condition(&Batch {
+            self.chunk(&Batch {
                 chest: &chest,
                 hand: &hand,
                 state: &state,
                 delta_state: &delta,
-            });
-            // Finish the encoder before timing the denoiser.
-            let _ = cond.sum(Kind::Float).double_value(&[]);
-            let t2 = Instant::now();
-            (self.denoise(&cond), t2)
+            })
         });
         let flat: Vec<f32> = Vec::try_from(chunk.to_device(Device::Cpu).flatten(0, -1))
             .map_err(Error::torch("reading the chunk"))?;

@@ -12,6 +12,7 @@
 //! installs has no CUDA half, so `auto` is the CPU there.
 #![warn(missing_docs)]
 
+mod act;
 mod config;
 mod dataset;
 mod device;
@@ -27,6 +28,7 @@ mod trainer;
 mod unet;
 
 pub use crate::{
+    act::{Act, ActConfig},
     config::{ConfigError, EmaConfig, Preset, TrainConfig},
     dataset::{DataSource, Dataset, DecodeProgress, SessionSpan, Split, crop, decode_chw},
     device::{DeviceChoice, DeviceError},
@@ -34,7 +36,7 @@ pub use crate::{
     error::Error,
     eval::{OfflineMetrics, evaluate},
     inference::{Observation, Policy, Precision, PredictTiming, Prediction},
-    policy::{Batch, DiffusionPolicy, PolicyConfig},
+    policy::{Batch, DiffusionPolicy, ModelKind, Net, PolicyConfig},
     resnet::{BasicBlock, FEATURES, ResNet18Gn},
     run::{EpochMetrics, MODEL_FILE, Progress, RUN_JSON, RunInfo, STATE_FILE, TRAINING_VERSION},
     schedule::{Schedule, ScheduleConfig},

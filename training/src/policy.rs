@@ -29,6 +29,71 @@ pub struct PolicyConfig {
     /// Channels after the encoder's stem: 64 is ResNet-18 (512 features); the tiny preset
     /// narrows it. Default 64.
     pub encoder_width: i64,
+    /// The model: `diffusion` (the paper's) or `act` (the baseline). Default diffusion.
+    pub model: ModelKind,
+    /// ACT's settings (with `model = "act"`).
+    pub act: crate::act::ActConfig,
+}
+
+/// Which policy network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// The cross-view diffusion policy.
+    #[default]
+    Diffusion,
+    /// The ACT baseline.
+    Act,
+}
+
+/// A policy network of either kind, as training, evaluation and inference use it.
+pub enum Net {
+    /// The cross-view diffusion policy.
+    Diffusion(Box<DiffusionPolicy>),
+    /// The ACT baseline.
+    Act(Box<crate::act::Act>),
+}
+
+impl Net {
+    /// The network `cfg` names, for `crop`² images, under `p`.
+    pub fn new(p: &nn::Path, cfg: &PolicyConfig, crop: i64) -> Self {
+        match cfg.model {
+            ModelKind::Diffusion => Net::Diffusion(Box::new(DiffusionPolicy::new(p, cfg))),
+            ModelKind::Act => Net::Act(Box::new(crate::act::Act::new(
+                p,
+                &cfg.act,
+                crop,
+                cfg.horizon,
+                cfg.action_dim,
+                cfg.encoder_width,
+            ))),
+        }
+    }
+
+    /// The training loss of chunks with masks.
+    pub fn loss(&self, obs: &Batch, chunks: &Tensor, mask: &Tensor) -> Tensor {
+        match self {
+            Net::Diffusion(d) => d.loss(obs, chunks, mask),
+            Net::Act(a) => a.loss(obs, chunks, mask),
+        }
+    }
+
+    /// Normalised chunks for observations: DDIM from `noise` (diffusion) or the decoder at
+    /// the prior's mean (ACT, which ignores `noise`).
+    pub fn sample(&self, obs: &Batch, noise: &Tensor) -> Tensor {
+        match self {
+            Net::Diffusion(d) => d.sample(obs, noise),
+            Net::Act(a) => a.predict(obs),
+        }
+    }
+
+    /// Initial noise of a chunk batch from libtorch's generator.
+    pub fn noise(&self, batch: i64, device: tch::Device) -> Tensor {
+        match self {
+            Net::Diffusion(d) => d.noise(batch, device),
+            Net::Act(a) => a.zeros(batch, device),
+        }
+    }
 }
 
 impl Default for PolicyConfig {
@@ -39,6 +104,8 @@ impl Default for PolicyConfig {
             horizon: 16,
             action_dim: 11,
             encoder_width: 64,
+            model: ModelKind::Diffusion,
+            act: crate::act::ActConfig::default(),
         }
     }
 }

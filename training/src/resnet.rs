@@ -113,6 +113,13 @@ impl ResNet18Gn {
 
     /// `(batch, 3, h, w)` in `[0, 1]` → `(batch, 512)`.
     pub fn forward(&self, images: &Tensor) -> Tensor {
+        self.forward_spatial(images)
+            .adaptive_avg_pool2d([1, 1])
+            .flatten(1, -1)
+    }
+
+    /// The last feature map before pooling, `(batch, 8 · width, ⌈h/32⌉, ⌈w/32⌉)`.
+    pub fn forward_spatial(&self, images: &Tensor) -> Tensor {
         let device = images.device();
         let mean = Tensor::from_slice(&[0.485f32, 0.456, 0.406])
             .view([1, 3, 1, 1])
@@ -130,7 +137,7 @@ impl ResNet18Gn {
         for block in &self.layers {
             x = block.forward(&x);
         }
-        x.adaptive_avg_pool2d([1, 1]).flatten(1, -1)
+        x
     }
 }
 

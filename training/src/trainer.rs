@@ -22,7 +22,7 @@ use crate::dataset::{Dataset, Split, crop};
 use crate::ema::Ema;
 use crate::error::Error;
 use crate::eval::{OfflineMetrics, evaluate};
-use crate::policy::{Batch, DiffusionPolicy};
+use crate::policy::{Batch, Net};
 use crate::run::{
     EpochMetrics, MODEL_FILE, Progress, RunInfo, STATE_FILE, TRAINING_VERSION, tmp_path,
 };
@@ -89,8 +89,8 @@ pub enum Event {
 }
 
 /// The network on a var store, built the same way for training, EMA and inference.
-pub(crate) fn network(vs: &nn::VarStore, cfg: &TrainConfig) -> DiffusionPolicy {
-    DiffusionPolicy::new(&vs.root(), &cfg.policy)
+pub(crate) fn network(vs: &nn::VarStore, cfg: &TrainConfig) -> Net {
+    Net::new(&vs.root(), &cfg.policy, cfg.image_crop)
 }
 
 /// Tensors of one batch on `device`: images cropped (randomly with `offsets`, else centred).
@@ -302,7 +302,7 @@ pub(crate) fn eval_rows(data: &Dataset, split: &Split, max: usize) -> Vec<usize>
 
 /// The EMA's ε-loss on `rows` with noise fixed by the seed.
 fn val_loss(
-    policy: &DiffusionPolicy,
+    policy: &Net,
     data: &Dataset,
     rows: &[usize],
     cfg: &TrainConfig,
@@ -344,7 +344,7 @@ fn rows_of(t: &Tensor) -> Vec<[f64; 11]> {
 }
 
 fn chunk_event(
-    policy: &DiffusionPolicy,
+    policy: &Net,
     data: &Dataset,
     rows: &[usize],
     cfg: &TrainConfig,
