@@ -4,59 +4,17 @@
 
 use std::collections::HashMap;
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mumi"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+mod common;
 
-fn ok(args: &[&str]) -> String {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "mumi {args:?}:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
+use common::{json, ok, pinned_labels, run};
 
 #[test]
 fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let p = |n: &str| d.join(n).display().to_string();
-    let (s, c) = (p("s"), p("c"));
-    ok(&[
-        "simulate",
-        "--out",
-        &s,
-        "--sessions",
-        "2",
-        "--seed",
-        "4",
-        "--seconds",
-        "6",
-    ]);
-    ok(&["ingest", "--catalog", &c, &s]);
-    ok(&["catalog", "--catalog", &c, "snapshot", "create", "raw"]);
-    ok(&[
-        "label",
-        "--catalog",
-        &c,
-        "--snapshot",
-        "raw",
-        "--name",
-        "chest",
-    ]);
-    ok(&["catalog", "--catalog", &c, "snapshot", "create", "pinned"]);
+    let c = pinned_labels(d);
     let ls = ok(&["catalog", "--catalog", &c, "ls", "--json"]);
     let rows: serde_json::Value = serde_json::from_str(&ls).unwrap();
     let id = rows[0]["session_id"].as_str().unwrap().to_owned();

@@ -2,28 +2,12 @@
 //! names refused; the labels decode back to the states they were built from.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
+mod common;
+
+use common::{ok, run};
 use mumi_catalog::{At, Catalog};
 use mumi_labeling::{Action, State, decode};
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mumi"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "mumi {args:?}:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
 
 fn list(df: &mumi_catalog::DataFrame, col: &str, row: usize) -> Vec<f64> {
     let s = df

@@ -4,31 +4,10 @@
 //! and run folders are refused; `eval offline` and `bench policy` read the run.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mumi"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+mod common;
 
-fn ok(args: &[&str]) -> String {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "mumi {args:?}:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn fails(args: &[&str]) -> String {
-    let out = run(args);
-    assert!(!out.status.success(), "mumi {args:?} should fail");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+use common::{fails, json, ok, pinned_labels};
 
 fn ok_v(args: &[String]) -> String {
     ok(&args.iter().map(String::as_str).collect::<Vec<_>>())
@@ -54,10 +33,6 @@ fn config(dir: &Path, name: &str, epochs: usize) -> String {
     p.display().to_string()
 }
 
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
 fn bytes(path: &Path) -> Vec<u8> {
     std::fs::read(path).unwrap()
 }
@@ -66,31 +41,7 @@ fn bytes(path: &Path) -> Vec<u8> {
 fn train_overfits_and_reruns_are_bit_identical() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let s = d.join("s").display().to_string();
-    let c = d.join("c").display().to_string();
-    ok(&[
-        "simulate",
-        "--out",
-        &s,
-        "--sessions",
-        "2",
-        "--seed",
-        "4",
-        "--seconds",
-        "6",
-    ]);
-    ok(&["ingest", "--catalog", &c, &s]);
-    ok(&["catalog", "--catalog", &c, "snapshot", "create", "raw"]);
-    ok(&[
-        "label",
-        "--catalog",
-        &c,
-        "--snapshot",
-        "raw",
-        "--name",
-        "chest",
-    ]);
-    ok(&["catalog", "--catalog", &c, "snapshot", "create", "pinned"]);
+    let c = pinned_labels(d);
 
     // Refusals name what does not resolve.
     let short = config(d, "short.toml", 2);

@@ -229,6 +229,91 @@ fn summary(
     }
 }
 
+/// What both runners do each tick: read the robot, splice chunks, command.
+struct Loop<'a> {
+    ex: Executor,
+    start: RobotState,
+    prev: Option<State>,
+    overhead_ms: Vec<f64>,
+    observe: &'a mut dyn FnMut(&DeployEvent),
+}
+
+impl<'a> Loop<'a> {
+    fn new(
+        robot: &mut dyn Robot,
+        cfg: &RobotConfig,
+        observe: &'a mut dyn FnMut(&DeployEvent),
+    ) -> Result<Self, Error> {
+        Ok(Self {
+            ex: Executor::new(cfg),
+            start: robot.state()?,
+            prev: None,
+            overhead_ms: Vec::new(),
+            observe,
+        })
+    }
+
+    /// The robot's state, as the robot and as the policy sees it, with `Δs_{t-1}`.
+    fn sense(&mut self, robot: &mut dyn Robot) -> Result<(RobotState, State, Action), Error> {
+        let rs = robot.state()?;
+        let s = policy_state(&self.start, &rs);
+        let delta = match &self.prev {
+            Some(p) => encode(p, &s),
+            None => Action::hold(s.gripper),
+        };
+        Ok((rs, s, delta))
+    }
+
+    fn splice(&mut self, chunk: &Chunk, now: f64, s: &State) {
+        let t = Instant::now();
+        let splice = self.ex.splice(chunk, now, s);
+        self.overhead_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        (self.observe)(&DeployEvent::Splice {
+            splice,
+            rolled: rolled(chunk),
+        });
+    }
+
+    /// The tick's command, sent.
+    fn act(
+        &mut self,
+        robot: &mut dyn Robot,
+        now: f64,
+        rs: &RobotState,
+        s: State,
+    ) -> Result<(), Error> {
+        let command = self.ex.tick(&s, &rs.chest_from_hand);
+        let dispatch = robot.send(&command)?;
+        self.ex.dispatched(dispatch);
+        (self.observe)(&DeployEvent::Tick {
+            t_s: now,
+            state: s,
+            command,
+        });
+        self.prev = Some(s);
+        Ok(())
+    }
+
+    fn summary(
+        &self,
+        outcome: Outcome,
+        duration_s: f64,
+        misses: usize,
+        periods_ms: &[f64],
+    ) -> EpisodeSummary {
+        let nominal_ms = self.ex.config().dt_s() * 1e3;
+        summary(
+            &self.ex,
+            outcome,
+            duration_s,
+            misses,
+            periods_ms,
+            &self.overhead_ms,
+            nominal_ms,
+        )
+    }
+}
+
 /// Runs one episode in simulated time until the robot's outcome is decided or `max_s`.
 pub fn run_simulated(
     robot: &mut dyn Robot,
@@ -238,38 +323,23 @@ pub fn run_simulated(
     observe: &mut dyn FnMut(&DeployEvent),
 ) -> Result<EpisodeSummary, Error> {
     let dt = cfg.dt_s();
-    let mut ex = Executor::new(cfg);
-    let start = robot.state()?;
-    let mut prev = policy_state(&start, &start);
+    let mut lp = Loop::new(robot, cfg, observe)?;
     let mut inflight: Option<(f64, Chunk)> = None;
-    let mut overhead = Vec::new();
     let mut k = 0u64;
     let outcome = loop {
         let now = k as f64 * dt;
-        let rs = robot.state()?;
-        let s = policy_state(&start, &rs);
-        let delta = if k == 0 {
-            Action::hold(s.gripper)
-        } else {
-            encode(&prev, &s)
-        };
+        let (rs, s, delta) = lp.sense(robot)?;
         if inflight
             .as_ref()
             .is_some_and(|(ready, _)| *ready <= now + 1e-9)
             && let Some((_, chunk)) = inflight.take()
         {
-            let t = Instant::now();
-            let splice = ex.splice(&chunk, now, &s);
-            overhead.push(t.elapsed().as_secs_f64() * 1e3);
-            observe(&DeployEvent::Splice {
-                splice,
-                rolled: rolled(&chunk),
-            });
+            lp.splice(&chunk, now, &s);
         }
-        if ex.wants_inference() {
+        if lp.ex.wants_inference() {
             let (images, input_s) = if source.needs_images() {
                 let (jpegs, input_s) = robot.images()?;
-                observe(&DeployEvent::Images {
+                (lp.observe)(&DeployEvent::Images {
                     t_s: now,
                     jpegs: jpegs.clone(),
                 });
@@ -284,7 +354,7 @@ pub fn run_simulated(
                 images,
             };
             let (actions, network_s) = source.infer(&obs)?;
-            ex.requested();
+            lp.ex.requested();
             if !actions.is_empty() && network_s.is_finite() {
                 inflight = Some((
                     now + input_s + network_s,
@@ -298,16 +368,8 @@ pub fn run_simulated(
                 ));
             }
         }
-        let command = ex.tick(&s, &rs.chest_from_hand);
-        let dispatch = robot.send(&command)?;
-        ex.dispatched(dispatch);
-        observe(&DeployEvent::Tick {
-            t_s: now,
-            state: s,
-            command,
-        });
+        lp.act(robot, now, &rs, s)?;
         robot.advance(dt)?;
-        prev = s;
         k += 1;
         let o = robot.outcome();
         if o != Outcome::Running {
@@ -317,15 +379,7 @@ pub fn run_simulated(
             break Outcome::TimedOut;
         }
     };
-    Ok(summary(
-        &ex,
-        outcome,
-        k as f64 * dt,
-        0,
-        &[],
-        &overhead,
-        dt * 1e3,
-    ))
+    Ok(lp.summary(outcome, k as f64 * dt, 0, &[]))
 }
 
 /// Keep-alive sends per control tick in real time: 5 at 10 Hz is the Tracer's 50 Hz.
@@ -337,9 +391,47 @@ struct Request {
     input_s: f64,
 }
 
+/// The inference thread: answers requests in order; a source's stated network time is
+/// waited out when longer than the computation; a stalled source never answers.
+fn inference_worker(
+    mut source: Box<dyn ChunkSource>,
+    requests: mpsc::Receiver<Request>,
+    results: mpsc::Sender<Result<Option<Chunk>, Error>>,
+) {
+    for req in requests {
+        let t = Instant::now();
+        let out = source.infer(&req.obs).map(|(actions, network_s)| {
+            if actions.is_empty() || !network_s.is_finite() {
+                return None;
+            }
+            let spent = t.elapsed().as_secs_f64();
+            if network_s > spent {
+                std::thread::sleep(Duration::from_secs_f64(network_s - spent));
+            }
+            Some(Chunk {
+                obs_time_s: req.obs.t_s,
+                obs_state: req.obs.state,
+                actions,
+                input_s: req.input_s,
+                network_s: network_s.max(spent),
+            })
+        });
+        if results.send(out).is_err() {
+            break;
+        }
+    }
+}
+
+fn sleep_until(at: Instant) {
+    let now = Instant::now();
+    if at > now {
+        std::thread::sleep(at - now);
+    }
+}
+
 /// Runs one episode in real time: ticks on wall-clock deadlines of the control period,
-/// inference on a background thread (a source's stated network time is waited out when
-/// longer than the computation). Stops at the robot's outcome or after `max_s`.
+/// inference on a background thread, the base's keep-alive between ticks. Stops at the
+/// robot's outcome or after `max_s`; an error stops the robot (emergency stop) first.
 pub fn run_realtime(
     robot: &mut dyn Robot,
     source: Box<dyn ChunkSource>,
@@ -350,46 +442,17 @@ pub fn run_realtime(
     let dt = cfg.dt_s();
     let needs_images = source.needs_images();
     let (req_tx, req_rx) = mpsc::channel::<Request>();
-    let (res_tx, res_rx) = mpsc::channel::<Result<Option<Chunk>, Error>>();
-    let worker = std::thread::spawn(move || {
-        let mut source = source;
-        for req in req_rx {
-            let t = Instant::now();
-            let out = source.infer(&req.obs).map(|(actions, network_s)| {
-                if actions.is_empty() || !network_s.is_finite() {
-                    return None; // a stalled policy never answers
-                }
-                let spent = t.elapsed().as_secs_f64();
-                if network_s > spent {
-                    std::thread::sleep(Duration::from_secs_f64(network_s - spent));
-                }
-                Some(Chunk {
-                    obs_time_s: req.obs.t_s,
-                    obs_state: req.obs.state,
-                    actions,
-                    input_s: req.input_s,
-                    network_s: network_s.max(spent),
-                })
-            });
-            if res_tx.send(out).is_err() {
-                break;
-            }
-        }
-    });
-    let mut ex = Executor::new(cfg);
-    let start = robot.state()?;
-    let mut prev = policy_state(&start, &start);
-    let (mut misses, mut periods, mut overhead) = (0usize, Vec::new(), Vec::new());
+    let (res_tx, res_rx) = mpsc::channel();
+    let worker = std::thread::spawn(move || inference_worker(source, req_rx, res_tx));
+    let mut lp = Loop::new(robot, cfg, observe)?;
+    let (mut misses, mut periods) = (0usize, Vec::new());
     let t0 = Instant::now();
     let mut last_tick: Option<Instant> = None;
     let mut k = 0u64;
     let result = (|| -> Result<Outcome, Error> {
         loop {
             let deadline = t0 + Duration::from_secs_f64(k as f64 * dt);
-            let now_i = Instant::now();
-            if deadline > now_i {
-                std::thread::sleep(deadline - now_i);
-            }
+            sleep_until(deadline);
             let woke = Instant::now();
             if woke.duration_since(deadline).as_secs_f64() > 0.1 * dt {
                 misses += 1;
@@ -399,67 +462,47 @@ pub fn run_realtime(
             }
             last_tick = Some(woke);
             let now = woke.duration_since(t0).as_secs_f64();
-            let rs = robot.state()?;
-            let s = policy_state(&start, &rs);
-            let delta = if k == 0 {
-                Action::hold(s.gripper)
-            } else {
-                encode(&prev, &s)
-            };
+            let (rs, s, delta) = lp.sense(robot)?;
             while let Ok(r) = res_rx.try_recv() {
                 if let Some(chunk) = r? {
-                    let t = Instant::now();
-                    let splice = ex.splice(&chunk, now, &s);
-                    overhead.push(t.elapsed().as_secs_f64() * 1e3);
-                    observe(&DeployEvent::Splice {
-                        splice,
-                        rolled: rolled(&chunk),
-                    });
+                    lp.splice(&chunk, now, &s);
                 }
             }
-            if ex.wants_inference() {
+            if lp.ex.wants_inference() {
                 let t = Instant::now();
                 let images = if needs_images {
-                    robot.images().ok().map(|(j, _)| j)
+                    Some(robot.images()?.0)
                 } else {
                     None
                 };
-                let input_s = t.elapsed().as_secs_f64();
+                let input_s = if needs_images {
+                    t.elapsed().as_secs_f64()
+                } else {
+                    robot.input_s()
+                };
                 let obs = Obs {
                     t_s: now,
                     state: s,
                     delta_state: delta,
                     images,
                 };
-                ex.requested();
-                if req_tx.send(Request { obs, input_s }).is_err() {
-                    return Err(Error::Robot {
+                lp.ex.requested();
+                req_tx
+                    .send(Request { obs, input_s })
+                    .map_err(|_| Error::Robot {
                         reason: "the inference thread stopped".into(),
-                    });
-                }
+                    })?;
             }
-            let command = ex.tick(&s, &rs.chest_from_hand);
-            let dispatch = robot.send(&command)?;
-            ex.dispatched(dispatch);
-            observe(&DeployEvent::Tick {
-                t_s: now,
-                state: s,
-                command,
-            });
+            lp.act(robot, now, &rs, s)?;
             // Between ticks: the base's keep-alive at the command rate.
             let sub = KEEPALIVE_PER_TICK;
             for j in 1..=sub {
                 robot.advance(dt / sub as f64)?;
                 if j < sub {
-                    let at = deadline + Duration::from_secs_f64(dt * j as f64 / sub as f64);
-                    let n = Instant::now();
-                    if at > n {
-                        std::thread::sleep(at - n);
-                    }
+                    sleep_until(deadline + Duration::from_secs_f64(dt * j as f64 / sub as f64));
                     robot.keepalive(cfg.limits.watchdog_s)?;
                 }
             }
-            prev = s;
             k += 1;
             let o = robot.outcome();
             if o != Outcome::Running {
@@ -472,22 +515,13 @@ pub fn run_realtime(
     })();
     drop(req_tx);
     let _ = worker.join();
-    let outcome = match result {
-        Ok(o) => o,
+    match result {
+        Ok(outcome) => Ok(lp.summary(outcome, t0.elapsed().as_secs_f64(), misses, &periods)),
         Err(e) => {
             let _ = robot.emergency_stop();
-            return Err(e);
+            Err(e)
         }
-    };
-    Ok(summary(
-        &ex,
-        outcome,
-        t0.elapsed().as_secs_f64(),
-        misses,
-        &periods,
-        &overhead,
-        dt * 1e3,
-    ))
+    }
 }
 
 /// The hand pose of a state as an isometry (for recordings).

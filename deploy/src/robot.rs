@@ -163,6 +163,52 @@ pub struct AgileX {
     last_base: Option<(Instant, MotionCommand)>,
 }
 
+/// Puts the base under CAN command, enables the arm's motors, end-pose mode: the frames
+/// every AgileX session starts with.
+fn start_up(base_bus: &mut dyn CanBus, arm_bus: &mut dyn CanBus) -> Result<(), Error> {
+    base_bus.send(&tracer::enable_can_control())?;
+    arm_bus.send(&piper::motor_enable(true))?;
+    arm_bus.send(&piper::end_pose_mode(50))
+}
+
+/// The AgileX frames of one command: the base's motion command, and the arm's end pose
+/// (0x152-0x154, through the mount calibration) and gripper.
+pub fn agilex_frames(mount: &Mount, cmd: &Command) -> (MotionCommand, Vec<crate::can::CanFrame>) {
+    let base = MotionCommand {
+        v_mps: cmd.base.v_mps,
+        omega_radps: cmd.base.omega_radps,
+    };
+    let pose = EndPose::from_isometry(&mount.arm_target(&cmd.chest_from_hand));
+    let mut arm: Vec<_> = pose.encode().into();
+    arm.push(
+        GripperCommand {
+            stroke_m: cmd.gripper.clamp(0.0, 1.0) * mount.gripper_stroke_m,
+            effort_nm: 1.0,
+            enable: true,
+        }
+        .encode(),
+    );
+    (base, arm)
+}
+
+/// Sends one command's frames; returns the time it took, s.
+fn send_agilex(
+    base_bus: &mut dyn CanBus,
+    arm_bus: &mut dyn CanBus,
+    mount: &Mount,
+    cmd: &Command,
+    last_base: &mut Option<(Instant, MotionCommand)>,
+) -> Result<(usize, f64), Error> {
+    let t = Instant::now();
+    let (base, arm) = agilex_frames(mount, cmd);
+    *last_base = Some((t, base));
+    base_bus.send(&base.encode())?;
+    for f in &arm {
+        arm_bus.send(f)?;
+    }
+    Ok((1 + arm.len(), t.elapsed().as_secs_f64()))
+}
+
 /// The base frame to repeat: the last command while fresh, zero after `watchdog_s`.
 fn keepalive_frame(
     last: Option<(Instant, MotionCommand)>,
@@ -186,9 +232,7 @@ impl AgileX {
         mut arm_bus: Box<dyn CanBus>,
         mount: &Mount,
     ) -> Result<Self, Error> {
-        base_bus.send(&tracer::enable_can_control())?;
-        arm_bus.send(&piper::motor_enable(true))?;
-        arm_bus.send(&piper::end_pose_mode(50))?;
+        start_up(base_bus.as_mut(), arm_bus.as_mut())?;
         Ok(Self {
             base_bus,
             arm_bus,
@@ -202,26 +246,6 @@ impl AgileX {
             last_feedback: Instant::now(),
             last_base: None,
         })
-    }
-
-    /// The frames of one command, base first.
-    pub fn frames(&self, cmd: &Command) -> (crate::can::CanFrame, Vec<crate::can::CanFrame>) {
-        let base = MotionCommand {
-            v_mps: cmd.base.v_mps,
-            omega_radps: cmd.base.omega_radps,
-        }
-        .encode();
-        let pose = EndPose::from_isometry(&self.mount.arm_target(&cmd.chest_from_hand));
-        let mut arm: Vec<_> = pose.encode().into();
-        arm.push(
-            GripperCommand {
-                stroke_m: cmd.gripper.clamp(0.0, 1.0) * self.mount.gripper_stroke_m,
-                effort_nm: 1.0,
-                enable: true,
-            }
-            .encode(),
-        );
-        (base, arm)
     }
 
     fn read_feedback(&mut self) -> Result<(), Error> {
@@ -303,14 +327,14 @@ impl Robot for AgileX {
     }
 
     fn send(&mut self, cmd: &Command) -> Result<f64, Error> {
-        let t = Instant::now();
-        let (base, arm) = self.frames(cmd);
-        self.last_base = MotionCommand::decode(&base).map(|c| (t, c));
-        self.base_bus.send(&base)?;
-        for f in &arm {
-            self.arm_bus.send(f)?;
-        }
-        Ok(t.elapsed().as_secs_f64())
+        let (_, dispatch_s) = send_agilex(
+            self.base_bus.as_mut(),
+            self.arm_bus.as_mut(),
+            &self.mount,
+            cmd,
+            &mut self.last_base,
+        )?;
+        Ok(dispatch_s)
     }
 
     fn emergency_stop(&mut self) -> Result<(), Error> {
@@ -368,9 +392,7 @@ impl DryRun {
         mut arm_bus: Box<dyn CanBus>,
         mount: &Mount,
     ) -> Result<Self, Error> {
-        base_bus.send(&tracer::enable_can_control())?;
-        arm_bus.send(&piper::motor_enable(true))?;
-        arm_bus.send(&piper::end_pose_mode(50))?;
+        start_up(base_bus.as_mut(), arm_bus.as_mut())?;
         Ok(Self {
             sim,
             base_bus,
@@ -412,28 +434,15 @@ impl Robot for DryRun {
     }
 
     fn send(&mut self, cmd: &Command) -> Result<f64, Error> {
-        let t = Instant::now();
-        let command = MotionCommand {
-            v_mps: cmd.base.v_mps,
-            omega_radps: cmd.base.omega_radps,
-        };
-        self.last_base = Some((t, command));
-        let base = command.encode();
-        self.base_bus.send(&base)?;
-        for f in EndPose::from_isometry(&self.mount.arm_target(&cmd.chest_from_hand)).encode() {
-            self.arm_bus.send(&f)?;
-        }
-        self.arm_bus.send(
-            &GripperCommand {
-                stroke_m: cmd.gripper.clamp(0.0, 1.0) * self.mount.gripper_stroke_m,
-                effort_nm: 1.0,
-                enable: true,
-            }
-            .encode(),
+        let (frames, dispatch_s) = send_agilex(
+            self.base_bus.as_mut(),
+            self.arm_bus.as_mut(),
+            &self.mount,
+            cmd,
+            &mut self.last_base,
         )?;
-        self.frames_sent += 5;
-        let dispatch = t.elapsed().as_secs_f64();
-        Ok(dispatch + self.sim.send(cmd)?)
+        self.frames_sent += frames;
+        Ok(dispatch_s + self.sim.send(cmd)?)
     }
 
     fn emergency_stop(&mut self) -> Result<(), Error> {
@@ -448,5 +457,80 @@ impl Robot for DryRun {
 
     fn outcome(&self) -> Outcome {
         self.sim.outcome()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::can::{CanFrame, MemoryBus};
+    use crate::safety::BaseCommand;
+    use mumi_kinematics::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn agilex_starts_up_sends_commands_and_reads_feedback() {
+        let (base, arm) = (MemoryBus::new("can0"), MemoryBus::new("can1"));
+        let mount = Mount::default();
+        let mut robot =
+            AgileX::connect(Box::new(base.clone()), Box::new(arm.clone()), &mount).unwrap();
+        let ids = |b: &MemoryBus| b.sent().iter().map(|f| f.id).collect::<Vec<_>>();
+        assert_eq!(ids(&base), vec![0x421]);
+        assert_eq!(ids(&arm), vec![0x471, 0x151]);
+        // No arm feedback yet: the state says so.
+        assert!(robot.state().unwrap_err().to_string().contains("0x2A2"));
+
+        let hand = Isometry3::from_parts(
+            Translation3::new(0.1, 0.25, 0.45),
+            UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
+        );
+        let cmd = Command {
+            base: BaseCommand {
+                v_mps: 0.3,
+                omega_radps: -0.2,
+                lateral_mps: 0.0,
+            },
+            chest_from_hand: hand,
+            gripper: 0.5,
+            target: None,
+        };
+        robot.send(&cmd).unwrap();
+        assert_eq!(
+            base.sent()[1].data,
+            vec![0x01, 0x2C, 0xFF, 0x38, 0, 0, 0, 0]
+        );
+        assert_eq!(ids(&arm)[2..], [0x152, 0x153, 0x154, 0x159]);
+        let g = GripperCommand::decode(&arm.sent()[5]).unwrap();
+        assert!((g.stroke_m - 0.035).abs() < 1e-9);
+        // Keep-alives repeat the command while fresh, zero once stale.
+        robot.keepalive(10.0).unwrap();
+        assert_eq!(base.sent()[2], base.sent()[1]);
+        robot.keepalive(0.0).unwrap();
+        assert_eq!(base.sent()[3].data, vec![0; 8]);
+
+        // Feedback: the arm where the command put it, the base moving at 0.5 m/s.
+        let pose = EndPose::from_isometry(&mount.arm_target(&hand));
+        for f in pose.frames(0x2A2) {
+            arm.push(f);
+        }
+        arm.push(CanFrame::new(0x2A8, [0, 0, 0x36, 0xB0, 0, 0, 0, 0])); // 14 mm
+        base.push(
+            tracer::Feedback::Motion {
+                v_mps: 0.5,
+                omega_radps: 0.0,
+            }
+            .encode(),
+        );
+        robot.advance(0.1).unwrap();
+        robot.advance(0.1).unwrap();
+        let s = robot.state().unwrap();
+        assert!((s.chest_from_hand.translation.vector - hand.translation.vector).norm() < 1e-5);
+        assert!((s.gripper - 0.2).abs() < 1e-9);
+        assert!((s.base.x_m - 0.1).abs() < 1e-9, "{:?}", s.base);
+        // A fault report surfaces as an error.
+        base.push(CanFrame::new(0x211, [1, 1, 1, 0, 0, 0, 0, 0]));
+        robot.advance(0.1).unwrap();
+        assert!(robot.state().unwrap_err().to_string().contains("Tracer"));
+        robot.emergency_stop().unwrap();
+        assert_eq!(arm.sent().last().unwrap().id, 0x150);
     }
 }
