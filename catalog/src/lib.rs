@@ -39,4 +39,4 @@ pub use crate::{
         ColumnType, TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec,
     },
 };
-pub use polars::prelude::{Column, DataFrame};
+pub use polars::prelude::{Column, DataFrame, PolarsError};

@@ -133,16 +133,43 @@ fn column<'a>(
 }
 
 fn strings(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<String>, Error> {
-    let c = column(df, name, table)?;
-    let ca = c.str().map_err(|e| Error::Column {
-        column: name.into(),
-        path: table.to_path_buf(),
-        reason: e.to_string(),
-    })?;
+    let ca = column(df, name, table)?
+        .str()
+        .map_err(col_err(name, table))?;
     Ok(ca
         .iter()
         .map(|s| s.unwrap_or_default().to_owned())
         .collect())
+}
+
+fn col_err(name: &str, table: &Path) -> impl Fn(mumi_catalog::PolarsError) -> Error {
+    let (name, table) = (name.to_owned(), table.to_path_buf());
+    move |e| Error::Column {
+        column: name.clone(),
+        path: table.clone(),
+        reason: e.to_string(),
+    }
+}
+
+fn ints(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<i32>, Error> {
+    let ca = column(df, name, table)?
+        .i32()
+        .map_err(col_err(name, table))?;
+    Ok(ca.iter().map(|v| v.unwrap_or(-1)).collect())
+}
+
+fn bools(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<bool>, Error> {
+    let ca = column(df, name, table)?
+        .bool()
+        .map_err(col_err(name, table))?;
+    Ok(ca.iter().map(|v| v.unwrap_or(false)).collect())
+}
+
+fn binaries(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<Vec<u8>>, Error> {
+    let ca = column(df, name, table)?
+        .binary()
+        .map_err(col_err(name, table))?;
+    Ok(ca.iter().map(|b| b.unwrap_or_default().to_vec()).collect())
 }
 
 fn rows_f64(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<[f64; DIM]>, Error> {
@@ -223,28 +250,8 @@ impl Dataset {
         let labels = catalog.labels(&at, label_set)?;
         let table = catalog.root().join("labels");
         let ids = strings(&labels, "session_id", &table)?;
-        let frame_index: Vec<i32> = {
-            let c = column(&labels, "frame_index", &table)?;
-            c.i32()
-                .map_err(|e| Error::Column {
-                    column: "frame_index".into(),
-                    path: table.clone(),
-                    reason: e.to_string(),
-                })?
-                .iter()
-                .map(|v| v.unwrap_or(-1))
-                .collect()
-        };
-        let valid: Vec<bool> = column(&labels, "valid", &table)?
-            .bool()
-            .map_err(|e| Error::Column {
-                column: "valid".into(),
-                path: table.clone(),
-                reason: e.to_string(),
-            })?
-            .iter()
-            .map(|v| v.unwrap_or(false))
-            .collect();
+        let frame_index = ints(&labels, "frame_index", &table)?;
+        let valid = bools(&labels, "valid", &table)?;
         let states = rows_f64(&labels, "state", &table)?;
         let deltas = rows_f64(&labels, "delta_state", &table)?;
         let actions = rows_f64(&labels, "action", &table)?;
@@ -435,30 +442,12 @@ fn images(
     let done = std::sync::atomic::AtomicUsize::new(0);
     for s in sessions {
         let frames = catalog.frames(at, Some(&s.id), true)?;
-        let idx: Vec<i32> = column(&frames, "frame_index", &table)?
-            .i32()
-            .map_err(|e| Error::Column {
-                column: "frame_index".into(),
-                path: table.clone(),
-                reason: e.to_string(),
-            })?
-            .iter()
-            .map(|v| v.unwrap_or(-1))
-            .collect();
+        let idx = ints(&frames, "frame_index", &table)?;
         let row_of: HashMap<i32, usize> = idx.iter().enumerate().map(|(r, &i)| (i, r)).collect();
-        let bins = |name: &str| -> Result<Vec<Vec<u8>>, Error> {
-            let c = column(&frames, name, &table)?;
-            Ok(c.binary()
-                .map_err(|e| Error::Column {
-                    column: name.into(),
-                    path: table.clone(),
-                    reason: e.to_string(),
-                })?
-                .iter()
-                .map(|b| b.unwrap_or_default().to_vec())
-                .collect())
-        };
-        let (cj, hj) = (bins("chest_jpeg")?, bins("hand_jpeg")?);
+        let (cj, hj) = (
+            binaries(&frames, "chest_jpeg", &table)?,
+            binaries(&frames, "hand_jpeg", &table)?,
+        );
         let out_c = &mut chest[s.start * per..(s.start + s.len) * per];
         let out_h = &mut hand[s.start * per..(s.start + s.len) * per];
         out_c

@@ -34,14 +34,16 @@ pub struct OfflineMetrics {
 
 const EVAL_SAMPLING: u64 = 5;
 
-fn rows(t: &Tensor) -> Vec<[f64; 11]> {
+/// A chunk tensor `(horizon, 11)` as rows.
+pub(crate) fn rows(t: &Tensor) -> Vec<[f64; 11]> {
     let v: Vec<f32> = Vec::try_from(t.to_kind(Kind::Float).flatten(0, -1)).unwrap_or_default();
     v.chunks_exact(11)
         .map(|c| std::array::from_fn(|d| f64::from(c[d])))
         .collect()
 }
 
-fn states(data: &Dataset, from: &State, normalised: &[[f64; 11]]) -> Vec<State> {
+/// Normalised actions denormalised and decoded from `from`: the states after each.
+pub(crate) fn states(data: &Dataset, from: &State, normalised: &[[f64; 11]]) -> Vec<State> {
     let actions: Vec<Action> = normalised
         .iter()
         .map(|a| Action::from_slice(&data.stats.action.denormalize(a)).unwrap_or(Action::hold(1.0)))

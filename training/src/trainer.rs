@@ -15,7 +15,7 @@ use std::time::Instant;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tch::{Device, Kind, Tensor, nn};
+use tch::{Device, Tensor, nn};
 
 use crate::config::TrainConfig;
 use crate::dataset::{Dataset, Split, crop};
@@ -323,23 +323,12 @@ fn val_loss(
     Some(sum / rows.len() as f64)
 }
 
-/// Hand positions along a chunk decoded from row `row`'s state.
+/// Hand positions along a chunk decoded from row `row`'s state (the state itself first).
 fn decode_hand(data: &Dataset, row: usize, chunk: &[[f64; 11]]) -> Vec<[f64; 3]> {
-    let actions: Vec<mumi_labeling::Action> = chunk
-        .iter()
-        .filter_map(|a| mumi_labeling::Action::from_slice(&data.stats.action.denormalize(a)))
-        .collect();
     let from = data.raw_states[row];
     std::iter::once(from)
-        .chain(mumi_labeling::decode(&from, &actions))
+        .chain(crate::eval::states(data, &from, chunk))
         .map(|s| [s.hand_p_m.x, s.hand_p_m.y, s.hand_p_m.z])
-        .collect()
-}
-
-fn rows_of(t: &Tensor) -> Vec<[f64; 11]> {
-    let v: Vec<f32> = Vec::try_from(t.to_kind(Kind::Float).flatten(0, -1)).unwrap_or_default();
-    v.chunks_exact(11)
-        .map(|c| std::array::from_fn(|d| f64::from(c[d])))
         .collect()
 }
 
@@ -359,8 +348,8 @@ fn chunk_event(
     let mut out_s = Vec::new();
     let mut out_l = Vec::new();
     for (i, &row) in rows.iter().enumerate() {
-        let s = rows_of(&sampled.get(i as i64));
-        let l = rows_of(&data.chunks.get(row as i64));
+        let s = crate::eval::rows(&sampled.get(i as i64));
+        let l = crate::eval::rows(&data.chunks.get(row as i64));
         let mask: Vec<f32> = Vec::try_from(data.mask.get(row as i64)).unwrap_or_default();
         let valid: Vec<[f64; 11]> = l
             .into_iter()
