@@ -122,9 +122,27 @@ fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
         "--arm-can",
         "can1",
     ]);
+    // On hardware the cameras come first: a missing one is named before any bus is opened.
     assert!(!out.status.success());
     let e = String::from_utf8_lossy(&out.stderr);
-    assert!(e.contains("camera") && e.contains("--dry-run"), "{e}");
+    assert!(e.contains("--chest-camera"), "{e}");
+    let out = run(&[
+        "deploy",
+        "robot",
+        "--run",
+        &run_dir,
+        "--base-can",
+        "can0",
+        "--arm-can",
+        "can1",
+        "--chest-camera",
+        "/nonexistent/chest.mp4",
+        "--hand-camera",
+        "/nonexistent/hand.mp4",
+    ]);
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("/nonexistent/chest.mp4"), "{e}");
 
     let dump = p("robot.candump");
     ok(&[

@@ -57,6 +57,14 @@ pub enum Error {
     /// The catalog failed.
     #[error(transparent)]
     Catalog(#[from] mumi_catalog::Error),
+    /// A camera that does not open or gives no frame.
+    #[error("camera {source_name:?}: {reason}")]
+    Camera {
+        /// The capture source.
+        source_name: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// The robot reported a fault or stopped answering.
     #[error("robot: {reason}")]
     Robot {

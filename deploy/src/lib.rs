@@ -23,6 +23,7 @@
 //! run ([`LearnedPolicy`]) or a session's own labels replayed ([`ReplayPolicy`]).
 #![warn(missing_docs)]
 
+mod camera;
 pub mod can;
 mod config;
 mod episode;
@@ -36,6 +37,7 @@ mod source;
 pub mod tracer;
 
 pub use crate::{
+    camera::Cameras,
     config::{Limits, Mount, Pose, RobotConfig, Tracking},
     episode::{
         Aggregate, DeployEvent, EpisodeSummary, LatencyMs, MeanStd, hand_pose, run_realtime,

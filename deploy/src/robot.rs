@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use mumi_kinematics::{Isometry3, Se2};
 use mumi_sim::{RigConfig, RobotCommand, SimRobot, SimRobotConfig, Task};
 
+use crate::camera::Cameras;
 use crate::can::CanBus;
 use crate::config::Mount;
 use crate::error::Error;
@@ -161,6 +162,7 @@ pub struct AgileX {
     fault: Option<String>,
     last_feedback: Instant,
     last_base: Option<(Instant, MotionCommand)>,
+    cameras: Option<Cameras>,
 }
 
 /// Puts the base under CAN command, enables the arm's motors, end-pose mode: the frames
@@ -245,7 +247,14 @@ impl AgileX {
             fault: None,
             last_feedback: Instant::now(),
             last_base: None,
+            cameras: None,
         })
+    }
+
+    /// With the body and wrist cameras (without them only image-free sources run).
+    pub fn with_cameras(mut self, cameras: Cameras) -> Self {
+        self.cameras = Some(cameras);
+        self
     }
 
     fn read_feedback(&mut self) -> Result<(), Error> {
@@ -313,12 +322,12 @@ impl Robot for AgileX {
     }
 
     fn images(&mut self) -> Result<([Vec<u8>; 2], f64), Error> {
-        Err(Error::Robot {
-            reason: "camera capture is not part of the AgileX backend: use a run with \
-                     `deploy robot --dry-run` (cameras from the sim) until a camera source is \
-                     configured"
-                .into(),
-        })
+        match &mut self.cameras {
+            Some(c) => c.read(),
+            None => Err(Error::Robot {
+                reason: "the AgileX robot was set up without cameras".into(),
+            }),
+        }
     }
 
     fn keepalive(&mut self, watchdog_s: f64) -> Result<(), Error> {

@@ -104,6 +104,13 @@ struct RobotArgs {
     /// The arm's CAN interface (1 Mbit/s).
     #[arg(long)]
     arm_can: String,
+    /// The body (chest) camera: a V4L2 index (`0`), a device or file path, an image
+    /// sequence (`chest_%04d.jpg`) or a stream URL.
+    #[arg(long, required_unless_present = "dry_run")]
+    chest_camera: Option<String>,
+    /// The wrist (hand) camera, as --chest-camera.
+    #[arg(long, required_unless_present = "dry_run")]
+    hand_camera: Option<String>,
     /// Close the loop on the simulated robot; send nothing to a bus.
     #[arg(long, requires = "candump")]
     dry_run: bool,
@@ -462,13 +469,30 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
 fn robot(a: RobotArgs) -> anyhow::Result<()> {
     let cfg = robot_config(a.robot_config.as_ref())?;
     if !a.dry_run {
-        bail!(
-            "deploy robot on {} / {}: this build has no camera capture for the robot's body and \
-             wrist cameras, so the policy cannot observe; --dry-run --candump FILE runs the \
-             whole loop on the simulated robot and logs every CAN frame it would send",
-            a.base_can,
-            a.arm_can
-        );
+        let (Some(chest), Some(hand)) = (&a.chest_camera, &a.hand_camera) else {
+            bail!("deploy robot needs --chest-camera and --hand-camera (or --dry-run)");
+        };
+        // Cameras first: nothing is enabled on the robot unless the policy can see.
+        let cameras = mumi_deploy::Cameras::open(chest, hand, 90)?;
+        let source = learned(&a.run, &a.precision, "auto", None)?;
+        let base = mumi_deploy::can::SocketCanBus::open(&a.base_can)?;
+        let arm = mumi_deploy::can::SocketCanBus::open(&a.arm_can)?;
+        let mut robot = mumi_deploy::AgileX::connect(Box::new(base), Box::new(arm), &cfg.mount)?
+            .with_cameras(cameras);
+        let s =
+            mumi_deploy::run_realtime(&mut robot, Box::new(source), &cfg, a.max_s, &mut |_| {})?;
+        robot.emergency_stop()?;
+        print_episode(0, &s);
+        let report = Report {
+            episodes: vec![Episode {
+                task: "robot",
+                seed: 0,
+                matching: cfg.matching.name(),
+                summary: &s,
+            }],
+            aggregate: Aggregate::of(std::slice::from_ref(&s)),
+        };
+        return write_summary(a.summary.as_ref(), &report);
     }
     let Some(path) = &a.candump else {
         bail!("--dry-run needs --candump FILE");
