@@ -58,6 +58,10 @@ pub struct Limits {
     pub hand_speed_max_mps: f64,
     /// Hand target rotation rate limit, rad/s. Default 2.5.
     pub hand_rate_max_radps: f64,
+    /// Hand target acceleration limit, m/s². Default 3.0.
+    pub hand_accel_max_mps2: f64,
+    /// Hand target rotation acceleration limit, rad/s². Default 12.0.
+    pub hand_rot_accel_max_radps2: f64,
     /// Arm reach from its base, m (the Piper's). Default 0.627.
     pub reach_m: f64,
     /// With no valid waypoint or no fresh command for this long the base is brought to zero
@@ -76,6 +80,8 @@ impl Default for Limits {
             yaw_accel_max_radps2: 3.0,
             hand_speed_max_mps: 0.6,
             hand_rate_max_radps: 2.5,
+            hand_accel_max_mps2: 3.0,
+            hand_rot_accel_max_radps2: 12.0,
             reach_m: crate::piper::REACH_M,
             watchdog_s: 0.2,
         }

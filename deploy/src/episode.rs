@@ -4,6 +4,7 @@
 //! control loop on wall-clock deadlines and inference on a background thread). Both produce
 //! the same [`EpisodeSummary`].
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -431,12 +432,14 @@ fn sleep_until(at: Instant) {
 
 /// Runs one episode in real time: ticks on wall-clock deadlines of the control period,
 /// inference on a background thread, the base's keep-alive between ticks. Stops at the
-/// robot's outcome or after `max_s`; an error stops the robot (emergency stop) first.
+/// robot's outcome or after `max_s`. An error, or `stop` raised (the operator's emergency
+/// stop, e.g. from Ctrl-C), stops the robot at once (`Robot::emergency_stop`).
 pub fn run_realtime(
     robot: &mut dyn Robot,
     source: Box<dyn ChunkSource>,
     cfg: &RobotConfig,
     max_s: f64,
+    stop: &AtomicBool,
     observe: &mut dyn FnMut(&DeployEvent),
 ) -> Result<EpisodeSummary, Error> {
     let dt = cfg.dt_s();
@@ -462,6 +465,10 @@ pub fn run_realtime(
             }
             last_tick = Some(woke);
             let now = woke.duration_since(t0).as_secs_f64();
+            if stop.load(Ordering::SeqCst) {
+                robot.emergency_stop()?;
+                return Ok(Outcome::Stopped);
+            }
             let (rs, s, delta) = lp.sense(robot)?;
             while let Ok(r) = res_rx.try_recv() {
                 if let Some(chunk) = r? {

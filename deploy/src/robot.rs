@@ -40,6 +40,8 @@ pub enum Outcome {
     Success,
     /// Out of time.
     TimedOut,
+    /// Stopped by the operator (emergency stop).
+    Stopped,
 }
 
 /// A robot.

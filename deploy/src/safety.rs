@@ -26,6 +26,8 @@ pub struct SafetyFilter {
     dt_s: f64,
     last: BaseCommand,
     last_hand: Option<Isometry3<f64>>,
+    /// The hand target's last speed (m/s) and rotation rate (rad/s).
+    hand_rates: (f64, f64),
 }
 
 impl SafetyFilter {
@@ -36,6 +38,7 @@ impl SafetyFilter {
             dt_s,
             last: BaseCommand::default(),
             last_hand: None,
+            hand_rates: (0.0, 0.0),
         }
     }
 
@@ -80,24 +83,34 @@ impl SafetyFilter {
     }
 
     /// Limits a chest-relative hand target: its motion from the last target bounded by the
-    /// hand speed and rotation rate, then pulled inside the arm's reach (from the arm base
-    /// of `mount`).
+    /// hand speed and rotation rate and by how much those may change in one period
+    /// (acceleration limits), then pulled inside the arm's reach (from the arm base of
+    /// `mount`).
     pub fn hand(&mut self, target: &Isometry3<f64>, mount: &Mount) -> Isometry3<f64> {
         let l = &self.limits;
+        let dt = self.dt_s;
         let mut t = *target;
         if let Some(last) = self.last_hand {
             let dp = (t.translation.vector - last.translation.vector).norm();
             let dr = last.rotation.angle_to(&t.rotation);
-            let max_p = l.hand_speed_max_mps * self.dt_s;
-            let max_r = l.hand_rate_max_radps * self.dt_s;
-            let f = (if dp > max_p { max_p / dp } else { 1.0 }).min(if dr > max_r {
-                max_r / dr
-            } else {
-                1.0
-            });
-            if f < 1.0 {
-                t = interpolate(&last, &t, f);
+            let (v_last, w_last) = self.hand_rates;
+            let max_p = l
+                .hand_speed_max_mps
+                .min(v_last + l.hand_accel_max_mps2 * dt)
+                * dt;
+            let max_r = l
+                .hand_rate_max_radps
+                .min(w_last + l.hand_rot_accel_max_radps2 * dt)
+                * dt;
+            let fp = if dp > max_p { max_p / dp } else { 1.0 };
+            let fr = if dr > max_r { max_r / dr } else { 1.0 };
+            if fp.min(fr) < 1.0 {
+                t = interpolate(&last, &t, fp.min(fr));
             }
+            self.hand_rates = (
+                (t.translation.vector - last.translation.vector).norm() / dt,
+                last.rotation.angle_to(&t.rotation) / dt,
+            );
         }
         let arm = mount.arm_target(&t);
         let p = arm.translation.vector;
@@ -110,9 +123,11 @@ impl SafetyFilter {
         t
     }
 
-    /// Holds the arm where it is: the next hand target's rate limit starts from `current`.
+    /// Holds the arm where it is: the next hand target's rate limit starts from `current`,
+    /// at rest.
     pub fn hold_hand(&mut self, current: &Isometry3<f64>) {
         self.last_hand = Some(*current);
+        self.hand_rates = (0.0, 0.0);
     }
 }
 
@@ -201,9 +216,12 @@ mod tests {
         f.hold_hand(&here);
         let far =
             Isometry3::from_parts(Translation3::new(0.0, 0.2, 0.6), UnitQuaternion::identity());
+        // From rest the acceleration limit binds first: 3 m/s² for 0.1 s is 0.3 m/s, 3 cm.
         let t = f.hand(&far, &mount);
-        // 0.6 m/s at 0.1 s: 6 cm of the 20 asked.
-        assert!((t.translation.z - 0.46).abs() < 1e-9, "{t:?}");
+        assert!((t.translation.z - 0.43).abs() < 1e-9, "{t:?}");
+        // Then 0.6 m/s (the speed limit): 6 cm more.
+        let t = f.hand(&far, &mount);
+        assert!((t.translation.z - 0.49).abs() < 1e-9, "{t:?}");
         // A target 2 m away is pulled to the reach sphere around the arm base.
         let mut f = SafetyFilter::new(&Limits::default(), 0.1);
         let out =

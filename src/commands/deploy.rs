@@ -1,4 +1,5 @@
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, bail};
 use mumi_catalog::{At, Catalog};
@@ -132,6 +133,22 @@ struct RobotArgs {
     /// Summary JSON.
     #[arg(long)]
     summary: Option<PathBuf>,
+}
+
+/// The operator's emergency stop: raised by Ctrl-C (SIGINT) or SIGTERM, read by the
+/// real-time loop every tick.
+fn estop() -> &'static AtomicBool {
+    static STOP: AtomicBool = AtomicBool::new(false);
+    static INSTALL: std::sync::Once = std::sync::Once::new();
+    INSTALL.call_once(|| {
+        if let Err(e) = ctrlc::set_handler(|| {
+            eprintln!("emergency stop");
+            STOP.store(true, Ordering::SeqCst);
+        }) {
+            tracing::warn!("no Ctrl-C emergency stop: {e}");
+        }
+    });
+    &STOP
 }
 
 /// Makes each episode's chunk source.
@@ -426,7 +443,7 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
             }
         };
         let s = if a.realtime {
-            mumi_deploy::run_realtime(&mut robot, source, &cfg, max_s, &mut observe)?
+            mumi_deploy::run_realtime(&mut robot, source, &cfg, max_s, estop(), &mut observe)?
         } else {
             mumi_deploy::run_simulated(&mut robot, source.as_mut(), &cfg, max_s, &mut observe)?
         };
@@ -479,8 +496,14 @@ fn robot(a: RobotArgs) -> anyhow::Result<()> {
         let arm = mumi_deploy::can::SocketCanBus::open(&a.arm_can)?;
         let mut robot = mumi_deploy::AgileX::connect(Box::new(base), Box::new(arm), &cfg.mount)?
             .with_cameras(cameras);
-        let s =
-            mumi_deploy::run_realtime(&mut robot, Box::new(source), &cfg, a.max_s, &mut |_| {})?;
+        let s = mumi_deploy::run_realtime(
+            &mut robot,
+            Box::new(source),
+            &cfg,
+            a.max_s,
+            estop(),
+            &mut |_| {},
+        )?;
         robot.emergency_stop()?;
         print_episode(0, &s);
         let report = Report {
@@ -509,7 +532,14 @@ fn robot(a: RobotArgs) -> anyhow::Result<()> {
     let sim = SimBackend::new(task, 0, &RigConfig::default(), &sim_cfg, INPUT_MS * 1e-3)?;
     let mut robot = DryRun::new(sim, Box::new(base), Box::new(arm), &cfg.mount)?;
     let source = learned(&a.run, &a.precision, "auto", None)?;
-    let s = mumi_deploy::run_realtime(&mut robot, Box::new(source), &cfg, a.max_s, &mut |_| {})?;
+    let s = mumi_deploy::run_realtime(
+        &mut robot,
+        Box::new(source),
+        &cfg,
+        a.max_s,
+        estop(),
+        &mut |_| {},
+    )?;
     robot.emergency_stop()?;
     print_episode(0, &s);
     println!(
