@@ -179,7 +179,7 @@ fn train_overfits_and_reruns_are_bit_identical() {
     let act_cfg = d.join("act.toml");
     std::fs::write(
         &act_cfg,
-        "epochs = 2\nbatch_size = 16\nimage_resize = 36\nimage_crop = 32\nval_fraction = 0.0\n\
+        "epochs = 3\nbatch_size = 16\nlr = 1e-3\nwarmup_steps = 5\nimage_resize = 36\nimage_crop = 32\nval_fraction = 0.0\n\
          [policy]\nmodel = \"act\"\nencoder_width = 16\n\
          [policy.act]\nd_model = 64\nheads = 4\nencoder_layers = 1\ndecoder_layers = 1\nff_dim = 128\n",
     )
@@ -201,7 +201,7 @@ fn train_overfits_and_reruns_are_bit_identical() {
     let info = json(&Path::new(&act).join("run.json"));
     assert_eq!(info["config"]["policy"]["model"], "act");
     let loss = |i: usize| info["epochs"][i]["train_loss"].as_f64().unwrap();
-    assert!(loss(1) < loss(0), "ACT loss {} → {}", loss(0), loss(1));
+    assert!(loss(2) < loss(0) / 2.0, "ACT loss {} → {}", loss(0), loss(2));
     let e = ok(&["eval", "offline", "--run", &act, "--json"]);
     let m: serde_json::Value = serde_json::from_str(&e).unwrap();
     assert!(m["normalised_l1"].as_f64().unwrap().is_finite(), "{e}");
