@@ -201,7 +201,12 @@ fn train_overfits_and_reruns_are_bit_identical() {
     let info = json(&Path::new(&act).join("run.json"));
     assert_eq!(info["config"]["policy"]["model"], "act");
     let loss = |i: usize| info["epochs"][i]["train_loss"].as_f64().unwrap();
-    assert!(loss(2) < loss(0) / 2.0, "ACT loss {} → {}", loss(0), loss(2));
+    assert!(
+        loss(2) < loss(0) / 2.0,
+        "ACT loss {} → {}",
+        loss(0),
+        loss(2)
+    );
     let e = ok(&["eval", "offline", "--run", &act, "--json"]);
     let m: serde_json::Value = serde_json::from_str(&e).unwrap();
     assert!(m["normalised_l1"].as_f64().unwrap().is_finite(), "{e}");

@@ -116,7 +116,10 @@ fn real_time_runs_on_deadlines_and_stops_on_the_emergency_stop() {
     let cfg = RobotConfig::default();
     let source = Box::new(ReplayPolicy::new("straight", straight(), 0.1, 0.087));
     let s = mumi_deploy::run_realtime(&mut robot(), source, &cfg, 1.0, &STOP, &mut |_| {}).unwrap();
-    assert!(s.splices >= 2 && s.duration_s < 1.5 && s.stop_ticks <= 2, "{s:?}");
+    assert!(
+        s.splices >= 2 && s.duration_s < 1.5 && s.stop_ticks <= 2,
+        "{s:?}"
+    );
     assert_eq!(s.backward_corrections, 0);
     let stopper = std::thread::spawn(|| {
         std::thread::sleep(std::time::Duration::from_millis(300));

@@ -483,75 +483,60 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// One real-time episode of a trained run on `robot`, the robot stopped after it.
+fn run_on_robot(
+    robot: &mut dyn Robot,
+    a: &RobotArgs,
+    cfg: &RobotConfig,
+) -> anyhow::Result<EpisodeSummary> {
+    let source = learned(&a.run, &a.precision, "auto", None)?;
+    let s = mumi_deploy::run_realtime(robot, Box::new(source), cfg, a.max_s, estop(), &mut |_| {})?;
+    robot.emergency_stop()?;
+    print_episode(0, &s);
+    Ok(s)
+}
+
 fn robot(a: RobotArgs) -> anyhow::Result<()> {
     let cfg = robot_config(a.robot_config.as_ref())?;
-    if !a.dry_run {
+    let (task, s) = if !a.dry_run {
         let (Some(chest), Some(hand)) = (&a.chest_camera, &a.hand_camera) else {
             bail!("deploy robot needs --chest-camera and --hand-camera (or --dry-run)");
         };
         // Cameras first: nothing is enabled on the robot unless the policy can see.
         let cameras = mumi_deploy::Cameras::open(chest, hand, 90)?;
-        let source = learned(&a.run, &a.precision, "auto", None)?;
         let base = mumi_deploy::can::SocketCanBus::open(&a.base_can)?;
         let arm = mumi_deploy::can::SocketCanBus::open(&a.arm_can)?;
         let mut robot = mumi_deploy::AgileX::connect(Box::new(base), Box::new(arm), &cfg.mount)?
             .with_cameras(cameras);
-        let s = mumi_deploy::run_realtime(
-            &mut robot,
-            Box::new(source),
-            &cfg,
-            a.max_s,
-            estop(),
-            &mut |_| {},
-        )?;
-        robot.emergency_stop()?;
-        print_episode(0, &s);
-        let report = Report {
-            episodes: vec![Episode {
-                task: "robot",
-                seed: 0,
-                matching: cfg.matching.name(),
-                summary: &s,
-            }],
-            aggregate: Aggregate::of(std::slice::from_ref(&s)),
+        ("robot", run_on_robot(&mut robot, &a, &cfg)?)
+    } else {
+        let Some(path) = &a.candump else {
+            bail!("--dry-run needs --candump FILE");
         };
-        return write_summary(a.summary.as_ref(), &report);
-    }
-    let Some(path) = &a.candump else {
-        bail!("--dry-run needs --candump FILE");
+        let log = mumi_deploy::can::CandumpBus::create(path)?;
+        let base = mumi_deploy::can::CandumpBus::new(&a.base_can, log.clone(), path);
+        let arm = mumi_deploy::can::CandumpBus::new(&a.arm_can, log, path);
+        let task = Task::from_name(&a.task)?;
+        let sim_cfg = SimRobotConfig {
+            actuation_delay_s: DISPATCH_MS * 1e-3,
+            time_limit_s: a.max_s,
+            ..SimRobotConfig::default()
+        };
+        let sim = SimBackend::new(task, 0, &RigConfig::default(), &sim_cfg, INPUT_MS * 1e-3)?;
+        let mut robot = DryRun::new(sim, Box::new(base), Box::new(arm), &cfg.mount)?;
+        let s = run_on_robot(&mut robot, &a, &cfg)?;
+        println!(
+            "dry run: {} CAN frames written to {} ({} on base, {} on arm)",
+            robot.frames_sent() + 1,
+            path.display(),
+            a.base_can,
+            a.arm_can
+        );
+        (task.name(), s)
     };
-    let log = mumi_deploy::can::CandumpBus::create(path)?;
-    let base = mumi_deploy::can::CandumpBus::new(&a.base_can, log.clone(), path);
-    let arm = mumi_deploy::can::CandumpBus::new(&a.arm_can, log, path);
-    let task = Task::from_name(&a.task)?;
-    let sim_cfg = SimRobotConfig {
-        actuation_delay_s: DISPATCH_MS * 1e-3,
-        time_limit_s: a.max_s,
-        ..SimRobotConfig::default()
-    };
-    let sim = SimBackend::new(task, 0, &RigConfig::default(), &sim_cfg, INPUT_MS * 1e-3)?;
-    let mut robot = DryRun::new(sim, Box::new(base), Box::new(arm), &cfg.mount)?;
-    let source = learned(&a.run, &a.precision, "auto", None)?;
-    let s = mumi_deploy::run_realtime(
-        &mut robot,
-        Box::new(source),
-        &cfg,
-        a.max_s,
-        estop(),
-        &mut |_| {},
-    )?;
-    robot.emergency_stop()?;
-    print_episode(0, &s);
-    println!(
-        "dry run: {} CAN frames written to {} ({} on base, {} on arm)",
-        robot.frames_sent() + 1,
-        path.display(),
-        a.base_can,
-        a.arm_can
-    );
     let report = Report {
         episodes: vec![Episode {
-            task: task.name(),
+            task,
             seed: 0,
             matching: cfg.matching.name(),
             summary: &s,
