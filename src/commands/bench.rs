@@ -200,7 +200,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
-            "{} [{:?}, {}, {} threads, {} parameters, 2 x {}²]: predict p50 {:.1} ms, p95 {:.1} ms over {} (preprocess {:.1}, encoder {:.1}, 10 DDIM steps {:.1} ms)",
+            "{} [{:?}, {}, {} threads, {} parameters, 2 x {}²]: predict p50 {:.1} ms, p95 {:.1} ms over {} (preprocess {:.1}, encoder {:.1}, denoiser {:.1} ms)",
             report.network,
             report.precision,
             report.device,

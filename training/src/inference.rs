@@ -72,7 +72,7 @@ pub struct PredictTiming {
     pub preprocess_ms: f64,
     /// The shared ResNet on both images and the global condition.
     pub encoder_ms: f64,
-    /// The DDIM denoising steps.
+    /// The DDIM denoising steps (ACT: its whole forward pass).
     pub denoise_ms: f64,
 }
 
@@ -282,7 +282,11 @@ impl Policy {
                 };
                 (x, t)
             }
-            Net::Act(a) => (a.predict(obs), Instant::now()),
+            // One pass: encoder and decoder are timed together, as the denoising part.
+            Net::Act(a) => {
+                let t = Instant::now();
+                (a.predict(obs), t)
+            }
         }
     }
 
