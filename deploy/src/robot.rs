@@ -153,9 +153,7 @@ impl Robot for SimBackend {
 
 /// The AgileX Tracer 2.0 base and Piper arm over CAN.
 pub struct AgileX {
-    base_bus: Box<dyn CanBus>,
-    arm_bus: Box<dyn CanBus>,
-    mount: Mount,
+    link: Link,
     odom: Se2,
     velocity: (f64, f64),
     arm: Option<EndPose>,
@@ -163,16 +161,61 @@ pub struct AgileX {
     gripper: f64,
     fault: Option<String>,
     last_feedback: Instant,
-    last_base: Option<(Instant, MotionCommand)>,
     cameras: Option<Cameras>,
 }
 
-/// Puts the base under CAN command, enables the arm's motors, end-pose mode: the frames
-/// every AgileX session starts with.
-fn start_up(base_bus: &mut dyn CanBus, arm_bus: &mut dyn CanBus) -> Result<(), Error> {
-    base_bus.send(&tracer::enable_can_control())?;
-    arm_bus.send(&piper::motor_enable(true))?;
-    arm_bus.send(&piper::end_pose_mode(50))
+/// The two AgileX buses, the mount calibration, and the last base command (for the 50 Hz
+/// keep-alive): what the hardware robot and the dry run share.
+struct Link {
+    base_bus: Box<dyn CanBus>,
+    arm_bus: Box<dyn CanBus>,
+    mount: Mount,
+    last_base: Option<(Instant, MotionCommand)>,
+}
+
+impl Link {
+    /// Puts the base under CAN command, enables the arm's motors, end-pose mode: the frames
+    /// every AgileX session starts with (3).
+    fn start(
+        mut base_bus: Box<dyn CanBus>,
+        mut arm_bus: Box<dyn CanBus>,
+        mount: &Mount,
+    ) -> Result<Self, Error> {
+        base_bus.send(&tracer::enable_can_control())?;
+        arm_bus.send(&piper::motor_enable(true))?;
+        arm_bus.send(&piper::end_pose_mode(50))?;
+        Ok(Self {
+            base_bus,
+            arm_bus,
+            mount: mount.clone(),
+            last_base: None,
+        })
+    }
+
+    /// Sends one command's frames; returns how many and the time it took, s.
+    fn send(&mut self, cmd: &Command) -> Result<(usize, f64), Error> {
+        let t = Instant::now();
+        let (base, arm) = agilex_frames(&self.mount, cmd);
+        self.last_base = Some((t, base));
+        self.base_bus.send(&base.encode())?;
+        for f in &arm {
+            self.arm_bus.send(f)?;
+        }
+        Ok((1 + arm.len(), t.elapsed().as_secs_f64()))
+    }
+
+    /// The base's keep-alive: the last command while fresh, zero after `watchdog_s`.
+    fn keepalive(&mut self, watchdog_s: f64) -> Result<(), Error> {
+        let frame = match self.last_base {
+            Some((at, cmd)) if at.elapsed().as_secs_f64() <= watchdog_s => cmd.encode(),
+            _ => MotionCommand {
+                v_mps: 0.0,
+                omega_radps: 0.0,
+            }
+            .encode(),
+        };
+        self.base_bus.send(&frame)
+    }
 }
 
 /// The AgileX frames of one command: the base's motion command, and the arm's end pose
@@ -195,52 +238,16 @@ pub fn agilex_frames(mount: &Mount, cmd: &Command) -> (MotionCommand, Vec<crate:
     (base, arm)
 }
 
-/// Sends one command's frames; returns the time it took, s.
-fn send_agilex(
-    base_bus: &mut dyn CanBus,
-    arm_bus: &mut dyn CanBus,
-    mount: &Mount,
-    cmd: &Command,
-    last_base: &mut Option<(Instant, MotionCommand)>,
-) -> Result<(usize, f64), Error> {
-    let t = Instant::now();
-    let (base, arm) = agilex_frames(mount, cmd);
-    *last_base = Some((t, base));
-    base_bus.send(&base.encode())?;
-    for f in &arm {
-        arm_bus.send(f)?;
-    }
-    Ok((1 + arm.len(), t.elapsed().as_secs_f64()))
-}
-
-/// The base frame to repeat: the last command while fresh, zero after `watchdog_s`.
-fn keepalive_frame(
-    last: Option<(Instant, MotionCommand)>,
-    watchdog_s: f64,
-) -> crate::can::CanFrame {
-    match last {
-        Some((at, cmd)) if at.elapsed().as_secs_f64() <= watchdog_s => cmd.encode(),
-        _ => MotionCommand {
-            v_mps: 0.0,
-            omega_radps: 0.0,
-        }
-        .encode(),
-    }
-}
-
 impl AgileX {
     /// Takes the buses, puts the base under CAN command, enables the arm's motors and puts
     /// the arm in end-pose mode.
     pub fn connect(
-        mut base_bus: Box<dyn CanBus>,
-        mut arm_bus: Box<dyn CanBus>,
+        base_bus: Box<dyn CanBus>,
+        arm_bus: Box<dyn CanBus>,
         mount: &Mount,
     ) -> Result<Self, Error> {
-        start_up(base_bus.as_mut(), arm_bus.as_mut())?;
         Ok(Self {
-            base_bus,
-            arm_bus,
-            mount: mount.clone(),
+            link: Link::start(base_bus, arm_bus, mount)?,
             odom: Se2::identity(),
             velocity: (0.0, 0.0),
             arm: None,
@@ -248,7 +255,6 @@ impl AgileX {
             gripper: 1.0,
             fault: None,
             last_feedback: Instant::now(),
-            last_base: None,
             cameras: None,
         })
     }
@@ -260,7 +266,7 @@ impl AgileX {
     }
 
     fn read_feedback(&mut self) -> Result<(), Error> {
-        while let Some(f) = self.base_bus.recv(Duration::ZERO)? {
+        while let Some(f) = self.link.base_bus.recv(Duration::ZERO)? {
             self.last_feedback = Instant::now();
             match tracer::Feedback::decode(&f) {
                 Some(tracer::Feedback::Motion { v_mps, omega_radps }) => {
@@ -278,7 +284,7 @@ impl AgileX {
                 _ => {}
             }
         }
-        while let Some(f) = self.arm_bus.recv(Duration::ZERO)? {
+        while let Some(f) = self.link.arm_bus.recv(Duration::ZERO)? {
             match piper::Feedback::decode(&f) {
                 Some(piper::Feedback::EndPosePart { part, raw }) => {
                     if let Some(p) = self.assembler.push(part, raw) {
@@ -286,7 +292,7 @@ impl AgileX {
                     }
                 }
                 Some(piper::Feedback::Gripper { stroke_m, .. }) => {
-                    self.gripper = (stroke_m / self.mount.gripper_stroke_m).clamp(0.0, 1.0);
+                    self.gripper = (stroke_m / self.link.mount.gripper_stroke_m).clamp(0.0, 1.0);
                 }
                 Some(piper::Feedback::Status {
                     arm_status,
@@ -318,7 +324,7 @@ impl Robot for AgileX {
         })?;
         Ok(RobotState {
             base: self.odom,
-            chest_from_hand: self.mount.hand_of(&arm.to_isometry()),
+            chest_from_hand: self.link.mount.hand_of(&arm.to_isometry()),
             gripper: self.gripper,
         })
     }
@@ -333,30 +339,22 @@ impl Robot for AgileX {
     }
 
     fn keepalive(&mut self, watchdog_s: f64) -> Result<(), Error> {
-        self.base_bus
-            .send(&keepalive_frame(self.last_base, watchdog_s))
+        self.link.keepalive(watchdog_s)
     }
 
     fn send(&mut self, cmd: &Command) -> Result<f64, Error> {
-        let (_, dispatch_s) = send_agilex(
-            self.base_bus.as_mut(),
-            self.arm_bus.as_mut(),
-            &self.mount,
-            cmd,
-            &mut self.last_base,
-        )?;
-        Ok(dispatch_s)
+        Ok(self.link.send(cmd)?.1)
     }
 
     fn emergency_stop(&mut self) -> Result<(), Error> {
-        self.base_bus.send(
+        self.link.base_bus.send(
             &MotionCommand {
                 v_mps: 0.0,
                 omega_radps: 0.0,
             }
             .encode(),
         )?;
-        self.arm_bus.send(&piper::emergency_stop(true))
+        self.link.arm_bus.send(&piper::emergency_stop(true))
     }
 
     fn advance(&mut self, dt_s: f64) -> Result<(), Error> {
@@ -373,7 +371,7 @@ impl Robot for AgileX {
             return Err(Error::Robot {
                 reason: format!(
                     "no feedback from the base on {} for 1 s",
-                    self.base_bus.name()
+                    self.link.base_bus.name()
                 ),
             });
         }
@@ -388,29 +386,22 @@ impl Robot for AgileX {
 /// The sim in the loop, with every command also encoded as AgileX frames on (dry-run) buses.
 pub struct DryRun {
     sim: SimBackend,
-    base_bus: Box<dyn CanBus>,
-    arm_bus: Box<dyn CanBus>,
-    mount: Mount,
+    link: Link,
     frames_sent: usize,
-    last_base: Option<(Instant, MotionCommand)>,
 }
 
 impl DryRun {
     /// Sends the AgileX set-up frames to the buses and wraps the simulated robot.
     pub fn new(
         sim: SimBackend,
-        mut base_bus: Box<dyn CanBus>,
-        mut arm_bus: Box<dyn CanBus>,
+        base_bus: Box<dyn CanBus>,
+        arm_bus: Box<dyn CanBus>,
         mount: &Mount,
     ) -> Result<Self, Error> {
-        start_up(base_bus.as_mut(), arm_bus.as_mut())?;
         Ok(Self {
             sim,
-            base_bus,
-            arm_bus,
-            mount: mount.clone(),
+            link: Link::start(base_bus, arm_bus, mount)?,
             frames_sent: 3,
-            last_base: None,
         })
     }
 
@@ -440,24 +431,17 @@ impl Robot for DryRun {
 
     fn keepalive(&mut self, watchdog_s: f64) -> Result<(), Error> {
         self.frames_sent += 1;
-        self.base_bus
-            .send(&keepalive_frame(self.last_base, watchdog_s))
+        self.link.keepalive(watchdog_s)
     }
 
     fn send(&mut self, cmd: &Command) -> Result<f64, Error> {
-        let (frames, dispatch_s) = send_agilex(
-            self.base_bus.as_mut(),
-            self.arm_bus.as_mut(),
-            &self.mount,
-            cmd,
-            &mut self.last_base,
-        )?;
+        let (frames, dispatch_s) = self.link.send(cmd)?;
         self.frames_sent += frames;
         Ok(dispatch_s + self.sim.send(cmd)?)
     }
 
     fn emergency_stop(&mut self) -> Result<(), Error> {
-        self.arm_bus.send(&piper::emergency_stop(true))?;
+        self.link.arm_bus.send(&piper::emergency_stop(true))?;
         self.frames_sent += 1;
         self.sim.emergency_stop()
     }

@@ -336,30 +336,13 @@ mod tests {
         let dev = tch::Device::Cpu;
         let vs = nn::VarStore::new(dev);
         let act = Act::new(&vs.root(), &small(), 32, 16, 11, 8);
-        let chest = Tensor::rand([2, 3, 32, 32], (Kind::Float, dev));
-        let hand = chest.flip([3]);
-        let state = Tensor::cat(
-            &[
-                Tensor::ones([1, 11], (Kind::Float, dev)),
-                -Tensor::ones([1, 11], (Kind::Float, dev)),
-            ],
-            0,
-        );
-        let delta = Tensor::zeros([2, 11], (Kind::Float, dev));
+        let [chest, hand, state, delta, target, mask] = crate::policy::tests::two_modes(32);
         let obs = Batch {
             chest: &chest,
             hand: &hand,
             state: &state,
             delta_state: &delta,
         };
-        let target = Tensor::cat(
-            &[
-                Tensor::full([1, 16, 11], 0.5, (Kind::Float, dev)),
-                Tensor::full([1, 16, 11], -0.5, (Kind::Float, dev)),
-            ],
-            0,
-        );
-        let mask = Tensor::ones([2, 16], (Kind::Float, dev));
         assert_eq!(act.predict(&obs).size(), vec![2, 16, 11]);
         let mut opt = nn::AdamW::default().build(&vs, 1e-3).unwrap();
         for _ in 0..200 {

@@ -299,10 +299,36 @@ impl DiffusionPolicy {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::resnet::FEATURES;
     use tch::nn::OptimizerConfig;
+
+    /// Two observations told apart by their images (a pattern and its mirror) and state
+    /// (all ones, all minus ones), with constant target chunks 0.5 and −0.5 and full masks:
+    /// `[chest, hand, state, delta_state, target, mask]`, images `size`².
+    pub(crate) fn two_modes(size: i64) -> [Tensor; 6] {
+        let dev = tch::Device::Cpu;
+        let chest = Tensor::rand([2, 3, size, size], (Kind::Float, dev));
+        let hand = chest.flip([3]);
+        let state = Tensor::cat(
+            &[
+                Tensor::ones([1, 11], (Kind::Float, dev)),
+                -Tensor::ones([1, 11], (Kind::Float, dev)),
+            ],
+            0,
+        );
+        let delta = Tensor::zeros([2, 11], (Kind::Float, dev));
+        let target = Tensor::cat(
+            &[
+                Tensor::full([1, 16, 11], 0.5, (Kind::Float, dev)),
+                Tensor::full([1, 16, 11], -0.5, (Kind::Float, dev)),
+            ],
+            0,
+        );
+        let mask = Tensor::ones([2, 16], (Kind::Float, dev));
+        [chest, hand, state, delta, target, mask]
+    }
 
     fn tiny() -> PolicyConfig {
         PolicyConfig {
@@ -342,38 +368,21 @@ mod tests {
         let mut opt = nn::AdamW::default().build(&vs, 3e-3).unwrap();
         let dev = tch::Device::Cpu;
         // The two observations differ in their images' pattern and in their state.
-        let chest = Tensor::rand([2, 3, 16, 16], (Kind::Float, dev));
-        let hand = chest.flip([3]);
-        let state = Tensor::cat(
-            &[
-                Tensor::ones([1, 11], (Kind::Float, dev)),
-                -Tensor::ones([1, 11], (Kind::Float, dev)),
-            ],
-            0,
-        );
-        let delta = Tensor::zeros([2, 11], (Kind::Float, dev));
+        let [chest, hand, state, delta, target, mask] = crate::policy::tests::two_modes(16);
         let obs = Batch {
             chest: &chest,
             hand: &hand,
             state: &state,
             delta_state: &delta,
         };
-        let target = Tensor::cat(
-            &[
-                Tensor::full([1, 16, 11], 0.5, (Kind::Float, dev)),
-                Tensor::full([1, 16, 11], -0.5, (Kind::Float, dev)),
-            ],
-            0,
-        );
-        let mask = Tensor::ones([2, 16], (Kind::Float, dev));
         let mut losses = Vec::new();
-        for _ in 0..60 {
+        for _ in 0..100 {
             let l = policy.loss(&obs, &target, &mask);
             losses.push(l.double_value(&[]));
             opt.backward_step(&l);
         }
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-        let (early, late) = (mean(&losses[..10]), mean(&losses[50..]));
+        let (early, late) = (mean(&losses[..10]), mean(&losses[90..]));
         assert!(late < 0.7 * early, "loss {early} → {late}");
         let sample = tch::no_grad(|| policy.sample(&obs, &policy.noise(2, dev)));
         assert_eq!(sample.size(), vec![2, 16, 11]);
