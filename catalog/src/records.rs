@@ -54,6 +54,12 @@ pub struct SessionRecord {
     pub ingest_id: String,
     /// When, ms since the epoch.
     pub ingested_at_ms: i64,
+    /// Where the task starts and ends on the chest clock, ns, when the session's record
+    /// marks it (the calibration gesture around it is not a training target).
+    pub task_segment_ns: Option<[i64; 2]>,
+    /// The scene the session was recorded in, JSON (`mumi_sim::SceneSpec` for the
+    /// synthetic rig), when the record holds one.
+    pub scene: Option<String>,
 }
 
 impl SessionRecord {
@@ -94,6 +100,11 @@ impl SessionRecord {
             Value::Str(self.ingest_id.clone()),
             Value::I64(self.ingested_at_ms),
         ]);
+        match self.task_segment_ns {
+            Some([a, b]) => v.extend([Value::I64(a), Value::I64(b)]),
+            None => v.extend([Value::Null, Value::Null]),
+        }
+        v.push(self.scene.clone().map_or(Value::Null, Value::Str));
         v
     }
 }

@@ -127,6 +127,9 @@ pub fn sessions_spec() -> TableSpec {
         ("ingest_version", Str, false),
         ("ingest_id", Str, false),
         ("ingested_at_ms", I64, false),
+        ("task_start_ns", I64, true),
+        ("task_end_ns", I64, true),
+        ("scene", Str, true),
     ]);
     TableSpec {
         name: "sessions",

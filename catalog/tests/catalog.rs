@@ -32,6 +32,8 @@ fn session(id: &str, ingest: &str, frames: usize) -> SessionBatch {
         ingest_version: "test".into(),
         ingest_id: ingest.into(),
         ingested_at_ms: 1,
+        task_segment_ns: Some([10, 20]),
+        scene: None,
     };
     let frames = (0..frames)
         .map(|i| FrameRecord {

@@ -100,14 +100,25 @@ pub struct Mount {
     pub ee_from_camera: Pose,
     /// Gripper stroke at aperture 1, m. Default 0.07.
     pub gripper_stroke_m: f64,
+    /// `level body ← body camera`: the body camera's tilt in the level frame at its centre
+    /// (x forward, y left, z up), which the global label's hand frame is. Default: the
+    /// simulated robot's, optical axis forward pitched 15° down.
+    pub level_from_chest: Pose,
 }
 
 impl Default for Mount {
     fn default() -> Self {
+        let q = mumi_sim::motion::ChestMount::default()
+            .body_from_chest()
+            .rotation;
         Self {
             chest_from_arm_base: Pose::translation([0.0, 0.3, 0.1]),
             ee_from_camera: Pose::translation([0.0, 0.0, 0.0]),
             gripper_stroke_m: 0.07,
+            level_from_chest: Pose {
+                xyz_m: [0.0; 3],
+                wxyz: [q.w, q.i, q.j, q.k],
+            },
         }
     }
 }
@@ -222,6 +233,7 @@ mod tests {
             },
             ee_from_camera: Pose::translation([0.0, -0.06, 0.03]),
             gripper_stroke_m: 0.07,
+            ..Mount::default()
         };
         let hand = Isometry3::from_parts(
             Translation3::new(0.2, 0.25, 0.5),

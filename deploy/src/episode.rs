@@ -8,14 +8,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use mumi_kinematics::Isometry3;
-use mumi_labeling::{Action, State, encode};
+use mumi_kinematics::{Isometry3, Se2};
+use mumi_labeling::{Action, State, Variant, delta_state};
+use mumi_sim::GoalStatus;
 use serde::{Deserialize, Serialize};
 
-use crate::config::RobotConfig;
+use crate::config::{Mount, RobotConfig};
 use crate::error::Error;
 use crate::executor::{Chunk, Command, Executor, Splice};
-use crate::robot::{Outcome, Robot, RobotState};
+use crate::frames::policy_hand;
+use crate::robot::{Outcome, Robot, RobotState, WorldView};
 use crate::source::{ChunkSource, Obs};
 
 /// Mean and standard deviation.
@@ -88,6 +90,53 @@ pub struct EpisodeSummary {
     pub splice_overhead_ms: f64,
     /// Ticks with no waypoint (the base stopped, the arm held).
     pub stop_ticks: usize,
+    /// How the episode ended: `success`, `timed_out` or `stopped`.
+    pub outcome: String,
+    /// The sub-goals (simulated robots): reached when, closest and final distance.
+    pub goals: Vec<GoalStatus>,
+    /// Why it failed, naming the first sub-goal missed (`None` on success).
+    pub failure: Option<String>,
+}
+
+impl EpisodeSummary {
+    /// One line per sub-goal: `✓ grasp book at 9.3 s` / `✗ place book on mat: closest
+    /// 7.1 cm, final 7.4 cm`.
+    pub fn goal_lines(&self) -> Vec<String> {
+        self.goals
+            .iter()
+            .map(|g| match g.reached_at_s {
+                Some(t) => format!("reached {} at {t:.1} s", g.label),
+                None => format!(
+                    "missed {}: closest {:.1} cm, final {:.1} cm",
+                    g.label,
+                    100.0 * g.closest_m,
+                    100.0 * g.distance_m
+                ),
+            })
+            .collect()
+    }
+}
+
+/// Why an episode that ended with `outcome` and `goals` failed, naming its first missed
+/// sub-goal; `None` if it succeeded.
+pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
+    if outcome == Outcome::Success {
+        return None;
+    }
+    let how = match outcome {
+        Outcome::TimedOut => "timed out",
+        Outcome::Stopped => "stopped",
+        Outcome::Running | Outcome::Success => "ended",
+    };
+    Some(match goals.iter().find(|g| !g.reached()) {
+        Some(g) => format!(
+            "{how} before {}: closest {:.1} cm, final {:.1} cm",
+            g.label,
+            100.0 * g.closest_m,
+            100.0 * g.distance_m
+        ),
+        None => how.to_owned(),
+    })
 }
 
 /// Means over episodes (`success` as the success rate).
@@ -115,6 +164,26 @@ pub struct Aggregate {
     pub latency_ms: LatencyMs,
     /// Mean deadline misses per episode.
     pub deadline_misses: f64,
+    /// Successful episodes.
+    pub successes: usize,
+    /// The 95 % Wilson score interval of the success rate.
+    pub success_ci95: [f64; 2],
+    /// Failed episodes by the first sub-goal they missed (`timed out before press switch`
+    /// counts under `press switch`), most frequent first.
+    pub failure_modes: Vec<(String, usize)>,
+}
+
+/// The 95 % Wilson score interval of `k` successes in `n` trials.
+pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let (k, n, z) = (k as f64, n as f64, 1.959_963_984_540_054);
+    let p = k / n;
+    let denom = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / denom;
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
 }
 
 impl Aggregate {
@@ -142,13 +211,42 @@ impl Aggregate {
                 total: l(&|x| x.total),
             },
             deadline_misses: m(&|e| e.deadline_misses as f64),
+            successes: episodes.iter().filter(|e| e.success).count(),
+            success_ci95: wilson95(
+                episodes.iter().filter(|e| e.success).count(),
+                episodes.len(),
+            ),
+            failure_modes: failure_modes(episodes),
         }
     }
+}
+
+fn failure_modes(episodes: &[EpisodeSummary]) -> Vec<(String, usize)> {
+    let mut counts: std::collections::BTreeMap<String, usize> = Default::default();
+    for e in episodes.iter().filter(|e| !e.success) {
+        let mode = match e.goals.iter().find(|g| !g.reached()) {
+            Some(g) => g.label.clone(),
+            None => e.outcome.clone(),
+        };
+        *counts.entry(mode).or_default() += 1;
+    }
+    let mut v: Vec<(String, usize)> = counts.into_iter().collect();
+    v.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    v
 }
 
 /// What a run reports as it goes (for Rerun recordings and progress).
 #[derive(Debug, Clone)]
 pub enum DeployEvent {
+    /// The episode starts.
+    Start {
+        /// The first odometry pose: what the policy's base states are relative to.
+        odom_start: Se2,
+        /// The hand frame of the states.
+        variant: Variant,
+        /// The true world, for a simulated robot.
+        world: Option<WorldView>,
+    },
     /// A control tick.
     Tick {
         /// Episode time, s.
@@ -157,9 +255,14 @@ pub enum DeployEvent {
         state: State,
         /// What was commanded.
         command: Command,
+        /// The true world after the command was sent, for a simulated robot.
+        world: Option<WorldView>,
     },
-    /// A chunk spliced in, with its rolled-out waypoints (base relative to the start).
+    /// A chunk spliced in, with its rolled-out waypoints (base relative to the start),
+    /// reported once its first command is dispatched (so its latency split is whole).
     Splice {
+        /// Episode time of the splice, s.
+        t_s: f64,
         /// What the splice did.
         splice: Splice,
         /// `ŝ_0 … ŝ_H`.
@@ -175,12 +278,14 @@ pub enum DeployEvent {
 }
 
 /// The policy's state of the robot's: base relative to the episode's first pose, the hand
-/// in the body camera frame.
-fn policy_state(start: &RobotState, now: &RobotState) -> State {
+/// in the variant's frame (the body camera's, or the start's level frame).
+fn policy_state(start: &RobotState, now: &RobotState, variant: Variant, mount: &Mount) -> State {
+    let base = start.base.between(&now.base);
+    let hand = policy_hand(variant, &base, &now.chest_from_hand, mount);
     State {
-        base: start.base.between(&now.base),
-        hand_p_m: now.chest_from_hand.translation.vector,
-        hand_q: now.chest_from_hand.rotation,
+        base,
+        hand_p_m: hand.translation.vector,
+        hand_q: hand.rotation,
         gripper: now.gripper,
     }
 }
@@ -191,9 +296,11 @@ fn rolled(chunk: &Chunk) -> Vec<State> {
         .collect()
 }
 
+#[allow(clippy::too_many_arguments)]
 fn summary(
     ex: &Executor,
     outcome: Outcome,
+    goals: Vec<GoalStatus>,
     duration_s: f64,
     misses: usize,
     periods_ms: &[f64],
@@ -227,15 +334,28 @@ fn summary(
             .unwrap_or(0.0),
         splice_overhead_ms: MeanStd::of(overhead_ms.iter().copied()).mean,
         stop_ticks: ex.stops(),
+        outcome: match outcome {
+            Outcome::Success => "success",
+            Outcome::TimedOut => "timed_out",
+            Outcome::Stopped => "stopped",
+            Outcome::Running => "running",
+        }
+        .into(),
+        failure: failure_of(outcome, &goals),
+        goals,
     }
 }
 
 /// What both runners do each tick: read the robot, splice chunks, command.
 struct Loop<'a> {
     ex: Executor,
+    variant: Variant,
+    mount: Mount,
     start: RobotState,
     prev: Option<State>,
     overhead_ms: Vec<f64>,
+    /// A splice's rolled-out chunk, reported after its first dispatch.
+    unreported: Option<(f64, Vec<State>)>,
     observe: &'a mut dyn FnMut(&DeployEvent),
 }
 
@@ -243,13 +363,23 @@ impl<'a> Loop<'a> {
     fn new(
         robot: &mut dyn Robot,
         cfg: &RobotConfig,
+        variant: Variant,
         observe: &'a mut dyn FnMut(&DeployEvent),
     ) -> Result<Self, Error> {
+        let start = robot.state()?;
+        observe(&DeployEvent::Start {
+            odom_start: start.base,
+            variant,
+            world: robot.world(),
+        });
         Ok(Self {
-            ex: Executor::new(cfg),
-            start: robot.state()?,
+            ex: Executor::new(cfg, variant),
+            variant,
+            mount: cfg.mount.clone(),
+            start,
             prev: None,
             overhead_ms: Vec::new(),
+            unreported: None,
             observe,
         })
     }
@@ -257,9 +387,9 @@ impl<'a> Loop<'a> {
     /// The robot's state, as the robot and as the policy sees it, with `Δs_{t-1}`.
     fn sense(&mut self, robot: &mut dyn Robot) -> Result<(RobotState, State, Action), Error> {
         let rs = robot.state()?;
-        let s = policy_state(&self.start, &rs);
+        let s = policy_state(&self.start, &rs, self.variant, &self.mount);
         let delta = match &self.prev {
-            Some(p) => encode(p, &s),
+            Some(p) => delta_state(p, &s, self.ex.config().dt_s()),
             None => Action::hold(s.gripper),
         };
         Ok((rs, s, delta))
@@ -267,12 +397,9 @@ impl<'a> Loop<'a> {
 
     fn splice(&mut self, chunk: &Chunk, now: f64, s: &State) {
         let t = Instant::now();
-        let splice = self.ex.splice(chunk, now, s);
+        self.ex.splice(chunk, now, s);
         self.overhead_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        (self.observe)(&DeployEvent::Splice {
-            splice,
-            rolled: rolled(chunk),
-        });
+        self.unreported = Some((now, rolled(chunk)));
     }
 
     /// The tick's command, sent.
@@ -286,10 +413,20 @@ impl<'a> Loop<'a> {
         let command = self.ex.tick(&s, &rs.chest_from_hand);
         let dispatch = robot.send(&command)?;
         self.ex.dispatched(dispatch);
+        if let Some((t_s, rolled)) = self.unreported.take()
+            && let Some(splice) = self.ex.splices().last()
+        {
+            (self.observe)(&DeployEvent::Splice {
+                t_s,
+                splice: *splice,
+                rolled,
+            });
+        }
         (self.observe)(&DeployEvent::Tick {
             t_s: now,
             state: s,
             command,
+            world: robot.world(),
         });
         self.prev = Some(s);
         Ok(())
@@ -297,6 +434,7 @@ impl<'a> Loop<'a> {
 
     fn summary(
         &self,
+        robot: &dyn Robot,
         outcome: Outcome,
         duration_s: f64,
         misses: usize,
@@ -306,6 +444,7 @@ impl<'a> Loop<'a> {
         summary(
             &self.ex,
             outcome,
+            robot.world().map(|w| w.goals).unwrap_or_default(),
             duration_s,
             misses,
             periods_ms,
@@ -324,7 +463,7 @@ pub fn run_simulated(
     observe: &mut dyn FnMut(&DeployEvent),
 ) -> Result<EpisodeSummary, Error> {
     let dt = cfg.dt_s();
-    let mut lp = Loop::new(robot, cfg, observe)?;
+    let mut lp = Loop::new(robot, cfg, source.variant(), observe)?;
     let mut inflight: Option<(f64, Chunk)> = None;
     let mut k = 0u64;
     let outcome = loop {
@@ -380,7 +519,7 @@ pub fn run_simulated(
             break Outcome::TimedOut;
         }
     };
-    Ok(lp.summary(outcome, k as f64 * dt, 0, &[]))
+    Ok(lp.summary(robot, outcome, k as f64 * dt, 0, &[]))
 }
 
 /// Keep-alive sends per control tick in real time: 5 at 10 Hz is the Tracer's 50 Hz.
@@ -444,10 +583,11 @@ pub fn run_realtime(
 ) -> Result<EpisodeSummary, Error> {
     let dt = cfg.dt_s();
     let needs_images = source.needs_images();
+    let variant = source.variant();
     let (req_tx, req_rx) = mpsc::channel::<Request>();
     let (res_tx, res_rx) = mpsc::channel();
     let worker = std::thread::spawn(move || inference_worker(source, req_rx, res_tx));
-    let mut lp = Loop::new(robot, cfg, observe)?;
+    let mut lp = Loop::new(robot, cfg, variant, observe)?;
     let (mut misses, mut periods) = (0usize, Vec::new());
     let t0 = Instant::now();
     let mut last_tick: Option<Instant> = None;
@@ -523,7 +663,7 @@ pub fn run_realtime(
     drop(req_tx);
     let _ = worker.join();
     match result {
-        Ok(outcome) => Ok(lp.summary(outcome, t0.elapsed().as_secs_f64(), misses, &periods)),
+        Ok(outcome) => Ok(lp.summary(robot, outcome, t0.elapsed().as_secs_f64(), misses, &periods)),
         Err(e) => {
             let _ = robot.emergency_stop();
             Err(e)
@@ -534,4 +674,24 @@ pub fn run_realtime(
 /// The hand pose of a state as an isometry (for recordings).
 pub fn hand_pose(s: &State) -> Isometry3<f64> {
     Isometry3::from_parts(s.hand_p_m.into(), s.hand_q)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_intervals_match_known_values() {
+        // 45 of 50: the textbook interval (0.786, 0.957).
+        let [lo, hi] = wilson95(45, 50);
+        assert!(
+            (lo - 0.7864).abs() < 1e-3 && (hi - 0.9565).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        let [lo, hi] = wilson95(0, 20);
+        assert!(lo == 0.0 && (hi - 0.1611).abs() < 1e-3, "{hi}");
+        let [lo, hi] = wilson95(20, 20);
+        assert!((lo - 0.8389).abs() < 1e-3 && hi == 1.0, "{lo}");
+        assert_eq!(wilson95(0, 0), [0.0, 1.0]);
+    }
 }

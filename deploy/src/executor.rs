@@ -11,10 +11,11 @@
 use std::collections::VecDeque;
 
 use mumi_kinematics::{Isometry3, Translation3, wrap_angle};
-use mumi_labeling::{Action, State, decode};
+use mumi_labeling::{Action, State, Variant, decode};
 use serde::{Deserialize, Serialize};
 
 use crate::config::RobotConfig;
+use crate::frames::chest_hand;
 use crate::matching::match_index;
 use crate::safety::{BaseCommand, SafetyFilter};
 
@@ -85,6 +86,7 @@ impl Command {
 #[derive(Debug, Clone)]
 pub struct Executor {
     cfg: RobotConfig,
+    variant: Variant,
     filter: SafetyFilter,
     waypoints: VecDeque<State>,
     executed: usize,
@@ -100,11 +102,13 @@ pub struct Executor {
 }
 
 impl Executor {
-    /// An executor with nothing to execute yet.
-    pub fn new(cfg: &RobotConfig) -> Self {
+    /// An executor with nothing to execute yet, for states whose hand is in `variant`'s
+    /// frame (the policy's label set's).
+    pub fn new(cfg: &RobotConfig, variant: Variant) -> Self {
         Self {
             filter: SafetyFilter::new(&cfg.limits, cfg.dt_s()),
             cfg: cfg.clone(),
+            variant,
             waypoints: VecDeque::new(),
             executed: 0,
             in_flight: false,
@@ -213,8 +217,12 @@ impl Executor {
                     lateral_mps: step.y_m / dt + g.k_x * e.y_m,
                 });
                 self.reference = Some(target);
-                let want =
-                    Isometry3::from_parts(Translation3::from(target.hand_p_m), target.hand_q);
+                let want = chest_hand(
+                    self.variant,
+                    &current.base,
+                    &Isometry3::from_parts(Translation3::from(target.hand_p_m), target.hand_q),
+                    &self.cfg.mount,
+                );
                 let hand = self.filter.hand(&want, &self.cfg.mount);
                 self.last_target = Some(target);
                 Command {
@@ -319,7 +327,7 @@ mod tests {
                 matching: mode,
                 ..RobotConfig::default()
             };
-            let mut ex = Executor::new(&cfg);
+            let mut ex = Executor::new(&cfg, Variant::Chest);
             // Observed at x = 0, arriving 142 ms later with the robot at 4.26 cm.
             let s = ex.splice(&forward_chunk(0.0, 0.0), 0.142, &state(0.0426));
             assert_eq!((s.i_star, s.backward), (i_star, backward), "{mode:?}");
@@ -329,7 +337,7 @@ mod tests {
 
     #[test]
     fn runs_dry_into_a_stop_and_asks_for_chunks_in_time() {
-        let mut ex = Executor::new(&RobotConfig::default());
+        let mut ex = Executor::new(&RobotConfig::default(), Variant::Chest);
         assert!(ex.wants_inference());
         ex.requested();
         assert!(!ex.wants_inference());

@@ -16,6 +16,11 @@
 //! and the current state is matched into it (eq. 6, [`match_index`]); waypoints the robot has
 //! already passed are dropped. `time` and `none` are the baselines.
 //!
+//! ### Hand frames
+//! States carry the hand in the frame of the policy's label set ([`policy_hand`],
+//! [`chest_hand`]): the body camera's (chest labels) or the episode start's level frame
+//! (global labels), so a run deploys with the inputs it was trained on.
+//!
 //! ### Robots and sources
 //! A [`Robot`] observes (odometry, proprioception, two JPEGs) and takes commands: the sim's
 //! mobile manipulator ([`SimBackend`]), the AgileX hardware over CAN ([`AgileX`]), or the sim
@@ -29,8 +34,10 @@ mod config;
 mod episode;
 mod error;
 mod executor;
+mod frames;
 mod matching;
 pub mod piper;
+mod record;
 mod robot;
 mod safety;
 mod source;
@@ -40,13 +47,17 @@ pub use crate::{
     camera::Cameras,
     config::{Limits, Mount, Pose, RobotConfig, Tracking},
     episode::{
-        Aggregate, DeployEvent, EpisodeSummary, LatencyMs, MeanStd, hand_pose, run_realtime,
-        run_simulated,
+        Aggregate, DeployEvent, EpisodeSummary, LatencyMs, MeanStd, failure_of, hand_pose,
+        run_realtime, run_simulated, wilson95,
     },
     error::Error,
     executor::{Chunk, Command, Executor, Splice},
+    frames::{chest_hand, policy_hand},
     matching::{Matching, MatchingWeights, match_index},
-    robot::{AgileX, DryRun, Outcome, Robot, RobotState, SIM_STEP_S, SimBackend},
+    record::EpisodeRecorder,
+    robot::{AgileX, DryRun, Outcome, Robot, RobotState, SIM_STEP_S, SimBackend, WorldView},
     safety::{BaseCommand, SafetyFilter, Watchdog},
-    source::{ChunkSource, LearnedPolicy, Obs, ReplayPolicy},
+    source::{
+        ChunkSource, LearnedPolicy, Obs, ReplayLabels, ReplayPolicy, ReplaySession, replay_sessions,
+    },
 };

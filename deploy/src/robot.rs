@@ -9,8 +9,8 @@
 
 use std::time::{Duration, Instant};
 
-use mumi_kinematics::{Isometry3, Se2};
-use mumi_sim::{RigConfig, RobotCommand, SimRobot, SimRobotConfig, Task};
+use mumi_kinematics::{Isometry3, Se2, Vector3};
+use mumi_sim::{GoalStatus, RigConfig, RobotCommand, SceneSpec, SimRobot, SimRobotConfig, Task};
 
 use crate::camera::Cameras;
 use crate::can::CanBus;
@@ -44,6 +44,24 @@ pub enum Outcome {
     Stopped,
 }
 
+/// What a simulator knows that a robot does not: the world as it truly is, for recordings
+/// and diagnostics. All in the room frame `G`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldView {
+    /// The true base pose.
+    pub base: Se2,
+    /// `G ← body camera`.
+    pub world_from_chest: Isometry3<f64>,
+    /// `G ← wrist camera`.
+    pub world_from_hand: Isometry3<f64>,
+    /// The gripper's fingertip point, m.
+    pub grip_m: Vector3<f64>,
+    /// The objects, by name.
+    pub objects: Vec<(String, Isometry3<f64>)>,
+    /// The sub-goals and how each stands.
+    pub goals: Vec<GoalStatus>,
+}
+
 /// A robot.
 pub trait Robot {
     /// Odometry and proprioception.
@@ -66,6 +84,10 @@ pub trait Robot {
     fn advance(&mut self, dt_s: f64) -> Result<(), Error>;
     /// How the episode stands (hardware: always running).
     fn outcome(&self) -> Outcome;
+    /// The true world, where the robot is simulated (hardware: `None`).
+    fn world(&self) -> Option<WorldView> {
+        None
+    }
 }
 
 /// The simulated robot.
@@ -79,9 +101,9 @@ pub struct SimBackend {
 pub const SIM_STEP_S: f64 = 0.005;
 
 impl SimBackend {
-    /// A simulated robot for `task` (room and start pose from `seed`); images are reported
-    /// as taking `input_s` to acquire.
-    pub fn new(
+    /// A trial of `task` (§V-A: the scene drawn from `seed`, the start randomised by `cfg`);
+    /// images are reported as taking `input_s` to acquire.
+    pub fn trial(
         task: Task,
         seed: u64,
         rig: &RigConfig,
@@ -89,7 +111,22 @@ impl SimBackend {
         input_s: f64,
     ) -> Result<Self, Error> {
         Ok(Self {
-            robot: SimRobot::new(task, seed, rig, cfg)?,
+            robot: SimRobot::trial(task, seed, rig, cfg)?,
+            input_s,
+        })
+    }
+
+    /// The robot in a given scene (a recorded session's, to replay it), its start moved by
+    /// `cfg`'s jitter drawn from `seed`.
+    pub fn in_scene(
+        scene: &SceneSpec,
+        seed: u64,
+        rig: &RigConfig,
+        cfg: &SimRobotConfig,
+        input_s: f64,
+    ) -> Result<Self, Error> {
+        Ok(Self {
+            robot: SimRobot::new(scene, seed, rig, cfg)?,
             input_s,
         })
     }
@@ -148,6 +185,23 @@ impl Robot for SimBackend {
         } else {
             Outcome::Running
         }
+    }
+
+    fn world(&self) -> Option<WorldView> {
+        let r = &self.robot;
+        Some(WorldView {
+            base: r.base(),
+            world_from_chest: r.world_from_chest(),
+            world_from_hand: r.world_from_hand(),
+            grip_m: r.grip_point_m(),
+            objects: r
+                .object_names()
+                .into_iter()
+                .map(str::to_owned)
+                .zip(r.objects().iter().copied())
+                .collect(),
+            goals: r.goals().to_vec(),
+        })
     }
 }
 
@@ -452,6 +506,10 @@ impl Robot for DryRun {
 
     fn outcome(&self) -> Outcome {
         self.sim.outcome()
+    }
+
+    fn world(&self) -> Option<WorldView> {
+        self.sim.world()
     }
 }
 

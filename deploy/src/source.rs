@@ -5,7 +5,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use mumi_catalog::{At, Catalog};
-use mumi_labeling::{Action, DIM, HORIZON, State};
+use mumi_labeling::{Action, DIM, HORIZON, State, Variant, encode};
 use mumi_training::{Observation, Policy};
 
 use crate::error::Error;
@@ -27,6 +27,11 @@ pub struct Obs {
 pub trait ChunkSource: Send {
     /// Whether observations must carry images.
     fn needs_images(&self) -> bool;
+    /// The frame of the hand in its states and actions (its label set's variant).
+    fn variant(&self) -> Variant;
+    /// A new episode starts: a stochastic source reseeds from `seed`, so an episode is
+    /// reproducible from its seed.
+    fn reset(&mut self, _seed: u64) {}
     /// `T_p` actions for an observation, and the network time it took (or is set to
     /// take), s.
     fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error>;
@@ -36,19 +41,32 @@ pub trait ChunkSource: Send {
 pub struct LearnedPolicy {
     policy: Policy,
     latency_s: Option<f64>,
+    variant: Variant,
 }
 
 impl LearnedPolicy {
-    /// Wraps a loaded policy; `latency_s` replaces the measured network time when set (to
-    /// study latency on a fast machine).
-    pub fn new(policy: Policy, latency_s: Option<f64>) -> Self {
-        Self { policy, latency_s }
+    /// Wraps a loaded policy trained on `variant` labels; `latency_s` replaces the measured
+    /// network time when set (to study latency on a fast machine).
+    pub fn new(policy: Policy, latency_s: Option<f64>, variant: Variant) -> Self {
+        Self {
+            policy,
+            latency_s,
+            variant,
+        }
     }
 }
 
 impl ChunkSource for LearnedPolicy {
     fn needs_images(&self) -> bool {
         true
+    }
+
+    fn variant(&self) -> Variant {
+        self.variant
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.policy.seed(seed);
     }
 
     fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error> {
@@ -69,37 +87,41 @@ impl ChunkSource for LearnedPolicy {
     }
 }
 
-/// A session's own actions served as chunks by time: the chunk for an observation at `t` is
-/// actions `round(t / dt) …` of the session, after a set delay. Stalls (never answers) when
-/// asked to, for watchdog tests.
+/// A session's own labels served as chunks by time. With the session's states, the chunk
+/// for an observation at `t` (frame `k = round(t / dt)`) leads the robot from where it is to
+/// the demonstration's state `k + 1`, then takes the demonstration's actions `k + 1 …`: its
+/// waypoints are the demonstration's states, so tracking error does not accumulate. Without
+/// states (a synthetic action list) the chunk is actions `k …`. Served after a set delay;
+/// stalls (never answers) when asked to, for watchdog tests.
 pub struct ReplayPolicy {
     actions: Vec<Action>,
+    states: Option<Vec<State>>,
+    variant: Variant,
     dt_s: f64,
     delay_s: f64,
     stall_after_s: Option<f64>,
     name: String,
 }
 
-impl ReplayPolicy {
-    /// Replays `actions` (one per `dt_s`) with network delay `delay_s`.
-    pub fn new(name: &str, actions: Vec<Action>, dt_s: f64, delay_s: f64) -> Self {
-        Self {
-            actions,
-            dt_s,
-            delay_s,
-            stall_after_s: None,
-            name: name.into(),
-        }
-    }
+/// One session of a label set, as a replay reads it.
+#[derive(Debug, Clone)]
+pub struct ReplayLabels {
+    /// Its states.
+    pub states: Vec<State>,
+    /// Its valid actions (one fewer than the states).
+    pub actions: Vec<Action>,
+    /// The label set's variant.
+    pub variant: Variant,
+}
 
-    /// The actions of session `session` in label set `label_set`, as `snapshot` (or the
-    /// newest version) pins them.
+impl ReplayLabels {
+    /// Session `session`'s labels in label set `label_set`, as `snapshot` (or the newest
+    /// version) pins them.
     pub fn from_catalog(
         catalog: &Path,
         label_set: &str,
         snapshot: Option<&str>,
         session: &str,
-        delay_s: f64,
     ) -> Result<Self, Error> {
         let cat = Catalog::open_existing(catalog)?;
         let at = snapshot.map_or(At::Latest, |s| At::Snapshot(s.to_owned()));
@@ -112,38 +134,152 @@ impl ReplayPolicy {
             .column("session_id")
             .and_then(|c| c.str().cloned())
             .map_err(|e| bad(e.to_string()))?;
-        let acts = df
-            .column("action")
-            .and_then(|c| c.list().cloned())
-            .map_err(|e| bad(e.to_string()))?;
         let valid = df
             .column("valid")
             .and_then(|c| c.bool().cloned())
             .map_err(|e| bad(e.to_string()))?;
-        let mut actions = Vec::new();
+        let variant = df
+            .column("variant")
+            .and_then(|c| c.str().cloned())
+            .map_err(|e| bad(e.to_string()))?
+            .get(0)
+            .and_then(Variant::from_name)
+            .ok_or_else(|| bad("the label set names no variant".into()))?;
+        let rows = |name: &str| -> Result<Vec<Vec<f64>>, Error> {
+            let list = df
+                .column(name)
+                .and_then(|c| c.list().cloned())
+                .map_err(|e| bad(e.to_string()))?;
+            Ok((0..df.height())
+                .map(|i| {
+                    list.get_as_series(i)
+                        .and_then(|s| {
+                            s.f64()
+                                .ok()
+                                .map(|c| c.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+                        })
+                        .unwrap_or_default()
+                })
+                .collect())
+        };
+        let (state_rows, action_rows) = (rows("state")?, rows("action")?);
+        let (mut states, mut actions) = (Vec::new(), Vec::new());
         for i in 0..df.height() {
-            if ids.get(i) != Some(session) || valid.get(i) != Some(true) {
+            if ids.get(i) != Some(session) {
                 continue;
             }
-            let row: Vec<f64> = acts
-                .get_as_series(i)
-                .and_then(|s| {
-                    s.f64()
-                        .ok()
-                        .map(|c| c.iter().map(|v| v.unwrap_or(0.0)).collect())
-                })
-                .unwrap_or_default();
-            if row.len() != DIM {
-                return Err(bad(format!("label row {i} has {} numbers", row.len())));
+            let s = State::from_slice(&state_rows[i])
+                .ok_or_else(|| bad(format!("label row {i}: a state of {DIM} numbers")))?;
+            states.push(s);
+            if valid.get(i) == Some(true) {
+                let a = Action::from_slice(&action_rows[i])
+                    .ok_or_else(|| bad(format!("label row {i}: an action of {DIM} numbers")))?;
+                actions.push(a);
             }
-            actions.extend(Action::from_slice(&row));
         }
         if actions.is_empty() {
             return Err(bad(format!(
                 "no valid labels in label set {label_set:?} (sessions are named by id: `mumi catalog ls`)"
             )));
         }
-        Ok(Self::new(session, actions, mumi_labeling::DT_S, delay_s))
+        Ok(Self {
+            states,
+            actions,
+            variant,
+        })
+    }
+}
+
+/// A catalog session as a replay needs it: id, task, the scene it was recorded in.
+#[derive(Debug, Clone)]
+pub struct ReplaySession {
+    /// Session id.
+    pub id: String,
+    /// Its task.
+    pub task: mumi_sim::Task,
+    /// Its scene, when its record holds one (sessions of the synthetic rig).
+    pub scene: Option<mumi_sim::SceneSpec>,
+}
+
+/// The accepted sessions of `catalog` whose id starts with `prefix` (every one for `None`),
+/// in id order.
+pub fn replay_sessions(catalog: &Path, prefix: Option<&str>) -> Result<Vec<ReplaySession>, Error> {
+    let cat = Catalog::open_existing(catalog)?;
+    let df = cat.sessions(&At::Latest)?;
+    let bad = |reason: String| Error::Replay {
+        session: prefix.unwrap_or("*").into(),
+        reason,
+    };
+    let strs = |name: &str| -> Result<Vec<Option<String>>, Error> {
+        Ok(df
+            .column(name)
+            .and_then(|c| c.str().cloned())
+            .map_err(|e| bad(format!("sessions column {name}: {e}")))?
+            .iter()
+            .map(|v| v.map(str::to_owned))
+            .collect())
+    };
+    let (ids, tasks) = (strs("session_id")?, strs("task")?);
+    let scenes = strs("scene").unwrap_or_else(|_| vec![None; df.height()]);
+    let accepted: Vec<bool> = df
+        .column("accepted")
+        .and_then(|c| c.bool().cloned())
+        .map_err(|e| bad(format!("sessions column accepted: {e}")))?
+        .iter()
+        .map(|v| v.unwrap_or(false))
+        .collect();
+    let mut out = Vec::new();
+    for i in 0..df.height() {
+        let Some(id) = &ids[i] else { continue };
+        if !accepted[i] || prefix.is_some_and(|p| !id.starts_with(p)) {
+            continue;
+        }
+        let name = tasks[i].clone().unwrap_or_default();
+        let task = mumi_sim::Task::from_name(&name)
+            .map_err(|e| bad(format!("session {id}: task {name:?}: {e}")))?;
+        let scene = match &scenes[i] {
+            Some(json) => Some(
+                mumi_sim::SceneSpec::from_json(json)
+                    .map_err(|e| bad(format!("session {id}: {e}")))?,
+            ),
+            None => None,
+        };
+        out.push(ReplaySession {
+            id: id.clone(),
+            task,
+            scene,
+        });
+    }
+    out.sort_by(|a, b| a.id.cmp(&b.id));
+    Ok(out)
+}
+
+impl ReplayPolicy {
+    /// Replays `actions` (one per `dt_s`, the hand in the chest frame) with network delay
+    /// `delay_s`.
+    pub fn new(name: &str, actions: Vec<Action>, dt_s: f64, delay_s: f64) -> Self {
+        Self {
+            actions,
+            states: None,
+            variant: Variant::Chest,
+            dt_s,
+            delay_s,
+            stall_after_s: None,
+            name: name.into(),
+        }
+    }
+
+    /// Replays a session's labels through its states.
+    pub fn of_labels(name: &str, labels: ReplayLabels, dt_s: f64, delay_s: f64) -> Self {
+        Self {
+            actions: labels.actions,
+            states: Some(labels.states),
+            variant: labels.variant,
+            dt_s,
+            delay_s,
+            stall_after_s: None,
+            name: name.into(),
+        }
     }
 
     /// Never answers after `t_s` (a stalled policy).
@@ -173,15 +309,34 @@ impl ChunkSource for ReplayPolicy {
         false
     }
 
+    fn variant(&self) -> Variant {
+        self.variant
+    }
+
     fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error> {
         if !self.answers(obs.t_s) {
             return Ok((Vec::new(), f64::INFINITY));
         }
         let k = (obs.t_s / self.dt_s).round().max(0.0) as usize;
         let hold = Action::hold(obs.state.gripper);
-        let chunk = (0..HORIZON)
+        let mut chunk: Vec<Action> = (0..HORIZON)
             .map(|i| self.actions.get(k + i).copied().unwrap_or(hold))
             .collect();
+        if let Some(states) = &self.states {
+            // From where the robot is to the demonstration's next state.
+            let next = states.get(k + 1).or(states.last());
+            if let Some(next) = next {
+                chunk[0] = encode(&obs.state, next);
+            }
+            let last_gripper = states.last().map_or(obs.state.gripper, |s| s.gripper);
+            for (i, a) in chunk.iter_mut().enumerate().skip(1) {
+                *a = self
+                    .actions
+                    .get(k + i)
+                    .copied()
+                    .unwrap_or(Action::hold(last_gripper));
+            }
+        }
         Ok((chunk, self.delay_s))
     }
 }
@@ -218,5 +373,41 @@ mod tests {
         assert_eq!(chunk[15], Action::hold(0.3)); // index 20: past the end
         let mut r = r.stall_after(0.4);
         assert!(r.infer(&obs).unwrap().0.is_empty());
+    }
+
+    #[test]
+    fn replay_through_states_leads_back_onto_the_demonstration() {
+        let states: Vec<State> = (0..20)
+            .map(|i| State {
+                base: Se2::new(0.03 * i as f64, 0.0, 0.0),
+                hand_p_m: Vector3::new(0.1, 0.2, 0.3 + 0.01 * i as f64),
+                hand_q: UnitQuaternion::identity(),
+                gripper: 1.0,
+            })
+            .collect();
+        let actions: Vec<Action> = states.windows(2).map(|w| encode(&w[0], &w[1])).collect();
+        let labels = ReplayLabels {
+            states: states.clone(),
+            actions,
+            variant: Variant::Chest,
+        };
+        let mut r = ReplayPolicy::of_labels("s", labels, 0.1, 0.0);
+        // The robot is 2 cm behind and 1 cm low at t = 0.5 (frame 5).
+        let mut here = states[5];
+        here.base = Se2::new(0.13, 0.0, 0.0);
+        here.hand_p_m.z -= 0.01;
+        let obs = Obs {
+            t_s: 0.5,
+            state: here,
+            delta_state: Action::hold(1.0),
+            images: None,
+        };
+        let (chunk, _) = r.infer(&obs).unwrap();
+        let rolled = mumi_labeling::decode(&here, &chunk);
+        for (i, s) in rolled.iter().take(10).enumerate() {
+            let want = &states[(6 + i).min(19)];
+            assert!((s.base.x_m - want.base.x_m).abs() < 1e-9, "{i}");
+            assert!((s.hand_p_m - want.hand_p_m).norm() < 1e-9, "{i}");
+        }
     }
 }

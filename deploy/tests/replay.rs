@@ -27,7 +27,7 @@ fn robot() -> SimBackend {
         start_jitter_rad: 0.0,
         ..SimRobotConfig::default()
     };
-    SimBackend::new(Task::TurnOffTheLight, 1, &RigConfig::default(), &cfg, 0.033).unwrap()
+    SimBackend::trial(Task::TurnOffTheLight, 1, &RigConfig::default(), &cfg, 0.033).unwrap()
 }
 
 fn run(matching: Matching) -> mumi_deploy::EpisodeSummary {

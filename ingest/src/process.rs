@@ -142,6 +142,10 @@ pub struct Processed {
     pub chest_world_from_hand_world: Option<Isometry3<f64>>,
     /// Per node: `T^{I_i}_{C_i}`, when the recording had it.
     pub imu_from_camera: [Option<Isometry3<f64>>; 2],
+    /// The task segment the record marks (`task_start_ns`, `task_end_ns`), chest clock, ns.
+    pub task_segment_ns: Option<[i64; 2]>,
+    /// The scene the record holds (`scene`, JSON), kept verbatim.
+    pub scene: Option<String>,
 }
 
 impl Processed {
@@ -167,7 +171,26 @@ impl Processed {
             anchors: [None, None],
             chest_world_from_hand_world: None,
             imu_from_camera: [None, None],
+            task_segment_ns: None,
+            scene: None,
         }
+    }
+}
+
+/// The task segment a session record marks: `task_start_ns` and `task_end_ns`, both or
+/// neither, integers with start before end; anything else is a reason to reject.
+fn task_segment(meta: Option<&crate::meta::SessionMeta>) -> Result<Option<[i64; 2]>, String> {
+    let Some(meta) = meta else {
+        return Ok(None);
+    };
+    let get = |k: &'static str| meta.extra.get(k).map(|v| (k, v.trim().parse::<i64>()));
+    match (get("task_start_ns"), get("task_end_ns")) {
+        (None, None) => Ok(None),
+        (Some((_, Ok(a))), Some((_, Ok(b)))) if a < b => Ok(Some([a, b])),
+        (Some((_, Ok(_))), Some((_, Ok(_)))) => Err("bad_metadata:task_end_ns".into()),
+        (Some((k, Err(_))), _) | (_, Some((k, Err(_)))) => Err(format!("bad_metadata:{k}")),
+        (None, Some(_)) => Err("bad_metadata:task_start_ns".into()),
+        (Some(_), None) => Err("bad_metadata:task_end_ns".into()),
     }
 }
 
@@ -295,6 +318,14 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
         .as_ref()
         .map(|m| [m.gripper_open_m, m.gripper_closed_m])
         .unwrap_or([f64::NAN; 2]);
+    let task_segment_ns = task_segment(rec.meta.as_ref()).unwrap_or_else(|reason| {
+        reasons.push(reason);
+        None
+    });
+    let scene = rec
+        .meta
+        .as_ref()
+        .and_then(|m| m.extra.get("scene").cloned());
 
     // Stamp health and VIO per node.
     let mut vio: [Trajectory; 2] = [Trajectory::default(), Trajectory::default()];
@@ -612,6 +643,8 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
         anchors,
         chest_world_from_hand_world,
         imu_from_camera: [rec.chest.imu_from_camera, rec.hand.imu_from_camera],
+        task_segment_ns,
+        scene,
     }
 }
 

@@ -68,6 +68,8 @@ pub fn to_batch(p: &mut Processed, ingest_id: &str) -> SessionBatch {
         ingest_version: INGEST_VERSION.into(),
         ingest_id: ingest_id.into(),
         ingested_at_ms: now_ms(),
+        task_segment_ns: p.task_segment_ns,
+        scene: p.scene.clone(),
     };
     let frames = p
         .frames

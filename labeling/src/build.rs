@@ -1,5 +1,7 @@
 //! `mumi label`: a label set from a pinned snapshot, written to the catalog's `labels` table.
 
+use std::collections::HashMap;
+
 use mumi_catalog::{At, Catalog, DataFrame, Value};
 use mumi_kinematics::{Isometry3, Se2, Translation3, UnitQuaternion};
 use nalgebra::Quaternion;
@@ -89,8 +91,47 @@ fn pose(df: &DataFrame, prefix: &str) -> Result<Vec<Isometry3<f64>>, Error> {
         .collect())
 }
 
-/// Builds label set `name` of `variant` from the accepted sessions of `snapshot`, writes it
-/// to the `labels` table in one commit, and returns what it holds. Refuses a name that exists
+/// The task segment of every session whose record marks one: id → `[start, end]` ns.
+fn task_segments(sessions: &DataFrame) -> Result<HashMap<String, [i64; 2]>, Error> {
+    let mut out = HashMap::new();
+    if sessions.height() == 0 {
+        return Ok(out);
+    }
+    let col = |name: &str| {
+        sessions.column(name).map_err(|e| Error::Column {
+            column: name.into(),
+            reason: e.to_string(),
+        })
+    };
+    let ids = col("session_id")?.str().map_err(|e| Error::Column {
+        column: "session_id".into(),
+        reason: e.to_string(),
+    })?;
+    let ends = |name: &str| -> Result<Vec<Option<i64>>, Error> {
+        // Catalogs written before the segments were stored have no such column: no segments.
+        let Ok(c) = sessions.column(name) else {
+            return Ok(vec![None; sessions.height()]);
+        };
+        Ok(c.i64()
+            .map_err(|e| Error::Column {
+                column: name.into(),
+                reason: e.to_string(),
+            })?
+            .iter()
+            .collect())
+    };
+    let (start, end) = (ends("task_start_ns")?, ends("task_end_ns")?);
+    for (i, id) in ids.iter().enumerate() {
+        if let (Some(id), Some(a), Some(b)) = (id, start[i], end[i]) {
+            out.insert(id.to_owned(), [a, b]);
+        }
+    }
+    Ok(out)
+}
+
+/// Builds label set `name` of `variant` from the accepted sessions of `snapshot` (each cut to
+/// its task segment where its record marks one), writes it to the `labels` table in one
+/// commit, and returns what it holds. Refuses a name that exists
 /// and a snapshot that does not resolve.
 pub fn build_label_set(
     catalog: &Catalog,
@@ -104,6 +145,7 @@ pub fn build_label_set(
         return Err(mumi_catalog::Error::LabelSetExists { name: name.into() }.into());
     }
     let sessions = catalog.sessions(&at)?;
+    let segments = task_segments(&sessions)?;
     let ids: Vec<String> = if sessions.height() == 0 {
         Vec::new()
     } else {
@@ -147,12 +189,13 @@ pub fn build_label_set(
     let mut per_session: Vec<Labelled> = Vec::new();
     for id in &ids {
         let f = catalog.frames(&at, Some(id), false)?;
-        let (chest_base, rel, hand) = (
+        let (chest_base, chest, rel, hand) = (
             (
                 column_f64(&f, "base_x")?,
                 column_f64(&f, "base_y")?,
                 column_f64(&f, "base_yaw")?,
             ),
+            pose(&f, "chest")?,
             pose(&f, "rel")?,
             pose(&f, "hand")?,
         );
@@ -177,14 +220,28 @@ pub fn build_label_set(
                 .map(|(a, b)| (a.unwrap_or(0), b.unwrap_or(0)))
                 .collect()
         };
-        let inputs: Vec<FrameInput> = (0..f.height())
-            .map(|i| FrameInput {
+        // Only the task segment, where the session's record marks one.
+        let keep: Vec<usize> = (0..f.height())
+            .filter(|&i| {
+                segments
+                    .get(id)
+                    .is_none_or(|&[a, b]| (a..=b).contains(&idx[i].1))
+            })
+            .collect();
+        let inputs: Vec<FrameInput> = keep
+            .iter()
+            .map(|&i| FrameInput {
                 base: Se2::new(chest_base.0[i], chest_base.1[i], chest_base.2[i]),
+                chest: chest[i],
                 rel: rel[i],
                 hand: hand[i],
                 gripper: gripper[i],
             })
             .collect();
+        if inputs.len() < 2 {
+            continue;
+        }
+        let idx: Vec<(i32, i64)> = keep.iter().map(|&i| idx[i]).collect();
         per_session.push((id.clone(), idx, label_session(&inputs, variant, DT_S)));
     }
     let all: Vec<&SessionLabels> = per_session.iter().map(|(_, _, l)| l).collect();

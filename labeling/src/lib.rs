@@ -14,7 +14,14 @@
 //! ### Labels
 //! [`label_session`] projects the base path onto unicycle motion first (paper eq. 5: forward
 //! speed and yaw rate kept, lateral speed dropped and measured), then encodes. [`chunk`] cuts
-//! `T_p` actions with a validity mask; [`Normalizer`] maps each dimension to `[-1, 1]`.
+//! `T_p` actions with a validity mask; [`Normalizer`] maps each dimension to `[-1, 1]`, its scale
+//! floored at the dimension's physical noise and a constant dimension fixed. [`delta_state`] is
+//! the one definition of `Δs_{t-1}` labels and deployment share.
+//!
+//! ### Task segments
+//! A session's record may mark where the task starts and ends (`task_start_ns`,
+//! `task_end_ns`: the calibration gesture around it anchors the session but is not a
+//! training target); [`build_label_set`] labels only that segment.
 #![warn(missing_docs)]
 
 mod build;
@@ -25,7 +32,8 @@ pub use crate::{
     build::{DT_S, Error, LABELING_VERSION, LabelSetSummary, build_label_set},
     codec::{Action, DIM, State, decode, encode, encode_trajectory, step},
     labels::{
-        FrameInput, MIN_RANGE, Normalizer, SessionLabels, Stats, Variant, chunk, label_session,
+        ACTION_FLOOR, CONSTANT_RANGE, FrameInput, Normalizer, STATE_FLOOR, SessionLabels, Stats,
+        Variant, chunk, delta_state, label_session, level_frame, level_from_base,
     },
 };
 

@@ -33,6 +33,13 @@ pub enum Error {
         /// The name given.
         name: String,
     },
+    /// A scene that cannot be built (an unknown object, a script missing a target, a scene
+    /// record that does not parse).
+    #[error("scene: {reason}")]
+    Scene {
+        /// What is wrong.
+        reason: String,
+    },
     /// A fault name that is not known.
     #[error(
         "unknown fault {name:?} (vio-diverged, no-board, truncated, time-jump, dropped-frames)"

@@ -38,6 +38,31 @@ pub struct ChestMount {
     pub pitch_rad: f64,
 }
 
+impl ChestMount {
+    /// `body ← chest camera`: the camera at the body frame's origin, pitched down.
+    pub fn body_from_chest(&self) -> Isometry3<f64> {
+        Isometry3::from_parts(Translation3::identity(), look(0.0, self.pitch_rad, 0.0))
+    }
+
+    /// `chest camera ← hand camera` of a body-frame hand target ([`HandTarget::Body`]).
+    pub fn chest_from_body_target(&self, target: HandTarget) -> Option<Isometry3<f64>> {
+        match target {
+            HandTarget::Body {
+                pos_m,
+                yaw_rad,
+                pitch_rad,
+            } => Some(
+                self.body_from_chest().inverse()
+                    * Isometry3::from_parts(
+                        Translation3::from(Vector3::from(pos_m)),
+                        look(yaw_rad, pitch_rad, 0.0),
+                    ),
+            ),
+            _ => None,
+        }
+    }
+}
+
 impl Default for ChestMount {
     fn default() -> Self {
         Self {
@@ -82,18 +107,18 @@ pub enum HandTarget {
 }
 
 /// Something that happens to an object at the end of a step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Event {
     /// The object starts moving with the hand.
-    Grasp(&'static str),
+    Grasp(String),
     /// The object stays where it is.
-    Release(&'static str),
+    Release(String),
     /// The fingertips press a switch.
-    Press(&'static str),
+    Press(String),
 }
 
 /// One step of a script: base and hand move together over `duration_s`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Step {
     /// Nominal duration, s.
     pub duration_s: f64,
@@ -155,6 +180,18 @@ impl Step {
     pub fn with_event(mut self, event: Event) -> Self {
         self.event = Some(event);
         self
+    }
+
+    /// Where the base ends this step when it starts at `from`.
+    pub fn base_end(&self, from: Se2) -> Se2 {
+        BaseSegment {
+            t0: 0.0,
+            t1: 1.0,
+            start: from,
+            walk_m: self.walk_m,
+            turn_rad: self.turn_rad,
+        }
+        .at(1.0)
     }
 }
 
@@ -316,8 +353,8 @@ impl Motion {
                 }
                 motion.gripper.push((t1, g.clamp(0.0, 1.0)));
             }
-            if let Some(e) = step.event {
-                motion.events.push((t1, e));
+            if let Some(e) = &step.event {
+                motion.events.push((t1, e.clone()));
             }
             pose = end;
             t = t1;
@@ -352,10 +389,7 @@ impl Motion {
 
     /// `body ← chest camera`.
     fn body_from_chest(&self) -> Isometry3<f64> {
-        Isometry3::from_parts(
-            Translation3::identity(),
-            look(0.0, self.chest.pitch_rad, 0.0),
-        )
+        self.chest.body_from_chest()
     }
 
     fn resolve(&self, target: HandTarget, base: Se2) -> Isometry3<f64> {

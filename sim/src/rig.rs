@@ -26,6 +26,7 @@ use serde::Serialize;
 use crate::fiducials::marker_texture;
 use crate::motion::{ChestMount, Event, GRIP_POINT_IN_HAND, Gait, Motion, OperatorState};
 use crate::render::{Quad, Texture, box_quads, encode_jpeg, render};
+use crate::scene::{SceneSpec, StartJitter};
 use crate::tasks::{CARRY, Task, script};
 use crate::world::{self, World};
 use crate::{Error, Result};
@@ -202,17 +203,29 @@ impl RigConfig {
         }
     }
 
-    fn meta(&self, task: Task) -> SessionMeta {
+    /// The session record of a demonstration `duration_s` long: the rig's calibration, and
+    /// in `extra` the scene (`scene`, JSON of [`SceneSpec`]) and the task segment's stamps on
+    /// the chest clock (`task_start_ns`, `task_end_ns`).
+    fn meta(&self, scene: &Scene, duration_s: f64) -> SessionMeta {
+        let [a, b] = scene.task_span_s;
+        let stamp = |t: f64| (self.t0_ns + (t.min(duration_s) * 1e9).round() as i64).to_string();
+        let extra = [
+            ("scene".to_owned(), scene.spec.to_json()),
+            ("task_start_ns".to_owned(), stamp(a)),
+            ("task_end_ns".to_owned(), stamp(b)),
+        ]
+        .into_iter()
+        .collect();
         SessionMeta {
-            task: task.name().into(),
+            task: scene.spec.task.name().into(),
             operator: "synthetic".into(),
             board: self.board.clone(),
             finger_marker_ids: self.finger_marker_ids,
             finger_marker_m: self.finger_marker_m,
             gripper_open_m: self.gripper_open_m,
             gripper_closed_m: self.gripper_closed_m,
-            rig: "mobile-umi-sim/1".into(),
-            extra: Default::default(),
+            rig: "mobile-umi-sim/2".into(),
+            extra,
         }
     }
 }
@@ -258,77 +271,38 @@ pub fn session_seed(seed: u64, index: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// The world and motion of a session: the objects move as the script grasps and releases.
-pub struct Scene {
+/// The room of a scene as the cameras see it: the world (furniture, board, objects at their
+/// initial poses) and the gripper's fingers and fingertip markers, rendered with the hand
+/// and the objects wherever the caller has them (an operator's, or the simulated robot's).
+pub struct Stage {
     /// The room.
     pub world: World,
-    /// The operator.
-    pub motion: Motion,
     /// Fingertip marker textures and their full side, m.
     markers: [(Texture, f64); 2],
     finger: Texture,
-    /// (object, grasp time, release time, hand_from_object)
-    carried: Vec<(usize, f64, f64, Isometry3<f64>)>,
     gripper_open_m: f64,
     gripper_closed_m: f64,
 }
 
-impl Scene {
-    fn new(world: World, motion: Motion, cfg: &RigConfig) -> Result<Self> {
-        let markers = [
+impl Stage {
+    /// The room of `scene` as the rig `cfg` records it; `board` false leaves the board out
+    /// (the `no-board` fault).
+    pub fn new(scene: &SceneSpec, cfg: &RigConfig, board: bool) -> Result<Self> {
+        let world = world::build(board.then_some(&cfg.board), scene.objects()?)?;
+        let marker = |i: usize| {
             marker_texture(
                 &cfg.board.dictionary,
-                cfg.finger_marker_ids[0],
+                cfg.finger_marker_ids[i],
                 cfg.finger_marker_m,
-            )?,
-            marker_texture(
-                &cfg.board.dictionary,
-                cfg.finger_marker_ids[1],
-                cfg.finger_marker_m,
-            )?,
-        ];
-        let mut carried = Vec::new();
-        for (t, event) in motion.events() {
-            if let Event::Grasp(name) = event
-                && let Some(i) = world.objects.iter().position(|o| &o.name == name)
-            {
-                let release = motion
-                    .events()
-                    .iter()
-                    .find(|(tr, e)| *tr > *t && *e == Event::Release(name))
-                    .map(|(tr, _)| *tr)
-                    .unwrap_or(f64::INFINITY);
-                let hand_from_object =
-                    motion.at(*t).world_from_hand.inverse() * world.objects[i].world_from_object;
-                carried.push((i, *t, release, hand_from_object));
-            }
-        }
+            )
+        };
         Ok(Self {
             world,
-            motion,
-            markers,
+            markers: [marker(0)?, marker(1)?],
             finger: Texture::solid([90, 90, 95])?,
-            carried,
             gripper_open_m: cfg.gripper_open_m,
             gripper_closed_m: cfg.gripper_closed_m,
         })
-    }
-
-    /// Where each object is at `t`, s.
-    pub fn object_poses(&self, t: f64) -> Vec<Isometry3<f64>> {
-        let mut poses: Vec<Isometry3<f64>> = self
-            .world
-            .objects
-            .iter()
-            .map(|o| o.world_from_object)
-            .collect();
-        for &(i, t_grasp, t_release, hand_from_object) in &self.carried {
-            if t >= t_grasp {
-                let t_hand = t.min(t_release);
-                poses[i] = self.motion.at(t_hand).world_from_hand * hand_from_object;
-            }
-        }
-        poses
     }
 
     /// The fingertip distance at an aperture, m.
@@ -382,25 +356,7 @@ impl Scene {
         quads
     }
 
-    /// Renders a camera at `world_from_camera` at time `t`.
-    pub fn render(
-        &self,
-        k: &Intrinsics,
-        world_from_camera: &Isometry3<f64>,
-        t: f64,
-        state: &OperatorState,
-    ) -> Result<opencv::core::Mat> {
-        self.render_with(
-            k,
-            world_from_camera,
-            &state.world_from_hand,
-            state.aperture,
-            &self.object_poses(t),
-        )
-    }
-
-    /// Renders a camera with the hand (gripper) and the objects where the caller says: the
-    /// simulated robot's own state instead of the demonstration's.
+    /// Renders a camera with the hand (gripper) and the objects where the caller says.
     pub fn render_with(
         &self,
         k: &Intrinsics,
@@ -423,12 +379,98 @@ impl Scene {
     }
 }
 
-/// Builds the scene of a session spec.
+/// A demonstration: its scene, the room, the operator's motion, and the objects moving as
+/// the script grasps and releases them.
+pub struct Scene {
+    /// What the demonstration is set in.
+    pub spec: SceneSpec,
+    /// The room.
+    pub stage: Stage,
+    /// The operator.
+    pub motion: Motion,
+    /// When the task starts and ends (the board gestures around it are not the task), s.
+    pub task_span_s: [f64; 2],
+    /// (object, grasp time, release time, hand_from_object)
+    carried: Vec<(usize, f64, f64, Isometry3<f64>)>,
+}
+
+impl Scene {
+    fn new(spec: SceneSpec, stage: Stage, motion: Motion, task_span_s: [f64; 2]) -> Self {
+        let objects = &stage.world.objects;
+        let mut carried = Vec::new();
+        for (t, event) in motion.events() {
+            if let Event::Grasp(name) = event
+                && let Some(i) = objects.iter().position(|o| &o.name == name)
+            {
+                let release = motion
+                    .events()
+                    .iter()
+                    .find(|(tr, e)| *tr > *t && *e == Event::Release(name.clone()))
+                    .map(|(tr, _)| *tr)
+                    .unwrap_or(f64::INFINITY);
+                let hand_from_object =
+                    motion.at(*t).world_from_hand.inverse() * objects[i].world_from_object;
+                carried.push((i, *t, release, hand_from_object));
+            }
+        }
+        Self {
+            spec,
+            stage,
+            motion,
+            task_span_s,
+            carried,
+        }
+    }
+
+    /// Where each object is at `t`, s.
+    pub fn object_poses(&self, t: f64) -> Vec<Isometry3<f64>> {
+        let mut poses: Vec<Isometry3<f64>> = self
+            .stage
+            .world
+            .objects
+            .iter()
+            .map(|o| o.world_from_object)
+            .collect();
+        for &(i, t_grasp, t_release, hand_from_object) in &self.carried {
+            if t >= t_grasp {
+                let t_hand = t.min(t_release);
+                poses[i] = self.motion.at(t_hand).world_from_hand * hand_from_object;
+            }
+        }
+        poses
+    }
+
+    /// The fingertip distance at an aperture, m.
+    pub fn finger_distance_m(&self, aperture: f64) -> f64 {
+        self.stage.finger_distance_m(aperture)
+    }
+
+    /// Renders a camera at `world_from_camera` at time `t`.
+    pub fn render(
+        &self,
+        k: &Intrinsics,
+        world_from_camera: &Isometry3<f64>,
+        t: f64,
+        state: &OperatorState,
+    ) -> Result<opencv::core::Mat> {
+        self.stage.render_with(
+            k,
+            world_from_camera,
+            &state.world_from_hand,
+            state.aperture,
+            &self.object_poses(t),
+        )
+    }
+}
+
+/// Builds the demonstration of a session spec: the scene drawn by the paper's protocol
+/// (objects reset by hand, the start within 10 cm and ±15°), the operator's script in it,
+/// and the rest of the session's random stream.
 pub fn scene(spec: &SessionSpec, cfg: &RigConfig) -> Result<(Scene, ChaCha8Rng)> {
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
-    let task = script(spec.task, &mut rng)?;
-    let board = (spec.fault != Some(Fault::NoBoard)).then_some(&cfg.board);
-    let world = world::build(&mut rng, board, task.objects.clone())?;
+    let scene_spec = SceneSpec::draw(spec.task, spec.seed, StartJitter::PAPER, &mut rng);
+    let task = script(&scene_spec, &mut rng)?;
+    let stage = Stage::new(&scene_spec, cfg, spec.fault != Some(Fault::NoBoard))?;
     let nominal = task.nominal_duration_s();
     // Slower or faster to fit the length asked for, but not more than twice as fast: a
     // shorter session is the start of a demonstration.
@@ -446,7 +488,8 @@ pub fn scene(spec: &SessionSpec, cfg: &RigConfig) -> Result<(Scene, ChaCha8Rng)>
         CARRY,
         1.0,
     );
-    Ok((Scene::new(world, motion, cfg)?, rng))
+    let span = task.task_span_s().map(|t| t * scale);
+    Ok((Scene::new(scene_spec, stage, motion, span), rng))
 }
 
 /// Per-node sampling: the node's stamps are `t0 + offset + k / rate`, in the common clock.
@@ -754,7 +797,8 @@ pub fn simulate_session(
     })?;
     let mcap = out_dir.join(format!("{}.mcap", spec.name));
     let topics = TopicNames::default();
-    let mut writer = SessionWriter::create(&mcap, &topics, cfg.compression, &cfg.meta(spec.task))?;
+    let mut writer =
+        SessionWriter::create(&mcap, &topics, cfg.compression, &cfg.meta(&scene, duration))?;
     for (log, msg) in &out {
         match msg {
             Out::Image(node, i) => {
@@ -782,7 +826,7 @@ pub fn simulate_session(
     write_truth_csv(&truth_csv, &scene, t0, duration)?;
     let truth_json = out_dir.join(format!("{}.truth.json", spec.name));
     let json = serde_json::json!({
-        "g_from_board": scene.world.world_from_board.map(|p| matrix(&p)),
+        "g_from_board": scene.stage.world.world_from_board.map(|p| matrix(&p)),
         "chest_vio_from_g": matrix(&vio_from_g[0]),
         "hand_vio_from_g": matrix(&vio_from_g[1]),
         "chest_imu_from_cam": matrix(&extrinsics[0]),
@@ -793,6 +837,8 @@ pub fn simulate_session(
             "fault": spec.fault.map(Fault::name), "rig": cfg, "t0_ns": t0.to_string(),
             "vio_diverges_at_s": if fault == Some(Fault::VioDiverged) { Some(0.5 * duration) } else { None },
             "hand_time_jump_at_s": if fault == Some(Fault::TimeJump) { Some(0.4 * duration) } else { None },
+            "scene": scene.spec,
+            "task_span_s": scene.task_span_s,
             "events": scene.motion.events().iter().map(|(t, e)| serde_json::json!({"t_s": t, "event": format!("{e:?}")})).collect::<Vec<_>>(),
         },
     });

@@ -1,28 +1,30 @@
 //! The simulated mobile manipulator (paper §V-A's robot, in the sim's room): a differential
-//! drive base with first-order velocity response and acceleration limits, an arm whose end
-//! effector tracks targets with lag, a gripper that grasps objects it closes around, a body
-//! camera at the chest mount and a wrist camera, rendered with the rig's renderer; the task's
-//! sub-goals (what the demonstration achieved) checked as it goes.
+//! drive base with first-order velocity response, acceleration limits and actuation error
+//! (the motors do not quite achieve what is commanded; the wheel encoders see what they did),
+//! an arm whose end effector tracks targets with lag, a gripper that grasps objects it closes
+//! around, a body camera at the chest mount and a wrist camera, rendered with the rig's
+//! renderer; the scene's sub-goals checked as it goes.
 //!
 //! Frames: the base SE(2) and object poses in the room `G`; the hand pose in the body
 //! (chest) camera frame, as the chest-relative labels have it.
 
 use std::collections::VecDeque;
-use std::f64::consts::PI;
 
 use mumi_ingest::Node;
 use mumi_kinematics::{Se2, interpolate};
 use nalgebra::{Isometry3, Point3, Vector3};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::Result;
-use crate::motion::{Event, GRIP_POINT_IN_HAND};
+use crate::motion::{ChestMount, GRIP_POINT_IN_HAND};
 use crate::render::encode_jpeg;
-use crate::rig::{RigConfig, Scene, SessionSpec, scene};
-use crate::tasks::Task;
+use crate::rig::{RigConfig, Stage};
+use crate::scene::{Goal, SceneSpec, StartJitter};
+use crate::tasks::{CARRY, Task};
+use crate::world::layout;
+use crate::{Error, Result};
 
 /// The simulated robot's dynamics and sensors. Defaults in the field docs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -40,6 +42,18 @@ pub struct SimRobotConfig {
     pub gripper_tau_s: f64,
     /// Delay from a command to the actuators, s (Δ_exe; the paper's robot: 22 ms). Default 0.022.
     pub actuation_delay_s: f64,
+    /// Actuation error: the forward speed achieved is the commanded one times `1 + e`, `e`
+    /// drawn once per episode with this standard deviation. Default 0.007.
+    pub speed_gain_sigma: f64,
+    /// Actuation error: a yaw rate of `k · v` is added to what is commanded (unequal wheels),
+    /// `k` drawn once per episode with this standard deviation, rad/m. Default 0.02.
+    pub yaw_per_m_sigma_rad: f64,
+    /// Actuation error: white noise on the achieved forward speed per physics step, m/s.
+    /// Default 0.005.
+    pub speed_noise_mps: f64,
+    /// Actuation error: white noise on the achieved yaw rate per physics step, rad/s.
+    /// Default 0.005.
+    pub yaw_rate_noise_radps: f64,
     /// Odometry noise per reading: position, m. Default 0.001.
     pub odom_sigma_m: f64,
     /// Odometry noise per reading: heading, rad. Default 0.002.
@@ -53,10 +67,6 @@ pub struct SimRobotConfig {
     /// Grasp: the grip point within this of an object's centre when the gripper closes, m.
     /// Default 0.04.
     pub grasp_radius_m: f64,
-    /// Placement sub-goal: horizontal tolerance, m. Default 0.05.
-    pub place_tolerance_m: f64,
-    /// Press sub-goal: the grip point within this of the switch, m. Default 0.025.
-    pub press_tolerance_m: f64,
 }
 
 impl Default for SimRobotConfig {
@@ -68,14 +78,26 @@ impl Default for SimRobotConfig {
             arm_tau_s: 0.15,
             gripper_tau_s: 0.1,
             actuation_delay_s: 0.022,
+            speed_gain_sigma: 0.007,
+            yaw_per_m_sigma_rad: 0.02,
+            speed_noise_mps: 0.005,
+            yaw_rate_noise_radps: 0.005,
             odom_sigma_m: 0.001,
             odom_sigma_rad: 0.002,
             start_jitter_m: 0.10,
             start_jitter_rad: 15f64.to_radians(),
             time_limit_s: 120.0,
             grasp_radius_m: 0.04,
-            place_tolerance_m: 0.05,
-            press_tolerance_m: 0.025,
+        }
+    }
+}
+
+impl SimRobotConfig {
+    /// The start jitter as a [`StartJitter`].
+    pub fn start_jitter(&self) -> StartJitter {
+        StartJitter {
+            radius_m: self.start_jitter_m,
+            heading_rad: self.start_jitter_rad,
         }
     }
 }
@@ -93,28 +115,44 @@ pub struct RobotCommand {
     pub gripper: f64,
 }
 
-/// A sub-goal of a task.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Goal {
-    /// Object `name` released within tolerance of `at` (G, m).
-    Place {
-        /// The object.
-        name: &'static str,
-        /// Where the demonstration put it.
-        at: Vector3<f64>,
-    },
-    /// The grip point brought within tolerance of `at` (G, m).
-    Press {
-        /// What is pressed.
-        name: &'static str,
-        /// Where.
-        at: Vector3<f64>,
-    },
+/// How a sub-goal stands.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GoalStatus {
+    /// The sub-goal.
+    pub goal: Goal,
+    /// Its name, e.g. `place book on mat`.
+    pub label: String,
+    /// When it was reached, s of episode time; `None` if not (yet).
+    pub reached_at_s: Option<f64>,
+    /// The closest the relevant point came: the grip point to the object (grasp), the
+    /// object to its target horizontally (place), the grip point to the switch (press), m.
+    pub closest_m: f64,
+    /// That distance now (at the end: the final distance), m.
+    pub distance_m: f64,
+}
+
+impl GoalStatus {
+    fn new(goal: Goal) -> Self {
+        Self {
+            label: goal.label(),
+            goal,
+            reached_at_s: None,
+            closest_m: f64::INFINITY,
+            distance_m: f64::INFINITY,
+        }
+    }
+
+    /// Whether it was reached.
+    pub fn reached(&self) -> bool {
+        self.reached_at_s.is_some()
+    }
 }
 
 /// The simulated robot in its room.
 pub struct SimRobot {
-    scene: Scene,
+    spec: SceneSpec,
+    stage: Stage,
+    chest: ChestMount,
     rig: RigConfig,
     cfg: SimRobotConfig,
     rng: ChaCha8Rng,
@@ -122,11 +160,14 @@ pub struct SimRobot {
     base: Se2,
     v_mps: f64,
     omega_radps: f64,
+    /// This episode's actuation errors: speed gain − 1, yaw per metre (rad/m).
+    speed_error: f64,
+    yaw_per_m_rad: f64,
     chest_from_hand: Isometry3<f64>,
     aperture: f64,
     objects: Vec<Isometry3<f64>>,
     attached: Option<(usize, Isometry3<f64>)>,
-    goals: Vec<(Goal, bool)>,
+    goals: Vec<GoalStatus>,
     pending: VecDeque<(f64, RobotCommand)>,
     applied: RobotCommand,
     start: Se2,
@@ -137,30 +178,44 @@ fn grip_point() -> Point3<f64> {
     Point3::from(GRIP_POINT_IN_HAND)
 }
 
+/// Mixed into a trial's seed so its scene differs from the session of the same seed.
+const TRIAL_SALT: u64 = 0x7219_1A15;
+
+fn normal(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
+    Normal::new(0.0, sigma.max(1e-15)).map_or(0.0, |d| d.sample(rng))
+}
+
 impl SimRobot {
-    /// The robot at the start of `task`'s room (objects as seed `seed` places them), its
-    /// base randomised around the demonstration's start.
-    pub fn new(task: Task, seed: u64, rig: &RigConfig, cfg: &SimRobotConfig) -> Result<Self> {
-        let spec = SessionSpec {
-            name: format!("deploy-{task}-{seed}"),
-            task,
-            seed,
-            seconds: None,
-            fault: None,
-        };
-        let (scene, _) = scene(&spec, rig)?;
+    /// A trial of `task` (§V-A): a scene drawn by the protocol from `seed` (objects reset by
+    /// hand, ±2 cm and ±5°), the robot at the nominal start moved by the config's start
+    /// jitter.
+    pub fn trial(task: Task, seed: u64, rig: &RigConfig, cfg: &SimRobotConfig) -> Result<Self> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ TRIAL_SALT);
+        let scene = SceneSpec::draw(task, seed, StartJitter::NONE, &mut rng);
+        Self::new(&scene, seed, rig, cfg)
+    }
+
+    /// The robot in `scene` (e.g. a recorded session's, to replay it), at the scene's start
+    /// moved by the config's start jitter; `seed` draws the jitter, the actuation errors and
+    /// the sensor noise.
+    pub fn new(
+        scene: &SceneSpec,
+        seed: u64,
+        rig: &RigConfig,
+        cfg: &SimRobotConfig,
+    ) -> Result<Self> {
+        let stage = Stage::new(scene, rig, true)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xDE_9107);
-        let demo_start = scene.motion.base_at(0.0);
-        let r = cfg.start_jitter_m * rng.random::<f64>().sqrt();
-        let a = rng.random_range(0.0..2.0 * PI);
-        let start = Se2::new(
-            demo_start.x_m + r * a.cos(),
-            demo_start.y_m + r * a.sin(),
-            demo_start.yaw_rad + rng.random_range(-1.0..=1.0) * cfg.start_jitter_rad,
-        );
-        let first = scene.motion.at(0.0);
-        let goals = Self::goals_of(&scene);
-        let objects = scene
+        let start = cfg.start_jitter().draw(scene.start, &mut rng);
+        let speed_error = normal(&mut rng, cfg.speed_gain_sigma);
+        let yaw_per_m_rad = normal(&mut rng, cfg.yaw_per_m_sigma_rad);
+        let chest = ChestMount::default();
+        let hand = chest
+            .chest_from_body_target(CARRY)
+            .ok_or_else(|| Error::Scene {
+                reason: "the carry pose is not a body target".into(),
+            })?;
+        let objects = stage
             .world
             .objects
             .iter()
@@ -169,10 +224,14 @@ impl SimRobot {
         let hold = RobotCommand {
             v_mps: 0.0,
             omega_radps: 0.0,
-            chest_from_hand: first.chest_from_hand(),
-            gripper: first.aperture,
+            chest_from_hand: hand,
+            gripper: 1.0,
         };
-        Ok(Self {
+        let mut robot = Self {
+            goals: scene.goals.iter().cloned().map(GoalStatus::new).collect(),
+            spec: scene.clone(),
+            stage,
+            chest,
             rig: rig.clone(),
             cfg: cfg.clone(),
             rng,
@@ -180,40 +239,23 @@ impl SimRobot {
             base: start,
             v_mps: 0.0,
             omega_radps: 0.0,
-            chest_from_hand: first.chest_from_hand(),
-            aperture: first.aperture,
+            speed_error,
+            yaw_per_m_rad,
+            chest_from_hand: hand,
+            aperture: 1.0,
             objects,
             attached: None,
-            goals,
             pending: VecDeque::new(),
             applied: hold,
             start,
-            scene,
-        })
+        };
+        robot.measure_goals();
+        Ok(robot)
     }
 
-    /// The demonstration's sub-goals: every release places an object where the demonstration
-    /// left it; every press is a press of the point it touched.
-    fn goals_of(scene: &Scene) -> Vec<(Goal, bool)> {
-        let names: Vec<&'static str> = scene.world.objects.iter().map(|o| o.name).collect();
-        scene
-            .motion
-            .events()
-            .iter()
-            .filter_map(|(t, e)| match e {
-                Event::Release(name) => {
-                    let i = names.iter().position(|n| n == name)?;
-                    let at = scene.object_poses(*t)[i].translation.vector;
-                    Some((Goal::Place { name, at }, false))
-                }
-                Event::Press(name) => {
-                    let s = scene.motion.at(*t);
-                    let at = (s.world_from_hand * grip_point()).coords;
-                    Some((Goal::Press { name, at }, false))
-                }
-                Event::Grasp(_) => None,
-            })
-            .collect()
+    /// The scene.
+    pub fn scene(&self) -> &SceneSpec {
+        &self.spec
     }
 
     /// Simulated time, s.
@@ -241,15 +283,12 @@ impl SimRobot {
         &self.cfg
     }
 
-    /// Odometry: the base pose with sensor noise (G).
+    /// Odometry: the base pose the wheel encoders measure, with sensor noise (G).
     pub fn odometry(&mut self) -> Se2 {
-        let n = |rng: &mut ChaCha8Rng, s: f64| {
-            Normal::new(0.0, s.max(1e-12)).map_or(0.0, |d| d.sample(rng))
-        };
         Se2::new(
-            self.base.x_m + n(&mut self.rng, self.cfg.odom_sigma_m),
-            self.base.y_m + n(&mut self.rng, self.cfg.odom_sigma_m),
-            self.base.yaw_rad + n(&mut self.rng, self.cfg.odom_sigma_rad),
+            self.base.x_m + normal(&mut self.rng, self.cfg.odom_sigma_m),
+            self.base.y_m + normal(&mut self.rng, self.cfg.odom_sigma_m),
+            self.base.yaw_rad + normal(&mut self.rng, self.cfg.odom_sigma_rad),
         )
     }
 
@@ -265,7 +304,31 @@ impl SimRobot {
 
     /// `G ← body camera`.
     pub fn world_from_chest(&self) -> Isometry3<f64> {
-        self.scene.motion.chest_at(self.base)
+        self.world_from_body() * self.chest.body_from_chest()
+    }
+
+    /// `G ← body` (x forward, y left, z up at the body camera's centre).
+    fn world_from_body(&self) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            nalgebra::Translation3::new(self.base.x_m, self.base.y_m, self.chest.height_m),
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.base.yaw_rad),
+        )
+    }
+
+    /// `level body ← body camera`: the body camera's pitch (the global label's frame is
+    /// the level body frame at the episode's start).
+    pub fn body_from_chest(&self) -> Isometry3<f64> {
+        self.chest.body_from_chest()
+    }
+
+    /// `G ← hand camera`.
+    pub fn world_from_hand(&self) -> Isometry3<f64> {
+        self.world_from_chest() * self.chest_from_hand
+    }
+
+    /// The fingertip point, `G`, m.
+    pub fn grip_point_m(&self) -> Vector3<f64> {
+        (self.world_from_hand() * grip_point()).coords
     }
 
     /// Queues a command; it reaches the actuators after the actuation delay.
@@ -314,12 +377,26 @@ impl SimRobot {
             c.base_tau_s,
             c.yaw_accel_radps2,
         );
+        // What the motors achieve: the commanded response with this episode's gain and
+        // wheel-mismatch errors and per-step noise.
+        let (speed_noise, yaw_noise) = (c.speed_noise_mps, c.yaw_rate_noise_radps);
+        let moving = self.v_mps.abs() > 1e-4 || self.omega_radps.abs() > 1e-4;
+        let (nv, nw) = if moving {
+            (
+                normal(&mut self.rng, speed_noise),
+                normal(&mut self.rng, yaw_noise),
+            )
+        } else {
+            (0.0, 0.0)
+        };
+        let v = self.v_mps * (1.0 + self.speed_error) + nv;
+        let w = self.omega_radps + self.yaw_per_m_rad * v + nw;
         // Unicycle: move along the heading at mid-step yaw.
-        let yaw_mid = self.base.yaw_rad + 0.5 * self.omega_radps * dt_s;
+        let yaw_mid = self.base.yaw_rad + 0.5 * w * dt_s;
         self.base = Se2::new(
-            self.base.x_m + self.v_mps * dt_s * yaw_mid.cos(),
-            self.base.y_m + self.v_mps * dt_s * yaw_mid.sin(),
-            self.base.yaw_rad + self.omega_radps * dt_s,
+            self.base.x_m + v * dt_s * yaw_mid.cos(),
+            self.base.y_m + v * dt_s * yaw_mid.sin(),
+            self.base.yaw_rad + w * dt_s,
         );
         let k = 1.0 - (-dt_s / c.arm_tau_s.max(1e-6)).exp();
         self.chest_from_hand = interpolate(&self.chest_from_hand, &self.applied.chest_from_hand, k);
@@ -329,31 +406,68 @@ impl SimRobot {
         self.interact();
     }
 
-    fn world_from_hand(&self) -> Isometry3<f64> {
-        self.world_from_chest() * self.chest_from_hand
+    fn object_index(&self, name: &str) -> Option<usize> {
+        self.stage.world.objects.iter().position(|o| o.name == name)
+    }
+
+    /// Where a released object comes to rest: on the table under it, in the cup, or on the
+    /// floor.
+    fn settle(&self, i: usize) -> Isometry3<f64> {
+        let mut pose = self.objects[i];
+        let p = pose.translation.vector;
+        let half = self.stage.world.objects[i].size_m.z / 2.0;
+        let over = |(x, y, top): ([f64; 2], [f64; 2], f64)| {
+            (x[0]..=x[1]).contains(&p.x) && (y[0]..=y[1]).contains(&p.y) && p.z >= top
+        };
+        let in_cup = self.object_index("cup").filter(|&c| c != i).and_then(|c| {
+            let cup = self.objects[c].translation.vector;
+            ((p.xy() - cup.xy()).norm() < 0.04 && p.z >= cup.z).then_some(cup.z)
+        });
+        let rest = if let Some(cup_z) = in_cup {
+            cup_z
+        } else if over(layout::TABLE_A) {
+            layout::TABLE_A.2 + half
+        } else if over(layout::TABLE_B) {
+            layout::TABLE_B.2 + half
+        } else {
+            half
+        };
+        pose.translation.vector.z = rest.min(p.z);
+        // Resting upright: only the heading stays.
+        let yaw = pose.rotation.euler_angles().2;
+        pose.rotation = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+        pose
     }
 
     /// Grasps, releases, presses, and the sub-goals they reach.
     fn interact(&mut self) {
         let hand = self.world_from_hand();
         let grip = (hand * grip_point()).coords;
+        let t = self.t_s;
         match self.attached {
             Some((i, hand_from_object)) => {
                 self.objects[i] = hand * hand_from_object;
                 if self.aperture > 0.6 {
                     self.attached = None;
-                    let name = self.scene.world.objects[i].name;
+                    let name = self.stage.world.objects[i].name.clone();
                     let at = self.objects[i].translation.vector;
-                    let tol = self.cfg.place_tolerance_m;
-                    for (goal, done) in &mut self.goals {
-                        if let Goal::Place { name: n, at: want } = goal
-                            && *n == name
-                            && (at.xy() - want.xy()).norm() < tol
-                            && (at.z - want.z).abs() < 0.05
+                    for g in &mut self.goals {
+                        if let Goal::Place {
+                            object,
+                            at_m,
+                            tolerance_m,
+                            height_tolerance_m,
+                            ..
+                        } = &g.goal
+                            && *object == name
+                            && g.reached_at_s.is_none()
+                            && (at.xy() - Vector3::from(*at_m).xy()).norm() < *tolerance_m
+                            && (at.z - at_m[2]).abs() < *height_tolerance_m
                         {
-                            *done = true;
+                            g.reached_at_s = Some(t);
                         }
                     }
+                    self.objects[i] = self.settle(i);
                 }
             }
             None if self.aperture < 0.5 => {
@@ -366,28 +480,68 @@ impl SimRobot {
                     .min_by(|a, b| a.1.total_cmp(&b.1));
                 if let Some((i, _)) = near {
                     self.attached = Some((i, hand.inverse() * self.objects[i]));
+                    let name = self.stage.world.objects[i].name.clone();
+                    for g in &mut self.goals {
+                        if matches!(&g.goal, Goal::Grasp { object } if *object == name)
+                            && g.reached_at_s.is_none()
+                        {
+                            g.reached_at_s = Some(t);
+                        }
+                    }
                 }
             }
             None => {}
         }
-        let tol = self.cfg.press_tolerance_m;
-        for (goal, done) in &mut self.goals {
-            if let Goal::Press { at, .. } = goal
-                && (grip - *at).norm() < tol
+        for g in &mut self.goals {
+            if let Goal::Press {
+                at_m, tolerance_m, ..
+            } = &g.goal
+                && g.reached_at_s.is_none()
+                && (grip - Vector3::from(*at_m)).norm() < *tolerance_m
             {
-                *done = true;
+                g.reached_at_s = Some(t);
             }
+        }
+        self.measure_goals();
+    }
+
+    /// Updates every goal's distance and closest approach.
+    fn measure_goals(&mut self) {
+        let grip = self.grip_point_m();
+        for k in 0..self.goals.len() {
+            let d = match &self.goals[k].goal {
+                Goal::Grasp { object } => match self.object_index(object) {
+                    Some(i) if self.attached.is_some_and(|(a, _)| a == i) => 0.0,
+                    Some(i) => (self.objects[i].translation.vector - grip).norm(),
+                    None => f64::INFINITY,
+                },
+                Goal::Place { object, at_m, .. } => match self.object_index(object) {
+                    Some(i) => {
+                        (self.objects[i].translation.vector.xy() - Vector3::from(*at_m).xy()).norm()
+                    }
+                    None => f64::INFINITY,
+                },
+                Goal::Press { at_m, .. } => (grip - Vector3::from(*at_m)).norm(),
+            };
+            let g = &mut self.goals[k];
+            g.distance_m = d;
+            g.closest_m = g.closest_m.min(d);
         }
     }
 
-    /// The sub-goals and whether each is reached.
-    pub fn goals(&self) -> &[(Goal, bool)] {
+    /// The sub-goals and how each stands.
+    pub fn goals(&self) -> &[GoalStatus] {
         &self.goals
     }
 
     /// Every sub-goal reached.
     pub fn success(&self) -> bool {
-        !self.goals.is_empty() && self.goals.iter().all(|(_, d)| *d)
+        !self.goals.is_empty() && self.goals.iter().all(GoalStatus::reached)
+    }
+
+    /// The first sub-goal not reached, if any.
+    pub fn first_missed(&self) -> Option<&GoalStatus> {
+        self.goals.iter().find(|g| !g.reached())
     }
 
     /// Past the time limit.
@@ -404,7 +558,7 @@ impl SimRobot {
             .iter_mut()
             .zip([(Node::Chest, self.world_from_chest()), (Node::Hand, hand)])
         {
-            let img = self.scene.render_with(
+            let img = self.stage.render_with(
                 &self.rig.intrinsics(node),
                 &pose,
                 &hand,
@@ -414,6 +568,16 @@ impl SimRobot {
             *slot = encode_jpeg(&img, self.rig.jpeg_quality)?;
         }
         Ok(out)
+    }
+
+    /// Object names, in the order of [`objects`](Self::objects).
+    pub fn object_names(&self) -> Vec<&str> {
+        self.stage
+            .world
+            .objects
+            .iter()
+            .map(|o| o.name.as_str())
+            .collect()
     }
 
     /// Object poses (G).
@@ -427,26 +591,41 @@ mod tests {
     use super::*;
 
     fn robot(task: Task) -> SimRobot {
-        SimRobot::new(task, 3, &RigConfig::default(), &SimRobotConfig::default()).unwrap()
+        SimRobot::trial(task, 3, &RigConfig::default(), &SimRobotConfig::default()).unwrap()
     }
 
-    #[test]
-    fn base_follows_commands_with_lag_and_limits() {
-        let mut r = robot(Task::TurnOffTheLight);
-        let start = r.base();
+    fn exact() -> SimRobotConfig {
+        SimRobotConfig {
+            speed_gain_sigma: 0.0,
+            yaw_per_m_sigma_rad: 0.0,
+            speed_noise_mps: 0.0,
+            yaw_rate_noise_radps: 0.0,
+            ..SimRobotConfig::default()
+        }
+    }
+
+    fn drive(r: &mut SimRobot, v_mps: f64, seconds: f64) {
         let hand = r.chest_from_hand();
         r.command(RobotCommand {
-            v_mps: 0.3,
+            v_mps,
             omega_radps: 0.0,
             chest_from_hand: hand,
             gripper: 1.0,
         });
-        r.step(0.01);
-        // Not yet: the actuation delay.
-        assert!(r.base_velocity().0 < 1e-9);
-        for _ in 0..200 {
+        for _ in 0..(seconds / 0.01).round() as usize {
             r.step(0.01);
         }
+    }
+
+    #[test]
+    fn base_follows_commands_with_lag_and_limits() {
+        let mut r =
+            SimRobot::trial(Task::TurnOffTheLight, 3, &RigConfig::default(), &exact()).unwrap();
+        let start = r.base();
+        drive(&mut r, 0.3, 0.01);
+        // Not yet: the actuation delay.
+        assert!(r.base_velocity().0 < 1e-9);
+        drive(&mut r, 0.3, 2.0);
         let (v, _) = r.base_velocity();
         assert!((v - 0.3).abs() < 1e-3, "{v}");
         let moved = start.between(&r.base());
@@ -459,52 +638,139 @@ mod tests {
     }
 
     #[test]
+    fn actuation_errors_move_the_base_off_the_command_and_odometry_sees_it() {
+        let rig = RigConfig::default();
+        let ends: Vec<Se2> = (0..8)
+            .map(|seed| {
+                let mut r = SimRobot::trial(
+                    Task::TurnOffTheLight,
+                    seed,
+                    &rig,
+                    &SimRobotConfig::default(),
+                )
+                .unwrap();
+                let start = r.base();
+                drive(&mut r, 0.3, 5.0);
+                let odom = r.odometry();
+                assert!((odom.translation() - r.base().translation()).norm() < 0.01);
+                start.between(&r.base())
+            })
+            .collect();
+        let lateral: Vec<f64> = ends.iter().map(|e| e.y_m.abs()).collect();
+        assert!(lateral.iter().any(|y| *y > 0.002), "{lateral:?}");
+        assert!(lateral.iter().all(|y| *y < 0.2), "{lateral:?}");
+    }
+
+    #[test]
     fn start_is_randomised_within_bounds() {
         let rig = RigConfig::default();
         let cfg = SimRobotConfig::default();
-        let a = SimRobot::new(Task::BookPlacement, 1, &rig, &cfg).unwrap();
-        let b = SimRobot::new(Task::BookPlacement, 2, &rig, &cfg).unwrap();
+        let a = SimRobot::trial(Task::BookPlacement, 1, &rig, &cfg).unwrap();
+        let b = SimRobot::trial(Task::BookPlacement, 2, &rig, &cfg).unwrap();
         assert_ne!(a.start(), b.start());
+        assert_ne!(a.scene().objects, b.scene().objects);
         for r in [&a, &b] {
-            let demo = r.scene.motion.base_at(0.0);
-            let d = demo.between(&r.start());
+            let nominal = r.scene().start;
+            let d = nominal.between(&r.start());
             assert!(d.translation().norm() <= 0.1 + 1e-9);
-            assert!((r.start().yaw_rad - demo.yaw_rad).abs() <= 15f64.to_radians() + 1e-9);
+            assert!((r.start().yaw_rad - nominal.yaw_rad).abs() <= 15f64.to_radians() + 1e-9);
         }
+        // A recorded scene with no jitter: exactly its start.
+        let still = SimRobotConfig {
+            start_jitter_m: 0.0,
+            start_jitter_rad: 0.0,
+            ..cfg
+        };
+        let c = SimRobot::new(a.scene(), 5, &rig, &still).unwrap();
+        assert_eq!(c.start(), a.scene().start);
     }
 
     #[test]
     fn tasks_have_sub_goals_and_cameras_render() {
-        assert_eq!(robot(Task::TeaBagPlacement).goals().len(), 1);
+        assert_eq!(robot(Task::TeaBagPlacement).goals().len(), 2);
         assert_eq!(robot(Task::TurnOffTheLight).goals().len(), 1);
-        assert_eq!(robot(Task::HouseholdManipulation).goals().len(), 2);
+        assert_eq!(robot(Task::BookPlacement).goals().len(), 2);
+        assert_eq!(robot(Task::HouseholdManipulation).goals().len(), 3);
         let r = robot(Task::TeaBagPlacement);
         assert!(!r.success());
+        assert_eq!(r.first_missed().unwrap().label, "grasp tea_bag");
+        assert!(r.goals()[0].distance_m.is_finite());
         let [c, h] = r.render().unwrap();
         assert!(c.starts_with(&[0xFF, 0xD8]) && h.starts_with(&[0xFF, 0xD8]));
+    }
+
+    /// The hand target that puts the fingertip point at `at` (G) with the hand's current
+    /// orientation.
+    fn reach(r: &SimRobot, at: Vector3<f64>) -> Isometry3<f64> {
+        let chest = r.world_from_chest();
+        let hand_rot = r.chest_from_hand().rotation;
+        let grip_in_chest = chest.inverse() * Point3::from(at);
+        let offset = hand_rot * grip_point().coords;
+        Isometry3::from_parts((grip_in_chest.coords - offset).into(), hand_rot)
+    }
+
+    fn hold(r: &mut SimRobot, hand: Isometry3<f64>, gripper: f64, seconds: f64) {
+        r.command(RobotCommand {
+            v_mps: 0.0,
+            omega_radps: 0.0,
+            chest_from_hand: hand,
+            gripper,
+        });
+        for _ in 0..(seconds / 0.01).round() as usize {
+            r.step(0.01);
+        }
     }
 
     #[test]
     fn pressing_the_switch_reaches_the_goal() {
         let mut r = robot(Task::TurnOffTheLight);
-        let Goal::Press { at, .. } = r.goals()[0].0.clone() else {
+        let Goal::Press { at_m, .. } = r.goals()[0].goal.clone() else {
             panic!("not a press");
         };
-        // Put the grip point on the switch: the hand target in the body frame.
-        let chest = r.world_from_chest();
-        let hand_rot = r.chest_from_hand().rotation;
-        let grip_in_chest = chest.inverse() * Point3::from(at);
-        let offset = hand_rot * grip_point().coords;
-        let target = Isometry3::from_parts((grip_in_chest.coords - offset).into(), hand_rot);
-        r.command(RobotCommand {
-            v_mps: 0.0,
-            omega_radps: 0.0,
-            chest_from_hand: target,
-            gripper: 0.0,
-        });
-        for _ in 0..300 {
-            r.step(0.01);
-        }
+        let target = reach(&r, Vector3::from(at_m));
+        hold(&mut r, target, 0.0, 3.0);
         assert!(r.success(), "{:?}", r.goals());
+        assert!(r.goals()[0].closest_m < 0.025);
+    }
+
+    #[test]
+    fn grasping_and_placing_the_book_reaches_both_goals() {
+        let mut r = robot(Task::BookPlacement);
+        let book = Vector3::from(r.scene().placement("book").unwrap().xyz_m);
+        let Goal::Place { at_m, .. } = r.goals()[1].goal.clone() else {
+            panic!("not a place");
+        };
+        let h = reach(&r, book);
+        hold(&mut r, h, 1.0, 2.0);
+        let h = reach(&r, book);
+        hold(&mut r, h, 0.0, 1.0);
+        assert!(r.goals()[0].reached(), "{:?}", r.goals());
+        // Released 5 cm off the mat: not placed; then placed on it.
+        let off = Vector3::new(at_m[0] + 0.08, at_m[1], at_m[2] + 0.01);
+        let mut r2 = robot(Task::BookPlacement);
+        let h = reach(&r2, book);
+        hold(&mut r2, h, 1.0, 2.0);
+        let h = reach(&r2, book);
+        hold(&mut r2, h, 0.0, 1.0);
+        let h = reach(&r2, off);
+        hold(&mut r2, h, 0.0, 3.0);
+        let h = reach(&r2, off);
+        hold(&mut r2, h, 1.0, 1.0);
+        assert!(!r2.success());
+        assert_eq!(r2.first_missed().unwrap().label, "place book on mat");
+        assert!(
+            (r2.goals()[1].distance_m - 0.08).abs() < 0.02,
+            "{:?}",
+            r2.goals()
+        );
+        let on = Vector3::new(at_m[0], at_m[1], at_m[2] + 0.01);
+        let h = reach(&r, on);
+        hold(&mut r, h, 0.0, 3.0);
+        let h = reach(&r, on);
+        hold(&mut r, h, 1.0, 1.0);
+        assert!(r.success(), "{:?}", r.goals());
+        // It rests on table B.
+        let z = r.objects()[0].translation.vector.z;
+        assert!((z - (layout::TABLE_B.2 + 0.015)).abs() < 1e-6, "{z}");
     }
 }

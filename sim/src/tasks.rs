@@ -2,14 +2,15 @@
 //! ends with the hand camera shown to the board (the anchoring protocol), and moves the way
 //! the data protocol asks: forward, backward, turning in place, little sideways.
 
-use std::f64::consts::FRAC_PI_2;
+use std::f64::consts::PI;
 
-use mumi_kinematics::Se2;
+use mumi_kinematics::{Se2, wrap_angle};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::motion::{Event, HandTarget, Step};
-use crate::world::{self, Object, layout};
+use crate::scene::{Goal, SceneSpec, switch_key_m};
+use crate::world::layout;
 use crate::{Error, Result};
 
 /// A task of the paper.
@@ -76,23 +77,31 @@ pub fn show_board() -> HandTarget {
     }
 }
 
-/// A task's objects (at jittered initial poses) and its script.
+/// A task's script in a scene: the operator's steps, and which of them are the task (the
+/// others are the board gesture before and after, which anchoring needs but which is not a
+/// training target).
 #[derive(Debug, Clone)]
 pub struct TaskScript {
     /// The task.
     pub task: Task,
     /// Where the operator starts.
     pub start: Se2,
-    /// Movable objects.
-    pub objects: Vec<Object>,
     /// The steps, at nominal speed.
     pub steps: Vec<Step>,
+    /// The task's steps: `steps[task_steps]`.
+    pub task_steps: std::ops::Range<usize>,
 }
 
 impl TaskScript {
     /// Nominal length, s.
     pub fn nominal_duration_s(&self) -> f64 {
         self.steps.iter().map(|s| s.duration_s).sum()
+    }
+
+    /// When the task starts and ends at nominal speed, s from the script's start.
+    pub fn task_span_s(&self) -> [f64; 2] {
+        let until = |n: usize| self.steps[..n].iter().map(|s| s.duration_s).sum::<f64>();
+        [until(self.task_steps.start), until(self.task_steps.end)]
     }
 }
 
@@ -104,42 +113,70 @@ fn grip(point_m: [f64; 3], yaw_rad: f64, pitch_rad: f64) -> HandTarget {
     }
 }
 
-/// Reach the closed gripper to the wall switch at `switch` (G, m) and press it.
-fn press_switch(switch: [f64; 3]) -> [Step; 2] {
+/// How far a person stands from where they mean to (uniform): position, m.
+pub const STAND_IMPRECISION_M: f64 = 0.03;
+/// See [`STAND_IMPRECISION_M`]: heading, rad.
+pub const STAND_IMPRECISION_RAD: f64 = 4.0 * PI / 180.0;
+
+/// Walks from `from` to `to` as the data protocol asks (turn in place, walk forward, turn in
+/// place), at a person's pace: ~0.35 m/s and ~0.5 rad/s on average.
+pub fn walk_to(from: Se2, to: Se2) -> [Step; 3] {
+    let (dx, dy) = (to.x_m - from.x_m, to.y_m - from.y_m);
+    let dist = (dx * dx + dy * dy).sqrt();
+    let heading = if dist > 1e-3 {
+        dy.atan2(dx)
+    } else {
+        from.yaw_rad
+    };
+    let turn1 = wrap_angle(heading - from.yaw_rad);
+    let turn2 = wrap_angle(to.yaw_rad - heading);
+    let turn_s = |a: f64| (a.abs() / 0.5).max(0.8);
     [
-        Step::hand(
-            2.0,
-            grip([switch[0] - 0.08, switch[1], switch[2]], 0.15, 0.1),
-        )
-        .with_gripper(0.0),
-        Step::hand(
-            1.0,
-            grip([switch[0] + 0.004, switch[1], switch[2]], 0.15, 0.1),
-        )
-        .with_event(Event::Press("switch")),
+        Step::turn(turn_s(turn1), turn1),
+        Step::walk((dist / 0.35).max(1.0), dist),
+        Step::turn(turn_s(turn2), turn2),
     ]
 }
 
-/// Walk `approach` metres to table A, pick `name` up at `pick` (the hand pitched down by
-/// `pitch_rad`, closing to `grasp_aperture`), turn right to table B, place it at `place`,
-/// and come back to face table A.
+/// Where a person ends up standing when they head for `nominal`: a draw of the stand
+/// imprecision.
+fn stand_near(nominal: Se2, rng: &mut impl Rng) -> Se2 {
+    let j = |rng: &mut dyn rand::RngCore, m: f64| rng.random_range(-m..=m);
+    Se2::new(
+        nominal.x_m + j(rng, STAND_IMPRECISION_M),
+        nominal.y_m + j(rng, STAND_IMPRECISION_M),
+        nominal.yaw_rad + j(rng, STAND_IMPRECISION_RAD),
+    )
+}
+
+/// Reach the closed gripper to the wall switch key at `key` (G, m) and press it.
+fn press_switch(key: [f64; 3]) -> [Step; 2] {
+    [
+        Step::hand(2.0, grip([key[0] - 0.08, key[1], key[2]], 0.15, 0.1)).with_gripper(0.0),
+        Step::hand(1.0, grip([key[0] + 0.004, key[1], key[2]], 0.15, 0.1))
+            .with_event(Event::Press("switch".into())),
+    ]
+}
+
+/// Pick `name` up at `pick` (the hand pitched down by `pitch_rad`, closing to
+/// `grasp_aperture`), turn right to table B, place it at `place`, and come back to face
+/// table A. Starts at `stand`; returns the steps and where they end.
 fn pick_and_place_on_table_b(
-    name: &'static str,
-    approach: f64,
+    name: &str,
+    stand: Se2,
     pick: [f64; 3],
     place: [f64; 3],
     pitch_rad: f64,
     grasp_aperture: f64,
-) -> Vec<Step> {
+) -> (Vec<Step>, Se2) {
     let turn = -1.2;
     let at = |p: [f64; 3], dx: f64, dy: f64, dz: f64| [p[0] + dx, p[1] + dy, p[2] + dz];
-    vec![
-        Step::walk(3.0, approach).with_hand(CARRY),
+    let steps = vec![
         Step::hand(2.0, grip(at(pick, -0.03, 0.0, 0.09), 0.0, pitch_rad)),
         Step::hand(1.2, grip(at(pick, 0.0, 0.0, 0.01), 0.0, pitch_rad)),
         Step::wait(0.8)
             .with_gripper(grasp_aperture)
-            .with_event(Event::Grasp(name)),
+            .with_event(Event::Grasp(name.into())),
         Step::hand(1.0, grip(at(pick, -0.08, 0.0, 0.16), 0.0, 0.8)),
         Step::turn(2.5, turn).with_hand(CARRY),
         Step::walk(2.0, 0.55),
@@ -147,147 +184,119 @@ fn pick_and_place_on_table_b(
         Step::hand(1.2, grip(at(place, 0.0, 0.0, 0.01), turn, pitch_rad)),
         Step::wait(0.8)
             .with_gripper(1.0)
-            .with_event(Event::Release(name)),
+            .with_event(Event::Release(name.into())),
         Step::hand(1.0, grip(at(place, -0.05, 0.1, 0.2), turn, 0.7)),
         Step::walk(2.0, -0.55).with_hand(CARRY),
         Step::turn(2.5, -turn),
-    ]
+    ];
+    let end = steps.iter().fold(stand, |pose, s| s.base_end(pose));
+    (steps, end)
 }
 
-/// Builds a task's script; `rng` jitters object placement (±2 cm, ±5°) and the start pose
-/// (±5 cm, ±3°) as human resets do.
-pub fn script(task: Task, rng: &mut impl Rng) -> Result<TaskScript> {
-    let j = |rng: &mut dyn rand::RngCore, m: f64| rng.random_range(-m..m);
-    let start = Se2::new(
-        layout::START_XY[0] + j(rng, 0.05),
-        layout::START_XY[1] + j(rng, 0.05),
-        j(rng, 3f64.to_radians()),
-    );
-    let top_a = layout::TABLE_A.2;
-    let top_b = layout::TABLE_B.2;
+/// The operator's script in `scene`: the board gesture, the task from the scene's start
+/// (with a person's imprecision where they stand, from `rng`), the board gesture again.
+pub fn script(scene: &SceneSpec, rng: &mut impl Rng) -> Result<TaskScript> {
+    let object = |name: &str| -> Result<[f64; 3]> {
+        scene
+            .placement(name)
+            .map(|p| p.xyz_m)
+            .ok_or_else(|| Error::Scene {
+                reason: format!("{} has no {name}", scene.task),
+            })
+    };
+    let place_target = |name: &str| -> Result<[f64; 3]> {
+        scene
+            .goals
+            .iter()
+            .find_map(|g| match g {
+                Goal::Place { object, at_m, .. } if object == name => Some(*at_m),
+                _ => None,
+            })
+            .ok_or_else(|| Error::Scene {
+                reason: format!("{} has no place goal for {name}", scene.task),
+            })
+    };
+    let start = scene.start;
     let mut steps = vec![
         Step::hand(2.5, show_board()).with_gripper(1.0),
         Step::hand(1.0, CARRY),
     ];
-    // Walk from the start to a stand 0.32 m short of table A's front edge.
-    let stand_x = layout::TABLE_A.0[0] - 0.32;
-    let approach = stand_x - start.x_m;
-    let objects;
-    match task {
+    let first = steps.len();
+    let [ax, ay] = layout::STAND_A_XY;
+    let stand_a = stand_near(Se2::new(ax, ay, 0.0), rng);
+    let [sx, sy] = layout::STAND_SWITCH_XY;
+    let stand_switch = stand_near(Se2::new(sx, sy, 0.0), rng);
+    let key = switch_key_m();
+    match scene.task {
         Task::TeaBagPlacement => {
-            let bag = [2.15 + j(rng, 0.02), 0.05 + j(rng, 0.02), top_a + 0.01];
-            let cup = [2.16 + j(rng, 0.02), -0.32 + j(rng, 0.02), top_a + 0.05];
-            objects = vec![
-                world::object(
-                    "tea_bag",
-                    bag,
-                    j(rng, 0.09),
-                    [0.06, 0.05, 0.02],
-                    [40, 170, 230],
-                )?,
-                world::object("cup", cup, j(rng, 0.09), [0.08, 0.08, 0.10], [200, 120, 40])?,
-            ];
+            let bag = object("tea_bag")?;
+            let cup = place_target("tea_bag")?;
             let turn = -0.45;
+            steps.extend(walk_to(start, stand_a).map(|s| s.with_hand(CARRY)));
             steps.extend([
-                Step::walk(3.0, approach).with_hand(CARRY),
                 Step::hand(2.0, grip([bag[0] - 0.02, bag[1], bag[2] + 0.08], 0.0, 0.9)),
                 Step::hand(1.2, grip([bag[0], bag[1], bag[2] + 0.005], 0.0, 0.9)),
                 Step::wait(0.8)
                     .with_gripper(0.2)
-                    .with_event(Event::Grasp("tea_bag")),
+                    .with_event(Event::Grasp("tea_bag".into())),
                 Step::hand(
                     1.0,
                     grip([bag[0] - 0.06, bag[1] - 0.05, bag[2] + 0.15], 0.0, 0.8),
                 ),
-                Step::turn(2.0, turn).with_hand(grip([cup[0], cup[1], cup[2] + 0.16], turn, 0.9)),
-                Step::hand(1.0, grip([cup[0], cup[1], cup[2] + 0.07], turn, 0.9)),
+                Step::turn(2.0, turn).with_hand(grip([cup[0], cup[1], cup[2] + 0.11], turn, 0.9)),
+                Step::hand(1.0, grip([cup[0], cup[1], cup[2] + 0.02], turn, 0.9)),
                 Step::wait(0.8)
                     .with_gripper(1.0)
-                    .with_event(Event::Release("tea_bag")),
+                    .with_event(Event::Release("tea_bag".into())),
                 Step::hand(
                     1.0,
-                    grip([cup[0] - 0.08, cup[1] + 0.04, cup[2] + 0.25], turn, 0.7),
+                    grip([cup[0] - 0.08, cup[1] + 0.04, cup[2] + 0.2], turn, 0.7),
                 ),
                 Step::turn(2.0, -turn).with_hand(CARRY),
                 Step::walk(2.0, -0.4),
             ]);
         }
         Task::TurnOffTheLight => {
-            objects = Vec::new();
-            let [sy, sz] = layout::SWITCH_YZ;
-            let switch = [layout::BACK_WALL_X - 0.012, sy, sz];
-            // Head for a stand in front of the switch, then face the wall.
-            let stand = [layout::BACK_WALL_X - 0.5, sy - 0.2];
-            let (dx, dy) = (stand[0] - start.x_m, stand[1] - start.y_m);
-            let heading = dy.atan2(dx);
-            steps.extend([
-                Step::turn(1.2, heading - start.yaw_rad).with_hand(CARRY),
-                Step::walk(3.2, (dx * dx + dy * dy).sqrt()),
-                Step::turn(1.2, -heading),
-            ]);
-            steps.extend(press_switch(switch));
+            steps.extend(walk_to(start, stand_switch).map(|s| s.with_hand(CARRY)));
+            steps.extend(press_switch(key));
             steps.extend([
                 Step::hand(
                     1.0,
-                    grip(
-                        [switch[0] - 0.12, switch[1] - 0.03, switch[2] - 0.05],
-                        0.1,
-                        0.3,
-                    ),
+                    grip([key[0] - 0.12, key[1] - 0.03, key[2] - 0.05], 0.1, 0.3),
                 ),
                 Step::hand(1.0, CARRY).with_gripper(1.0),
                 Step::walk(2.0, -0.4),
             ]);
         }
         Task::BookPlacement => {
-            let book = [2.17 + j(rng, 0.02), -0.2 + j(rng, 0.02), top_a + 0.015];
-            let target = [1.86 + j(rng, 0.02), -1.02 + j(rng, 0.02), top_b + 0.015];
-            objects = vec![world::object(
-                "book",
-                book,
-                FRAC_PI_2 + j(rng, 0.09),
-                [0.21, 0.15, 0.03],
-                [60, 60, 180],
-            )?];
-            steps.extend(pick_and_place_on_table_b(
-                "book", approach, book, target, 1.0, 0.25,
-            ));
+            let book = object("book")?;
+            let target = place_target("book")?;
+            steps.extend(walk_to(start, stand_a).map(|s| s.with_hand(CARRY)));
+            steps.extend(pick_and_place_on_table_b("book", stand_a, book, target, 1.0, 0.25).0);
         }
         Task::HouseholdManipulation => {
-            let cup = [2.16 + j(rng, 0.02), -0.3 + j(rng, 0.02), top_a + 0.05];
-            let target = [1.9 + j(rng, 0.02), -1.0 + j(rng, 0.02), top_b + 0.05];
-            objects = vec![world::object(
-                "cup",
-                cup,
-                j(rng, 0.09),
-                [0.08, 0.08, 0.10],
-                [200, 120, 40],
-            )?];
-            let [sy, sz] = layout::SWITCH_YZ;
-            let switch = [layout::BACK_WALL_X - 0.012, sy, sz];
-            steps.extend(pick_and_place_on_table_b(
-                "cup", approach, cup, target, 0.9, 0.4,
-            ));
-            steps.extend([
-                // Then over to the switch: left along the table's front, and face the wall.
-                Step::turn(1.2, FRAC_PI_2),
-                Step::walk(2.5, (sy - 0.2) - (start.y_m)),
-                Step::turn(1.2, -FRAC_PI_2),
-                Step::walk(1.5, (layout::BACK_WALL_X - 0.5) - stand_x),
-            ]);
-            steps.extend(press_switch(switch));
+            let cup = object("cup")?;
+            let target = place_target("cup")?;
+            steps.extend(walk_to(start, stand_a).map(|s| s.with_hand(CARRY)));
+            let (pick_place, end) =
+                pick_and_place_on_table_b("cup", stand_a, cup, target, 0.9, 0.4);
+            steps.extend(pick_place);
+            // Then over to the switch.
+            steps.extend(walk_to(end, stand_switch));
+            steps.extend(press_switch(key));
             steps.extend([
                 Step::hand(1.0, CARRY).with_gripper(1.0),
                 Step::walk(2.0, -0.4),
             ]);
         }
     }
+    let task_steps = first..steps.len();
     steps.extend([Step::hand(2.0, show_board()), Step::wait(0.5)]);
     Ok(TaskScript {
-        task,
+        task: scene.task,
         start,
-        objects,
         steps,
+        task_steps,
     })
 }
 
@@ -305,12 +314,28 @@ mod tests {
     }
 
     #[test]
-    fn scripts_last_a_human_while() {
+    fn scripts_last_a_human_while_and_mark_the_task() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         for t in Task::ALL {
-            let s = script(t, &mut rng).unwrap();
+            let scene = SceneSpec::draw(t, 1, crate::StartJitter::PAPER, &mut rng);
+            let s = script(&scene, &mut rng).unwrap();
             let d = s.nominal_duration_s();
             assert!((15.0..60.0).contains(&d), "{t}: {d} s");
+            let [a, b] = s.task_span_s();
+            // The board gesture before (3.5 s) and after (2.5 s) is not the task.
+            assert!(
+                (a - 3.5).abs() < 1e-9 && (d - b - 2.5).abs() < 1e-9,
+                "{t}: {a} {b} {d}"
+            );
         }
+    }
+
+    #[test]
+    fn walking_to_a_stand_ends_there() {
+        let from = Se2::new(0.7, 0.02, 0.2);
+        let to = Se2::new(2.0, 0.55, -0.05);
+        let end = walk_to(from, to).iter().fold(from, |p, s| s.base_end(p));
+        assert!((end.translation() - to.translation()).norm() < 1e-9);
+        assert!(wrap_angle(end.yaw_rad - to.yaw_rad).abs() < 1e-9);
     }
 }

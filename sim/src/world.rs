@@ -41,13 +41,25 @@ pub mod layout {
     pub const SWITCH_YZ: [f64; 2] = [0.75, 1.25];
     /// Where the operator (or robot) starts, facing +x: (x, y).
     pub const START_XY: [f64; 2] = [0.75, -0.05];
+    /// Where one stands to work at table A, facing +x: 0.32 m short of its front edge (x, y).
+    pub const STAND_A_XY: [f64; 2] = [TABLE_A.0[0] - 0.32, -0.05];
+    /// Where one stands to press the switch, facing the wall (x, y).
+    pub const STAND_SWITCH_XY: [f64; 2] = [BACK_WALL_X - 0.5, SWITCH_YZ[0] - 0.2];
+    /// The centre of the target mat on table B, where the book and the cup go (x, y).
+    pub const MAT_XY: [f64; 2] = [1.88, -1.01];
+    /// Side of the target mat, m.
+    pub const MAT_M: f64 = 0.16;
 }
+
+/// The seed of the room's textures: every session and every trial is in the same room
+/// (the paper's one laboratory), only the objects and the people move.
+pub const ROOM_SEED: u64 = 0x1AB0_2A70;
 
 /// A movable box: a task object.
 #[derive(Debug, Clone)]
 pub struct Object {
     /// Name, e.g. `tea_bag`.
-    pub name: &'static str,
+    pub name: String,
     /// `G ← object`: the box centre, m.
     pub world_from_object: Isometry3<f64>,
     /// Box size along its x, y, z, m.
@@ -181,9 +193,11 @@ fn table_quads(x: [f64; 2], y: [f64; 2], top_m: f64, wood: &Texture, leg: &Textu
 }
 
 /// Builds the room for a task's objects. `board` is `None` for a scene without the board
-/// (the `no-board` fault). Textures and small placement jitter come from `rng`.
-pub fn build(rng: &mut impl Rng, board: Option<&BoardSpec>, objects: Vec<Object>) -> Result<World> {
+/// (the `no-board` fault). The room is the same every time ([`ROOM_SEED`]).
+pub fn build(board: Option<&BoardSpec>, objects: Vec<Object>) -> Result<World> {
     use layout::*;
+    use rand::SeedableRng;
+    let rng = &mut rand_chacha::ChaCha8Rng::seed_from_u64(ROOM_SEED);
     let floor = noise_texture(rng, 1024, 24, [95.0, 110.0, 125.0], 0.7)?;
     let wall = noise_texture(rng, 512, 40, [200.0, 205.0, 210.0], 0.35)?;
     let side_wall = noise_texture(rng, 512, 40, [170.0, 190.0, 200.0], 0.35)?;
@@ -258,6 +272,18 @@ pub fn build(rng: &mut impl Rng, board: Option<&BoardSpec>, objects: Vec<Object>
     ];
     quads.extend(table_quads(TABLE_A.0, TABLE_A.1, TABLE_A.2, &wood, &leg));
     quads.extend(table_quads(TABLE_B.0, TABLE_B.1, TABLE_B.2, &wood_b, &leg));
+    // The target mat on table B, just above its top.
+    quads.push(
+        quad_facing(
+            [MAT_XY[0], MAT_XY[1], TABLE_B.2 + 0.001],
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 0.0],
+            MAT_M,
+            MAT_M,
+            &Texture::solid([70, 190, 90])?,
+        )
+        .with_depth_bias(0.05),
+    );
 
     let world_from_board = match board {
         None => None,
@@ -266,10 +292,7 @@ pub fn build(rng: &mut impl Rng, board: Option<&BoardSpec>, objects: Vec<Object>
             let h = f64::from(spec.squares_y) * spec.square_m;
             // Landscape on the wall: the board's x axis (squares_x) runs down the wall, its y
             // axis (squares_y) along +y, so its z points into the wall and its face along -x.
-            let (cy, cz) = (
-                BOARD_CENTRE_YZ[0] + rng.random_range(-0.01..0.01),
-                BOARD_CENTRE_YZ[1],
-            );
+            let [cy, cz] = BOARD_CENTRE_YZ;
             let rot = nalgebra::Rotation3::from_basis_unchecked(&[
                 -Vector3::z(),
                 Vector3::y(),
@@ -294,7 +317,7 @@ pub fn build(rng: &mut impl Rng, board: Option<&BoardSpec>, objects: Vec<Object>
 
 /// A movable box of one colour with slightly darker sides.
 pub fn object(
-    name: &'static str,
+    name: &str,
     centre: [f64; 3],
     yaw_rad: f64,
     size_m: [f64; 3],
@@ -308,7 +331,7 @@ pub fn object(
         ]
     };
     Ok(Object {
-        name,
+        name: name.into(),
         world_from_object: Isometry3::from_parts(
             Translation3::new(centre[0], centre[1], centre[2]),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad),

@@ -93,6 +93,7 @@ fn unit_stats() -> Stats {
     let n = Normalizer {
         min: vec![-1.0; 11],
         max: vec![1.0; 11],
+        floor: Vec::new(),
     };
     Stats {
         state: n.clone(),

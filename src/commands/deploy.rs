@@ -4,11 +4,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context, bail};
 use mumi_catalog::{At, Catalog};
 use mumi_deploy::{
-    Aggregate, ChunkSource, DeployEvent, DryRun, EpisodeSummary, LearnedPolicy, Matching,
-    ReplayPolicy, Robot, RobotConfig, SimBackend,
+    Aggregate, ChunkSource, DeployEvent, DryRun, EpisodeRecorder, EpisodeSummary, LearnedPolicy,
+    Matching, ReplayLabels, ReplayPolicy, Robot, RobotConfig, SimBackend, replay_sessions,
 };
-use mumi_sim::{RigConfig, SimRobotConfig, Task};
-use mumi_training::{DeviceChoice, Policy, Precision};
+use mumi_labeling::Variant;
+use mumi_sim::{RigConfig, SceneSpec, SimRobotConfig, Task};
+use mumi_training::{DeviceChoice, Policy, Precision, RunInfo};
 use serde::Serialize;
 
 /// Run a policy closed loop: on the simulated mobile manipulator, or on the AgileX Tracer
@@ -33,8 +34,9 @@ struct PolicyArgs {
     /// A trained run folder.
     #[arg(long, conflicts_with = "policy")]
     run: Option<PathBuf>,
-    /// `replay:SESSION`: a catalog session's own labelled chunks (SESSION: its id or a
-    /// unique prefix).
+    /// `replay:SESSION`: a catalog session replayed in its own scene through its recorded
+    /// states (SESSION: its id or a unique prefix); `replay:all`: every accepted session of
+    /// the label set (of --task, when given), one episode each.
     #[arg(long)]
     policy: Option<String>,
     /// Catalog root (for replay).
@@ -45,7 +47,7 @@ struct PolicyArgs {
     labels: Option<String>,
     /// End-to-end latency Δ, ms, split as the paper's robot: 33 ms image input, 22 ms
     /// dispatch, the rest network (a learned policy's measured time otherwise).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     latency_ms: Option<f64>,
     /// Weights: f32, bf16 or mixed.
     #[arg(long, default_value = "f32")]
@@ -59,10 +61,12 @@ struct PolicyArgs {
 struct SimArgs {
     #[command(flatten)]
     policy: PolicyArgs,
-    /// Task (default: the replayed session's, else turn_off_the_light).
+    /// Task (default: the replayed session's, or the run's when it was trained on one).
     #[arg(long)]
     task: Option<String>,
-    /// Episodes, each from its own randomised start (10 cm, ±15°).
+    /// Episodes, each a trial of its own seed: the scene drawn by the protocol (objects
+    /// reset by hand, ±2 cm, ±5°), the start randomised (10 cm, ±15°). A replay of one
+    /// session repeats it.
     #[arg(long, default_value_t = 1)]
     episodes: usize,
     /// Chunk splicing: state (eq. 6), time or none.
@@ -80,13 +84,15 @@ struct SimArgs {
     /// Episode time limit, s (a replay also ends 3 s after its session).
     #[arg(long, default_value_t = 120.0)]
     max_s: f64,
-    /// Start pose randomisation radius, m (§V-A: 0.10).
-    #[arg(long, default_value_t = 0.10)]
-    start_jitter_m: f64,
-    /// Start heading randomisation, degrees (§V-A: 15).
-    #[arg(long, default_value_t = 15.0)]
-    start_jitter_deg: f64,
-    /// Rerun recording: robot pose, chunks, i*, dropped waypoints, latency split, commands.
+    /// Start pose randomisation radius, m (default: §V-A's 0.10 for a run, 0 for a replay,
+    /// which starts where its demonstration did).
+    #[arg(long, allow_negative_numbers = true)]
+    start_jitter_m: Option<f64>,
+    /// Start heading randomisation, degrees (default: 15 for a run, 0 for a replay).
+    #[arg(long, allow_negative_numbers = true)]
+    start_jitter_deg: Option<f64>,
+    /// Rerun recording: every episode in the room frame on a sim_time timeline (robot,
+    /// hand, objects, goals, chunks, executed paths, cameras, latency split).
     #[arg(long)]
     rrd: Option<PathBuf>,
     /// Summary JSON: {"episodes": [...], "aggregate": {...}}.
@@ -151,9 +157,6 @@ fn estop() -> &'static AtomicBool {
     &STOP
 }
 
-/// Makes each episode's chunk source.
-type SourceFactory = Box<dyn FnMut() -> anyhow::Result<Box<dyn ChunkSource>>>;
-
 /// The paper's split of the latency (§IV-D): image input and dispatch, ms.
 const INPUT_MS: f64 = 33.0;
 const DISPATCH_MS: f64 = 22.0;
@@ -162,6 +165,9 @@ const DISPATCH_MS: f64 = 22.0;
 struct Episode<'a> {
     task: &'a str,
     seed: u64,
+    /// The replayed session, for a replay.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    session: Option<String>,
     matching: &'a str,
     #[serde(flatten)]
     summary: &'a EpisodeSummary,
@@ -180,53 +186,29 @@ fn robot_config(path: Option<&PathBuf>) -> anyhow::Result<RobotConfig> {
     })
 }
 
-/// A replay source, and the replayed session's task.
-fn replay(a: &PolicyArgs, spec: &str, network_s: f64) -> anyhow::Result<(ReplayPolicy, Task)> {
-    let Some(root) = &a.catalog else {
-        bail!("--policy replay:SESSION needs --catalog");
-    };
+/// The label set to replay: `--labels`, or the catalog's only one.
+fn replay_label_set(a: &PolicyArgs, root: &Path) -> anyhow::Result<String> {
+    if let Some(l) = &a.labels {
+        return Ok(l.clone());
+    }
     let cat = Catalog::open_existing(root).with_context(|| format!("opening catalog {root:?}"))?;
-    let label_set = match &a.labels {
-        Some(l) => l.clone(),
-        None => {
-            let sets = cat.label_sets(&At::Latest)?;
-            match sets.as_slice() {
-                [one] => one.clone(),
-                [] => bail!("catalog {root:?} has no label set: `mumi label` first"),
-                many => bail!("catalog {root:?} has label sets {many:?}: pick one with --labels"),
-            }
-        }
-    };
-    let sessions = cat.sessions(&At::Latest)?;
-    let ids: Vec<String> = sessions
-        .column("session_id")?
-        .str()?
-        .iter()
-        .map(|s| s.unwrap_or_default().to_owned())
-        .collect();
-    let tasks: Vec<String> = sessions
-        .column("task")?
-        .str()?
-        .iter()
-        .map(|s| s.unwrap_or_default().to_owned())
-        .collect();
-    let hits: Vec<usize> = (0..ids.len())
-        .filter(|&i| ids[i].starts_with(spec))
-        .collect();
-    let i = match hits.as_slice() {
-        [i] => *i,
-        [] => bail!("replay:{spec}: no session with that id in {root:?}"),
-        _ => bail!("replay:{spec}: {} sessions start with it", hits.len()),
-    };
-    let task = Task::from_name(&tasks[i])
-        .with_context(|| format!("session {} has task {:?}", ids[i], tasks[i]))?;
-    let source = ReplayPolicy::from_catalog(root, &label_set, None, &ids[i], network_s)?;
-    Ok((source, task))
+    let sets = cat.label_sets(&At::Latest)?;
+    match sets.as_slice() {
+        [one] => Ok(one.clone()),
+        [] => bail!("catalog {root:?} has no label set: `mumi label` first"),
+        many => bail!("catalog {root:?} has label sets {many:?}: pick one with --labels"),
+    }
 }
 
 /// The network time of `--latency-ms`.
-fn network_s(latency_ms: Option<f64>) -> Option<f64> {
-    latency_ms.map(|ms| ((ms - INPUT_MS - DISPATCH_MS).max(0.0)) * 1e-3)
+fn network_s(latency_ms: Option<f64>) -> anyhow::Result<Option<f64>> {
+    match latency_ms {
+        Some(ms) if !ms.is_finite() || ms < 0.0 => {
+            bail!("--latency-ms {ms}: expected a latency of 0 ms or more")
+        }
+        Some(ms) => Ok(Some(((ms - INPUT_MS - DISPATCH_MS).max(0.0)) * 1e-3)),
+        None => Ok(None),
+    }
 }
 
 fn learned(
@@ -238,96 +220,22 @@ fn learned(
     let Some(precision) = Precision::from_name(a_precision) else {
         bail!("--precision {a_precision:?}: expected f32, bf16 or mixed");
     };
+    let info = RunInfo::read(run).with_context(|| format!("reading run {run:?}"))?;
+    let Some(variant) = Variant::from_name(&info.data.variant) else {
+        bail!(
+            "run {run:?} was trained on labels of variant {:?} (expected chest or global)",
+            info.data.variant
+        );
+    };
     let device = device.parse::<DeviceChoice>()?.resolve()?;
     let policy =
         Policy::load(run, device, precision).with_context(|| format!("loading run {run:?}"))?;
-    Ok(LearnedPolicy::new(policy, network_s(latency_ms)))
+    Ok(LearnedPolicy::new(policy, network_s(latency_ms)?, variant))
 }
 
-/// Logs deploy events of episode `ep` to a recording.
-struct Logger<'a> {
-    rec: &'a mumi_viz::Recorder,
-    ep: usize,
-    tick: i64,
-    images: bool,
-}
-
-impl Logger<'_> {
-    fn log(&mut self, e: &DeployEvent) {
-        let p = format!("deploy/episode{}", self.ep);
-        let pt = |s: &mumi_labeling::State| [s.base.x_m as f32, s.base.y_m as f32, 0.0];
-        match e {
-            DeployEvent::Tick { state, command, .. } => {
-                self.rec.set_sequence("tick", self.tick);
-                self.tick += 1;
-                let base = mumi_kinematics::Isometry3::from_parts(
-                    mumi_kinematics::Translation3::new(state.base.x_m, state.base.y_m, 0.0),
-                    mumi_kinematics::UnitQuaternion::from_euler_angles(
-                        0.0,
-                        0.0,
-                        state.base.yaw_rad,
-                    ),
-                );
-                let _ = self.rec.pose(&format!("{p}/robot/base"), &base);
-                let _ = self
-                    .rec
-                    .scalar(&format!("{p}/command/v_mps"), command.base.v_mps);
-                let _ = self.rec.scalar(
-                    &format!("{p}/command/omega_radps"),
-                    command.base.omega_radps,
-                );
-                let _ = self.rec.scalar(
-                    &format!("{p}/command/lateral_mps"),
-                    command.base.lateral_mps,
-                );
-                let _ = self
-                    .rec
-                    .scalar(&format!("{p}/command/gripper"), command.gripper);
-                let _ = self.rec.scalar(
-                    &format!("{p}/command/stopped"),
-                    if command.is_stop() { 1.0 } else { 0.0 },
-                );
-            }
-            DeployEvent::Splice { splice, rolled } => {
-                let strip: Vec<[f32; 3]> = rolled.iter().map(pt).collect();
-                let _ = self
-                    .rec
-                    .strip(&format!("{p}/chunk"), &strip, [230, 140, 40]);
-                let kept: Vec<[f32; 3]> = rolled[splice.i_star..].iter().map(pt).collect();
-                let _ = self
-                    .rec
-                    .strip(&format!("{p}/chunk_executed"), &kept, [60, 200, 90]);
-                let _ = self
-                    .rec
-                    .scalar(&format!("{p}/splice/i_star"), splice.i_star as f64);
-                let _ = self
-                    .rec
-                    .scalar(&format!("{p}/splice/dropped"), splice.dropped as f64);
-                let _ = self.rec.scalar(
-                    &format!("{p}/splice/backward"),
-                    if splice.backward { 1.0 } else { 0.0 },
-                );
-                for (name, v) in [
-                    ("input", splice.input_ms),
-                    ("network", splice.network_ms),
-                    ("dispatch", splice.dispatch_ms),
-                    ("total", splice.total_ms()),
-                ] {
-                    let _ = self.rec.scalar(&format!("{p}/latency_ms/{name}"), v);
-                }
-            }
-            DeployEvent::Images { jpegs, .. } if self.images => {
-                let _ = self.rec.jpeg(&format!("{p}/camera/chest"), &jpegs[0]);
-                let _ = self.rec.jpeg(&format!("{p}/camera/hand"), &jpegs[1]);
-            }
-            DeployEvent::Images { .. } => {}
-        }
-    }
-}
-
-fn print_episode(i: usize, s: &EpisodeSummary) {
+fn print_episode(i: usize, what: &str, s: &EpisodeSummary) {
     println!(
-        "episode {i}: {} in {:.1} s; {} splices, i* {:.2} ± {:.2}, {} backward; latency {:.0} ms \
+        "episode {i} ({what}): {} in {:.1} s; {} splices, i* {:.2} ± {:.2}, {} backward; latency {:.0} ms \
          (input {:.0}, network {:.0}, dispatch {:.0}); tracking {:.3} m",
         if s.success { "success" } else { "failure" },
         s.duration_s,
@@ -341,6 +249,12 @@ fn print_episode(i: usize, s: &EpisodeSummary) {
         s.latency_ms.dispatch.mean,
         s.tracking_rmse_m
     );
+    for line in s.goal_lines() {
+        println!("  {line}");
+    }
+    if let Some(f) = &s.failure {
+        println!("  failure: {f}");
+    }
 }
 
 fn write_summary(path: Option<&PathBuf>, report: &Report) -> anyhow::Result<()> {
@@ -351,6 +265,20 @@ fn write_summary(path: Option<&PathBuf>, report: &Report) -> anyhow::Result<()> 
     Ok(())
 }
 
+/// Where an episode runs: a trial of a task, or a recorded session's scene.
+enum Setting {
+    Trial(Task),
+    Scene(Box<SceneSpec>),
+}
+
+/// One episode to run: its setting, seed, and (for a replay) its session.
+struct Planned {
+    setting: Setting,
+    task: Task,
+    seed: u64,
+    replay: Option<(String, f64)>,
+}
+
 fn sim(a: SimArgs) -> anyhow::Result<()> {
     let Some(matching) = Matching::from_name(&a.matching) else {
         bail!("--matching {:?}: expected state, time or none", a.matching);
@@ -358,107 +286,192 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     let mut cfg = robot_config(a.robot_config.as_ref())?;
     cfg.matching = matching;
     let p = &a.policy;
-    let mut replay_s = None;
-    let (mut make, default_task): (SourceFactory, Task) = match (&p.run, &p.policy) {
+    let task_arg = match &a.task {
+        Some(t) => Some(Task::from_name(t)?),
+        None => None,
+    };
+    let mut rig = RigConfig::default();
+    let mut learned_policy = None;
+    let mut replay_labels: Option<(PathBuf, String, f64)> = None;
+    let is_replay;
+    let planned: Vec<Planned> = match (&p.run, &p.policy) {
         (Some(run), _) => {
-            let run = run.clone();
-            let (prec, dev, lat) = (p.precision.clone(), p.device.clone(), p.latency_ms);
-            // One load, shared by the episodes: loading warms the policy up.
-            let mut loaded = Some(learned(&run, &prec, &dev, lat)?);
-            (
-                Box::new(move || {
-                    let l = match loaded.take() {
-                        Some(l) => l,
-                        None => learned(&run, &prec, &dev, lat)?,
-                    };
-                    Ok(Box::new(l) as Box<dyn ChunkSource>)
-                }),
-                Task::TurnOffTheLight,
-            )
+            is_replay = false;
+            let info = RunInfo::read(run).with_context(|| format!("reading run {run:?}"))?;
+            let task = match (task_arg, info.data.tasks.as_slice()) {
+                (Some(t), _) => t,
+                (None, [one]) => Task::from_name(one)?,
+                (None, []) => Task::TurnOffTheLight,
+                (None, many) => {
+                    bail!("run {run:?} was trained on tasks {many:?}: pick one with --task")
+                }
+            };
+            if let Some([w, h]) = info.data.camera_px {
+                rig.width = w;
+                rig.height = h;
+            }
+            learned_policy = Some(learned(run, &p.precision, &p.device, p.latency_ms)?);
+            (0..a.episodes)
+                .map(|i| Planned {
+                    setting: Setting::Trial(task),
+                    task,
+                    seed: a.seed + i as u64,
+                    replay: None,
+                })
+                .collect()
         }
         (None, Some(spec)) => {
-            let Some(session) = spec.strip_prefix("replay:") else {
-                bail!("--policy {spec:?}: expected replay:SESSION");
+            is_replay = true;
+            let Some(which) = spec.strip_prefix("replay:") else {
+                bail!("--policy {spec:?}: expected replay:SESSION or replay:all");
             };
-            let net = network_s(p.latency_ms).unwrap_or(0.087);
-            let (first, task) = replay(p, session, net)?;
-            replay_s = Some(first.duration_s());
-            let args_catalog = p.catalog.clone();
-            let labels = p.labels.clone();
-            let session = session.to_owned();
-            (
-                Box::new(move || {
-                    let pa = PolicyArgs {
-                        run: None,
-                        policy: None,
-                        catalog: args_catalog.clone(),
-                        labels: labels.clone(),
-                        latency_ms: None,
-                        precision: "f32".into(),
-                        device: "cpu".into(),
+            let Some(root) = &p.catalog else {
+                bail!("--policy replay:… needs --catalog");
+            };
+            let label_set = replay_label_set(p, root)?;
+            let net = network_s(p.latency_ms)?.unwrap_or(0.087);
+            replay_labels = Some((root.clone(), label_set, net));
+            let sessions = if which == "all" {
+                replay_sessions(root, None)?
+                    .into_iter()
+                    .filter(|s| task_arg.is_none_or(|t| t == s.task))
+                    .collect::<Vec<_>>()
+            } else {
+                let hits = replay_sessions(root, Some(which))?;
+                match hits.len() {
+                    1 => hits,
+                    0 => bail!("replay:{which}: no accepted session with that id in {root:?}"),
+                    n => bail!("replay:{which}: {n} sessions start with it"),
+                }
+            };
+            if sessions.is_empty() {
+                bail!(
+                    "replay:all: no accepted session{} in {root:?}",
+                    task_arg
+                        .map(|t| format!(" of task {t}"))
+                        .unwrap_or_default()
+                );
+            }
+            let repeat = if which == "all" { 1 } else { a.episodes };
+            let mut out = Vec::new();
+            for (k, s) in sessions.iter().enumerate() {
+                for r in 0..repeat {
+                    let seed = a.seed + (k * repeat + r) as u64;
+                    let setting = match &s.scene {
+                        Some(scene) => Setting::Scene(Box::new(scene.clone())),
+                        None => {
+                            tracing::warn!(
+                                "session {} records no scene: replayed in a trial of {}",
+                                s.id,
+                                s.task
+                            );
+                            Setting::Trial(s.task)
+                        }
                     };
-                    Ok(Box::new(replay(&pa, &session, net)?.0) as Box<dyn ChunkSource>)
-                }),
-                task,
-            )
+                    out.push(Planned {
+                        setting,
+                        task: task_arg.unwrap_or(s.task),
+                        seed,
+                        replay: Some((s.id.clone(), 0.0)),
+                    });
+                }
+            }
+            out
         }
         (None, None) => bail!("give --run RUN or --policy replay:SESSION"),
     };
-    let task = match &a.task {
-        Some(t) => Task::from_name(t)?,
-        None => default_task,
-    };
+    let (jitter_m, jitter_deg) = if is_replay { (0.0, 0.0) } else { (0.10, 15.0) };
+    let start_jitter_m = a.start_jitter_m.unwrap_or(jitter_m);
+    let start_jitter_deg = a.start_jitter_deg.unwrap_or(jitter_deg);
+    if start_jitter_m < 0.0 || start_jitter_deg < 0.0 {
+        bail!("--start-jitter-m and --start-jitter-deg must not be negative");
+    }
     let rec = match &a.rrd {
         Some(p) => Some(mumi_viz::Recorder::to_file("mumi-deploy", p)?),
         None => None,
     };
-    let rig = RigConfig::default();
-    let max_s = match replay_s {
-        Some(d) => a.max_s.min(d + 3.0),
-        None => a.max_s,
-    };
-    let sim_cfg = SimRobotConfig {
-        actuation_delay_s: DISPATCH_MS * 1e-3,
-        time_limit_s: max_s,
-        start_jitter_m: a.start_jitter_m,
-        start_jitter_rad: a.start_jitter_deg.to_radians(),
-        ..SimRobotConfig::default()
-    };
     let bar = super::progress::bar("deploying", "episodes");
-    bar.set_length(a.episodes as u64);
-    let mut summaries = Vec::with_capacity(a.episodes);
-    for i in 0..a.episodes {
-        let seed = a.seed + i as u64;
-        let mut robot = SimBackend::new(task, seed, &rig, &sim_cfg, INPUT_MS * 1e-3)?;
-        let mut source = make()?;
-        let mut logger = rec.as_ref().map(|r| Logger {
-            rec: r,
-            ep: i,
-            tick: 0,
-            images: i == 0,
-        });
+    bar.set_length(planned.len() as u64);
+    let mut summaries = Vec::with_capacity(planned.len());
+    let mut tick = 0i64;
+    for (i, ep) in planned.iter().enumerate() {
+        let replay = match (&replay_labels, &ep.replay) {
+            (Some((root, set, net)), Some((id, _))) => {
+                let labels = ReplayLabels::from_catalog(root, set, None, id)?;
+                Some(ReplayPolicy::of_labels(
+                    id,
+                    labels,
+                    mumi_labeling::DT_S,
+                    *net,
+                ))
+            }
+            _ => None,
+        };
+        let max_s = replay
+            .as_ref()
+            .map_or(a.max_s, |r| a.max_s.min(r.duration_s() + 3.0));
+        let sim_cfg = SimRobotConfig {
+            actuation_delay_s: DISPATCH_MS * 1e-3,
+            time_limit_s: max_s,
+            start_jitter_m,
+            start_jitter_rad: start_jitter_deg.to_radians(),
+            ..SimRobotConfig::default()
+        };
+        let mut robot = match &ep.setting {
+            Setting::Trial(task) => {
+                SimBackend::trial(*task, ep.seed, &rig, &sim_cfg, INPUT_MS * 1e-3)?
+            }
+            Setting::Scene(scene) => {
+                SimBackend::in_scene(scene, ep.seed, &rig, &sim_cfg, INPUT_MS * 1e-3)?
+            }
+        };
+        let mut logger = rec
+            .as_ref()
+            .map(|r| EpisodeRecorder::new(r, i, &cfg.mount, &mut tick));
         let mut observe = |e: &DeployEvent| {
             if let Some(l) = logger.as_mut() {
                 l.log(e);
             }
         };
         let s = if a.realtime {
+            // The inference thread owns its source: a fresh one per episode.
+            let mut source: Box<dyn ChunkSource> = match (replay, &p.run) {
+                (Some(r), _) => Box::new(r),
+                (None, Some(run)) => Box::new(learned(run, &p.precision, &p.device, p.latency_ms)?),
+                (None, None) => bail!("nothing to deploy"),
+            };
+            source.reset(ep.seed);
             mumi_deploy::run_realtime(&mut robot, source, &cfg, max_s, estop(), &mut observe)?
         } else {
-            mumi_deploy::run_simulated(&mut robot, source.as_mut(), &cfg, max_s, &mut observe)?
+            let mut replay = replay;
+            let source: &mut dyn ChunkSource = match (&mut replay, &mut learned_policy) {
+                (Some(r), _) => r,
+                (None, Some(l)) => l,
+                (None, None) => bail!("nothing to deploy"),
+            };
+            source.reset(ep.seed);
+            mumi_deploy::run_simulated(&mut robot, source, &cfg, max_s, &mut observe)?
         };
+        if let Some(l) = &logger {
+            l.finish();
+        }
         bar.inc(1);
-        print_episode(i, &s);
-        summaries.push((seed, s));
+        let what = match &ep.replay {
+            Some((id, _)) => format!("{}, replay of {id}, seed {}", ep.task, ep.seed),
+            None => format!("{}, seed {}", ep.task, ep.seed),
+        };
+        bar.suspend(|| print_episode(i, &what, &s));
+        summaries.push((ep.task, ep.seed, ep.replay.as_ref().map(|r| r.0.clone()), s));
     }
     bar.finish_and_clear();
-    let all: Vec<EpisodeSummary> = summaries.iter().map(|(_, s)| s.clone()).collect();
+    let all: Vec<EpisodeSummary> = summaries.iter().map(|(_, _, _, s)| s.clone()).collect();
     let report = Report {
         episodes: summaries
             .iter()
-            .map(|(seed, s)| Episode {
+            .map(|(task, seed, session, s)| Episode {
                 task: task.name(),
                 seed: *seed,
+                session: session.clone(),
                 matching: matching.name(),
                 summary: s,
             })
@@ -466,16 +479,24 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
         aggregate: Aggregate::of(&all),
     };
     let g = &report.aggregate;
+    let tasks: std::collections::BTreeSet<&str> = report.episodes.iter().map(|e| e.task).collect();
     println!(
-        "{} episodes of {} with {} matching: success {:.0} %, i* {:.2}, backward corrections {:.1} per episode, latency {:.0} ms",
+        "{} episodes of {} with {} matching: success {:.0} % ({} of {}, 95 % CI {:.0}–{:.0} %), i* {:.2}, backward corrections {:.1} per episode, latency {:.0} ms",
         g.episodes,
-        task,
+        tasks.into_iter().collect::<Vec<_>>().join(", "),
         matching.name(),
         100.0 * g.success,
+        g.successes,
+        g.episodes,
+        100.0 * g.success_ci95[0],
+        100.0 * g.success_ci95[1],
         g.i_star_mean,
         g.backward_corrections,
         g.latency_ms.total.mean
     );
+    for (mode, n) in &g.failure_modes {
+        println!("  failed at {mode}: {n}");
+    }
     write_summary(a.summary.as_ref(), &report)?;
     if let Some(r) = &rec {
         r.flush()?;
@@ -492,7 +513,7 @@ fn run_on_robot(
     let source = learned(&a.run, &a.precision, "auto", None)?;
     let s = mumi_deploy::run_realtime(robot, Box::new(source), cfg, a.max_s, estop(), &mut |_| {})?;
     robot.emergency_stop()?;
-    print_episode(0, &s);
+    print_episode(0, &a.task, &s);
     Ok(s)
 }
 
@@ -522,7 +543,7 @@ fn robot(a: RobotArgs) -> anyhow::Result<()> {
             time_limit_s: a.max_s,
             ..SimRobotConfig::default()
         };
-        let sim = SimBackend::new(task, 0, &RigConfig::default(), &sim_cfg, INPUT_MS * 1e-3)?;
+        let sim = SimBackend::trial(task, 0, &RigConfig::default(), &sim_cfg, INPUT_MS * 1e-3)?;
         let mut robot = DryRun::new(sim, Box::new(base), Box::new(arm), &cfg.mount)?;
         let s = run_on_robot(&mut robot, &a, &cfg)?;
         println!(
@@ -538,6 +559,7 @@ fn robot(a: RobotArgs) -> anyhow::Result<()> {
         episodes: vec![Episode {
             task,
             seed: 0,
+            session: None,
             matching: cfg.matching.name(),
             summary: &s,
         }],

@@ -40,6 +40,14 @@ pub struct DataSource {
     pub labels_from_snapshot: String,
     /// The labeling code that built them.
     pub labeling_version: String,
+    /// The tasks of the labelled sessions, sorted (a run trained on one task deploys on it
+    /// by default).
+    #[serde(default)]
+    pub tasks: Vec<String>,
+    /// The cameras' resolution in the sessions, width × height px (what a simulated robot
+    /// renders at to match).
+    #[serde(default)]
+    pub camera_px: Option<[u32; 2]>,
 }
 
 /// The sessions of each split, by id.
@@ -274,7 +282,10 @@ impl Dataset {
             variant: first("variant")?,
             labels_from_snapshot: first("snapshot")?,
             labeling_version: first("labeling_version")?,
+            tasks: Vec::new(),
+            camera_px: None,
         };
+        let mut source = source;
 
         // Sessions in id order (the labels are sorted by session and frame).
         let mut sessions: Vec<SessionSpan> = Vec::new();
@@ -338,6 +349,11 @@ impl Dataset {
         let chunks = Tensor::from_slice(&chunk_rows).view([n as i64, horizon as i64, DIM as i64]);
         let mask = Tensor::from_slice(&mask_rows).view([n as i64, horizon as i64]);
 
+        source.tasks = tasks_of(catalog, &at, &sessions)?;
+        source.camera_px = match sessions.first() {
+            Some(s) => camera_px(catalog, &at, &s.id)?,
+            None => None,
+        };
         let (chest, hand) = images(
             catalog,
             &at,
@@ -386,6 +402,38 @@ impl Dataset {
             .flat_map(|s| s.samples.iter().copied())
             .collect()
     }
+}
+
+/// The distinct tasks of `sessions`, sorted.
+fn tasks_of(catalog: &Catalog, at: &At, sessions: &[SessionSpan]) -> Result<Vec<String>, Error> {
+    let table = catalog.root().join("sessions");
+    let df = catalog.sessions(at)?;
+    let ids = strings(&df, "session_id", &table)?;
+    let tasks = strings(&df, "task", &table)?;
+    let mut out: Vec<String> = ids
+        .iter()
+        .zip(tasks)
+        .filter(|(id, _)| sessions.iter().any(|s| &s.id == *id))
+        .map(|(_, t)| t)
+        .collect();
+    out.sort();
+    out.dedup();
+    Ok(out)
+}
+
+/// The chest camera's resolution in session `id`, from its first image.
+fn camera_px(catalog: &Catalog, at: &At, id: &str) -> Result<Option<[u32; 2]>, Error> {
+    let table = catalog.root().join("frames");
+    let frames = catalog.frames(at, Some(id), true)?;
+    let Some(jpeg) = binaries(&frames, "chest_jpeg", &table)?.into_iter().next() else {
+        return Ok(None);
+    };
+    let size = Mat::from_slice(&jpeg)
+        .and_then(|buf| opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_COLOR))
+        .map(|m| [m.cols() as u32, m.rows() as u32])
+        .ok()
+        .filter(|[w, h]| *w > 0 && *h > 0);
+    Ok(size)
 }
 
 /// The cache key of a snapshot's images: the snapshot, its table versions, the sessions

@@ -356,6 +356,7 @@ mod tests {
         let n = Normalizer {
             min: vec![-1.0; DIM],
             max: vec![1.0; DIM],
+            floor: Vec::new(),
         };
         Stats {
             state: n.clone(),

@@ -87,6 +87,59 @@ impl Recorder {
         self.rec.set_timestamp_nanos_since_epoch(TIMELINE, t_ns);
     }
 
+    /// Sets a duration timeline (e.g. simulated seconds) for what is logged next, s.
+    pub fn set_seconds(&self, timeline: &'static str, t_s: f64) {
+        self.rec.set_duration_secs(timeline, t_s);
+    }
+
+    /// Points at the current time with a radius, m.
+    pub fn points_now(
+        &self,
+        entity: &str,
+        points: &[[f32; 3]],
+        rgb: [u8; 3],
+        radius_m: f32,
+    ) -> Result<()> {
+        self.rec
+            .log(
+                entity,
+                &rerun::Points3D::new(points.iter().copied())
+                    .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])])
+                    .with_radii([radius_m]),
+            )
+            .map_err(|e| self.err(e))
+    }
+
+    /// Labelled static points (e.g. goals), m.
+    pub fn labelled_points(
+        &self,
+        entity: &str,
+        points: &[[f32; 3]],
+        labels: &[String],
+        rgb: [u8; 3],
+        radius_m: f32,
+    ) -> Result<()> {
+        self.rec
+            .log_static(
+                entity,
+                &rerun::Points3D::new(points.iter().copied())
+                    .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])])
+                    .with_radii([radius_m])
+                    .with_labels(labels.iter().map(String::as_str)),
+            )
+            .map_err(|e| self.err(e))
+    }
+
+    /// A pose at the current time drawn with axes of `length_m`.
+    pub fn pose_axes(&self, entity: &str, pose: &Isometry3<f64>, length_m: f32) -> Result<()> {
+        self.rec
+            .log(entity, &transform(pose))
+            .map_err(|e| self.err(e))?;
+        self.rec
+            .log(entity, &rerun::TransformAxes3D::new(length_m))
+            .map_err(|e| self.err(e))
+    }
+
     /// Sets a sequence timeline (e.g. `step`, `tick`) for what is logged next.
     pub fn set_sequence(&self, timeline: &'static str, index: i64) {
         self.rec.set_time_sequence(timeline, index);
@@ -111,6 +164,18 @@ impl Recorder {
             .log_static(
                 entity,
                 &rerun::LineStrips3D::new([strip])
+                    .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])])
+                    .with_radii([0.004]),
+            )
+            .map_err(|e| self.err(e))
+    }
+
+    /// A static 3D path through points, m.
+    pub fn path_points(&self, entity: &str, points: &[[f32; 3]], rgb: [u8; 3]) -> Result<()> {
+        self.rec
+            .log_static(
+                entity,
+                &rerun::LineStrips3D::new([points.to_vec()])
                     .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])])
                     .with_radii([0.004]),
             )
