@@ -25,7 +25,7 @@ fn stdout(out: &Output) -> String {
 
 fn fixtures() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/fixtures")
+        .join("fixtures")
         .display()
         .to_string()
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use mumi_ingest::{IngestConfig, ingest_one};
 
 fn fixture() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures/session-a.mcap")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/session-a.mcap")
 }
 
 /// Where the data section ends: the offset of the DataEnd record (opcode 0x0F).

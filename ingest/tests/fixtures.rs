@@ -1,6 +1,6 @@
 //! The shared fixtures — sessions written by an independent ROS 2 MCAP encoder — decode with
 //! the project's reader, and their counts, rates, stamps, extrinsics and metadata match
-//! `../shared/fixtures/README.md` and `*.truth.json`.
+//! `fixtures/README.md` and `*.truth.json`.
 
 use std::path::{Path, PathBuf};
 
@@ -9,7 +9,7 @@ use mumi_ingest::{Node, Recording, TopicNames, read_recording};
 use nalgebra::{Matrix4, Rotation3};
 
 fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures")
 }
 
 fn truth_matrix(json: &serde_json::Value, key: &str) -> Matrix4<f64> {

@@ -7,7 +7,7 @@ use mumi_ingest::{IngestConfig, Processed, TopicNames, process, read_recording};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/fixtures")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures")
 }
 
 /// `t_ns → rel pose, gripper` from a truth CSV.
