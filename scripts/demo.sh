@@ -1,30 +1,35 @@
 #!/usr/bin/env bash
 # The main job on the embedded defaults: `make demo` runs this after building `mumi`.
 #   scripts/demo.sh MUMI_BINARY OUT_DIR
-# Stage by stage it leaves everything under OUT_DIR; a stage whose inputs have not changed
-# since its last run is skipped, so re-running is fast.
+# From synthetic demonstrations to a policy that switches the light off on the simulated
+# robot, under 30 minutes of a 2-core machine. Stage by stage it leaves everything under
+# OUT_DIR; a stage whose inputs have not changed since its last run is skipped, so re-running
+# is fast.
 set -euo pipefail
 mumi=${1:?usage: demo.sh MUMI_BINARY OUT_DIR}
 out=${2:?usage: demo.sh MUMI_BINARY OUT_DIR}
 mkdir -p "$out"
+task=turn_off_the_light
+demos=${DEMO_SESSIONS:-50}
+episodes=${DEMO_EPISODES:-20}
 
-# Stage 1: the synthetic capture rig — one session of each of the paper's four tasks.
+# Stage 1: the synthetic capture rig — demonstrations of one task (the paper trains one
+# network per task) and one session of each of the four, at 320x200 (what the policy's 64²
+# images need; ingest anchors at this size as at 640x400).
 sessions="$out/sessions"
-sim_args=(--sessions 4 --seed 0)
-stamp="simulate ${sim_args[*]} $(stat -c %s-%Y "$mumi")"
+size=(--width 320 --height 200)
+stamp="simulate $demos $task ${size[*]} $(stat -c %s-%Y "$mumi")"
 if [ "$(cat "$sessions/.done" 2>/dev/null)" != "$stamp" ]; then
     rm -rf "$sessions"
-    echo "== simulate: four sessions, one per task"
-    "$mumi" simulate --out "$sessions" "${sim_args[@]}"
+    echo "== simulate: $demos demonstrations of $task, one session of each task"
+    "$mumi" simulate --out "$sessions" --task "$task" --sessions "$demos" --seed 100 "${size[@]}" | tail -1
+    "$mumi" simulate --out "$sessions" --sessions 4 --seed 0 "${size[@]}"
     echo "$stamp" > "$sessions/.done"
 else
     echo "== simulate: up to date"
 fi
 echo
-echo "Sessions in $sessions:"
-for f in "$sessions"/*.mcap; do
-    printf '  %-58s %8s bytes   truth: %s\n' "$(basename "$f")" "$(stat -c %s "$f")" "$(basename "${f%.mcap}").truth.csv"
-done
+echo "Sessions in $sessions: $(ls "$sessions"/*.mcap | wc -l) MCAP files, each with its truth (*.truth.csv, *.truth.json)"
 
 # Stage 2: ingest into the catalog (skips sessions already there), snapshot, report.
 catalog="$out/catalog"
@@ -33,7 +38,7 @@ ingest_stamp="$stamp ingest $(stat -c %s-%Y "$mumi")"
 if [ "$(cat "$catalog/.done" 2>/dev/null)" != "$ingest_stamp" ]; then
     rm -rf "$catalog"
     echo "== ingest: anchoring, decoupling, 10 Hz assembly, quality gate -> $catalog"
-    "$mumi" ingest --catalog "$catalog" --rrd "$out/ingest.rrd" "$sessions"
+    "$mumi" ingest --catalog "$catalog" --rrd "$out/ingest.rrd" "$sessions" | tail -1
     echo "$ingest_stamp" > "$catalog/.done"
 else
     echo "== ingest: up to date"
@@ -43,25 +48,27 @@ if ! "$mumi" catalog --catalog "$catalog" snapshot ls | grep -q "^$snapshot "; t
     "$mumi" catalog --catalog "$catalog" snapshot create "$snapshot"
 fi
 echo
-"$mumi" catalog --catalog "$catalog" ls --snapshot "$snapshot"
+"$mumi" catalog --catalog "$catalog" ls --snapshot "$snapshot" | tail -6
 
-# Stage 3: labels (chest-relative, the paper's) from the snapshot, pinned by a second one.
+# Stage 3: labels (chest-relative, the paper's) of the task's sessions, pinned by a second
+# snapshot; and of every session, for the replays.
 if ! "$mumi" catalog --catalog "$catalog" labels | grep -qx "demo-chest"; then
     echo
     echo "== label: decoupled 11-D actions from snapshot $snapshot"
+    "$mumi" label --catalog "$catalog" --snapshot "$snapshot" --frame chest --name demo-light --task "$task"
     "$mumi" label --catalog "$catalog" --snapshot "$snapshot" --frame chest --name demo-chest
     "$mumi" catalog --catalog "$catalog" snapshot create demo-labels
 fi
 "$mumi" catalog --catalog "$catalog" report --snapshot "$snapshot" --out "$out/report.html"
 
-# Stage 4: train the tiny preset on the pinned labels (minutes on 2 cores), evaluate offline.
-run="$out/run-tiny"
+# Stage 4: the `sim` preset on the task's labels (5000 steps, ~20 minutes on 2 cores).
+run="$out/run-sim"
 if [ ! -f "$run/model.safetensors" ] || [ "$(cat "$run/.done" 2>/dev/null)" != "$ingest_stamp" ]; then
     rm -rf "$run"
     echo
-    echo "== train: tiny preset on snapshot demo-labels, label set demo-chest -> $run"
-    "$mumi" train --catalog "$catalog" --snapshot demo-labels --labels demo-chest \
-        --preset tiny --out "$run" --rrd "$out/train.rrd"
+    echo "== train: sim preset on snapshot demo-labels, label set demo-light -> $run"
+    "$mumi" train --catalog "$catalog" --snapshot demo-labels --labels demo-light \
+        --preset sim --out "$run" --rrd "$out/train.rrd" | grep -v "^epoch"
     echo "$ingest_stamp" > "$run/.done"
 else
     echo
@@ -71,23 +78,17 @@ echo
 "$mumi" eval offline --run "$run"
 "$mumi" bench policy --run "$run" --iters 10
 
-# Stage 5: the trained policy closed loop on the simulated robot (asynchronous execution,
-# state matching, safety filter), and the replay of a demonstration through the same
-# executor at the paper's 142 ms latency.
+# Stage 5: closed loop on the simulated robot at the paper's 142 ms latency with state
+# matching: the learned policy from randomised starts (10 cm, ±15°), then every recorded
+# demonstration replayed in its own scene through the same executor.
 echo
-echo "== deploy: tiny run on the simulated robot, turn_off_the_light, 2 episodes"
-"$mumi" deploy sim --run "$run" --task turn_off_the_light --episodes 2 --max-s 30 \
-    --rrd "$out/deploy.rrd" --summary "$out/deploy.json"
-session=$("$mumi" catalog --catalog "$catalog" ls --snapshot "$snapshot" --json \
-    | python3 -c 'import json,sys; print(json.load(sys.stdin)[0]["session_id"])' 2>/dev/null || true)
-if [ -n "$session" ]; then
-    echo
-    echo "== deploy: replay of session $session at 142 ms, state matching vs none"
-    "$mumi" deploy sim --catalog "$catalog" --policy "replay:$session" --labels demo-chest \
-        --latency-ms 142 --matching state --summary "$out/replay-state.json" | tail -1
-    "$mumi" deploy sim --catalog "$catalog" --policy "replay:$session" --labels demo-chest \
-        --latency-ms 142 --matching none --summary "$out/replay-none.json" | tail -1
-fi
+echo "== deploy: the learned policy, $task, $episodes episodes from randomised starts"
+"$mumi" deploy sim --run "$run" --episodes "$episodes" --seed 1000 --latency-ms 142 \
+    --rrd "$out/deploy.rrd" --summary "$out/deploy.json" | grep -E "^(episode|[0-9]+ episodes|  failed)"
+echo
+echo "== deploy: replay of every demonstration in its own scene"
+"$mumi" deploy sim --catalog "$catalog" --policy replay:all --labels demo-chest \
+    --latency-ms 142 --matching state --summary "$out/replay.json" | tail -3
 echo
 echo "Browse: $mumi catalog --catalog $catalog show <session-id>"
 echo "Report: $out/report.html"

@@ -106,6 +106,10 @@ fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
         "turn_off_the_light",
         "--max-s",
         "5",
+        // The paper's latency in simulated time: the measured one depends on what else the
+        // machine runs.
+        "--latency-ms",
+        "142",
         "--summary",
         &learned,
     ]);

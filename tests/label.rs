@@ -97,8 +97,33 @@ fn label_sets_from_snapshots() {
             .is_empty()
     );
     let labels = cat.labels(&train, "chest-v1").unwrap();
-    let frames = cat.frames(&train, None, false).unwrap();
-    assert_eq!(labels.height(), frames.height());
+    // One label row per frame of each session's task segment (the board gestures around it
+    // anchor the session but are not part of the task).
+    let sessions = cat.sessions(&train).unwrap();
+    let mut in_segments = 0;
+    let mut all_frames = 0;
+    for i in 0..sessions.height() {
+        let id = sessions
+            .column("session_id")
+            .unwrap()
+            .str()
+            .unwrap()
+            .get(i)
+            .unwrap();
+        let bound = |c: &str| sessions.column(c).unwrap().i64().unwrap().get(i).unwrap();
+        let (a, b) = (bound("task_start_ns"), bound("task_end_ns"));
+        assert!(a < b, "{id}: segment {a}..{b}");
+        let f = cat.frames(&train, Some(id), false).unwrap();
+        let t = f.column("t_ns").unwrap().i64().unwrap().clone();
+        in_segments += t.iter().flatten().filter(|t| (a..=b).contains(t)).count();
+        all_frames += f.height();
+    }
+    assert_eq!(labels.height(), in_segments);
+    assert!(
+        labels.height() < all_frames && labels.height() * 2 > all_frames,
+        "{} of {all_frames} frames labelled",
+        labels.height()
+    );
 
     // The actions decode back to the states, session by session (in f32, as a policy sees them).
     let sessions = labels.column("session_id").unwrap().str().unwrap().clone();

@@ -139,7 +139,7 @@ fn train_overfits_and_reruns_are_bit_identical() {
     );
 
     // Overfit: the loss falls and DDIM chunks come close to the labels.
-    let long = config(d, "long.toml", 400);
+    let long = config(d, "long.toml", 800);
     let fit = out("fit");
     let text = ok(&[
         "train",
@@ -158,7 +158,7 @@ fn train_overfits_and_reruns_are_bit_identical() {
     let info = json(&Path::new(&fit).join("run.json"));
     let epochs = info["epochs"].as_array().unwrap();
     let loss = |i: usize| epochs[i]["train_loss"].as_f64().unwrap();
-    let last: f64 = (390..400).map(loss).sum::<f64>() / 10.0;
+    let last: f64 = (790..800).map(loss).sum::<f64>() / 10.0;
     let offline = &info["offline"];
     let l1 = offline["normalised_l1"].as_f64().unwrap();
     eprintln!(
@@ -172,8 +172,10 @@ fn train_overfits_and_reruns_are_bit_identical() {
         "loss {} → {last}",
         loss(0)
     );
-    // Predicting the mean action scores about 0.44 here; an untrained network about 0.6.
-    assert!(l1 < 0.33, "normalised L1 {l1}");
+    // An untrained network scores about 0.6 here, predicting the mean action 0.24 (the
+    // labels are the task segments of two fast 6 s sessions). The conditional fit comes
+    // slowly: 0.45 after 400 epochs, 0.26 after 800, 0.20 after 1500 (BENCHMARKS.md).
+    assert!(l1 < 0.3, "normalised L1 {l1}");
 
     // The ACT baseline trains through the same pipeline and evaluates the same way.
     let act_cfg = d.join("act.toml");

@@ -245,7 +245,7 @@ pub enum DeployEvent {
         /// The hand frame of the states.
         variant: Variant,
         /// The true world, for a simulated robot.
-        world: Option<WorldView>,
+        world: Option<Box<WorldView>>,
     },
     /// A control tick.
     Tick {
@@ -256,7 +256,7 @@ pub enum DeployEvent {
         /// What was commanded.
         command: Command,
         /// The true world after the command was sent, for a simulated robot.
-        world: Option<WorldView>,
+        world: Option<Box<WorldView>>,
     },
     /// A chunk spliced in, with its rolled-out waypoints (base relative to the start),
     /// reported once its first command is dispatched (so its latency split is whole).
@@ -370,7 +370,7 @@ impl<'a> Loop<'a> {
         observe(&DeployEvent::Start {
             odom_start: start.base,
             variant,
-            world: robot.world(),
+            world: robot.world().map(Box::new),
         });
         Ok(Self {
             ex: Executor::new(cfg, variant),
@@ -426,7 +426,7 @@ impl<'a> Loop<'a> {
             t_s: now,
             state: s,
             command,
-            world: robot.world(),
+            world: robot.world().map(Box::new),
         });
         self.prev = Some(s);
         Ok(())

@@ -217,9 +217,12 @@ impl Executor {
                     lateral_mps: step.y_m / dt + g.k_x * e.y_m,
                 });
                 self.reference = Some(target);
+                // A hand held in the start's frame (global labels) goes to the arm through
+                // the base one planned step on, where it is when the command has taken
+                // effect; through the base of now, the arm would trail the body's motion.
                 let want = chest_hand(
                     self.variant,
-                    &current.base,
+                    &(current.base * step),
                     &Isometry3::from_parts(Translation3::from(target.hand_p_m), target.hand_q),
                     &self.cfg.mount,
                 );

@@ -36,6 +36,7 @@ mod error;
 mod executor;
 mod frames;
 mod matching;
+mod open_loop;
 pub mod piper;
 mod record;
 mod robot;
@@ -54,6 +55,7 @@ pub use crate::{
     executor::{Chunk, Command, Executor, Splice},
     frames::{chest_hand, policy_hand},
     matching::{Matching, MatchingWeights, match_index},
+    open_loop::{OpenLoopReport, OpenLoopSpec, open_loop_scatter},
     record::EpisodeRecorder,
     robot::{AgileX, DryRun, Outcome, Robot, RobotState, SIM_STEP_S, SimBackend, WorldView},
     safety::{BaseCommand, SafetyFilter, Watchdog},

@@ -21,11 +21,13 @@ pub enum Error {
     /// The catalog failed (a snapshot that does not resolve, a taken name, I/O).
     #[error(transparent)]
     Catalog(#[from] mumi_catalog::Error),
-    /// The snapshot holds no accepted session.
-    #[error("snapshot {snapshot:?} holds no accepted session to label")]
+    /// The snapshot holds no accepted session (of the task asked for).
+    #[error("snapshot {snapshot:?} holds no accepted session{} to label", task.as_ref().map(|t| format!(" of task {t:?}")).unwrap_or_default())]
     NoAcceptedSessions {
         /// The snapshot.
         snapshot: String,
+        /// The task asked for, if any.
+        task: Option<String>,
     },
     /// A frames column that is missing or of the wrong type.
     #[error("frames column {column:?}: {reason}")]
@@ -129,15 +131,16 @@ fn task_segments(sessions: &DataFrame) -> Result<HashMap<String, [i64; 2]>, Erro
     Ok(out)
 }
 
-/// Builds label set `name` of `variant` from the accepted sessions of `snapshot` (each cut to
-/// its task segment where its record marks one), writes it to the `labels` table in one
-/// commit, and returns what it holds. Refuses a name that exists
-/// and a snapshot that does not resolve.
+/// Builds label set `name` of `variant` from the accepted sessions of `snapshot` (of `task`
+/// only, when given: the paper trains one network per task), each cut to its task segment
+/// where its record marks one, writes it to the `labels` table in one commit, and returns
+/// what it holds. Refuses a name that exists and a snapshot that does not resolve.
 pub fn build_label_set(
     catalog: &Catalog,
     snapshot: &str,
     variant: Variant,
     name: &str,
+    task: Option<&str>,
 ) -> Result<LabelSetSummary, Error> {
     let at = At::Snapshot(snapshot.to_owned());
     let pinned = catalog.snapshot(snapshot)?;
@@ -149,33 +152,36 @@ pub fn build_label_set(
     let ids: Vec<String> = if sessions.height() == 0 {
         Vec::new()
     } else {
-        let id = sessions.column("session_id").map_err(|e| Error::Column {
-            column: "session_id".into(),
-            reason: e.to_string(),
-        })?;
-        let ok = sessions.column("accepted").map_err(|e| Error::Column {
+        let strs = |name: &str| -> Result<Vec<Option<String>>, Error> {
+            let err = |e: mumi_catalog::PolarsError| Error::Column {
+                column: name.into(),
+                reason: e.to_string(),
+            };
+            Ok(sessions
+                .column(name)
+                .map_err(err)?
+                .str()
+                .map_err(err)?
+                .iter()
+                .map(|v| v.map(str::to_owned))
+                .collect())
+        };
+        let err = |e: mumi_catalog::PolarsError| Error::Column {
             column: "accepted".into(),
             reason: e.to_string(),
-        })?;
-        let (id, ok) = (
-            id.str()
-                .map_err(|e| Error::Column {
-                    column: "session_id".into(),
-                    reason: e.to_string(),
-                })?
-                .clone(),
-            ok.bool()
-                .map_err(|e| Error::Column {
-                    column: "accepted".into(),
-                    reason: e.to_string(),
-                })?
-                .clone(),
-        );
-        let mut v: Vec<String> = id
+        };
+        let ok: Vec<bool> = sessions
+            .column("accepted")
+            .map_err(err)?
+            .bool()
+            .map_err(err)?
             .iter()
-            .zip(ok.iter())
-            .filter(|(_, a)| a.unwrap_or(false))
-            .filter_map(|(i, _)| i.map(str::to_owned))
+            .map(|a| a.unwrap_or(false))
+            .collect();
+        let (id, tasks) = (strs("session_id")?, strs("task")?);
+        let mut v: Vec<String> = (0..sessions.height())
+            .filter(|&i| ok[i] && task.is_none_or(|t| tasks[i].as_deref() == Some(t)))
+            .filter_map(|i| id[i].clone())
             .collect();
         v.sort();
         v
@@ -183,6 +189,7 @@ pub fn build_label_set(
     if ids.is_empty() {
         return Err(Error::NoAcceptedSessions {
             snapshot: snapshot.into(),
+            task: task.map(str::to_owned),
         });
     }
 

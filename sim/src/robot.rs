@@ -46,7 +46,9 @@ pub struct SimRobotConfig {
     /// drawn once per episode with this standard deviation. Default 0.007.
     pub speed_gain_sigma: f64,
     /// Actuation error: a yaw rate of `k · v` is added to what is commanded (unequal wheels),
-    /// `k` drawn once per episode with this standard deviation, rad/m. Default 0.02.
+    /// `k` drawn once per episode with this standard deviation, rad/m. Default 0.013: with
+    /// the other errors, the paper's open-loop scatter (Y RMS ≈ 4 cm over 2 m; `mumi bench
+    /// open-loop`).
     pub yaw_per_m_sigma_rad: f64,
     /// Actuation error: white noise on the achieved forward speed per physics step, m/s.
     /// Default 0.005.
@@ -79,7 +81,7 @@ impl Default for SimRobotConfig {
             gripper_tau_s: 0.1,
             actuation_delay_s: 0.022,
             speed_gain_sigma: 0.007,
-            yaw_per_m_sigma_rad: 0.02,
+            yaw_per_m_sigma_rad: 0.013,
             speed_noise_mps: 0.005,
             yaw_rate_noise_radps: 0.005,
             odom_sigma_m: 0.001,

@@ -149,12 +149,14 @@ fn stand_near(nominal: Se2, rng: &mut impl Rng) -> Se2 {
     )
 }
 
-/// Reach the closed gripper to the wall switch key at `key` (G, m) and press it.
-fn press_switch(key: [f64; 3]) -> [Step; 2] {
+/// Reach the closed gripper to the wall switch key at `key` (G, m), press it and hold it
+/// pressed for a moment, as a person does.
+fn press_switch(key: [f64; 3]) -> [Step; 3] {
     [
         Step::hand(2.0, grip([key[0] - 0.08, key[1], key[2]], 0.15, 0.1)).with_gripper(0.0),
         Step::hand(1.0, grip([key[0] + 0.004, key[1], key[2]], 0.15, 0.1))
             .with_event(Event::Press("switch".into())),
+        Step::wait(0.5),
     ]
 }
 

@@ -19,6 +19,64 @@ enum What {
     /// DDIM steps), warm, p50 and p95; with bf16, the largest chunk difference from f32 on
     /// the same weights and noise.
     Policy(PolicyArgs),
+    /// The paper's open-loop replay check (§V-B): a straight trajectory replayed without
+    /// feedback on the simulated robot, each time with its own actuation errors; the
+    /// end-effector landing scatter along (X) and across (Y) the path, RMS about the mean.
+    OpenLoop(OpenLoopArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct OpenLoopArgs {
+    /// Replays.
+    #[arg(long, default_value_t = 20)]
+    trials: usize,
+    /// Length of the trajectory, m.
+    #[arg(long, default_value_t = 2.0)]
+    distance_m: f64,
+    /// Its duration, s.
+    #[arg(long, default_value_t = 8.0)]
+    duration_s: f64,
+    /// Seed of the first replay.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+fn open_loop(a: OpenLoopArgs) -> anyhow::Result<()> {
+    let positive = |x: f64| x.is_finite() && x > 0.0;
+    if a.trials == 0 || !positive(a.distance_m) || !positive(a.duration_s) {
+        bail!("--trials, --distance-m and --duration-s must be positive");
+    }
+    let spec = mumi_deploy::OpenLoopSpec {
+        trials: a.trials,
+        distance_m: a.distance_m,
+        duration_s: a.duration_s,
+        seed: a.seed,
+        ..Default::default()
+    };
+    let r = mumi_deploy::open_loop_scatter(
+        &spec,
+        &mumi_sim::RigConfig::default(),
+        &mumi_sim::SimRobotConfig::default(),
+    )?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "{} open-loop replays of {:.1} m in {:.1} s: landing scatter X RMS {:.1} cm, Y RMS {:.1} cm \
+             (paper's robot: X < 2 cm, Y ≈ 4 cm); mean offset from the error-free landing ({:+.1}, {:+.1}) cm",
+            a.trials,
+            a.distance_m,
+            a.duration_s,
+            100.0 * r.x_rms_m,
+            100.0 * r.y_rms_m,
+            100.0 * r.bias_m[0],
+            100.0 * r.bias_m[1]
+        );
+    }
+    Ok(())
 }
 
 #[derive(Debug, clap::Args)]
@@ -26,7 +84,7 @@ struct PolicyArgs {
     /// A trained run folder.
     #[arg(long, conflicts_with = "preset")]
     run: Option<PathBuf>,
-    /// A preset's network with random weights: paper, fast, tiny, act or act-tiny (default: paper).
+    /// A preset's network with random weights: paper, fast, tiny, sim, act or act-tiny (default: paper).
     #[arg(long)]
     preset: Option<String>,
     /// Timed predictions.
@@ -103,7 +161,10 @@ fn unit_stats() -> Stats {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let What::Policy(a) = args.what;
+    let a = match args.what {
+        What::Policy(a) => a,
+        What::OpenLoop(a) => return open_loop(a),
+    };
     let Some(precision) = Precision::from_name(&a.precision) else {
         bail!("--precision {:?}: expected f32, bf16 or mixed", a.precision);
     };
@@ -123,7 +184,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (None, preset) => {
                 let name = preset.unwrap_or("paper");
                 let Some(p) = Preset::from_name(name) else {
-                    bail!("--preset {name:?}: expected paper, fast, tiny, act or act-tiny");
+                    bail!("--preset {name:?}: expected paper, fast, tiny, sim, act or act-tiny");
                 };
                 let cfg = p.config();
                 (

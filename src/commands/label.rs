@@ -16,13 +16,16 @@ pub struct Args {
     /// The snapshot to label.
     #[arg(long)]
     snapshot: String,
-    /// The hand's frame: `chest` (the paper's chest-relative pose) or `global` (in the chest
-    /// VIO world, the ablation baseline).
+    /// The hand's frame: `chest` (the paper's chest-relative pose) or `global` (in the level
+    /// frame of the session's first frame, the ablation baseline).
     #[arg(long, default_value = "chest")]
     frame: String,
     /// The label set's name (refused if it exists).
     #[arg(long)]
     name: String,
+    /// Label only the sessions of this task (the paper trains one network per task).
+    #[arg(long)]
+    task: Option<String>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -31,7 +34,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let catalog = Catalog::open_existing(&args.catalog)
         .with_context(|| format!("opening catalog {:?}", args.catalog))?;
-    let s = mumi_labeling::build_label_set(&catalog, &args.snapshot, variant, &args.name)?;
+    let s = mumi_labeling::build_label_set(
+        &catalog,
+        &args.snapshot,
+        variant,
+        &args.name,
+        args.task.as_deref(),
+    )?;
     println!(
         "label set {} ({} frame) from snapshot {}: {} sessions, {} frames; labels v{}",
         s.name,

@@ -24,7 +24,7 @@ pub struct Args {
     /// Training TOML (every field optional; defaults are the paper's).
     #[arg(long, conflicts_with = "preset")]
     config: Option<PathBuf>,
-    /// A named preset instead of a TOML: paper, fast, tiny, act (the ACT baseline) or act-tiny.
+    /// A named preset instead of a TOML: paper, fast, tiny, sim (learns the simulated tasks on a CPU), act (the ACT baseline) or act-tiny.
     #[arg(long)]
     preset: Option<String>,
     /// Overrides the config's seed.
@@ -57,7 +57,7 @@ pub fn config(
         (Some(p), _) => TrainConfig::from_file(p)?,
         (None, Some(name)) => match Preset::from_name(name) {
             Some(p) => p.config(),
-            None => bail!("--preset {name:?}: expected paper, fast, tiny, act or act-tiny"),
+            None => bail!("--preset {name:?}: expected paper, fast, tiny, sim, act or act-tiny"),
         },
         (None, None) => TrainConfig::default(),
     };
@@ -178,7 +178,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.out.display(),
         info.parameters,
         info.progress.epochs_done,
-        cfg.epochs,
+        cfg.epochs_for(info.progress.steps_per_epoch),
         info.progress.steps_done,
         info.split.train.len(),
         info.split.val

@@ -12,8 +12,8 @@
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor, nn, nn::Module};
 
-use crate::policy::Batch;
-use crate::resnet::ResNet18Gn;
+use crate::policy::{Batch, PolicyConfig};
+use crate::resnet::{EncoderShape, ResNet18Gn};
 
 /// ACT settings. Defaults: the paper's baseline (4 encoder and 4 decoder layers, chunk 16,
 /// KL weight 10).
@@ -160,22 +160,28 @@ pub struct Act {
     cfg: ActConfig,
     horizon: i64,
     action_dim: i64,
+    /// Which of `s_t`, `Δs_{t-1}` are inputs (the policy's flags).
+    inputs: PolicyConfig,
 }
 
 impl Act {
-    /// The network under `p` for `crop`² images, chunks of `horizon` × `action_dim`, the
-    /// shared encoder `encoder_width` wide.
-    pub fn new(
-        p: &nn::Path,
-        cfg: &ActConfig,
-        crop: i64,
-        horizon: i64,
-        action_dim: i64,
-        encoder_width: i64,
-    ) -> Self {
+    /// The network under `p` for `crop`² images: `policy`'s ACT settings, chunk shape,
+    /// encoder shape and inputs.
+    pub fn new(p: &nn::Path, policy: &PolicyConfig, crop: i64) -> Self {
+        let cfg = &policy.act;
+        let (horizon, action_dim) = (policy.horizon, policy.action_dim);
+        let encoder = policy.encoder_shape();
         let d = cfg.d_model;
-        let encoder = ResNet18Gn::with_width(&(p / "encoder"), encoder_width);
-        let side = (crop + 31) / 32; // ResNet-18 downsamples by 32
+        // ACT reads the feature map as tokens: it is never pooled.
+        let encoder = ResNet18Gn::with_shape(
+            &(p / "encoder"),
+            EncoderShape {
+                pooling: crate::resnet::Pooling::Avg,
+                ..encoder
+            },
+        );
+        let down = encoder.downsampling();
+        let side = (crop + down - 1) / down;
         let tokens = 2 * side * side;
         let init = nn::Init::Randn {
             mean: 0.0,
@@ -215,6 +221,7 @@ impl Act {
             cfg: cfg.clone(),
             horizon,
             action_dim,
+            inputs: policy.clone(),
         }
     }
 
@@ -236,9 +243,9 @@ impl Act {
         let extra = Tensor::stack(
             &[
                 self.latent_proj.forward(z),
-                self.state_proj.forward(&obs.state.to_kind(Kind::Float)),
+                self.state_proj.forward(&self.inputs.state_input(obs.state)),
                 self.delta_proj
-                    .forward(&obs.delta_state.to_kind(Kind::Float)),
+                    .forward(&self.inputs.delta_state_input(obs.delta_state)),
             ],
             1,
         ) + &self.extra_pos;
@@ -268,7 +275,7 @@ impl Act {
         let batch = chunks.size()[0];
         let s = self
             .post_state
-            .forward(&obs.state.to_kind(Kind::Float))
+            .forward(&self.inputs.state_input(obs.state))
             .unsqueeze(1);
         let a = self.post_action.forward(chunks);
         let x = Tensor::cat(
@@ -335,7 +342,12 @@ mod tests {
         tch::manual_seed(4);
         let dev = tch::Device::Cpu;
         let vs = nn::VarStore::new(dev);
-        let act = Act::new(&vs.root(), &small(), 32, 16, 11, 8);
+        let policy = PolicyConfig {
+            encoder_width: 8,
+            act: small(),
+            ..PolicyConfig::default()
+        };
+        let act = Act::new(&vs.root(), &policy, 32);
         let [chest, hand, state, delta, target, mask] = crate::policy::tests::two_modes(32);
         let obs = Batch {
             chest: &chest,

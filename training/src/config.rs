@@ -57,6 +57,10 @@ pub struct TrainConfig {
     pub batch_size: usize,
     /// Passes over the training split. Default 20.
     pub epochs: usize,
+    /// Instead of `epochs`: at least this many optimiser steps, in whole epochs — a compute
+    /// budget that does not grow with the data (CPU presets). Default none.
+    #[serde(default)]
+    pub steps: Option<u64>,
     /// Peak learning rate (AdamW). Default 1e-4.
     pub lr: f64,
     /// AdamW betas. Default (0.95, 0.999).
@@ -84,6 +88,7 @@ impl Default for TrainConfig {
             seed: 0,
             batch_size: 64,
             epochs: 20,
+            steps: None,
             lr: 1e-4,
             betas: [0.95, 0.999],
             weight_decay: 1e-6,
@@ -112,10 +117,15 @@ pub enum Preset {
     Act,
     /// ACT at the tiny preset's images and encoder, a 2-layer 128-wide transformer.
     ActTiny,
+    /// Learns a simulator task on 2 CPU cores in under 30 minutes (BENCHMARKS.md has the
+    /// sweep that chose it): 5000 optimiser steps of batch 32 whatever the data, 64² images,
+    /// the tiny preset's narrow ResNet-18 without the stem's max-pool and spatially pooled (32
+    /// keypoints) so the policy sees where the switch and the objects are, a two-level U-Net.
+    Sim,
 }
 
 impl Preset {
-    /// The preset of a name: `paper`, `fast`, `tiny`, `act` or `act-tiny`.
+    /// The preset of a name: `paper`, `fast`, `tiny`, `sim`, `act` or `act-tiny`.
     pub fn from_name(name: &str) -> Option<Self> {
         match name {
             "paper" | "default" => Some(Preset::Paper),
@@ -123,6 +133,7 @@ impl Preset {
             "tiny" => Some(Preset::Tiny),
             "act" => Some(Preset::Act),
             "act-tiny" => Some(Preset::ActTiny),
+            "sim" => Some(Preset::Sim),
             _ => None,
         }
     }
@@ -160,6 +171,28 @@ impl Preset {
                             decoder_layers: 2,
                             ff_dim: 256,
                             ..ActConfig::default()
+                        },
+                        ..tiny.policy.clone()
+                    },
+                    ..tiny
+                }
+            }
+            Preset::Sim => {
+                let tiny = Preset::Tiny.config();
+                TrainConfig {
+                    batch_size: 32,
+                    epochs: 20,
+                    steps: Some(5000),
+                    lr: 1e-3,
+                    warmup_steps: 100,
+                    image_resize: 68,
+                    image_crop: 64,
+                    policy: PolicyConfig {
+                        encoder_stem_maxpool: false,
+                        encoder_pooling: crate::resnet::Pooling::SpatialSoftmax { keypoints: 32 },
+                        unet: UnetConfig {
+                            down_dims: vec![64, 128],
+                            ..tiny.policy.unet.clone()
                         },
                         ..tiny.policy.clone()
                     },
@@ -235,6 +268,15 @@ impl TrainConfig {
         Ok(cfg)
     }
 
+    /// Epochs a run makes of `steps_per_epoch` steps: `epochs`, or enough whole epochs for
+    /// `steps` when that is set.
+    pub fn epochs_for(&self, steps_per_epoch: u64) -> usize {
+        match self.steps {
+            Some(n) => n.div_ceil(steps_per_epoch.max(1)).max(1) as usize,
+            None => self.epochs,
+        }
+    }
+
     /// The learning rate at optimiser step `step` of `total`: linear warm-up over
     /// `warmup_steps`, then cosine down to zero at `total`.
     pub fn lr_at(&self, step: u64, total: u64) -> f64 {
@@ -272,6 +314,15 @@ mod tests {
         assert_relative_eq!(c.lr_at(500, 10_000), 1e-4);
         assert_relative_eq!(c.lr_at(500 + 4750, 10_000), 0.5e-4, epsilon = 1e-12);
         assert!(c.lr_at(10_000, 10_000) < 1e-12);
+    }
+
+    #[test]
+    fn a_step_budget_makes_whole_epochs() {
+        let mut c = TrainConfig::default();
+        assert_eq!(c.epochs_for(100), 20);
+        c.steps = Some(250);
+        assert_eq!(c.epochs_for(100), 3);
+        assert_eq!(c.epochs_for(1000), 1);
     }
 
     #[test]

@@ -37,7 +37,7 @@ pub use crate::{
     eval::{OfflineMetrics, evaluate},
     inference::{Observation, Policy, Precision, PredictTiming, Prediction},
     policy::{Batch, DiffusionPolicy, ModelKind, Net, PolicyConfig},
-    resnet::{BasicBlock, FEATURES, ResNet18Gn},
+    resnet::{BasicBlock, EncoderShape, FEATURES, Pooling, ResNet18Gn, spatial_softmax},
     run::{EpochMetrics, MODEL_FILE, Progress, RUN_JSON, RunInfo, STATE_FILE, TRAINING_VERSION},
     schedule::{Schedule, ScheduleConfig},
     trainer::{Event, TrainOptions, train},

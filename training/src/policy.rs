@@ -10,7 +10,7 @@
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor, nn};
 
-use crate::resnet::ResNet18Gn;
+use crate::resnet::{EncoderShape, Pooling, ResNet18Gn};
 use crate::schedule::{Schedule, ScheduleConfig};
 use crate::unet::{ConditionalUnet1d, UnetConfig};
 
@@ -29,10 +29,74 @@ pub struct PolicyConfig {
     /// Channels after the encoder's stem: 64 is ResNet-18 (512 features); the tiny preset
     /// narrows it. Default 64.
     pub encoder_width: i64,
+    /// Whether the encoder's stem max-pools (ResNet-18's does; without, the last feature map
+    /// is twice as fine, for small images). Default true.
+    #[serde(default = "yes")]
+    pub encoder_stem_maxpool: bool,
+    /// How the encoder's last feature map is pooled. Default `avg` (the paper's);
+    /// `{ spatial_softmax = { keypoints = K } }` keeps where things are in the image.
+    #[serde(default)]
+    pub encoder_pooling: Pooling,
+    /// Whether the base pose of `s_t` (relative to the episode's start) is an input. Trials
+    /// start anywhere within 10 cm and ±15°, so the pose relative to the start does not say
+    /// where the robot is in the room: without it the policy reads that from the images.
+    /// Default true (the paper's `s_t`).
+    #[serde(default = "yes")]
+    pub state_base_input: bool,
+    /// Whether `Δs_{t-1}` is an input. The previous step's motion predicts the next one so
+    /// well in smooth demonstrations that a network can copy it instead of reading the
+    /// images (the "copycat" problem of behaviour cloning with history). Default true (the
+    /// paper's observation).
+    #[serde(default = "yes")]
+    pub delta_state_input: bool,
     /// The model: `diffusion` (the paper's) or `act` (the baseline). Default diffusion.
     pub model: ModelKind,
     /// ACT's settings (with `model = "act"`).
     pub act: crate::act::ActConfig,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// `(batch, 11)` normalised states as a network takes them: f32, the base pose (the first
+/// three numbers) zeroed unless `base_input`.
+pub fn state_input(state: &Tensor, base_input: bool) -> Tensor {
+    let state = state.to_kind(Kind::Float);
+    if base_input {
+        return state;
+    }
+    let dim = state.size().last().copied().unwrap_or(0);
+    let keep = Tensor::ones([dim], (Kind::Float, state.device()));
+    let _ = keep.narrow(0, 0, 3.min(dim)).fill_(0.0);
+    state * keep
+}
+
+impl PolicyConfig {
+    /// `s_t` as the network takes it: the normalised state with the base pose zeroed when it
+    /// is not an input.
+    pub fn state_input(&self, state: &Tensor) -> Tensor {
+        state_input(state, self.state_base_input)
+    }
+
+    /// `Δs_{t-1}` as the network takes it: zeroed when it is not an input.
+    pub fn delta_state_input(&self, delta_state: &Tensor) -> Tensor {
+        let d = delta_state.to_kind(Kind::Float);
+        if self.delta_state_input {
+            d
+        } else {
+            d.zeros_like()
+        }
+    }
+
+    /// The encoder's shape.
+    pub fn encoder_shape(&self) -> EncoderShape {
+        EncoderShape {
+            width: self.encoder_width,
+            stem_maxpool: self.encoder_stem_maxpool,
+            pooling: self.encoder_pooling,
+        }
+    }
 }
 
 /// Which policy network.
@@ -59,14 +123,7 @@ impl Net {
     pub fn new(p: &nn::Path, cfg: &PolicyConfig, crop: i64) -> Self {
         match cfg.model {
             ModelKind::Diffusion => Net::Diffusion(Box::new(DiffusionPolicy::new(p, cfg))),
-            ModelKind::Act => Net::Act(Box::new(crate::act::Act::new(
-                p,
-                &cfg.act,
-                crop,
-                cfg.horizon,
-                cfg.action_dim,
-                cfg.encoder_width,
-            ))),
+            ModelKind::Act => Net::Act(Box::new(crate::act::Act::new(p, cfg, crop))),
         }
     }
 
@@ -104,6 +161,10 @@ impl Default for PolicyConfig {
             horizon: 16,
             action_dim: 11,
             encoder_width: 64,
+            encoder_stem_maxpool: true,
+            encoder_pooling: Pooling::Avg,
+            state_base_input: true,
+            delta_state_input: true,
             model: ModelKind::Diffusion,
             act: crate::act::ActConfig::default(),
         }
@@ -133,7 +194,7 @@ pub struct DiffusionPolicy {
 impl DiffusionPolicy {
     /// The network under `p` (weights named `encoder/…`, `unet/…`).
     pub fn new(p: &nn::Path, cfg: &PolicyConfig) -> Self {
-        let encoder = ResNet18Gn::with_width(&(p / "encoder"), cfg.encoder_width);
+        let encoder = ResNet18Gn::with_shape(&(p / "encoder"), cfg.encoder_shape());
         let cond = 2 * encoder.features() + 2 * cfg.action_dim;
         Self {
             encoder,
@@ -165,8 +226,8 @@ impl DiffusionPolicy {
             &[
                 chest,
                 hand,
-                obs.state.to_kind(Kind::Float),
-                obs.delta_state.to_kind(Kind::Float),
+                self.cfg.state_input(obs.state),
+                self.cfg.delta_state_input(obs.delta_state),
             ],
             1,
         )

@@ -4,7 +4,14 @@
 //!
 //! Input `(batch, 3, height, width)` in `[0, 1]`, normalised inside with the ImageNet mean and
 //! standard deviation; output `(batch, 512)`.
+//!
+//! Global average pooling makes the features (nearly) invariant to where things are in the
+//! image; [`Pooling::SpatialSoftmax`] (Diffusion Policy's and robomimic's choice for
+//! manipulation from images) keeps the expected image position of `K` learned keypoints
+//! instead, `(batch, 2K)`. Small images can drop the stem's max-pool so the last feature map
+//! keeps twice the resolution.
 
+use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor, nn, nn::Module};
 
 /// Features out of the encoder.
@@ -68,12 +75,50 @@ impl BasicBlock {
     }
 }
 
+/// How the last feature map becomes a vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Pooling {
+    /// Global average pooling (the paper's): `8 · width` features.
+    #[default]
+    Avg,
+    /// A 1×1 convolution to `keypoints` maps, each a softmax over the positions whose
+    /// expected (x, y) in `[-1, 1]` are the features: `2 · keypoints` of them.
+    SpatialSoftmax {
+        /// Keypoints.
+        keypoints: i64,
+    },
+}
+
+/// The encoder's shape. Defaults: ResNet-18 (64 wide, max-pooled stem, average pooled).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EncoderShape {
+    /// Channels after the stem.
+    pub width: i64,
+    /// Whether the stem max-pools (ResNet-18 does: the map shrinks 32×, else 16×).
+    pub stem_maxpool: bool,
+    /// The pooling.
+    pub pooling: Pooling,
+}
+
+impl Default for EncoderShape {
+    fn default() -> Self {
+        Self {
+            width: 64,
+            stem_maxpool: true,
+            pooling: Pooling::Avg,
+        }
+    }
+}
+
 /// ResNet-18 with GroupNorm, pooled.
 #[derive(Debug)]
 pub struct ResNet18Gn {
     conv1: nn::Conv2D,
     norm1: nn::GroupNorm,
     layers: Vec<BasicBlock>,
+    keypoints: Option<nn::Conv2D>,
+    shape: EncoderShape,
     features: i64,
 }
 
@@ -87,6 +132,19 @@ impl ResNet18Gn {
     /// at every stage, pooled to `8 · width` features. Narrow widths are for CPU-sized
     /// presets; GroupNorms keep 16 channels per group (at least one group).
     pub fn with_width(p: &nn::Path, width: i64) -> Self {
+        Self::with_shape(
+            p,
+            EncoderShape {
+                width,
+                ..EncoderShape::default()
+            },
+        )
+    }
+
+    /// The encoder of `shape` (weights under `p`; the keypoint convolution, when pooled by
+    /// spatial softmax, is `keypoints`).
+    pub fn with_shape(p: &nn::Path, shape: EncoderShape) -> Self {
+        let width = shape.width;
         let mut layers = Vec::with_capacity(8);
         let mut c_in = width;
         for (i, (c_out, stride)) in [(width, 1), (2 * width, 2), (4 * width, 2), (8 * width, 2)]
@@ -98,27 +156,51 @@ impl ResNet18Gn {
             layers.push(BasicBlock::new(&(&q / "1"), c_out, c_out, 1));
             c_in = c_out;
         }
+        let (keypoints, features) = match shape.pooling {
+            Pooling::Avg => (None, 8 * width),
+            Pooling::SpatialSoftmax { keypoints } => (
+                Some(nn::conv2d(
+                    p / "keypoints",
+                    8 * width,
+                    keypoints,
+                    1,
+                    Default::default(),
+                )),
+                2 * keypoints,
+            ),
+        };
         Self {
             conv1: conv(p / "conv1", 3, width, 7, 2, 3),
             norm1: norm(p / "norm1", width),
             layers,
-            features: 8 * width,
+            keypoints,
+            shape,
+            features,
         }
     }
 
-    /// Features out: 512 for ResNet-18's width.
+    /// Features out: 512 for ResNet-18's width and pooling.
     pub fn features(&self) -> i64 {
         self.features
     }
 
-    /// `(batch, 3, h, w)` in `[0, 1]` → `(batch, 512)`.
-    pub fn forward(&self, images: &Tensor) -> Tensor {
-        self.forward_spatial(images)
-            .adaptive_avg_pool2d([1, 1])
-            .flatten(1, -1)
+    /// How much smaller the last feature map is than the image: 32, or 16 without the
+    /// stem's max-pool.
+    pub fn downsampling(&self) -> i64 {
+        if self.shape.stem_maxpool { 32 } else { 16 }
     }
 
-    /// The last feature map before pooling, `(batch, 8 · width, ⌈h/32⌉, ⌈w/32⌉)`.
+    /// `(batch, 3, h, w)` in `[0, 1]` → `(batch, features)`.
+    pub fn forward(&self, images: &Tensor) -> Tensor {
+        let map = self.forward_spatial(images);
+        match &self.keypoints {
+            None => map.adaptive_avg_pool2d([1, 1]).flatten(1, -1),
+            Some(k) => spatial_softmax(&k.forward(&map)),
+        }
+    }
+
+    /// The last feature map before pooling, `(batch, 8 · width, ⌈h/32⌉, ⌈w/32⌉)` (16 without
+    /// the stem's max-pool).
     pub fn forward_spatial(&self, images: &Tensor) -> Tensor {
         let device = images.device();
         let mean = Tensor::from_slice(&[0.485f32, 0.456, 0.406])
@@ -129,11 +211,10 @@ impl ResNet18Gn {
             .to_device(device);
         // Normalised in f32, then in the weights' kind (f32, or bf16 at inference).
         let x = ((images.to_kind(Kind::Float) - mean) / std).to_kind(self.conv1.ws.kind());
-        let mut x = self
-            .norm1
-            .forward(&self.conv1.forward(&x))
-            .relu()
-            .max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
+        let mut x = self.norm1.forward(&self.conv1.forward(&x)).relu();
+        if self.shape.stem_maxpool {
+            x = x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
+        }
         for block in &self.layers {
             x = block.forward(&x);
         }
@@ -141,9 +222,69 @@ impl ResNet18Gn {
     }
 }
 
+/// `(batch, K, h, w)` maps → `(batch, 2K)`: each map's softmax over its positions, and the
+/// expected (x, y) of it, both in `[-1, 1]` (x along the width).
+pub fn spatial_softmax(maps: &Tensor) -> Tensor {
+    let (batch, k, h, w) = maps.size4().unwrap_or((0, 0, 1, 1));
+    let kind = maps.kind();
+    let device = maps.device();
+    let p = maps
+        .to_kind(Kind::Float)
+        .view([batch, k, h * w])
+        .softmax(-1, Kind::Float);
+    let coords = |n: i64| {
+        if n > 1 {
+            Tensor::linspace(-1.0, 1.0, n, (Kind::Float, device))
+        } else {
+            Tensor::zeros([1], (Kind::Float, device))
+        }
+    };
+    let xs = coords(w)
+        .view([1, w])
+        .expand([h, w], false)
+        .reshape([h * w]);
+    let ys = coords(h)
+        .view([h, 1])
+        .expand([h, w], false)
+        .reshape([h * w]);
+    let ex = (&p * xs.view([1, 1, h * w])).sum_dim_intlist(-1, false, Kind::Float);
+    let ey = (&p * ys.view([1, 1, h * w])).sum_dim_intlist(-1, false, Kind::Float);
+    Tensor::stack(&[ex, ey], -1)
+        .view([batch, 2 * k])
+        .to_kind(kind)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn spatial_softmax_finds_where_a_map_peaks_and_keeps_the_map_s_resolution() {
+        // One map peaking at the top-right corner, one at the bottom-left: (1, -1), (-1, 1).
+        let mut m = vec![0f32; 2 * 4 * 4];
+        m[3] = 50.0; // map 0, row 0, col 3
+        m[16 + 12] = 50.0; // map 1, row 3, col 0
+        let maps = Tensor::from_slice(&m).view([1, 2, 4, 4]);
+        let out = spatial_softmax(&maps);
+        let v: Vec<f32> = out.view([-1]).try_into().unwrap();
+        for (got, want) in v.iter().zip([1.0, -1.0, -1.0, 1.0]) {
+            assert!((got - want).abs() < 1e-3, "{v:?}");
+        }
+        // Without the stem's max-pool and with keypoints: a 64² image keeps a 4×4 map.
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let net = ResNet18Gn::with_shape(
+            &vs.root(),
+            EncoderShape {
+                width: 16,
+                stem_maxpool: false,
+                pooling: Pooling::SpatialSoftmax { keypoints: 32 },
+            },
+        );
+        let x = Tensor::rand([2, 3, 64, 64], (Kind::Float, tch::Device::Cpu));
+        assert_eq!(net.forward_spatial(&x).size(), vec![2, 128, 4, 4]);
+        assert_eq!(net.forward(&x).size(), vec![2, 64]);
+        assert_eq!((net.features(), net.downsampling()), (64, 16));
+    }
 
     #[test]
     fn pools_to_512_features_with_resnet18_size() {

@@ -389,7 +389,8 @@ pub fn train(
     }
     let val_rows = eval_rows(data, &split, opts.eval_samples);
     let steps_per_epoch = train_rows.len().div_ceil(cfg.batch_size) as u64;
-    let total = steps_per_epoch * cfg.epochs as u64;
+    let epochs = cfg.epochs_for(steps_per_epoch);
+    let total = steps_per_epoch * epochs as u64;
 
     std::fs::create_dir_all(run).map_err(|source| Error::Io {
         source,
@@ -460,7 +461,7 @@ pub fn train(
     let first = info.progress.epochs_done;
     let last = opts
         .stop_after_epochs
-        .map_or(cfg.epochs, |n| (first + n).min(cfg.epochs));
+        .map_or(epochs, |n| (first + n).min(epochs));
     for epoch in first..last {
         let started = Instant::now();
         let mut order = train_rows.clone();
@@ -534,7 +535,7 @@ pub fn train(
         save_state(run, &vs, &ema, &opt)?;
         info.write(run)?;
     }
-    if info.progress.epochs_done == cfg.epochs && info.offline.is_none() {
+    if info.progress.epochs_done == epochs && info.offline.is_none() {
         let rows = if val_rows.is_empty() {
             &train_rows[..train_rows.len().min(opts.eval_samples)]
         } else {

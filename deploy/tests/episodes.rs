@@ -1,0 +1,162 @@
+//! Episodes on the simulated robot: a policy trained on global labels sees and commands the
+//! hand in the start's level frame; the same seed gives the same episode twice.
+
+use mumi_deploy::{
+    ChunkSource, DeployEvent, Error, LearnedPolicy, Obs, RobotConfig, SimBackend, run_simulated,
+};
+use mumi_kinematics::Se2;
+use mumi_labeling::{Action, Normalizer, Stats, Variant};
+use mumi_sim::{RigConfig, SimRobotConfig, Task};
+use mumi_training::{Policy, Precision, Preset};
+
+fn still() -> SimRobotConfig {
+    SimRobotConfig {
+        start_jitter_m: 0.0,
+        start_jitter_rad: 0.0,
+        ..SimRobotConfig::default()
+    }
+}
+
+/// Drives forward while holding the hand where it is in its frame; records what it saw.
+struct Forward {
+    variant: Variant,
+    seen: Vec<Obs>,
+}
+
+impl ChunkSource for Forward {
+    fn needs_images(&self) -> bool {
+        false
+    }
+    fn variant(&self) -> Variant {
+        self.variant
+    }
+    fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error> {
+        self.seen.push(obs.clone());
+        let a = Action {
+            base: Se2::new(0.015, 0.0, 0.0),
+            ..Action::hold(1.0)
+        };
+        Ok((vec![a; 16], 0.087))
+    }
+}
+
+/// The hand's position in the room and in the body camera frame over an episode.
+fn drive(variant: Variant) -> (Forward, Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    let rig = RigConfig::default();
+    let mut robot = SimBackend::trial(Task::TurnOffTheLight, 1, &rig, &still(), 0.033).unwrap();
+    let mut source = Forward {
+        variant,
+        seen: Vec::new(),
+    };
+    let (mut world, mut chest) = (Vec::new(), Vec::new());
+    run_simulated(
+        &mut robot,
+        &mut source,
+        &RobotConfig::default(),
+        2.0,
+        &mut |e| {
+            if let DeployEvent::Tick { world: Some(w), .. } = e {
+                let p = w.world_from_hand.translation.vector;
+                world.push([p.x, p.y, p.z]);
+                let c = (w.world_from_chest.inverse() * w.world_from_hand)
+                    .translation
+                    .vector;
+                chest.push([c.x, c.y, c.z]);
+            }
+        },
+    )
+    .unwrap();
+    (source, world, chest)
+}
+
+fn moved(path: &[[f64; 3]]) -> f64 {
+    let (a, b) = (path[0], path[path.len() - 1]);
+    ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt()
+}
+
+#[test]
+fn a_global_label_policy_holds_the_hand_in_the_world_and_a_chest_one_on_the_body() {
+    // Chest labels: the hand rides with the body (0.15 m/s for ~2 s, well inside the
+    // arm's reach).
+    let (chest_src, world, chest) = drive(Variant::Chest);
+    assert!(moved(&world) > 0.15, "{}", moved(&world));
+    assert!(moved(&chest) < 0.01, "{}", moved(&chest));
+    // Global labels: the same chunks hold the hand in the start's level frame: it stays put
+    // in the room while the base drives under it, and the policy's state says so. (It
+    // creeps a few centimetres: each chunk holds the hand where it was measured, and the
+    // arm trails its target.)
+    let (global_src, world, chest) = drive(Variant::Global);
+    assert!(moved(&world) < 0.05, "{}", moved(&world));
+    assert!(moved(&chest) > 0.15, "{}", moved(&chest));
+    let first = &global_src.seen[0].state;
+    let last = &global_src.seen[global_src.seen.len() - 1].state;
+    assert!(last.base.x_m > 0.15, "{:?}", last.base);
+    assert!((last.hand_p_m - first.hand_p_m).norm() < 0.05);
+    // The two frames differ by the body camera's pose: the chest state is the camera-frame
+    // hand, the global one is not.
+    let c0 = &chest_src.seen[0].state;
+    assert!((c0.hand_p_m - first.hand_p_m).norm() > 0.05);
+}
+
+fn tiny_policy() -> LearnedPolicy {
+    let n = Normalizer {
+        min: vec![-1.0; 11],
+        max: vec![1.0; 11],
+        floor: Vec::new(),
+    };
+    let stats = Stats {
+        state: n.clone(),
+        delta_state: n.clone(),
+        action: Normalizer {
+            min: vec![-0.02; 11],
+            max: vec![0.02; 11],
+            floor: Vec::new(),
+        },
+    };
+    tch::manual_seed(3);
+    let policy = Policy::untrained(
+        &Preset::Tiny.config(),
+        stats,
+        tch::Device::Cpu,
+        Precision::F32,
+    );
+    LearnedPolicy::new(policy, Some(0.087), Variant::Chest)
+}
+
+/// The commands of a 4 s trial of seed `seed`.
+fn commands(policy: &mut LearnedPolicy, seed: u64) -> Vec<[f64; 3]> {
+    let rig = RigConfig {
+        width: 160,
+        height: 100,
+        ..RigConfig::default()
+    };
+    let mut robot = SimBackend::trial(
+        Task::TurnOffTheLight,
+        seed,
+        &rig,
+        &SimRobotConfig::default(),
+        0.033,
+    )
+    .unwrap();
+    policy.reset(seed);
+    let mut out = Vec::new();
+    run_simulated(&mut robot, policy, &RobotConfig::default(), 4.0, &mut |e| {
+        if let DeployEvent::Tick { command, .. } = e {
+            let h = command.chest_from_hand.translation.vector;
+            out.push([command.base.v_mps, command.base.omega_radps, h.x]);
+        }
+    })
+    .unwrap();
+    out
+}
+
+#[test]
+fn the_same_seed_gives_the_same_episode_twice() {
+    let mut p = tiny_policy();
+    let a = commands(&mut p, 5);
+    let b = commands(&mut p, 5);
+    let c = commands(&mut p, 6);
+    assert_eq!(a.len(), 40);
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+}

@@ -1,0 +1,86 @@
+//! End to end, the check of labels → codec → executor → robot → success: one simulated
+//! demonstration of each of the paper's four tasks, ingested and labelled, replayed on the
+//! simulated robot in its own scene at the paper's 142 ms latency with state matching, must
+//! complete its task; every episode names its sub-goals, when each was reached.
+
+use std::path::Path;
+
+mod common;
+
+use common::{json, ok};
+
+#[test]
+fn a_replayed_demonstration_of_every_task_completes_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let p = |n: &str| d.join(n).display().to_string();
+    let (s, c) = (p("s"), p("c"));
+    ok(&[
+        "simulate",
+        "--out",
+        &s,
+        "--sessions",
+        "4",
+        "--seed",
+        "11",
+        "--width",
+        "320",
+        "--height",
+        "200",
+    ]);
+    let ingest = ok(&["ingest", "--catalog", &c, &s]);
+    assert!(ingest.contains("4 accepted"), "{ingest}");
+    ok(&["catalog", "--catalog", &c, "snapshot", "create", "v1"]);
+    ok(&[
+        "label",
+        "--catalog",
+        &c,
+        "--snapshot",
+        "v1",
+        "--name",
+        "chest",
+    ]);
+    let summary = p("replay.json");
+    let out = ok(&[
+        "deploy",
+        "sim",
+        "--catalog",
+        &c,
+        "--policy",
+        "replay:all",
+        "--latency-ms",
+        "142",
+        "--matching",
+        "state",
+        "--summary",
+        &summary,
+    ]);
+    let r = json(Path::new(&summary));
+    let episodes = r["episodes"].as_array().unwrap();
+    let mut tasks: Vec<&str> = episodes
+        .iter()
+        .map(|e| e["task"].as_str().unwrap())
+        .collect();
+    tasks.sort();
+    assert_eq!(
+        tasks,
+        [
+            "book_placement",
+            "household_manipulation",
+            "tea_bag_placement",
+            "turn_off_the_light"
+        ]
+    );
+    for e in episodes {
+        assert_eq!(e["success"], true, "{e}\n{out}");
+        let goals = e["goals"].as_array().unwrap();
+        assert!(!goals.is_empty());
+        for g in goals {
+            assert!(g["reached_at_s"].as_f64().unwrap() > 0.0, "{g}");
+            assert!(g["label"].as_str().is_some());
+        }
+        assert!(e["failure"].is_null());
+    }
+    assert_eq!(r["aggregate"]["successes"], 4);
+    assert!(out.contains("reached press switch"), "{out}");
+}
