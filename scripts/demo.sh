@@ -84,7 +84,7 @@ echo
 echo
 echo "== deploy: the learned policy, $task, $episodes episodes from randomised starts"
 "$mumi" deploy sim --run "$run" --episodes "$episodes" --seed 1000 --latency-ms 142 \
-    --rrd "$out/deploy.rrd" --summary "$out/deploy.json" | grep -E "^(episode|[0-9]+ episodes|  failed)"
+    --rrd "$out/deploy.rrd" --summary "$out/deploy.json" | grep -E "^(episode|[0-9]+ episodes|  failed|  failure)"
 echo
 echo "== deploy: replay of every demonstration in its own scene"
 "$mumi" deploy sim --catalog "$catalog" --policy replay:all --labels demo-chest \
