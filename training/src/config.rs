@@ -118,9 +118,10 @@ pub enum Preset {
     /// ACT at the tiny preset's images and encoder, a 2-layer 128-wide transformer.
     ActTiny,
     /// Learns a simulator task on 2 CPU cores in under 30 minutes (BENCHMARKS.md has the
-    /// sweep that chose it): 5000 optimiser steps of batch 32 whatever the data, 64² images,
-    /// the tiny preset's narrow ResNet-18 without the stem's max-pool and spatially pooled (32
-    /// keypoints) so the policy sees where the switch and the objects are, a two-level U-Net.
+    /// sweep that chose it): 5000 optimiser steps of batch 32 whatever the data, 64² images
+    /// without the random-crop shift, the tiny preset's narrow ResNet-18 without the stem's
+    /// max-pool and spatially pooled (32 keypoints) so the policy sees where the switch and
+    /// the objects are, a two-level U-Net.
     Sim,
 }
 
@@ -185,7 +186,9 @@ impl Preset {
                     steps: Some(5000),
                     lr: 1e-3,
                     warmup_steps: 100,
-                    image_resize: 68,
+                    // No random-crop shift: at 64 px a 2 px shift moves the switch by more than
+                    // the press tolerance (BENCHMARKS.md: 23 % against 10 % on the same trials).
+                    image_resize: 64,
                     image_crop: 64,
                     policy: PolicyConfig {
                         encoder_stem_maxpool: false,
