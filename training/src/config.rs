@@ -352,5 +352,15 @@ mod tests {
         assert!(err.contains("epoch") && err.contains("train.toml"), "{err}");
         assert_eq!(Preset::from_name("tiny").unwrap().config().image_crop, 64);
         assert!(Preset::from_name("huge").is_none());
+        // The closed-loop recipe: a step budget, whole 64² images, spatial keypoints.
+        let sim = Preset::from_name("sim").unwrap().config();
+        assert_eq!(sim.steps, Some(5000));
+        assert_eq!(sim.epochs_for(192), 27);
+        assert_eq!((sim.image_resize, sim.image_crop), (64, 64));
+        assert!(!sim.policy.encoder_stem_maxpool);
+        assert_eq!(
+            sim.policy.encoder_pooling,
+            crate::resnet::Pooling::SpatialSoftmax { keypoints: 32 }
+        );
     }
 }
