@@ -69,13 +69,7 @@ pub fn open_loop_scatter(
         time_limit_s: f64::INFINITY,
         ..cfg.clone()
     };
-    let exact = SimRobotConfig {
-        speed_gain_sigma: 0.0,
-        yaw_per_m_sigma_rad: 0.0,
-        speed_noise_mps: 0.0,
-        yaw_rate_noise_radps: 0.0,
-        ..cfg.clone()
-    };
+    let exact = cfg.clone().without_actuation_error();
     let nominal = land(spec, spec.seed, rig, &exact)?;
     let landings_m: Vec<[f64; 2]> = (0..spec.trials)
         .map(|k| land(spec, spec.seed + k as u64, rig, &cfg))
@@ -151,13 +145,7 @@ mod tests {
         // The paper: X RMS below 2 cm, Y RMS about 4 cm, over 2 m.
         assert!(r.x_rms_m > 0.002 && r.x_rms_m < 0.02, "{r:?}");
         assert!(r.y_rms_m > 0.02 && r.y_rms_m < 0.06, "{r:?}");
-        let exact = SimRobotConfig {
-            speed_gain_sigma: 0.0,
-            yaw_per_m_sigma_rad: 0.0,
-            speed_noise_mps: 0.0,
-            yaw_rate_noise_radps: 0.0,
-            ..SimRobotConfig::default()
-        };
+        let exact = SimRobotConfig::default().without_actuation_error();
         let e = open_loop_scatter(&OpenLoopSpec { trials: 3, ..spec }, &rig, &exact).unwrap();
         assert!(e.x_rms_m < 1e-9 && e.y_rms_m < 1e-9, "{e:?}");
         // The walk is 2 m: the hand lands ~2 m on.

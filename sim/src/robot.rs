@@ -71,6 +71,20 @@ pub struct SimRobotConfig {
     pub grasp_radius_m: f64,
 }
 
+impl SimRobotConfig {
+    /// This config without actuation error (speed gain, yaw per metre, speed and yaw-rate
+    /// noise all zero): the robot does what it is commanded.
+    pub fn without_actuation_error(self) -> Self {
+        Self {
+            speed_gain_sigma: 0.0,
+            yaw_per_m_sigma_rad: 0.0,
+            speed_noise_mps: 0.0,
+            yaw_rate_noise_radps: 0.0,
+            ..self
+        }
+    }
+}
+
 impl Default for SimRobotConfig {
     fn default() -> Self {
         Self {
@@ -597,13 +611,7 @@ mod tests {
     }
 
     fn exact() -> SimRobotConfig {
-        SimRobotConfig {
-            speed_gain_sigma: 0.0,
-            yaw_per_m_sigma_rad: 0.0,
-            speed_noise_mps: 0.0,
-            yaw_rate_noise_radps: 0.0,
-            ..SimRobotConfig::default()
-        }
+        SimRobotConfig::default().without_actuation_error()
     }
 
     fn drive(r: &mut SimRobot, v_mps: f64, seconds: f64) {

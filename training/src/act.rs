@@ -157,11 +157,8 @@ pub struct Act {
     post_pos: Tensor,
     post: Vec<Layer>,
     post_out: nn::Linear,
-    cfg: ActConfig,
-    horizon: i64,
-    action_dim: i64,
-    /// Which of `s_t`, `Δs_{t-1}` are inputs (the policy's flags).
-    inputs: PolicyConfig,
+    /// What it was built from: ACT's settings, the chunk shape, the inputs.
+    policy: PolicyConfig,
 }
 
 impl Act {
@@ -218,10 +215,7 @@ impl Act {
                 .collect(),
             post_out: nn::linear(p / "post_out", d, 2 * cfg.latent_dim, Default::default()),
             encoder,
-            cfg: cfg.clone(),
-            horizon,
-            action_dim,
-            inputs: policy.clone(),
+            policy: policy.clone(),
         }
     }
 
@@ -243,9 +237,9 @@ impl Act {
         let extra = Tensor::stack(
             &[
                 self.latent_proj.forward(z),
-                self.state_proj.forward(&self.inputs.state_input(obs.state)),
+                self.state_proj.forward(&self.policy.state_input(obs.state)),
                 self.delta_proj
-                    .forward(&self.inputs.delta_state_input(obs.delta_state)),
+                    .forward(&self.policy.delta_state_input(obs.delta_state)),
             ],
             1,
         ) + &self.extra_pos;
@@ -262,7 +256,7 @@ impl Act {
         let batch = mem.size()[0];
         let mut x = self
             .queries
-            .expand([batch, self.horizon, self.cfg.d_model], false);
+            .expand([batch, self.policy.horizon, self.policy.act.d_model], false);
         for layer in &self.dec {
             x = layer.forward(&x, Some(&mem));
         }
@@ -275,11 +269,15 @@ impl Act {
         let batch = chunks.size()[0];
         let s = self
             .post_state
-            .forward(&self.inputs.state_input(obs.state))
+            .forward(&self.policy.state_input(obs.state))
             .unsqueeze(1);
         let a = self.post_action.forward(chunks);
         let x = Tensor::cat(
-            &[self.cls.expand([batch, 1, self.cfg.d_model], false), s, a],
+            &[
+                self.cls.expand([batch, 1, self.policy.act.d_model], false),
+                s,
+                a,
+            ],
             1,
         ) + &self.post_pos;
         let mut x = x;
@@ -287,23 +285,23 @@ impl Act {
             x = layer.forward(&x, None);
         }
         let stats = self.post_out.forward(&x.select(1, 0));
-        let mu = stats.narrow(1, 0, self.cfg.latent_dim);
-        let logvar = stats.narrow(1, self.cfg.latent_dim, self.cfg.latent_dim);
+        let mu = stats.narrow(1, 0, self.policy.act.latent_dim);
+        let logvar = stats.narrow(1, self.policy.act.latent_dim, self.policy.act.latent_dim);
         let z = &mu + (&logvar * 0.5).exp() * mu.randn_like();
         let pred = self.decode(obs, &z);
         let m = mask.to_kind(Kind::Float).unsqueeze(-1);
         let l1 = ((pred - chunks).abs() * &m).sum(Kind::Float)
-            / (m.sum(Kind::Float) * self.action_dim as f64).clamp_min(1.0);
+            / (m.sum(Kind::Float) * self.policy.action_dim as f64).clamp_min(1.0);
         let kl = ((mu.square() + logvar.exp() - &logvar - 1.0) * 0.5)
             .sum_dim_intlist(1, false, Kind::Float)
             .mean(Kind::Float);
-        l1 + kl * self.cfg.kl_weight
+        l1 + kl * self.policy.act.kl_weight
     }
 
     /// A zero chunk batch (ACT needs no noise; for interfaces shared with diffusion).
     pub fn zeros(&self, batch: i64, device: tch::Device) -> Tensor {
         Tensor::zeros(
-            [batch, self.horizon, self.action_dim],
+            [batch, self.policy.horizon, self.policy.action_dim],
             (Kind::Float, device),
         )
     }
@@ -313,7 +311,7 @@ impl Act {
     pub fn predict(&self, obs: &Batch) -> Tensor {
         let batch = obs.chest.size()[0];
         let z = Tensor::zeros(
-            [batch, self.cfg.latent_dim],
+            [batch, self.policy.act.latent_dim],
             (Kind::Float, obs.chest.device()),
         );
         self.decode(obs, &z).clamp(-1.0, 1.0)

@@ -59,24 +59,18 @@ fn yes() -> bool {
     true
 }
 
-/// `(batch, 11)` normalised states as a network takes them: f32, the base pose (the first
-/// three numbers) zeroed unless `base_input`.
-pub fn state_input(state: &Tensor, base_input: bool) -> Tensor {
-    let state = state.to_kind(Kind::Float);
-    if base_input {
-        return state;
-    }
-    let dim = state.size().last().copied().unwrap_or(0);
-    let keep = Tensor::ones([dim], (Kind::Float, state.device()));
-    let _ = keep.narrow(0, 0, 3.min(dim)).fill_(0.0);
-    state * keep
-}
-
 impl PolicyConfig {
     /// `s_t` as the network takes it: the normalised state with the base pose zeroed when it
     /// is not an input.
     pub fn state_input(&self, state: &Tensor) -> Tensor {
-        state_input(state, self.state_base_input)
+        let state = state.to_kind(Kind::Float);
+        if self.state_base_input {
+            return state;
+        }
+        let dim = state.size().last().copied().unwrap_or(0);
+        let keep = Tensor::ones([dim], (Kind::Float, state.device()));
+        let _ = keep.narrow(0, 0, 3.min(dim)).fill_(0.0);
+        state * keep
     }
 
     /// `Δs_{t-1}` as the network takes it: zeroed when it is not an input.
