@@ -44,7 +44,7 @@ fn simulate_writes_sessions_and_truth() {
         }
         assert!(stdout.contains(name), "{stdout}");
     }
-    let rec = mumi_ingest::read_recording(
+    let rec = mumi_session::read_recording(
         &dir.path().join("sim-s5-000-tea_bag_placement.mcap"),
         &Default::default(),
     )

@@ -15,8 +15,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::anchor::AnchorConfig;
 use crate::detect::DetectConfig;
-use crate::topics::TopicNames;
 use crate::{Error, Result};
+use mumi_session::TopicNames;
 
 /// Resampling and smoothing (§III-F).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

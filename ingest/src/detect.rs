@@ -8,8 +8,8 @@ use opencv::core::{self, Mat, Point2f, Point3f, Ptr, Vector};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::meta::{BoardSpec, SessionMeta};
-use crate::recording::Intrinsics;
+use mumi_session::{Intrinsics, SessionMeta, charuco_board, dictionary};
+
 use crate::{Error, Result};
 
 /// Detection settings. A rig TOML sets them under `[detect]`.
@@ -83,45 +83,6 @@ pub struct Detector {
 
 fn cv(what: &'static str) -> impl Fn(opencv::Error) -> Error {
     move |source| Error::OpenCv { what, source }
-}
-
-/// The OpenCV predefined dictionary of a name such as `DICT_4X4_50`.
-pub fn dictionary(name: &str) -> Result<Ptr<Dictionary>> {
-    use aruco::PREDEFINED_DICTIONARY_NAME as D;
-    let id = match name {
-        "DICT_4X4_50" => D::DICT_4X4_50,
-        "DICT_4X4_100" => D::DICT_4X4_100,
-        "DICT_4X4_250" => D::DICT_4X4_250,
-        "DICT_4X4_1000" => D::DICT_4X4_1000,
-        "DICT_5X5_50" => D::DICT_5X5_50,
-        "DICT_5X5_100" => D::DICT_5X5_100,
-        "DICT_5X5_250" => D::DICT_5X5_250,
-        "DICT_5X5_1000" => D::DICT_5X5_1000,
-        "DICT_6X6_50" => D::DICT_6X6_50,
-        "DICT_6X6_100" => D::DICT_6X6_100,
-        "DICT_6X6_250" => D::DICT_6X6_250,
-        "DICT_6X6_1000" => D::DICT_6X6_1000,
-        "DICT_7X7_50" => D::DICT_7X7_50,
-        "DICT_7X7_100" => D::DICT_7X7_100,
-        "DICT_7X7_250" => D::DICT_7X7_250,
-        "DICT_7X7_1000" => D::DICT_7X7_1000,
-        "DICT_ARUCO_ORIGINAL" => D::DICT_ARUCO_ORIGINAL,
-        _ => return Err(Error::UnknownDictionary { name: name.into() }),
-    };
-    aruco::get_predefined_dictionary(id).map_err(cv("aruco dictionary"))
-}
-
-/// The OpenCV ChArUco board of a spec.
-pub fn charuco_board(spec: &BoardSpec) -> Result<Ptr<CharucoBoard>> {
-    let dict = dictionary(&spec.dictionary)?;
-    CharucoBoard::create(
-        spec.squares_x as i32,
-        spec.squares_y as i32,
-        spec.square_m as f32,
-        spec.marker_m as f32,
-        &dict,
-    )
-    .map_err(cv("ChArUco board"))
 }
 
 /// The camera matrix and distortion of intrinsics, as OpenCV wants them.
@@ -354,11 +315,23 @@ mod tests {
     use opencv::imgproc;
 
     fn fixture_meta() -> SessionMeta {
-        SessionMeta::from_record(
-            &crate::meta::tests::fixture_record(),
-            std::path::Path::new("test"),
-        )
-        .unwrap()
+        // The fixtures' record (fixtures/README.md).
+        let record = [
+            ("task", "tea_bag_placement"),
+            ("board_dictionary", "DICT_4X4_50"),
+            ("board_squares_x", "5"),
+            ("board_squares_y", "7"),
+            ("board_square_m", "0.1"),
+            ("board_marker_m", "0.075"),
+            ("finger_marker_ids", "40,41"),
+            ("finger_marker_m", "0.016"),
+            ("gripper_open_m", "0.1"),
+            ("gripper_closed_m", "0.03"),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v.to_owned()))
+        .collect();
+        SessionMeta::from_record(&record, std::path::Path::new("test")).unwrap()
     }
 
     /// OpenCV aruco smoke test: draw a ChArUco board, view it through a known homography,
@@ -416,14 +389,10 @@ mod tests {
     }
 
     #[test]
-    fn bad_jpeg_and_unknown_dictionary_are_errors() {
+    fn a_bad_jpeg_is_an_error() {
         assert!(matches!(
             decode_gray(b"not a jpeg"),
             Err(Error::BadImage { .. })
-        ));
-        assert!(matches!(
-            dictionary("DICT_9X9_1"),
-            Err(Error::UnknownDictionary { .. })
         ));
     }
 }

@@ -15,8 +15,8 @@ use crate::anchor::{Anchor, robust_anchor_weighted};
 const ANCHOR_WEIGHT_POW: f64 = 2.0;
 use crate::config::IngestConfig;
 use crate::detect::{BoardObservation, Detector};
-use crate::recording::{ImageFrame, OdomSample, Recording};
-use crate::topics::Node;
+use mumi_session::Node;
+use mumi_session::{ImageFrame, OdomSample, Recording};
 
 /// The version of the processing, stored with every session.
 pub const INGEST_VERSION: &str = concat!("mumi-ingest/", env!("CARGO_PKG_VERSION"), "+p1");
@@ -179,7 +179,7 @@ impl Processed {
 
 /// The task segment a session record marks: `task_start_ns` and `task_end_ns`, both or
 /// neither, integers with start before end; anything else is a reason to reject.
-fn task_segment(meta: Option<&crate::meta::SessionMeta>) -> Result<Option<[i64; 2]>, String> {
+fn task_segment(meta: Option<&mumi_session::SessionMeta>) -> Result<Option<[i64; 2]>, String> {
     let Some(meta) = meta else {
         return Ok(None);
     };
@@ -195,8 +195,8 @@ fn task_segment(meta: Option<&crate::meta::SessionMeta>) -> Result<Option<[i64; 
 }
 
 /// Short, stable reason names for problems the reader met.
-fn problem_reason(e: &crate::Error) -> String {
-    use crate::Error as E;
+fn problem_reason(e: &mumi_session::Error) -> String {
+    use mumi_session::Error as E;
     match e {
         E::MissingTopic { topic, .. } => format!("missing_topic:{topic}"),
         E::WrongType { topic, .. } => format!("wrong_type:{topic}"),
@@ -296,7 +296,7 @@ struct Aligned {
 
 /// Processes a recording with a rig configuration; the session id is its content hash.
 pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
-    let session_id = rec.content_hash.chars().take(20).collect::<String>();
+    let session_id = mumi_session::session_id(&rec.content_hash);
     let mut reasons: Vec<String> = Vec::new();
     if rec.damage.is_some() {
         reasons.push("truncated".into());
@@ -653,7 +653,7 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
 fn gripper_series(
     fingers: &[(i64, f64)],
     stamps: &[i64],
-    meta: Option<&crate::meta::SessionMeta>,
+    meta: Option<&mumi_session::SessionMeta>,
 ) -> Vec<f64> {
     let Some(meta) = meta else {
         return vec![f64::NAN; stamps.len()];

@@ -12,8 +12,9 @@ use rayon::prelude::*;
 
 use crate::config::IngestConfig;
 use crate::process::{INGEST_VERSION, Processed, process};
-use crate::read::{find_sessions, read_recording};
-use crate::{Error, Result};
+use mumi_session::{
+    Error as SessionError, find_sessions, read_recording, session_id, session_id_of,
+};
 
 /// Sessions per catalog commit. Default 8.
 pub const BATCH_SESSIONS: usize = 8;
@@ -28,7 +29,7 @@ pub struct IngestSummary {
     /// Sessions written, with their verdicts.
     pub written: Vec<Processed>,
     /// Sources that hold no session, with the reason.
-    pub not_sessions: Vec<Error>,
+    pub not_sessions: Vec<SessionError>,
 }
 
 fn stored(p: &Isometry3<f64>) -> [f64; 7] {
@@ -91,35 +92,22 @@ pub fn to_batch(p: &mut Processed, ingest_id: &str) -> SessionBatch {
     SessionBatch { session, frames }
 }
 
-/// The content hash a session's files give (its id), without decoding them.
-pub fn session_id_of(path: &Path) -> Result<String> {
-    let files = crate::read::session_files(path)?;
-    let mut hasher = blake3::Hasher::new();
-    for f in &files {
-        let bytes = std::fs::read(f).map_err(|source| Error::Io {
-            source,
-            path: f.clone(),
-        })?;
-        hasher.update(&bytes);
-    }
-    Ok(hasher.finalize().to_hex().chars().take(20).collect())
-}
-
 /// Reads and processes one session; a session that cannot be read becomes a rejected one.
 pub fn ingest_one(path: &Path, cfg: &IngestConfig) -> Processed {
     match read_recording(path, &cfg.topics) {
         Ok(rec) => process(rec, cfg),
         Err(e) => {
+            // An unreadable path still gets an id, from its name, so its rejection lands.
             let id = session_id_of(path).unwrap_or_else(|_| {
-                blake3::hash(path.display().to_string().as_bytes())
-                    .to_hex()
-                    .chars()
-                    .take(20)
-                    .collect()
+                session_id(
+                    blake3::hash(path.display().to_string().as_bytes())
+                        .to_hex()
+                        .as_str(),
+                )
             });
             let reason = match &e {
-                Error::NotMcap { .. } => "not_mcap".to_string(),
-                Error::Rosbag2 { .. } => "bad_rosbag2_metadata".to_string(),
+                SessionError::NotMcap { .. } => "not_mcap".to_string(),
+                SessionError::Rosbag2 { .. } => "bad_rosbag2_metadata".to_string(),
                 other => format!("unreadable:{other}"),
             };
             Processed::unreadable(path, id, reason)

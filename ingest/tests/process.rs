@@ -3,7 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use mumi_ingest::{IngestConfig, Processed, TopicNames, process, read_recording};
+use mumi_ingest::{IngestConfig, Processed, process};
+use mumi_session::{TopicNames, read_recording};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 fn fixtures() -> PathBuf {
@@ -138,7 +139,7 @@ fn backwards_stamps_nan_poses_and_empty_images_are_named() {
 
     let mut rec = read();
     rec.hand.odometry.clear();
-    rec.problems.push(mumi_ingest::Error::MissingTopic {
+    rec.problems.push(mumi_session::Error::MissingTopic {
         topic: "/hand/ov_msckf/odomimu".into(),
         path: "session-a.mcap".into(),
     });

@@ -15,8 +15,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (scene, _) = mumi_sim::scene(&spec, &cfg)?;
     let state = scene.motion.at(t);
     for (node, pose) in [
-        (mumi_ingest::Node::Chest, state.world_from_chest),
-        (mumi_ingest::Node::Hand, state.world_from_hand),
+        (mumi_session::Node::Chest, state.world_from_chest),
+        (mumi_session::Node::Hand, state.world_from_hand),
     ] {
         let img = scene.render(&cfg.intrinsics(node), &pose, t, &state)?;
         let path = format!("{prefix}-{node}.png");

@@ -15,7 +15,7 @@ pub enum Error {
     },
     /// Writing a session failed.
     #[error(transparent)]
-    Session(#[from] mumi_ingest::Error),
+    Session(#[from] mumi_session::Error),
     /// A file could not be written.
     #[error("cannot write {path:?}")]
     Io {

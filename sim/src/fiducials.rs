@@ -1,7 +1,7 @@
 //! The rig's fiducials as textured quads: the ChArUco board (OpenCV's own drawing of it) and
 //! the fingertip ArUco markers (a black-bordered marker with a one-module white margin).
 
-use mumi_ingest::{BoardSpec, charuco_board, dictionary};
+use mumi_session::{BoardSpec, charuco_board, dictionary};
 use nalgebra::Isometry3;
 use opencv::aruco::{self, CharucoBoardTrait};
 use opencv::core::{self, Mat, Scalar, Size};

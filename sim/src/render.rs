@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use mumi_ingest::Intrinsics;
+use mumi_session::Intrinsics;
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use opencv::core::{self, Mat, Point, Rect, Scalar, Size, Vector};
 use opencv::imgproc;

@@ -11,11 +11,11 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use indicatif::ProgressBar;
-use mumi_ingest::msgs::{self, Header, Time};
-use mumi_ingest::{
+use mumi_kinematics::{Se2, quat_to_wxyz};
+use mumi_session::msgs::{self, Header, Time};
+use mumi_session::{
     BoardSpec, ChunkCompression, Intrinsics, Node, SessionMeta, SessionWriter, Stream, TopicNames,
 };
-use mumi_kinematics::{Se2, quat_to_wxyz};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -10,8 +10,8 @@
 
 use std::collections::VecDeque;
 
-use mumi_ingest::Node;
 use mumi_kinematics::{Se2, interpolate};
+use mumi_session::Node;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

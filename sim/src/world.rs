@@ -12,7 +12,7 @@
 //!     +------------------------→ x
 //! ```
 
-use mumi_ingest::BoardSpec;
+use mumi_session::BoardSpec;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use opencv::core::{self, Mat, Size};
 use opencv::imgproc;

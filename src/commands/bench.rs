@@ -134,8 +134,8 @@ fn test_frames() -> anyhow::Result<[Vec<u8>; 2]> {
     let state = scene.motion.at(t);
     let mut out = [Vec::new(), Vec::new()];
     for (slot, (node, pose)) in out.iter_mut().zip([
-        (mumi_ingest::Node::Chest, state.world_from_chest),
-        (mumi_ingest::Node::Hand, state.world_from_hand),
+        (mumi_session::Node::Chest, state.world_from_chest),
+        (mumi_session::Node::Hand, state.world_from_hand),
     ]) {
         let img = scene.render(&cfg.intrinsics(node), &pose, t, &state)?;
         *slot = mumi_sim::render::encode_jpeg(&img, 90)?;

@@ -5,7 +5,8 @@ use std::path::Path;
 
 use approx::assert_relative_eq;
 use indicatif::ProgressBar;
-use mumi_ingest::{DetectConfig, Detector, Node, Recording, TopicNames, read_recording};
+use mumi_ingest::{DetectConfig, Detector};
+use mumi_session::{Node, Recording, TopicNames, read_recording};
 use mumi_sim::{Fault, RigConfig, SessionOutput, Task, plan, simulate_session};
 use nalgebra::{Isometry3, Matrix4, Quaternion, Translation3, UnitQuaternion};
 

@@ -90,7 +90,7 @@ struct BagInfo {
 }
 
 /// The MCAP files of a session, in order.
-pub(crate) fn session_files(path: &Path) -> Result<Vec<PathBuf>> {
+fn session_files(path: &Path) -> Result<Vec<PathBuf>> {
     match source_kind(path) {
         Some(SourceKind::McapFile) => Ok(vec![path.to_path_buf()]),
         Some(SourceKind::Rosbag2) => {
@@ -160,6 +160,24 @@ struct Builder<'a> {
     static_tf: Vec<(String, String, Isometry3<f64>)>,
     camera_frames: BTreeMap<Node, String>,
     meta_record: Option<BTreeMap<String, String>>,
+}
+
+/// Hex digits of a session id.
+pub const SESSION_ID_LEN: usize = 20;
+
+/// The id of a session whose files' bytes hash (BLAKE3) to `content_hash` (hex).
+pub fn session_id(content_hash: &str) -> String {
+    content_hash.chars().take(SESSION_ID_LEN).collect()
+}
+
+/// The id of the session at `path` (its files hashed), without decoding them.
+pub fn session_id_of(path: &Path) -> Result<String> {
+    let mut hasher = blake3::Hasher::new();
+    for f in session_files(path)? {
+        let bytes = std::fs::read(&f).map_err(|source| Error::Io { source, path: f })?;
+        hasher.update(&bytes);
+    }
+    Ok(session_id(hasher.finalize().to_hex().as_str()))
 }
 
 /// Reads a session: a `.mcap` file or a rosbag2 folder. Fails only when nothing can be read

@@ -3,7 +3,8 @@
 //! with the reason that names it.
 
 use indicatif::ProgressBar;
-use mumi_ingest::{IngestConfig, Processed, TopicNames, process, read_recording};
+use mumi_ingest::{IngestConfig, Processed, process};
+use mumi_session::{TopicNames, read_recording};
 use mumi_sim::{Fault, RigConfig, Task, plan, simulate_session};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
