@@ -53,8 +53,8 @@ pub use crate::{
     error::{Error, Result},
     fiducials::{board_quad, marker_texture},
     rig::{
-        Fault, RigConfig, Scene, SessionOutput, SessionSpec, Stage, TRUTH_COLUMNS, VioNoise, plan,
-        scene, session_seed, simulate, simulate_session,
+        Fault, LIGHTS_OFF_GAIN, Lights, RigConfig, Scene, SessionOutput, SessionSpec, Stage,
+        TRUTH_COLUMNS, VioNoise, plan, scene, session_seed, simulate, simulate_session,
     },
     robot::{GoalStatus, RobotCommand, SimRobot, SimRobotConfig},
     scene::{Goal, Placement, SceneSpec, StartJitter},

@@ -356,7 +356,8 @@ impl Stage {
         quads
     }
 
-    /// Renders a camera with the hand (gripper) and the objects where the caller says.
+    /// Renders a camera with the hand (gripper) and the objects where the caller says; with
+    /// `lights` off (the switch pressed) the room is as dark as [`LIGHTS_OFF_GAIN`] makes it.
     pub fn render_with(
         &self,
         k: &Intrinsics,
@@ -364,6 +365,7 @@ impl Stage {
         world_from_hand: &Isometry3<f64>,
         aperture: f64,
         object_poses: &[Isometry3<f64>],
+        lights: Lights,
     ) -> Result<opencv::core::Mat> {
         let mut dynamic: Vec<Quad> = self.gripper_quads(world_from_hand, aperture);
         for (object, pose) in self.world.objects.iter().zip(object_poses) {
@@ -375,9 +377,43 @@ impl Stage {
             .iter()
             .chain(dynamic.iter())
             .collect();
-        render(&all, k, world_from_camera, self.world.background)
+        let lit = render(&all, k, world_from_camera, self.world.background)?;
+        match lights {
+            Lights::On => Ok(lit),
+            Lights::Off => {
+                let mut dark = opencv::core::Mat::default();
+                opencv::prelude::MatTraitConst::convert_to(
+                    &lit,
+                    &mut dark,
+                    -1,
+                    LIGHTS_OFF_GAIN,
+                    0.0,
+                )
+                .map_err(|source| Error::OpenCv {
+                    what: "lights off",
+                    source,
+                })?;
+                Ok(dark)
+            }
+        }
     }
 }
+
+/// Whether the room's light is on. Turning it off is what pressing the switch does, and the
+/// cameras see it: without that, the scene after the press looks exactly as before it, and a
+/// policy that sees one frame cannot tell "reach for the switch" from "done, step back".
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lights {
+    /// The ceiling light is on (every scene starts so).
+    On,
+    /// The switch has been pressed: only the daylight is left.
+    Off,
+}
+
+/// Image brightness with the ceiling light off, as a share of the lit image's. 0.6: the room
+/// is visibly darker to both cameras, and the ChArUco board of the closing gesture is still
+/// detected.
+pub const LIGHTS_OFF_GAIN: f64 = 0.6;
 
 /// A demonstration: its scene, the room, the operator's motion, and the objects moving as
 /// the script grasps and releases them.
@@ -459,7 +495,18 @@ impl Scene {
             &state.world_from_hand,
             state.aperture,
             &self.object_poses(t),
+            self.lights(t),
         )
+    }
+
+    /// The room's light at `t`, s: off from the operator's press of the switch on.
+    pub fn lights(&self, t: f64) -> Lights {
+        let pressed = self
+            .motion
+            .events()
+            .iter()
+            .any(|(tp, e)| *tp <= t && matches!(e, Event::Press(_)));
+        if pressed { Lights::Off } else { Lights::On }
     }
 }
 
@@ -975,4 +1022,36 @@ pub fn plan(
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_light_goes_off_at_the_operators_press_and_only_then() {
+        let cfg = RigConfig::default();
+        for task in Task::ALL {
+            let spec = &plan(1, 7, Some(task), None, None)[0];
+            let (scene, _) = scene(spec, &cfg).unwrap();
+            let press = scene
+                .motion
+                .events()
+                .iter()
+                .find(|(_, e)| matches!(e, Event::Press(_)))
+                .map(|(t, _)| *t);
+            let [t0, t1] = scene.task_span_s;
+            assert_eq!(scene.lights(t0), Lights::On, "{task:?}");
+            match press {
+                // The two tasks that end at the switch: dark from the press to the end.
+                Some(t) => {
+                    assert!(t0 < t && t < t1, "{task:?}: press at {t} s");
+                    assert_eq!(scene.lights(t - 0.01), Lights::On);
+                    assert_eq!(scene.lights(t), Lights::Off);
+                    assert_eq!(scene.lights(t1 + 1.0), Lights::Off);
+                }
+                None => assert_eq!(scene.lights(t1 + 1.0), Lights::On, "{task:?}"),
+            }
+        }
+    }
 }

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::motion::{ChestMount, GRIP_POINT_IN_HAND};
 use crate::render::encode_jpeg;
-use crate::rig::{RigConfig, Stage};
+use crate::rig::{Lights, RigConfig, Stage};
 use crate::scene::{Goal, SceneSpec, StartJitter};
 use crate::tasks::{CARRY, Task};
 use crate::world::layout;
@@ -565,6 +565,15 @@ impl SimRobot {
         self.t_s >= self.cfg.time_limit_s
     }
 
+    /// The room's light: off once a switch has been pressed.
+    pub fn lights(&self) -> Lights {
+        let pressed = self
+            .goals
+            .iter()
+            .any(|g| matches!(g.goal, Goal::Press { .. }) && g.reached());
+        if pressed { Lights::Off } else { Lights::On }
+    }
+
     /// The body (chest) and wrist (hand) camera images as JPEGs, at the rig's resolution and
     /// quality.
     pub fn render(&self) -> Result<[Vec<u8>; 2]> {
@@ -580,6 +589,7 @@ impl SimRobot {
                 &hand,
                 self.aperture,
                 &self.objects,
+                self.lights(),
             )?;
             *slot = encode_jpeg(&img, self.rig.jpeg_quality)?;
         }
@@ -737,10 +747,26 @@ mod tests {
         let Goal::Press { at_m, .. } = r.goals()[0].goal.clone() else {
             panic!("not a press");
         };
+        let mean_grey = |jpeg: &[u8]| {
+            let img = opencv::imgcodecs::imdecode(
+                &opencv::core::Vector::<u8>::from_slice(jpeg),
+                opencv::imgcodecs::IMREAD_GRAYSCALE,
+            )
+            .unwrap();
+            opencv::core::mean_def(&img).unwrap()[0]
+        };
+        assert_eq!(r.lights(), Lights::On);
+        let lit = r.render().unwrap();
         let target = reach(&r, Vector3::from(at_m));
         hold(&mut r, target, 0.0, 3.0);
         assert!(r.success(), "{:?}", r.goals());
         assert!(r.goals()[0].closest_m < 0.025);
+        // The press turns the light off, and the body camera (which has not moved) sees the
+        // room darken.
+        assert_eq!(r.lights(), Lights::Off);
+        let dark = r.render().unwrap();
+        let ratio = mean_grey(&dark[0]) / mean_grey(&lit[0]);
+        assert!((0.5..0.7).contains(&ratio), "{ratio}");
     }
 
     #[test]
