@@ -88,6 +88,14 @@ pub enum Pooling {
         /// Keypoints.
         keypoints: i64,
     },
+    /// Both: the keypoints' `2 · keypoints` coordinates say where things are, the map's
+    /// global average (`8 · width`) says what the view looks like — a room whose light went
+    /// off, which keypoints alone barely register (a softmax's expected position does not
+    /// move when every feature dims).
+    SpatialSoftmaxAndAvg {
+        /// Keypoints.
+        keypoints: i64,
+    },
 }
 
 /// The encoder's shape. Defaults: ResNet-18 (64 wide, max-pooled stem, average pooled).
@@ -156,18 +164,16 @@ impl ResNet18Gn {
             layers.push(BasicBlock::new(&(&q / "1"), c_out, c_out, 1));
             c_in = c_out;
         }
+        let keypoint_conv =
+            |k: i64| nn::conv2d(p / "keypoints", 8 * width, k, 1, Default::default());
         let (keypoints, features) = match shape.pooling {
             Pooling::Avg => (None, 8 * width),
-            Pooling::SpatialSoftmax { keypoints } => (
-                Some(nn::conv2d(
-                    p / "keypoints",
-                    8 * width,
-                    keypoints,
-                    1,
-                    Default::default(),
-                )),
-                2 * keypoints,
-            ),
+            Pooling::SpatialSoftmax { keypoints } => {
+                (Some(keypoint_conv(keypoints)), 2 * keypoints)
+            }
+            Pooling::SpatialSoftmaxAndAvg { keypoints } => {
+                (Some(keypoint_conv(keypoints)), 2 * keypoints + 8 * width)
+            }
         };
         Self {
             conv1: conv(p / "conv1", 3, width, 7, 2, 3),
@@ -193,9 +199,13 @@ impl ResNet18Gn {
     /// `(batch, 3, h, w)` in `[0, 1]` → `(batch, features)`.
     pub fn forward(&self, images: &Tensor) -> Tensor {
         let map = self.forward_spatial(images);
-        match &self.keypoints {
-            None => map.adaptive_avg_pool2d([1, 1]).flatten(1, -1),
-            Some(k) => spatial_softmax(&k.forward(&map)),
+        let avg = |m: &Tensor| m.adaptive_avg_pool2d([1, 1]).flatten(1, -1);
+        match (&self.keypoints, self.shape.pooling) {
+            (Some(k), Pooling::SpatialSoftmaxAndAvg { .. }) => {
+                Tensor::cat(&[spatial_softmax(&k.forward(&map)), avg(&map)], 1)
+            }
+            (Some(k), _) => spatial_softmax(&k.forward(&map)),
+            (None, _) => avg(&map),
         }
     }
 
@@ -284,6 +294,31 @@ mod tests {
         assert_eq!(net.forward_spatial(&x).size(), vec![2, 128, 4, 4]);
         assert_eq!(net.forward(&x).size(), vec![2, 64]);
         assert_eq!((net.features(), net.downsampling()), (64, 16));
+    }
+
+    #[test]
+    fn keypoints_and_average_concatenate_where_and_what() {
+        tch::manual_seed(0);
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let net = ResNet18Gn::with_shape(
+            &vs.root(),
+            EncoderShape {
+                width: 16,
+                stem_maxpool: false,
+                pooling: Pooling::SpatialSoftmaxAndAvg { keypoints: 32 },
+            },
+        );
+        let x = Tensor::rand([2, 3, 64, 64], (Kind::Float, tch::Device::Cpu));
+        let y = net.forward(&x);
+        assert_eq!(y.size(), vec![2, 64 + 128]);
+        assert_eq!(net.features(), 192);
+        // The tail is the map's global average, the head its keypoints.
+        let map = net.forward_spatial(&x);
+        let avg = map.adaptive_avg_pool2d([1, 1]).flatten(1, -1);
+        let d = (y.narrow(1, 64, 128) - avg).abs().max().double_value(&[]);
+        assert!(d < 1e-6, "{d}");
+        let keypoints = y.narrow(1, 0, 64);
+        assert!(keypoints.abs().max().double_value(&[]) <= 1.0 + 1e-6);
     }
 
     #[test]
