@@ -163,6 +163,55 @@ impl Default for Tracking {
     }
 }
 
+/// The parts of the end-to-end latency Δ = Δ_in + Δ_net + Δ_exe (§IV-D), s. Defaults: the
+/// paper's robot, 33 ms image input, 87 ms network, 22 ms dispatch (Δ = 142 ms). The
+/// simulated robot delays its images by `input_s` and its actuators by `dispatch_s`; a
+/// replay, or a learned policy told to, takes `network_s` per chunk (a learned policy's own
+/// measured time otherwise).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Latency {
+    /// Image acquisition Δ_in, s. Default 0.033.
+    pub input_s: f64,
+    /// Network inference Δ_net, s. Default 0.087.
+    pub network_s: f64,
+    /// Command dispatch Δ_exe, s. Default 0.022.
+    pub dispatch_s: f64,
+}
+
+impl Latency {
+    /// The paper's robot's split (§IV-D).
+    pub const PAPER: Latency = Latency {
+        input_s: 0.033,
+        network_s: 0.087,
+        dispatch_s: 0.022,
+    };
+
+    /// Δ, s.
+    pub fn total_s(&self) -> f64 {
+        self.input_s + self.network_s + self.dispatch_s
+    }
+
+    /// This split's input and dispatch with the network taking the rest of `total_s`
+    /// (none when the two alone exceed it). A total that is negative or not finite is an
+    /// error naming it.
+    pub fn with_total_s(self, total_s: f64) -> Result<Self, Error> {
+        if !total_s.is_finite() || total_s < 0.0 {
+            return Err(Error::Latency { total_s });
+        }
+        Ok(Self {
+            network_s: (total_s - self.input_s - self.dispatch_s).max(0.0),
+            ..self
+        })
+    }
+}
+
+impl Default for Latency {
+    fn default() -> Self {
+        Self::PAPER
+    }
+}
+
 /// Everything the executor and the robot backends are set with.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -184,6 +233,8 @@ pub struct RobotConfig {
     pub limits: Limits,
     /// Mount calibration.
     pub mount: Mount,
+    /// The latency split. Default [`Latency::PAPER`].
+    pub latency: Latency,
 }
 
 impl Default for RobotConfig {
@@ -197,6 +248,7 @@ impl Default for RobotConfig {
             tracking: Tracking::default(),
             limits: Limits::default(),
             mount: Mount::default(),
+            latency: Latency::PAPER,
         }
     }
 }
@@ -223,6 +275,24 @@ impl RobotConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_total_latency_keeps_the_input_and_dispatch_and_gives_the_network_the_rest() {
+        let l = Latency::PAPER;
+        assert!((l.total_s() - 0.142).abs() < 1e-12);
+        let l71 = l.with_total_s(0.071).unwrap();
+        assert!((l71.network_s - 0.016).abs() < 1e-12 && l71.input_s == 0.033);
+        assert_eq!(l.with_total_s(0.01).unwrap().network_s, 0.0);
+        for bad in [-0.001, f64::NAN, f64::INFINITY] {
+            let e = l.with_total_s(bad).unwrap_err().to_string();
+            assert!(e.contains("latency"), "{e}");
+        }
+        // A robot config without a latency table gets the paper's.
+        let cfg: RobotConfig = toml::from_str("control_hz = 10.0").unwrap();
+        assert_eq!(cfg.latency, Latency::PAPER);
+        let cfg: RobotConfig = toml::from_str("[latency]\nnetwork_s = 0.012").unwrap();
+        assert!((cfg.latency.total_s() - 0.067).abs() < 1e-12);
+    }
 
     #[test]
     fn mount_maps_there_and_back() {

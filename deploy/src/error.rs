@@ -40,6 +40,12 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// A latency that cannot be split.
+    #[error("latency {total_s} s: expected a finite latency of 0 s or more")]
+    Latency {
+        /// The total asked for, s.
+        total_s: f64,
+    },
     /// The policy failed.
     #[error(transparent)]
     Policy(#[from] mumi_training::Error),

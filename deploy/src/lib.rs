@@ -46,7 +46,7 @@ pub mod tracer;
 
 pub use crate::{
     camera::Cameras,
-    config::{Limits, Mount, Pose, RobotConfig, Tracking},
+    config::{Latency, Limits, Mount, Pose, RobotConfig, Tracking},
     episode::{
         Aggregate, DeployEvent, EpisodeSummary, LatencyMs, MeanStd, failure_of, hand_pose,
         run_realtime, run_simulated, wilson95,

@@ -54,6 +54,11 @@ impl LearnedPolicy {
             variant,
         }
     }
+
+    /// The network time its chunks are set to take, s (`None`: their measured time).
+    pub fn network_s(&self) -> Option<f64> {
+        self.latency_s
+    }
 }
 
 impl ChunkSource for LearnedPolicy {

@@ -45,8 +45,9 @@ struct PolicyArgs {
     /// Label set to replay (default: the catalog's only one).
     #[arg(long)]
     labels: Option<String>,
-    /// End-to-end latency Δ, ms, split as the paper's robot: 33 ms image input, 22 ms
-    /// dispatch, the rest network (a learned policy's measured time otherwise).
+    /// End-to-end latency Δ, ms, split as the robot config's `latency` table splits it (the
+    /// paper's robot by default: 33 ms image input, 22 ms dispatch, the rest network); a
+    /// learned policy's chunks take its own measured time otherwise.
     #[arg(long, allow_negative_numbers = true)]
     latency_ms: Option<f64>,
     /// Weights: f32, bf16 or mixed.
@@ -157,10 +158,6 @@ fn estop() -> &'static AtomicBool {
     &STOP
 }
 
-/// The paper's split of the latency (§IV-D): image input and dispatch, ms.
-const INPUT_MS: f64 = 33.0;
-const DISPATCH_MS: f64 = 22.0;
-
 #[derive(Serialize)]
 struct Episode<'a> {
     task: &'a str,
@@ -200,22 +197,29 @@ fn replay_label_set(a: &PolicyArgs, root: &Path) -> anyhow::Result<String> {
     }
 }
 
-/// The network time of `--latency-ms`.
-fn network_s(latency_ms: Option<f64>) -> anyhow::Result<Option<f64>> {
-    match latency_ms {
-        Some(ms) if !ms.is_finite() || ms < 0.0 => {
-            bail!("--latency-ms {ms}: expected a latency of 0 ms or more")
-        }
-        Some(ms) => Ok(Some(((ms - INPUT_MS - DISPATCH_MS).max(0.0)) * 1e-3)),
-        None => Ok(None),
+/// The robot config of `path` (defaults otherwise) with `--latency-ms`'s total split as
+/// its latency table splits it.
+fn robot_config_with(
+    path: Option<&PathBuf>,
+    latency_ms: Option<f64>,
+) -> anyhow::Result<RobotConfig> {
+    let mut cfg = robot_config(path)?;
+    if let Some(ms) = latency_ms {
+        cfg.latency = cfg
+            .latency
+            .with_total_s(ms * 1e-3)
+            .context("--latency-ms")?;
     }
+    Ok(cfg)
 }
 
+/// The learned policy of `run`; with `network_s`, its chunks take that long (its own measured
+/// time otherwise).
 fn learned(
     run: &Path,
     a_precision: &str,
     device: &str,
-    latency_ms: Option<f64>,
+    network_s: Option<f64>,
 ) -> anyhow::Result<LearnedPolicy> {
     let Some(precision) = Precision::from_name(a_precision) else {
         bail!("--precision {a_precision:?}: expected f32, bf16 or mixed");
@@ -230,7 +234,7 @@ fn learned(
     let device = device.parse::<DeviceChoice>()?.resolve()?;
     let policy =
         Policy::load(run, device, precision).with_context(|| format!("loading run {run:?}"))?;
-    Ok(LearnedPolicy::new(policy, network_s(latency_ms)?, variant))
+    Ok(LearnedPolicy::new(policy, network_s, variant))
 }
 
 fn print_episode(i: usize, what: &str, s: &EpisodeSummary) {
@@ -276,214 +280,190 @@ struct Planned {
     setting: Setting,
     task: Task,
     seed: u64,
-    replay: Option<(String, f64)>,
+    replay: Option<String>,
 }
 
-fn sim(a: SimArgs) -> anyhow::Result<()> {
-    let Some(matching) = Matching::from_name(&a.matching) else {
-        bail!("--matching {:?}: expected state, time or none", a.matching);
-    };
-    let mut cfg = robot_config(a.robot_config.as_ref())?;
-    cfg.matching = matching;
+/// What the episodes run: a trained run's policy, or a catalog's demonstrations replayed.
+enum Episodes {
+    Learned {
+        run: PathBuf,
+        policy: Box<LearnedPolicy>,
+    },
+    Replay {
+        root: PathBuf,
+        label_set: String,
+    },
+}
+
+/// `--episodes` trials of the run's task (of `--task`, or the one it was trained on), in
+/// scenes drawn by the protocol at the camera size it was trained at.
+fn plan_trials(
+    a: &SimArgs,
+    run: &Path,
+    task_arg: Option<Task>,
+    cfg: &RobotConfig,
+    rig: &mut RigConfig,
+) -> anyhow::Result<(Vec<Planned>, Episodes)> {
     let p = &a.policy;
-    let task_arg = match &a.task {
-        Some(t) => Some(Task::from_name(t)?),
-        None => None,
+    let info = RunInfo::read(run).with_context(|| format!("reading run {run:?}"))?;
+    let task = match (task_arg, info.data.tasks.as_slice()) {
+        (Some(t), _) => t,
+        (None, [one]) => Task::from_name(one)?,
+        (None, []) => Task::TurnOffTheLight,
+        (None, many) => bail!("run {run:?} was trained on tasks {many:?}: pick one with --task"),
     };
-    let mut rig = RigConfig::default();
-    let mut learned_policy = None;
-    let mut replay_labels: Option<(PathBuf, String, f64)> = None;
-    let is_replay;
-    let planned: Vec<Planned> = match (&p.run, &p.policy) {
-        (Some(run), _) => {
-            is_replay = false;
-            let info = RunInfo::read(run).with_context(|| format!("reading run {run:?}"))?;
-            let task = match (task_arg, info.data.tasks.as_slice()) {
-                (Some(t), _) => t,
-                (None, [one]) => Task::from_name(one)?,
-                (None, []) => Task::TurnOffTheLight,
-                (None, many) => {
-                    bail!("run {run:?} was trained on tasks {many:?}: pick one with --task")
-                }
-            };
-            if let Some([w, h]) = info.data.camera_px {
-                rig.width = w;
-                rig.height = h;
-            }
-            learned_policy = Some(learned(run, &p.precision, &p.device, p.latency_ms)?);
-            (0..a.episodes)
-                .map(|i| Planned {
-                    setting: Setting::Trial(task),
-                    task,
-                    seed: a.seed + i as u64,
-                    replay: None,
-                })
-                .collect()
-        }
-        (None, Some(spec)) => {
-            is_replay = true;
-            let Some(which) = spec.strip_prefix("replay:") else {
-                bail!("--policy {spec:?}: expected replay:SESSION or replay:all");
-            };
-            let Some(root) = &p.catalog else {
-                bail!("--policy replay:… needs --catalog");
-            };
-            let label_set = replay_label_set(p, root)?;
-            let net = network_s(p.latency_ms)?.unwrap_or(0.087);
-            replay_labels = Some((root.clone(), label_set, net));
-            let sessions = if which == "all" {
-                replay_sessions(root, None)?
-                    .into_iter()
-                    .filter(|s| task_arg.is_none_or(|t| t == s.task))
-                    .collect::<Vec<_>>()
-            } else {
-                let hits = replay_sessions(root, Some(which))?;
-                match hits.len() {
-                    1 => hits,
-                    0 => bail!("replay:{which}: no accepted session with that id in {root:?}"),
-                    n => bail!("replay:{which}: {n} sessions start with it"),
-                }
-            };
-            if sessions.is_empty() {
-                bail!(
-                    "replay:all: no accepted session{} in {root:?}",
-                    task_arg
-                        .map(|t| format!(" of task {t}"))
-                        .unwrap_or_default()
-                );
-            }
-            let repeat = if which == "all" { 1 } else { a.episodes };
-            let mut out = Vec::new();
-            for (k, s) in sessions.iter().enumerate() {
-                for r in 0..repeat {
-                    let seed = a.seed + (k * repeat + r) as u64;
-                    let setting = match &s.scene {
-                        Some(scene) => Setting::Scene(Box::new(scene.clone())),
-                        None => {
-                            tracing::warn!(
-                                "session {} records no scene: replayed in a trial of {}",
-                                s.id,
-                                s.task
-                            );
-                            Setting::Trial(s.task)
-                        }
-                    };
-                    out.push(Planned {
-                        setting,
-                        task: task_arg.unwrap_or(s.task),
-                        seed,
-                        replay: Some((s.id.clone(), 0.0)),
-                    });
-                }
-            }
-            out
-        }
-        (None, None) => bail!("give --run RUN or --policy replay:SESSION"),
-    };
-    let (jitter_m, jitter_deg) = if is_replay { (0.0, 0.0) } else { (0.10, 15.0) };
-    let start_jitter_m = a.start_jitter_m.unwrap_or(jitter_m);
-    let start_jitter_deg = a.start_jitter_deg.unwrap_or(jitter_deg);
-    if start_jitter_m < 0.0 || start_jitter_deg < 0.0 {
-        bail!("--start-jitter-m and --start-jitter-deg must not be negative");
+    if let Some([w, h]) = info.data.camera_px {
+        rig.width = w;
+        rig.height = h;
     }
-    let rec = match &a.rrd {
-        Some(p) => Some(mumi_viz::Recorder::to_file("mumi-deploy", p)?),
-        None => None,
+    let network_s = p.latency_ms.map(|_| cfg.latency.network_s);
+    let policy = learned(run, &p.precision, &p.device, network_s)?;
+    let planned = (0..a.episodes)
+        .map(|i| Planned {
+            setting: Setting::Trial(task),
+            task,
+            seed: a.seed + i as u64,
+            replay: None,
+        })
+        .collect();
+    let run = run.to_path_buf();
+    let policy = Box::new(policy);
+    Ok((planned, Episodes::Learned { run, policy }))
+}
+
+/// The replays `spec` names (`replay:SESSION` repeated `--episodes` times, or `replay:all`
+/// once each, of `--task` when given), each in its session's recorded scene.
+fn plan_replays(
+    a: &SimArgs,
+    spec: &str,
+    task_arg: Option<Task>,
+) -> anyhow::Result<(Vec<Planned>, Episodes)> {
+    let p = &a.policy;
+    let Some(which) = spec.strip_prefix("replay:") else {
+        bail!("--policy {spec:?}: expected replay:SESSION or replay:all");
     };
-    let bar = super::progress::bar("deploying", "episodes");
-    bar.set_length(planned.len() as u64);
-    let mut summaries = Vec::with_capacity(planned.len());
-    let mut tick = 0i64;
-    for (i, ep) in planned.iter().enumerate() {
-        let replay = match (&replay_labels, &ep.replay) {
-            (Some((root, set, net)), Some((id, _))) => {
-                let labels = ReplayLabels::from_catalog(root, set, None, id)?;
-                Some(ReplayPolicy::of_labels(
-                    id,
-                    labels,
-                    mumi_labeling::DT_S,
-                    *net,
-                ))
-            }
-            _ => None,
-        };
-        let max_s = replay
-            .as_ref()
-            .map_or(a.max_s, |r| a.max_s.min(r.duration_s() + 3.0));
-        let sim_cfg = SimRobotConfig {
-            actuation_delay_s: DISPATCH_MS * 1e-3,
-            time_limit_s: max_s,
-            start_jitter_m,
-            start_jitter_rad: start_jitter_deg.to_radians(),
-            ..SimRobotConfig::default()
-        };
-        let mut robot = match &ep.setting {
-            Setting::Trial(task) => {
-                SimBackend::trial(*task, ep.seed, &rig, &sim_cfg, INPUT_MS * 1e-3)?
-            }
-            Setting::Scene(scene) => {
-                SimBackend::in_scene(scene, ep.seed, &rig, &sim_cfg, INPUT_MS * 1e-3)?
-            }
-        };
-        let mut logger = rec
-            .as_ref()
-            .map(|r| EpisodeRecorder::new(r, i, &cfg.mount, &mut tick));
-        let mut observe = |e: &DeployEvent| {
-            if let Some(l) = logger.as_mut() {
-                l.log(e);
-            }
-        };
-        let s = if a.realtime {
-            // The inference thread owns its source: a fresh one per episode.
-            let mut source: Box<dyn ChunkSource> = match (replay, &p.run) {
-                (Some(r), _) => Box::new(r),
-                (None, Some(run)) => Box::new(learned(run, &p.precision, &p.device, p.latency_ms)?),
-                (None, None) => bail!("nothing to deploy"),
-            };
-            source.reset(ep.seed);
-            mumi_deploy::run_realtime(&mut robot, source, &cfg, max_s, estop(), &mut observe)?
-        } else {
-            let mut replay = replay;
-            let source: &mut dyn ChunkSource = match (&mut replay, &mut learned_policy) {
-                (Some(r), _) => r,
-                (None, Some(l)) => l,
-                (None, None) => bail!("nothing to deploy"),
-            };
-            source.reset(ep.seed);
-            mumi_deploy::run_simulated(&mut robot, source, &cfg, max_s, &mut observe)?
-        };
-        if let Some(l) = &logger {
-            l.finish();
+    let Some(root) = &p.catalog else {
+        bail!("--policy replay:… needs --catalog");
+    };
+    let label_set = replay_label_set(p, root)?;
+    let sessions = if which == "all" {
+        replay_sessions(root, None)?
+            .into_iter()
+            .filter(|s| task_arg.is_none_or(|t| t == s.task))
+            .collect::<Vec<_>>()
+    } else {
+        let hits = replay_sessions(root, Some(which))?;
+        match hits.len() {
+            1 => hits,
+            0 => bail!("replay:{which}: no accepted session with that id in {root:?}"),
+            n => bail!("replay:{which}: {n} sessions start with it"),
         }
-        bar.inc(1);
-        let what = match &ep.replay {
-            Some((id, _)) => format!("{}, replay of {id}, seed {}", ep.task, ep.seed),
-            None => format!("{}, seed {}", ep.task, ep.seed),
-        };
-        bar.suspend(|| print_episode(i, &what, &s));
-        summaries.push((ep.task, ep.seed, ep.replay.as_ref().map(|r| r.0.clone()), s));
-    }
-    bar.finish_and_clear();
-    let all: Vec<EpisodeSummary> = summaries.iter().map(|(_, _, _, s)| s.clone()).collect();
-    let report = Report {
-        episodes: summaries
-            .iter()
-            .map(|(task, seed, session, s)| Episode {
-                task: task.name(),
-                seed: *seed,
-                session: session.clone(),
-                matching: matching.name(),
-                summary: s,
-            })
-            .collect(),
-        aggregate: Aggregate::of(&all),
     };
-    let g = &report.aggregate;
-    let tasks: std::collections::BTreeSet<&str> = report.episodes.iter().map(|e| e.task).collect();
+    if sessions.is_empty() {
+        let of_task = task_arg
+            .map(|t| format!(" of task {t}"))
+            .unwrap_or_default();
+        bail!("replay:all: no accepted session{of_task} in {root:?}");
+    }
+    let repeat = if which == "all" { 1 } else { a.episodes };
+    let mut planned = Vec::with_capacity(sessions.len() * repeat);
+    for (k, s) in sessions.iter().enumerate() {
+        for r in 0..repeat {
+            let setting = match &s.scene {
+                Some(scene) => Setting::Scene(Box::new(scene.clone())),
+                None => {
+                    tracing::warn!(
+                        "session {} records no scene: replayed in a trial of {}",
+                        s.id,
+                        s.task
+                    );
+                    Setting::Trial(s.task)
+                }
+            };
+            planned.push(Planned {
+                setting,
+                task: task_arg.unwrap_or(s.task),
+                seed: a.seed + (k * repeat + r) as u64,
+                replay: Some(s.id.clone()),
+            });
+        }
+    }
+    let root = root.clone();
+    Ok((planned, Episodes::Replay { root, label_set }))
+}
+
+/// One planned episode on the simulated robot, simulated or real time.
+fn run_episode(
+    a: &SimArgs,
+    cfg: &RobotConfig,
+    rig: &RigConfig,
+    ep: &Planned,
+    episodes: &mut Episodes,
+    observe: &mut dyn FnMut(&DeployEvent),
+) -> anyhow::Result<EpisodeSummary> {
+    let mut replay = match (&*episodes, &ep.replay) {
+        (Episodes::Replay { root, label_set }, Some(id)) => {
+            let labels = ReplayLabels::from_catalog(root, label_set, None, id)?;
+            let dt_s = mumi_labeling::DT_S;
+            Some(ReplayPolicy::of_labels(
+                id,
+                labels,
+                dt_s,
+                cfg.latency.network_s,
+            ))
+        }
+        _ => None,
+    };
+    let max_s = replay
+        .as_ref()
+        .map_or(a.max_s, |r| a.max_s.min(r.duration_s() + 3.0));
+    let (jitter_m, jitter_deg) = if replay.is_some() {
+        (0.0, 0.0)
+    } else {
+        (0.10, 15.0)
+    };
+    let sim_cfg = SimRobotConfig {
+        actuation_delay_s: cfg.latency.dispatch_s,
+        time_limit_s: max_s,
+        start_jitter_m: a.start_jitter_m.unwrap_or(jitter_m),
+        start_jitter_rad: a.start_jitter_deg.unwrap_or(jitter_deg).to_radians(),
+        ..SimRobotConfig::default()
+    };
+    let input_s = cfg.latency.input_s;
+    let mut robot = match &ep.setting {
+        Setting::Trial(task) => SimBackend::trial(*task, ep.seed, rig, &sim_cfg, input_s)?,
+        Setting::Scene(scene) => SimBackend::in_scene(scene, ep.seed, rig, &sim_cfg, input_s)?,
+    };
+    if a.realtime {
+        // The inference thread owns its source: a fresh one per episode.
+        let mut source: Box<dyn ChunkSource> = match (replay, &*episodes) {
+            (Some(r), _) => Box::new(r),
+            (None, Episodes::Learned { run, policy }) => {
+                let p = &a.policy;
+                Box::new(learned(run, &p.precision, &p.device, policy.network_s())?)
+            }
+            (None, Episodes::Replay { .. }) => bail!("nothing to deploy"),
+        };
+        source.reset(ep.seed);
+        let s = mumi_deploy::run_realtime(&mut robot, source, cfg, max_s, estop(), observe)?;
+        return Ok(s);
+    }
+    let source: &mut dyn ChunkSource = match (&mut replay, episodes) {
+        (Some(r), _) => r,
+        (None, Episodes::Learned { policy, .. }) => policy.as_mut(),
+        (None, Episodes::Replay { .. }) => bail!("nothing to deploy"),
+    };
+    source.reset(ep.seed);
+    Ok(mumi_deploy::run_simulated(
+        &mut robot, source, cfg, max_s, observe,
+    )?)
+}
+
+/// The console line of the episodes together, and each failure mode's count.
+fn print_aggregate(g: &Aggregate, tasks: &str, matching: Matching) {
     println!(
-        "{} episodes of {} with {} matching: success {:.0} % ({} of {}, 95 % CI {:.0}–{:.0} %), i* {:.2}, backward corrections {:.1} per episode, latency {:.0} ms",
+        "{} episodes of {tasks} with {} matching: success {:.0} % ({} of {}, 95 % CI {:.0}–{:.0} %), i* {:.2}, backward corrections {:.1} per episode, latency {:.0} ms",
         g.episodes,
-        tasks.into_iter().collect::<Vec<_>>().join(", "),
         matching.name(),
         100.0 * g.success,
         g.successes,
@@ -497,6 +477,71 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     for (mode, n) in &g.failure_modes {
         println!("  failed at {mode}: {n}");
     }
+}
+
+fn sim(a: SimArgs) -> anyhow::Result<()> {
+    let Some(matching) = Matching::from_name(&a.matching) else {
+        bail!("--matching {:?}: expected state, time or none", a.matching);
+    };
+    let mut cfg = robot_config_with(a.robot_config.as_ref(), a.policy.latency_ms)?;
+    cfg.matching = matching;
+    if a.start_jitter_m.is_some_and(|m| m < 0.0) || a.start_jitter_deg.is_some_and(|d| d < 0.0) {
+        bail!("--start-jitter-m and --start-jitter-deg must not be negative");
+    }
+    let task_arg = a.task.as_deref().map(Task::from_name).transpose()?;
+    let mut rig = RigConfig::default();
+    let (planned, mut episodes) = match (&a.policy.run, &a.policy.policy) {
+        (Some(run), _) => plan_trials(&a, run, task_arg, &cfg, &mut rig)?,
+        (None, Some(spec)) => plan_replays(&a, spec, task_arg)?,
+        (None, None) => bail!("give --run RUN or --policy replay:SESSION"),
+    };
+    let rec = match &a.rrd {
+        Some(p) => Some(mumi_viz::Recorder::to_file("mumi-deploy", p)?),
+        None => None,
+    };
+    let bar = super::progress::bar("deploying", "episodes");
+    bar.set_length(planned.len() as u64);
+    let mut summaries = Vec::with_capacity(planned.len());
+    let mut tick = 0i64;
+    for (i, ep) in planned.iter().enumerate() {
+        let mut logger = rec
+            .as_ref()
+            .map(|r| EpisodeRecorder::new(r, i, &cfg.mount, &mut tick));
+        let mut observe = |e: &DeployEvent| {
+            if let Some(l) = logger.as_mut() {
+                l.log(e);
+            }
+        };
+        let s = run_episode(&a, &cfg, &rig, ep, &mut episodes, &mut observe)?;
+        if let Some(l) = &logger {
+            l.finish();
+        }
+        bar.inc(1);
+        let what = match &ep.replay {
+            Some(id) => format!("{}, replay of {id}, seed {}", ep.task, ep.seed),
+            None => format!("{}, seed {}", ep.task, ep.seed),
+        };
+        bar.suspend(|| print_episode(i, &what, &s));
+        summaries.push(s);
+    }
+    bar.finish_and_clear();
+    let report = Report {
+        episodes: planned
+            .iter()
+            .zip(&summaries)
+            .map(|(ep, s)| Episode {
+                task: ep.task.name(),
+                seed: ep.seed,
+                session: ep.replay.clone(),
+                matching: matching.name(),
+                summary: s,
+            })
+            .collect(),
+        aggregate: Aggregate::of(&summaries),
+    };
+    let tasks: std::collections::BTreeSet<&str> = report.episodes.iter().map(|e| e.task).collect();
+    let tasks = tasks.into_iter().collect::<Vec<_>>().join(", ");
+    print_aggregate(&report.aggregate, &tasks, matching);
     write_summary(a.summary.as_ref(), &report)?;
     if let Some(r) = &rec {
         r.flush()?;
@@ -539,11 +584,12 @@ fn robot(a: RobotArgs) -> anyhow::Result<()> {
         let arm = mumi_deploy::can::CandumpBus::new(&a.arm_can, log, path);
         let task = Task::from_name(&a.task)?;
         let sim_cfg = SimRobotConfig {
-            actuation_delay_s: DISPATCH_MS * 1e-3,
+            actuation_delay_s: cfg.latency.dispatch_s,
             time_limit_s: a.max_s,
             ..SimRobotConfig::default()
         };
-        let sim = SimBackend::trial(task, 0, &RigConfig::default(), &sim_cfg, INPUT_MS * 1e-3)?;
+        let input_s = cfg.latency.input_s;
+        let sim = SimBackend::trial(task, 0, &RigConfig::default(), &sim_cfg, input_s)?;
         let mut robot = DryRun::new(sim, Box::new(base), Box::new(arm), &cfg.mount)?;
         let s = run_on_robot(&mut robot, &a, &cfg)?;
         println!(
