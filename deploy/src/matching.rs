@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 /// How a new chunk is spliced in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Matching {
     /// Eq. 6 against the current state (the paper's).
@@ -30,16 +31,6 @@ pub enum Matching {
 }
 
 impl Matching {
-    /// `state`, `time` or `none`.
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "state" => Some(Self::State),
-            "time" => Some(Self::Time),
-            "none" => Some(Self::None),
-            _ => None,
-        }
-    }
-
     /// Its name.
     pub fn name(self) -> &'static str {
         match self {

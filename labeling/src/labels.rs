@@ -11,6 +11,7 @@ use crate::codec::{Action, DIM, State, encode};
 
 /// Which frame the hand pose is expressed in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Variant {
     /// The paper's: the hand relative to the chest camera, `T^{C_c}_{C_h}`.

@@ -40,14 +40,6 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
-    /// A fault name that is not known.
-    #[error(
-        "unknown fault {name:?} (vio-diverged, no-board, truncated, time-jump, dropped-frames)"
-    )]
-    UnknownFault {
-        /// The name given.
-        name: String,
-    },
 }
 
 /// `Result` with this crate's [`Error`].

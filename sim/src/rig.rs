@@ -33,6 +33,7 @@ use crate::{Error, Result};
 
 /// A fault to put into a session, each one a way real recordings break.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Fault {
     /// The hand VIO diverges half-way: its covariance blows up and its position jumps.
@@ -66,14 +67,6 @@ impl Fault {
             Fault::TimeJump => "time-jump",
             Fault::DroppedFrames => "dropped-frames",
         }
-    }
-
-    /// The fault of a name.
-    pub fn from_name(name: &str) -> Result<Self> {
-        Self::ALL
-            .into_iter()
-            .find(|f| f.name() == name)
-            .ok_or_else(|| Error::UnknownFault { name: name.into() })
     }
 }
 

@@ -15,6 +15,11 @@ use crate::{Error, Result};
 
 /// A task of the paper.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(
+    feature = "clap",
+    derive(clap::ValueEnum),
+    value(rename_all = "snake_case")
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Task {
     /// Navigate to table A, grasp a tea bag, place it into the cup.

@@ -84,15 +84,15 @@ struct PolicyArgs {
     /// A trained run folder.
     #[arg(long, conflicts_with = "preset")]
     run: Option<PathBuf>,
-    /// A preset's network with random weights: paper, fast, tiny, sim, act or act-tiny (default: paper).
-    #[arg(long)]
-    preset: Option<String>,
+    /// A preset's network with random weights (default: paper).
+    #[arg(long, value_enum)]
+    preset: Option<Preset>,
     /// Timed predictions.
     #[arg(long, default_value_t = 20)]
     iters: usize,
-    /// f32, bf16 (all weights) or mixed (bf16 encoder, f32 denoiser).
-    #[arg(long, default_value = "f32")]
-    precision: String,
+    /// Weights' number format: bf16 all weights, mixed a bf16 encoder and f32 denoiser.
+    #[arg(long, value_enum, default_value_t = Precision::F32)]
+    precision: Precision,
     /// Project `[step ; condition]` whole in every FiLM (as training does) instead of the
     /// step parts cached at load and the condition's once per call.
     #[arg(long)]
@@ -165,15 +165,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         What::Policy(a) => a,
         What::OpenLoop(a) => return open_loop(a),
     };
-    let Some(precision) = Precision::from_name(&a.precision) else {
-        bail!("--precision {:?}: expected f32, bf16 or mixed", a.precision);
-    };
+    let precision = a.precision;
     if a.iters == 0 {
         bail!("--iters must be at least 1");
     }
     let device = a.device.parse::<DeviceChoice>()?.resolve()?;
     let (name, load): (String, Box<dyn Fn(Precision) -> anyhow::Result<Policy>>) =
-        match (&a.run, a.preset.as_deref()) {
+        match (&a.run, a.preset) {
             (Some(run), _) => {
                 let run = run.clone();
                 (
@@ -182,10 +180,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 )
             }
             (None, preset) => {
-                let name = preset.unwrap_or("paper");
-                let Some(p) = Preset::from_name(name) else {
-                    bail!("--preset {name:?}: expected paper, fast, tiny, sim, act or act-tiny");
-                };
+                let p = preset.unwrap_or(Preset::Paper);
+                let name = clap::ValueEnum::to_possible_value(&p)
+                    .map_or_else(|| format!("{p:?}"), |v| v.get_name().to_owned());
                 let cfg = p.config();
                 (
                     format!("preset {name} (random weights)"),

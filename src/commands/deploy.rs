@@ -50,9 +50,9 @@ struct PolicyArgs {
     /// learned policy's chunks take its own measured time otherwise.
     #[arg(long, allow_negative_numbers = true)]
     latency_ms: Option<f64>,
-    /// Weights: f32, bf16 or mixed.
-    #[arg(long, default_value = "f32")]
-    precision: String,
+    /// Weights' number format.
+    #[arg(long, value_enum, default_value_t = Precision::F32)]
+    precision: Precision,
     /// auto, cpu or cuda.
     #[arg(long, default_value = "auto")]
     device: String,
@@ -63,16 +63,16 @@ struct SimArgs {
     #[command(flatten)]
     policy: PolicyArgs,
     /// Task (default: the replayed session's, or the run's when it was trained on one).
-    #[arg(long)]
-    task: Option<String>,
+    #[arg(long, value_enum)]
+    task: Option<Task>,
     /// Episodes, each a trial of its own seed: the scene drawn by the protocol (objects
     /// reset by hand, ±2 cm, ±5°), the start randomised (10 cm, ±15°). A replay of one
     /// session repeats it.
     #[arg(long, default_value_t = 1)]
     episodes: usize,
-    /// Chunk splicing: state (eq. 6), time or none.
-    #[arg(long, default_value = "state")]
-    matching: String,
+    /// Chunk splicing: state (eq. 6), by time, or none (from the chunk's first action).
+    #[arg(long, value_enum, default_value_t = Matching::State)]
+    matching: Matching,
     /// Seed of the first episode (then +1 each).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -126,17 +126,17 @@ struct RobotArgs {
     #[arg(long)]
     candump: Option<PathBuf>,
     /// Task of the dry run's simulated room.
-    #[arg(long, default_value = "turn_off_the_light")]
-    task: String,
+    #[arg(long, value_enum, default_value_t = Task::TurnOffTheLight)]
+    task: Task,
     /// Robot config TOML.
     #[arg(long)]
     robot_config: Option<PathBuf>,
     /// Stop after this long, s.
     #[arg(long, default_value_t = 120.0)]
     max_s: f64,
-    /// Weights: f32, bf16 or mixed.
-    #[arg(long, default_value = "f32")]
-    precision: String,
+    /// Weights' number format.
+    #[arg(long, value_enum, default_value_t = Precision::F32)]
+    precision: Precision,
     /// Summary JSON.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -217,13 +217,10 @@ fn robot_config_with(
 /// time otherwise).
 fn learned(
     run: &Path,
-    a_precision: &str,
+    precision: Precision,
     device: &str,
     network_s: Option<f64>,
 ) -> anyhow::Result<LearnedPolicy> {
-    let Some(precision) = Precision::from_name(a_precision) else {
-        bail!("--precision {a_precision:?}: expected f32, bf16 or mixed");
-    };
     let info = RunInfo::read(run).with_context(|| format!("reading run {run:?}"))?;
     let Some(variant) = Variant::from_name(&info.data.variant) else {
         bail!(
@@ -317,7 +314,7 @@ fn plan_trials(
         rig.height = h;
     }
     let network_s = p.latency_ms.map(|_| cfg.latency.network_s);
-    let policy = learned(run, &p.precision, &p.device, network_s)?;
+    let policy = learned(run, p.precision, &p.device, network_s)?;
     let planned = (0..a.episodes)
         .map(|i| Planned {
             setting: Setting::Trial(task),
@@ -440,7 +437,7 @@ fn run_episode(
             (Some(r), _) => Box::new(r),
             (None, Episodes::Learned { run, policy }) => {
                 let p = &a.policy;
-                Box::new(learned(run, &p.precision, &p.device, policy.network_s())?)
+                Box::new(learned(run, p.precision, &p.device, policy.network_s())?)
             }
             (None, Episodes::Replay { .. }) => bail!("nothing to deploy"),
         };
@@ -480,15 +477,13 @@ fn print_aggregate(g: &Aggregate, tasks: &str, matching: Matching) {
 }
 
 fn sim(a: SimArgs) -> anyhow::Result<()> {
-    let Some(matching) = Matching::from_name(&a.matching) else {
-        bail!("--matching {:?}: expected state, time or none", a.matching);
-    };
+    let matching = a.matching;
     let mut cfg = robot_config_with(a.robot_config.as_ref(), a.policy.latency_ms)?;
     cfg.matching = matching;
     if a.start_jitter_m.is_some_and(|m| m < 0.0) || a.start_jitter_deg.is_some_and(|d| d < 0.0) {
         bail!("--start-jitter-m and --start-jitter-deg must not be negative");
     }
-    let task_arg = a.task.as_deref().map(Task::from_name).transpose()?;
+    let task_arg = a.task;
     let mut rig = RigConfig::default();
     let (planned, mut episodes) = match (&a.policy.run, &a.policy.policy) {
         (Some(run), _) => plan_trials(&a, run, task_arg, &cfg, &mut rig)?,
@@ -555,10 +550,10 @@ fn run_on_robot(
     a: &RobotArgs,
     cfg: &RobotConfig,
 ) -> anyhow::Result<EpisodeSummary> {
-    let source = learned(&a.run, &a.precision, "auto", None)?;
+    let source = learned(&a.run, a.precision, "auto", None)?;
     let s = mumi_deploy::run_realtime(robot, Box::new(source), cfg, a.max_s, estop(), &mut |_| {})?;
     robot.emergency_stop()?;
-    print_episode(0, &a.task, &s);
+    print_episode(0, a.task.name(), &s);
     Ok(s)
 }
 
@@ -582,7 +577,7 @@ fn robot(a: RobotArgs) -> anyhow::Result<()> {
         let log = mumi_deploy::can::CandumpBus::create(path)?;
         let base = mumi_deploy::can::CandumpBus::new(&a.base_can, log.clone(), path);
         let arm = mumi_deploy::can::CandumpBus::new(&a.arm_can, log, path);
-        let task = Task::from_name(&a.task)?;
+        let task = a.task;
         let sim_cfg = SimRobotConfig {
             actuation_delay_s: cfg.latency.dispatch_s,
             time_limit_s: a.max_s,

@@ -29,9 +29,9 @@ struct OfflineArgs {
     /// Chunks to evaluate at most (evenly spaced over the validation frames).
     #[arg(long, default_value_t = 256)]
     samples: usize,
-    /// f32, bf16 or mixed weights.
-    #[arg(long, default_value = "f32")]
-    precision: String,
+    /// Weights' number format.
+    #[arg(long, value_enum, default_value_t = Precision::F32)]
+    precision: Precision,
     /// auto, cpu or cuda.
     #[arg(long, default_value = "auto")]
     device: String,
@@ -58,9 +58,7 @@ pub fn print_offline(m: &OfflineMetrics) {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let What::Offline(a) = args.what;
     let info = RunInfo::read(&a.run)?;
-    let Some(precision) = Precision::from_name(&a.precision) else {
-        bail!("--precision {:?}: expected f32, bf16 or mixed", a.precision);
-    };
+    let precision = a.precision;
     let device = a.device.parse::<DeviceChoice>()?.resolve()?;
     let root = a
         .catalog

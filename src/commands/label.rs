@@ -1,6 +1,6 @@
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use mumi_catalog::Catalog;
 use mumi_labeling::Variant;
 
@@ -18,8 +18,8 @@ pub struct Args {
     snapshot: String,
     /// The hand's frame: `chest` (the paper's chest-relative pose) or `global` (in the level
     /// frame of the session's first frame, the ablation baseline).
-    #[arg(long, default_value = "chest")]
-    frame: String,
+    #[arg(long, value_enum, default_value_t = Variant::Chest)]
+    frame: Variant,
     /// The label set's name (refused if it exists).
     #[arg(long)]
     name: String,
@@ -29,9 +29,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let Some(variant) = Variant::from_name(&args.frame) else {
-        bail!("--frame {:?}: expected chest or global", args.frame);
-    };
+    let variant = args.frame;
     let catalog = Catalog::open_existing(&args.catalog)
         .with_context(|| format!("opening catalog {:?}", args.catalog))?;
     let s = mumi_labeling::build_label_set(

@@ -16,10 +16,9 @@ pub struct Args {
     /// Run seed; each session derives its own from it. Same seed, same files.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Task: tea_bag_placement, turn_off_the_light, book_placement or household_manipulation.
-    /// Without it, sessions cycle through the four.
-    #[arg(long)]
-    task: Option<String>,
+    /// Task. Without it, sessions cycle through the four.
+    #[arg(long, value_enum)]
+    task: Option<Task>,
     /// Session length, s (the operator slows down or speeds up). Default: the task's own.
     #[arg(long)]
     seconds: Option<f64>,
@@ -29,10 +28,9 @@ pub struct Args {
     /// Image height, px.
     #[arg(long, default_value_t = 400)]
     height: u32,
-    /// Put a fault in every session: vio-diverged, no-board, truncated, time-jump or
-    /// dropped-frames.
-    #[arg(long)]
-    fault: Option<String>,
+    /// Put a fault in every session.
+    #[arg(long, value_enum)]
+    fault: Option<Fault>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -47,14 +45,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         bail!("--seconds must lie in 2..=3600");
     }
-    let task = args.task.as_deref().map(Task::from_name).transpose()?;
-    let fault = args.fault.as_deref().map(Fault::from_name).transpose()?;
     let cfg = RigConfig {
         width: args.width,
         height: args.height,
         ..RigConfig::default()
     };
-    let specs = mumi_sim::plan(args.sessions, args.seed, task, args.seconds, fault);
+    let specs = mumi_sim::plan(
+        args.sessions,
+        args.seed,
+        args.task,
+        args.seconds,
+        args.fault,
+    );
     let bar = super::progress::bar("simulate", "frames");
     let started = std::time::Instant::now();
     let results = mumi_sim::simulate(&specs, &cfg, &args.out, &bar);

@@ -1,6 +1,6 @@
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use mumi_catalog::Catalog;
 use mumi_training::{DeviceChoice, Event, Preset, TrainConfig, TrainOptions};
 
@@ -24,9 +24,10 @@ pub struct Args {
     /// Training TOML (every field optional; defaults are the paper's).
     #[arg(long, conflicts_with = "preset")]
     config: Option<PathBuf>,
-    /// A named preset instead of a TOML: paper, fast, tiny, sim (learns the simulated tasks on a CPU), act (the ACT baseline) or act-tiny.
-    #[arg(long)]
-    preset: Option<String>,
+    /// A named preset instead of a TOML (sim learns the simulated tasks on a CPU; act is the
+    /// ACT baseline).
+    #[arg(long, value_enum)]
+    preset: Option<Preset>,
     /// Overrides the config's seed.
     #[arg(long)]
     seed: Option<u64>,
@@ -50,15 +51,12 @@ pub struct Args {
 /// The config of `--config` or `--preset` (default: the paper's), with `--seed`.
 pub fn config(
     path: Option<&PathBuf>,
-    preset: Option<&str>,
+    preset: Option<Preset>,
     seed: Option<u64>,
 ) -> anyhow::Result<TrainConfig> {
     let mut cfg = match (path, preset) {
         (Some(p), _) => TrainConfig::from_file(p)?,
-        (None, Some(name)) => match Preset::from_name(name) {
-            Some(p) => p.config(),
-            None => bail!("--preset {name:?}: expected paper, fast, tiny, sim, act or act-tiny"),
-        },
+        (None, Some(p)) => p.config(),
         (None, None) => TrainConfig::default(),
     };
     if let Some(s) = seed {
@@ -68,7 +66,7 @@ pub fn config(
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let cfg = config(args.config.as_ref(), args.preset.as_deref(), args.seed)?;
+    let cfg = config(args.config.as_ref(), args.preset, args.seed)?;
     let device = args.device.parse::<DeviceChoice>()?.resolve()?;
     let catalog = Catalog::open_existing(&args.catalog)
         .with_context(|| format!("opening catalog {:?}", args.catalog))?;

@@ -104,8 +104,10 @@ impl Default for TrainConfig {
 
 /// A named preset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Preset {
     /// The paper's network and schedule.
+    #[cfg_attr(feature = "clap", value(alias = "default"))]
     Paper,
     /// A smaller U-Net of the same structure, for CPU inference within ~100 ms.
     Fast,
@@ -120,25 +122,13 @@ pub enum Preset {
     /// Learns a simulator task on 2 CPU cores in under 30 minutes (BENCHMARKS.md has the
     /// sweep that chose it): 5000 optimiser steps of batch 32 whatever the data, 64² images
     /// without the random-crop shift, the tiny preset's narrow ResNet-18 without the stem's
-    /// max-pool and spatially pooled (32 keypoints) so the policy sees where the switch and
-    /// the objects are, a two-level U-Net.
+    /// max-pool, pooled to 32 keypoints (where the switch and the objects are) beside the
+    /// global average (what the view looks like: whether the light is still on), a
+    /// two-level U-Net.
     Sim,
 }
 
 impl Preset {
-    /// The preset of a name: `paper`, `fast`, `tiny`, `sim`, `act` or `act-tiny`.
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "paper" | "default" => Some(Preset::Paper),
-            "fast" => Some(Preset::Fast),
-            "tiny" => Some(Preset::Tiny),
-            "act" => Some(Preset::Act),
-            "act-tiny" => Some(Preset::ActTiny),
-            "sim" => Some(Preset::Sim),
-            _ => None,
-        }
-    }
-
     /// Its settings.
     pub fn config(self) -> TrainConfig {
         match self {
@@ -192,7 +182,11 @@ impl Preset {
                     image_crop: 64,
                     policy: PolicyConfig {
                         encoder_stem_maxpool: false,
-                        encoder_pooling: crate::resnet::Pooling::SpatialSoftmax { keypoints: 32 },
+                        // Keypoints and the average: 50 % against 33 % with keypoints alone
+                        // on the same light-task data and trials (BENCHMARKS.md).
+                        encoder_pooling: crate::resnet::Pooling::SpatialSoftmaxAndAvg {
+                            keypoints: 32,
+                        },
                         unet: UnetConfig {
                             down_dims: vec![64, 128],
                             ..tiny.policy.unet.clone()
@@ -350,17 +344,16 @@ mod tests {
         std::fs::write(&p, "epoch = 3\n").unwrap();
         let err = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(err.contains("epoch") && err.contains("train.toml"), "{err}");
-        assert_eq!(Preset::from_name("tiny").unwrap().config().image_crop, 64);
-        assert!(Preset::from_name("huge").is_none());
+        assert_eq!(Preset::Tiny.config().image_crop, 64);
         // The closed-loop recipe: a step budget, whole 64² images, spatial keypoints.
-        let sim = Preset::from_name("sim").unwrap().config();
+        let sim = Preset::Sim.config();
         assert_eq!(sim.steps, Some(5000));
         assert_eq!(sim.epochs_for(192), 27);
         assert_eq!((sim.image_resize, sim.image_crop), (64, 64));
         assert!(!sim.policy.encoder_stem_maxpool);
         assert_eq!(
             sim.policy.encoder_pooling,
-            crate::resnet::Pooling::SpatialSoftmax { keypoints: 32 }
+            crate::resnet::Pooling::SpatialSoftmaxAndAvg { keypoints: 32 }
         );
     }
 }

@@ -28,6 +28,7 @@ use crate::run::{MODEL_FILE, RunInfo};
 
 /// Number format of the weights at inference.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
     /// 32-bit floats, as trained. Default.
@@ -38,18 +39,6 @@ pub enum Precision {
     /// bfloat16 for the image encoder (large convolutions, where AMX/AVX512-BF16 pay off),
     /// f32 for the denoiser (small batch-1 convolutions, where bf16 kernels cost more).
     Mixed,
-}
-
-impl Precision {
-    /// `f32`, `bf16` or `mixed`.
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "f32" => Some(Self::F32),
-            "bf16" => Some(Self::Bf16),
-            "mixed" => Some(Self::Mixed),
-            _ => None,
-        }
-    }
 }
 
 /// One observation, as the robot produces it.
