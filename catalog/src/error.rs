@@ -57,6 +57,22 @@ pub enum Error {
         /// The catalog root.
         path: PathBuf,
     },
+    /// No session id starts with a prefix.
+    #[error("no session {prefix:?} in the catalog at {path:?} (see `mumi catalog ls`)")]
+    NoSession {
+        /// The id or prefix given.
+        prefix: String,
+        /// The catalog root.
+        path: PathBuf,
+    },
+    /// Several session ids start with a prefix.
+    #[error("{prefix:?} matches {} sessions: {}", matches.len(), matches.join(", "))]
+    AmbiguousSession {
+        /// The prefix given.
+        prefix: String,
+        /// The ids it matches.
+        matches: Vec<String>,
+    },
     /// No catalog at a root (for commands that only read).
     #[error("no catalog at {path:?} (create one with `mumi ingest --catalog`)")]
     NoCatalog {

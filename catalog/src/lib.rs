@@ -24,6 +24,7 @@
 //! time-travels each table to its pinned version, so rows added later change nothing.
 #![warn(missing_docs)]
 
+mod browse;
 mod catalog;
 mod error;
 mod records;
@@ -31,6 +32,7 @@ mod report;
 mod schema;
 
 pub use crate::{
+    browse::{SessionFilter, SessionOverview},
     catalog::{AppendOutcome, At, Catalog, Snapshot, TableVersions, Version, now_ms},
     error::{Error, Result},
     records::{FrameRecord, SessionBatch, SessionRecord, StoredPose},

@@ -1,7 +1,7 @@
 //! The catalog's Delta tables: append, dedupe, read back with Polars, snapshots and time
 //! travel, and frames of uncommitted sessions staying invisible.
 
-use mumi_catalog::{At, Catalog, Error, FrameRecord, SessionBatch, SessionRecord};
+use mumi_catalog::{At, Catalog, Error, FrameRecord, SessionBatch, SessionFilter, SessionRecord};
 
 fn session(id: &str, ingest: &str, frames: usize) -> SessionBatch {
     let session = SessionRecord {
@@ -109,4 +109,57 @@ fn append_read_snapshot_time_travel() {
     // Reopening sees the same catalog.
     let cat2 = Catalog::open(dir.path()).unwrap();
     assert_eq!(cat2.sessions(&At::Latest).unwrap().height(), 3);
+}
+
+#[test]
+fn browsing_lists_filters_and_finds_a_session_by_a_prefix_of_its_id() {
+    let dir = tempfile::tempdir().unwrap();
+    let cat = Catalog::open(dir.path()).unwrap();
+    cat.append(&[
+        session("abc1", "run1", 5),
+        session("abd2", "run1", 12),
+        session("xyz3", "run1", 1),
+    ])
+    .unwrap();
+    let all = cat
+        .list_sessions(&At::Latest, &SessionFilter::default())
+        .unwrap();
+    assert_eq!(all.height(), 3);
+    assert_eq!(all.get_column_names()[0].as_str(), "session_id");
+    let rejected = SessionFilter {
+        rejected: true,
+        ..SessionFilter::default()
+    };
+    assert_eq!(
+        cat.list_sessions(&At::Latest, &rejected).unwrap().height(),
+        1
+    );
+    let other_task = SessionFilter {
+        task: Some("book_placement".into()),
+        ..SessionFilter::default()
+    };
+    assert_eq!(
+        cat.list_sessions(&At::Latest, &other_task)
+            .unwrap()
+            .height(),
+        0
+    );
+
+    assert_eq!(cat.find_session(&At::Latest, "abd").unwrap(), "abd2");
+    assert_eq!(cat.find_session(&At::Latest, "xyz3").unwrap(), "xyz3");
+    match cat.find_session(&At::Latest, "ab") {
+        Err(Error::AmbiguousSession { matches, .. }) => assert_eq!(matches, ["abc1", "abd2"]),
+        other => panic!("{other:?}"),
+    }
+    let e = cat.find_session(&At::Latest, "q").unwrap_err().to_string();
+    assert!(e.contains("\"q\"") && e.contains("catalog ls"), "{e}");
+
+    let o = cat.session_overview(&At::Latest, "abd", 10).unwrap();
+    assert_eq!(o.session_id, "abd2");
+    assert_eq!(
+        (o.row.height(), o.summary.height(), o.head.height()),
+        (1, 1, 10)
+    );
+    let frames = o.summary.column("frames").unwrap().get(0).unwrap();
+    assert_eq!(frames.extract::<u32>(), Some(12));
 }

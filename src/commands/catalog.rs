@@ -1,8 +1,8 @@
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::Subcommand;
-use mumi_catalog::{At, Catalog, DataFrame};
+use mumi_catalog::{At, Catalog, DataFrame, SessionFilter};
 use polars::prelude::*;
 
 /// Browse the catalog and manage snapshots.
@@ -174,149 +174,53 @@ fn print_table(df: &DataFrame) {
     }
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let catalog = Catalog::open_existing(&args.catalog)
-        .with_context(|| format!("opening catalog {:?}", args.catalog))?;
-    match args.command {
-        Command::Ls {
-            accepted,
-            rejected,
-            task,
-            snapshot,
-            json,
-        } => {
-            let df = catalog.sessions(&at(&snapshot))?;
-            if df.height() == 0 {
-                println!("no sessions in {}", catalog.root().display());
-                return Ok(());
-            }
-            let mut lf = df.lazy();
-            if accepted {
-                lf = lf.filter(col("accepted"));
-            }
-            if rejected {
-                lf = lf.filter(col("accepted").not());
-            }
-            if let Some(t) = task {
-                lf = lf.filter(col("task").eq(lit(t)));
-            }
-            let out = lf
-                .select([
-                    col("session_id"),
-                    col("task"),
-                    col("accepted"),
-                    col("duration_s"),
-                    col("n_frames"),
-                    col("reject_reasons"),
-                    col("source"),
-                ])
-                .sort(["task", "source"], Default::default())
-                .collect()?;
-            if json {
-                println!("{}", serde_json::to_string_pretty(&json_rows(&out))?);
-            } else {
-                print_table(&out);
-            }
-        }
-        Command::Show {
-            session,
-            snapshot,
-            json,
-        } => {
-            let at = at(&snapshot);
-            let sessions = catalog.sessions(&at)?;
-            let ids = sessions.column("session_id")?.str()?.clone();
-            let matches: Vec<String> = ids
-                .iter()
-                .flatten()
-                .filter(|id| id.starts_with(&session))
-                .map(str::to_owned)
-                .collect();
-            let id = match matches.as_slice() {
-                [one] => one.clone(),
-                [] => bail!("no session {session:?} in {}", catalog.root().display()),
-                many => bail!(
-                    "{session:?} matches {} sessions: {}",
-                    many.len(),
-                    many.join(", ")
-                ),
-            };
-            let row = sessions
-                .lazy()
-                .filter(col("session_id").eq(lit(id.clone())))
-                .collect()?;
-            let frames = catalog.frames(&at, Some(&id), false)?;
-            let summary = frames
-                .clone()
-                .lazy()
-                .select([
-                    col("frame_index").count().alias("frames"),
-                    col("t_ns").min().alias("t_first_ns"),
-                    col("t_ns").max().alias("t_last_ns"),
-                    col("gripper").min().alias("gripper_min"),
-                    col("gripper").max().alias("gripper_max"),
-                    col("chest_image_dt_ms").max().alias("chest_dt_max_ms"),
-                    col("hand_image_dt_ms").min().alias("hand_dt_min_ms"),
-                ])
-                .collect()?;
-            if json {
-                let out = serde_json::json!({
-                    "session": json_rows(&row).get(0).cloned().unwrap_or_default(),
-                    "frames": json_rows(&summary).get(0).cloned().unwrap_or_default(),
-                });
-                println!("{}", serde_json::to_string_pretty(&out)?);
-            } else {
-                let names = row.get_column_names_owned();
-                let values: Vec<String> = row
-                    .columns()
-                    .iter()
-                    .map(|c| c.get(0).map(|v| v.to_string()).unwrap_or_default())
-                    .collect();
-                let kv = DataFrame::new_infer_height(vec![
-                    Column::new(
-                        "metric".into(),
-                        names.iter().map(|n| n.to_string()).collect::<Vec<_>>(),
-                    ),
-                    Column::new("value".into(), values),
-                ])?;
-                print_table(&kv);
-                println!();
-                print_table(&summary);
-                println!();
-                print_table(
-                    &frames
-                        .select([
-                            "frame_index",
-                            "t_ns",
-                            "base_x",
-                            "base_y",
-                            "base_yaw",
-                            "rel_x",
-                            "rel_y",
-                            "rel_z",
-                            "gripper",
-                        ])?
-                        .head(Some(10)),
-                );
-            }
-        }
-        Command::Report { out, rig, snapshot } => {
-            let cfg = match &rig {
-                Some(path) => mumi_ingest::IngestConfig::from_file(path)?,
-                None => mumi_ingest::IngestConfig::default(),
-            };
-            let html = mumi_catalog::report(&catalog, &at(&snapshot), &cfg.quality.thresholds())?;
-            std::fs::write(&out, html).with_context(|| format!("writing {out:?}"))?;
-            println!("wrote {}", out.display());
-        }
-        Command::Labels { snapshot } => {
-            for name in catalog.label_sets(&at(&snapshot))? {
-                println!("{name}");
-            }
-        }
-        Command::Snapshot {
-            command: SnapshotCommand::Create { name },
-        } => {
+fn ls(catalog: &Catalog, at: &At, filter: &SessionFilter, json: bool) -> anyhow::Result<()> {
+    let out = catalog.list_sessions(at, filter)?;
+    if out.height() == 0 {
+        println!("no sessions in {}", catalog.root().display());
+    } else if json {
+        println!("{}", serde_json::to_string_pretty(&json_rows(&out))?);
+    } else {
+        print_table(&out);
+    }
+    Ok(())
+}
+
+fn show(catalog: &Catalog, at: &At, session: &str, json: bool) -> anyhow::Result<()> {
+    let o = catalog.session_overview(at, session, 10)?;
+    if json {
+        let out = serde_json::json!({
+            "session": json_rows(&o.row).get(0).cloned().unwrap_or_default(),
+            "frames": json_rows(&o.summary).get(0).cloned().unwrap_or_default(),
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    let names = o.row.get_column_names_owned();
+    let values: Vec<String> = o
+        .row
+        .columns()
+        .iter()
+        .map(|c| c.get(0).map(|v| v.to_string()).unwrap_or_default())
+        .collect();
+    let kv = DataFrame::new_infer_height(vec![
+        Column::new(
+            "metric".into(),
+            names.iter().map(|n| n.to_string()).collect::<Vec<_>>(),
+        ),
+        Column::new("value".into(), values),
+    ])?;
+    print_table(&kv);
+    println!();
+    print_table(&o.summary);
+    println!();
+    print_table(&o.head);
+    Ok(())
+}
+
+fn snapshot(catalog: &Catalog, command: SnapshotCommand) -> anyhow::Result<()> {
+    match command {
+        SnapshotCommand::Create { name } => {
             let s = catalog.create_snapshot(&name)?;
             println!(
                 "snapshot {} = sessions v{}, frames v{}, labels v{}",
@@ -326,9 +230,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 s.versions.labels.unwrap_or(0)
             );
         }
-        Command::Snapshot {
-            command: SnapshotCommand::Ls,
-        } => {
+        SnapshotCommand::Ls => {
             let snaps = catalog.snapshots()?;
             if snaps.is_empty() {
                 println!("no snapshots in {}", catalog.root().display());
@@ -346,4 +248,47 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let catalog = Catalog::open_existing(&args.catalog)
+        .with_context(|| format!("opening catalog {:?}", args.catalog))?;
+    match args.command {
+        Command::Ls {
+            accepted,
+            rejected,
+            task,
+            snapshot,
+            json,
+        } => {
+            let filter = SessionFilter {
+                accepted,
+                rejected,
+                task,
+            };
+            ls(&catalog, &at(&snapshot), &filter, json)
+        }
+        Command::Show {
+            session,
+            snapshot,
+            json,
+        } => show(&catalog, &at(&snapshot), &session, json),
+        Command::Report { out, rig, snapshot } => {
+            let cfg = match &rig {
+                Some(path) => mumi_ingest::IngestConfig::from_file(path)?,
+                None => mumi_ingest::IngestConfig::default(),
+            };
+            let html = mumi_catalog::report(&catalog, &at(&snapshot), &cfg.quality.thresholds())?;
+            std::fs::write(&out, html).with_context(|| format!("writing {out:?}"))?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+        Command::Labels { snapshot } => {
+            for name in catalog.label_sets(&at(&snapshot))? {
+                println!("{name}");
+            }
+            Ok(())
+        }
+        Command::Snapshot { command } => snapshot(&catalog, command),
+    }
 }
