@@ -309,8 +309,7 @@ fn summary(
 ) -> EpisodeSummary {
     let s = ex.splices();
     let i = MeanStd::of(s.iter().map(|s| s.i_star as f64));
-    let mut jitter: Vec<f64> = periods_ms.iter().map(|p| (p - nominal_ms).abs()).collect();
-    jitter.sort_by(f64::total_cmp);
+    let jitter: Vec<f64> = periods_ms.iter().map(|p| (p - nominal_ms).abs()).collect();
     EpisodeSummary {
         success: outcome == Outcome::Success,
         duration_s,
@@ -328,10 +327,7 @@ fn summary(
             total: MeanStd::of(s.iter().map(Splice::total_ms)),
         },
         deadline_misses: misses,
-        period_jitter_p99_ms: jitter
-            .get(((jitter.len().max(1) - 1) as f64 * 0.99).round() as usize)
-            .copied()
-            .unwrap_or(0.0),
+        period_jitter_p99_ms: mumi_kinematics::quantile(&jitter, 0.99).unwrap_or(0.0),
         splice_overhead_ms: MeanStd::of(overhead_ms.iter().copied()).mean,
         stop_ticks: ex.stops(),
         outcome: match outcome {

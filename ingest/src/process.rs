@@ -208,18 +208,11 @@ fn problem_reason(e: &mumi_session::Error) -> String {
     }
 }
 
+/// The `q`-quantile of `values` ([`mumi_kinematics::quantile`]): 0 for no values, NaN for no
+/// finite one (a metric that could not be computed).
 fn percentile(values: &[f64], q: f64) -> f64 {
-    if values.is_empty() {
-        return 0.0;
-    }
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let pos = q * (v.len() - 1) as f64;
-    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+    let none = if values.is_empty() { 0.0 } else { f64::NAN };
+    mumi_kinematics::quantile(values, q).unwrap_or(none)
 }
 
 /// Stamp health of one stream: (largest gap beyond the median period ms, backwards count).

@@ -46,6 +46,7 @@ mod interp;
 mod savgol;
 mod se2;
 mod so3;
+mod stats;
 mod unicycle;
 
 pub use crate::{
@@ -54,6 +55,7 @@ pub use crate::{
     savgol::SavitzkyGolay,
     se2::{Se2, d_se2, wrap_angle},
     so3::{d_so3, hemisphere, quat_from_wxyz, quat_to_wxyz},
+    stats::quantile,
     unicycle::{UnicycleStep, project_nonholonomic},
 };
 pub use nalgebra::{

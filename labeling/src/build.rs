@@ -254,15 +254,11 @@ pub fn build_label_set(
     let all: Vec<&SessionLabels> = per_session.iter().map(|(_, _, l)| l).collect();
     let stats = Stats::fit(&all);
     let stats_json = serde_json::to_string(&stats).unwrap_or_default();
-    let mut lateral: Vec<f64> = all
+    let lateral: Vec<f64> = all
         .iter()
         .flat_map(|l| l.lateral_mps.iter().map(|v| v.abs()))
         .collect();
-    lateral.sort_by(f64::total_cmp);
-    let lateral_q99_mps = lateral
-        .get(((lateral.len().max(1) - 1) as f64 * 0.99).round() as usize)
-        .copied()
-        .unwrap_or(0.0);
+    let lateral_q99_mps = mumi_kinematics::quantile(&lateral, 0.99).unwrap_or(0.0);
 
     let mut rows = Vec::new();
     for (id, idx, l) in &per_session {

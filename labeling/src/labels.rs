@@ -76,17 +76,8 @@ pub struct SessionLabels {
 impl SessionLabels {
     /// The 0.99-quantile of the dropped lateral speed, m/s (the paper expects < 0.03).
     pub fn lateral_q99_mps(&self) -> f64 {
-        let mut v: Vec<f64> = self
-            .lateral_mps
-            .iter()
-            .map(|x| x.abs())
-            .filter(|x| x.is_finite())
-            .collect();
-        if v.is_empty() {
-            return 0.0;
-        }
-        v.sort_by(f64::total_cmp);
-        v[((v.len() - 1) as f64 * 0.99).round() as usize]
+        let v: Vec<f64> = self.lateral_mps.iter().map(|x| x.abs()).collect();
+        mumi_kinematics::quantile(&v, 0.99).unwrap_or(0.0)
     }
 }
 

@@ -2,6 +2,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::bail;
+use mumi_kinematics::quantile;
 use mumi_labeling::{Action, Normalizer, State, Stats};
 use mumi_training::{DeviceChoice, Observation, Policy, Precision, Preset};
 use serde::Serialize;
@@ -143,10 +144,6 @@ fn test_frames() -> anyhow::Result<[Vec<u8>; 2]> {
     Ok(out)
 }
 
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
 fn unit_stats() -> Stats {
     let n = Normalizer {
         min: vec![-1.0; 11],
@@ -218,7 +215,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         parts[1] += p.timing.encoder_ms;
         parts[2] += p.timing.denoise_ms;
     }
-    total.sort_by(f64::total_cmp);
     let diff = if precision != Precision::F32 {
         let f32p = &reference;
         let c = policy.config().image_crop;
@@ -248,8 +244,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .sum(),
         image_px: policy.config().image_crop,
         iters: a.iters,
-        p50_ms: quantile(&total, 0.5),
-        p95_ms: quantile(&total, 0.95),
+        p50_ms: quantile(&total, 0.5).unwrap_or(f64::NAN),
+        p95_ms: quantile(&total, 0.95).unwrap_or(f64::NAN),
         mean_preprocess_ms: parts[0] / n,
         mean_encoder_ms: parts[1] / n,
         mean_denoise_ms: parts[2] / n,

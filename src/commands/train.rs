@@ -3,6 +3,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use mumi_catalog::Catalog;
 use mumi_training::{DeviceChoice, Event, Preset, TrainConfig, TrainOptions};
+use mumi_viz::TrainView;
 
 /// Train the cross-view diffusion policy on a pinned snapshot's label set. Everything the run
 /// is made of lands in OUT/run.json beside the EMA weights (model.safetensors) and the
@@ -100,6 +101,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => Some(mumi_viz::Recorder::to_file("mumi-train", p)?),
         None => None,
     };
+    // The recording's first failure is reported once; training goes on without it.
+    let failed = std::cell::Cell::new(false);
+    let record = |v: &TrainView| {
+        if let Some(r) = &rec
+            && !failed.get()
+            && let Err(e) = mumi_viz::log_train(r, v)
+        {
+            tracing::warn!("training recording: {e}; no more records");
+            failed.set(true);
+        }
+    };
     let bar = super::progress::bar("training", "steps");
     // Epoch lines above the bar on a terminal, plain lines otherwise.
     let say = |line: String| {
@@ -123,11 +135,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             bar.set_message(format!(
                 "epoch {epoch} loss {loss:.4} lr {lr:.1e} {samples_per_s:.1} samples/s"
             ));
-            if let Some(r) = &rec {
-                r.set_sequence("step", *step as i64);
-                let _ = r.scalar("train/loss", *loss);
-                let _ = r.scalar("train/lr", *lr);
-            }
+            record(&TrainView::Step {
+                step: *step,
+                loss: *loss,
+                lr: *lr,
+            });
         }
         Event::Epoch(m) => {
             say(format!(
@@ -138,26 +150,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 m.samples_per_s,
                 m.seconds
             ));
-            if let (Some(r), Some(v)) = (&rec, m.val_loss) {
-                let _ = r.scalar("val/loss", v);
+            if let Some(loss) = m.val_loss {
+                record(&TrainView::Validation { loss });
             }
         }
         Event::Chunks {
             epoch,
             sampled,
             label,
-        } => {
-            if let Some(r) = &rec {
-                r.set_sequence("epoch", *epoch as i64);
-                let f = |v: &Vec<[f64; 3]>| -> Vec<[f32; 3]> {
-                    v.iter().map(|p| p.map(|x| x as f32)).collect()
-                };
-                for (i, (s, l)) in sampled.iter().zip(label).enumerate() {
-                    let _ = r.strip(&format!("chunks/{i}/sampled"), &f(s), [230, 120, 40]);
-                    let _ = r.strip(&format!("chunks/{i}/label"), &f(l), [60, 160, 230]);
-                }
-            }
-        }
+        } => record(&TrainView::Chunks {
+            epoch: *epoch,
+            sampled,
+            label,
+        }),
         Event::Offline(_) => {}
     };
     let opts = TrainOptions {

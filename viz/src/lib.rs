@@ -15,6 +15,12 @@
 //!   gripper                     aperture over time (scalar)
 //! ```
 //! Time is the `time` timeline: the sessions' own stamps (ns since the epoch).
+//!
+//! ```text
+//! train/loss, train/lr        every optimiser step, on the `step` timeline
+//! val/loss                    every epoch's validation loss
+//! chunks/<i>/sampled|label    sampled and labelled hand paths at each epoch's end (`epoch`)
+//! ```
 #![warn(missing_docs)]
 
 use std::path::Path;
@@ -347,4 +353,61 @@ pub fn log_ingest(rec: &Recorder, v: &IngestView) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// One training record, as the viewer shows it.
+#[derive(Debug, Clone, Copy)]
+pub enum TrainView<'a> {
+    /// An optimiser step: its ε-prediction loss and learning rate, on the `step` timeline.
+    Step {
+        /// Steps done.
+        step: u64,
+        /// Loss.
+        loss: f64,
+        /// Learning rate.
+        lr: f64,
+    },
+    /// An epoch's validation loss (EMA weights), at the step it ended.
+    Validation {
+        /// Loss.
+        loss: f64,
+    },
+    /// Chunks sampled at an epoch's end beside their labels, hand positions in the frame the
+    /// labels use, m, on the `epoch` timeline.
+    Chunks {
+        /// The epoch.
+        epoch: usize,
+        /// Sampled chunks' hand positions.
+        sampled: &'a [Vec<[f64; 3]>],
+        /// The labels' hand positions.
+        label: &'a [Vec<[f64; 3]>],
+    },
+}
+
+/// Logs a training record: `train/loss`, `train/lr`, `val/loss`, `chunks/<i>/sampled` and
+/// `chunks/<i>/label`.
+pub fn log_train(rec: &Recorder, v: &TrainView) -> Result<()> {
+    match *v {
+        TrainView::Step { step, loss, lr } => {
+            rec.set_sequence("step", step as i64);
+            rec.scalar("train/loss", loss)?;
+            rec.scalar("train/lr", lr)
+        }
+        TrainView::Validation { loss } => rec.scalar("val/loss", loss),
+        TrainView::Chunks {
+            epoch,
+            sampled,
+            label,
+        } => {
+            rec.set_sequence("epoch", epoch as i64);
+            let f = |v: &[[f64; 3]]| -> Vec<[f32; 3]> {
+                v.iter().map(|p| p.map(|x| x as f32)).collect()
+            };
+            for (i, (s, l)) in sampled.iter().zip(label).enumerate() {
+                rec.strip(&format!("chunks/{i}/sampled"), &f(s), [230, 120, 40])?;
+                rec.strip(&format!("chunks/{i}/label"), &f(l), [60, 160, 230])?;
+            }
+            Ok(())
+        }
+    }
 }
