@@ -157,6 +157,36 @@ fn unit_stats() -> Stats {
     }
 }
 
+/// The benchmark's line (and its bf16/mixed difference line), or its JSON.
+fn print_report(report: &Report, json: bool) -> anyhow::Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{} [{:?}, {}, {} threads, {} parameters, 2 x {}²]: predict p50 {:.1} ms, p95 {:.1} ms over {} (preprocess {:.1}, encoder {:.1}, denoiser {:.1} ms)",
+            report.network,
+            report.precision,
+            report.device,
+            report.threads,
+            report.parameters,
+            report.image_px,
+            report.p50_ms,
+            report.p95_ms,
+            report.iters,
+            report.mean_preprocess_ms,
+            report.mean_encoder_ms,
+            report.mean_denoise_ms
+        );
+        if let Some(d) = report.max_abs_diff_vs_f32 {
+            println!(
+                "{:?} vs f32, same weights and noise: max |Δ| of the normalised chunk {d:.4}",
+                report.precision
+            );
+        }
+    }
+    Ok(())
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let a = match args.what {
         What::Policy(a) => a,
@@ -251,30 +281,5 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         mean_denoise_ms: parts[2] / n,
         max_abs_diff_vs_f32: diff,
     };
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        println!(
-            "{} [{:?}, {}, {} threads, {} parameters, 2 x {}²]: predict p50 {:.1} ms, p95 {:.1} ms over {} (preprocess {:.1}, encoder {:.1}, denoiser {:.1} ms)",
-            report.network,
-            report.precision,
-            report.device,
-            report.threads,
-            report.parameters,
-            report.image_px,
-            report.p50_ms,
-            report.p95_ms,
-            report.iters,
-            report.mean_preprocess_ms,
-            report.mean_encoder_ms,
-            report.mean_denoise_ms
-        );
-        if let Some(d) = diff {
-            println!(
-                "{:?} vs f32, same weights and noise: max |Δ| of the normalised chunk {d:.4}",
-                report.precision
-            );
-        }
-    }
-    Ok(())
+    print_report(&report, a.json)
 }

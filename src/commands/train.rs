@@ -66,6 +66,23 @@ pub fn config(
     Ok(cfg)
 }
 
+/// What a finished (or stopped) run is: its size, progress, split and offline figures.
+fn print_run(out: &std::path::Path, cfg: &TrainConfig, info: &mumi_training::RunInfo) {
+    println!(
+        "run {}: {} parameters, {}/{} epochs, {} steps; train sessions {}, validation {:?}",
+        out.display(),
+        info.parameters,
+        info.progress.epochs_done,
+        cfg.epochs_for(info.progress.steps_per_epoch),
+        info.progress.steps_done,
+        info.split.train.len(),
+        info.split.val
+    );
+    if let Some(m) = &info.offline {
+        super::eval::print_offline(m);
+    }
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = config(args.config.as_ref(), args.preset, args.seed)?;
     let device = args.device.parse::<DeviceChoice>()?.resolve()?;
@@ -176,18 +193,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(r) = &rec {
         r.flush()?;
     }
-    println!(
-        "run {}: {} parameters, {}/{} epochs, {} steps; train sessions {}, validation {:?}",
-        args.out.display(),
-        info.parameters,
-        info.progress.epochs_done,
-        cfg.epochs_for(info.progress.steps_per_epoch),
-        info.progress.steps_done,
-        info.split.train.len(),
-        info.split.val
-    );
-    if let Some(m) = &info.offline {
-        super::eval::print_offline(m);
-    }
+    print_run(&args.out, &cfg, &info);
     Ok(())
 }
