@@ -414,17 +414,19 @@ fn run_episode(
     let max_s = replay
         .as_ref()
         .map_or(a.max_s, |r| a.max_s.min(r.duration_s() + 3.0));
-    let (jitter_m, jitter_deg) = if replay.is_some() {
-        (0.0, 0.0)
-    } else {
-        (0.10, 15.0)
+    // A trial starts as the protocol draws it (the sim robot's default); a replay where its
+    // demonstration did.
+    let trial = SimRobotConfig::default();
+    let (jitter_m, jitter_rad) = match replay {
+        Some(_) => (0.0, 0.0),
+        None => (trial.start_jitter_m, trial.start_jitter_rad),
     };
     let sim_cfg = SimRobotConfig {
         actuation_delay_s: cfg.latency.dispatch_s,
         time_limit_s: max_s,
         start_jitter_m: a.start_jitter_m.unwrap_or(jitter_m),
-        start_jitter_rad: a.start_jitter_deg.unwrap_or(jitter_deg).to_radians(),
-        ..SimRobotConfig::default()
+        start_jitter_rad: a.start_jitter_deg.map_or(jitter_rad, f64::to_radians),
+        ..trial
     };
     let input_s = cfg.latency.input_s;
     let mut robot = match &ep.setting {

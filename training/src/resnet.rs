@@ -268,6 +268,16 @@ pub fn spatial_softmax(maps: &Tensor) -> Tensor {
 mod tests {
     use super::*;
 
+    /// The `sim` preset's encoder shape (width 16, no stem max-pool) pooled by `pooling`.
+    fn narrow_unpooled_stem(vs: &nn::VarStore, pooling: Pooling) -> ResNet18Gn {
+        let shape = EncoderShape {
+            width: 16,
+            stem_maxpool: false,
+            pooling,
+        };
+        ResNet18Gn::with_shape(&vs.root(), shape)
+    }
+
     #[test]
     fn spatial_softmax_finds_where_a_map_peaks_and_keeps_the_map_s_resolution() {
         // One map peaking at the top-right corner, one at the bottom-left: (1, -1), (-1, 1).
@@ -282,14 +292,7 @@ mod tests {
         }
         // Without the stem's max-pool and with keypoints: a 64² image keeps a 4×4 map.
         let vs = nn::VarStore::new(tch::Device::Cpu);
-        let net = ResNet18Gn::with_shape(
-            &vs.root(),
-            EncoderShape {
-                width: 16,
-                stem_maxpool: false,
-                pooling: Pooling::SpatialSoftmax { keypoints: 32 },
-            },
-        );
+        let net = narrow_unpooled_stem(&vs, Pooling::SpatialSoftmax { keypoints: 32 });
         let x = Tensor::rand([2, 3, 64, 64], (Kind::Float, tch::Device::Cpu));
         assert_eq!(net.forward_spatial(&x).size(), vec![2, 128, 4, 4]);
         assert_eq!(net.forward(&x).size(), vec![2, 64]);
@@ -300,14 +303,7 @@ mod tests {
     fn keypoints_and_average_concatenate_where_and_what() {
         tch::manual_seed(0);
         let vs = nn::VarStore::new(tch::Device::Cpu);
-        let net = ResNet18Gn::with_shape(
-            &vs.root(),
-            EncoderShape {
-                width: 16,
-                stem_maxpool: false,
-                pooling: Pooling::SpatialSoftmaxAndAvg { keypoints: 32 },
-            },
-        );
+        let net = narrow_unpooled_stem(&vs, Pooling::SpatialSoftmaxAndAvg { keypoints: 32 });
         let x = Tensor::rand([2, 3, 64, 64], (Kind::Float, tch::Device::Cpu));
         let y = net.forward(&x);
         assert_eq!(y.size(), vec![2, 64 + 128]);
