@@ -46,6 +46,7 @@ pub mod render;
 mod rig;
 pub mod robot;
 pub mod scene;
+mod task;
 pub mod tasks;
 pub mod world;
 
@@ -58,5 +59,5 @@ pub use crate::{
     },
     robot::{GoalStatus, RobotCommand, SimRobot, SimRobotConfig},
     scene::{Goal, Placement, SceneSpec, StartJitter},
-    tasks::Task,
+    task::Task,
 };

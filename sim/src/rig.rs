@@ -27,7 +27,8 @@ use crate::fiducials::marker_texture;
 use crate::motion::{ChestMount, Event, GRIP_POINT_IN_HAND, Gait, Motion, OperatorState};
 use crate::render::{Quad, Texture, box_quads, encode_jpeg, render};
 use crate::scene::{SceneSpec, StartJitter};
-use crate::tasks::{CARRY, Task, script};
+use crate::task::Task;
+use crate::tasks::{CARRY, script};
 use crate::world::{self, World};
 use crate::{Error, Result};
 

@@ -22,7 +22,8 @@ use crate::motion::{ChestMount, GRIP_POINT_IN_HAND};
 use crate::render::encode_jpeg;
 use crate::rig::{Lights, RigConfig, Stage};
 use crate::scene::{Goal, SceneSpec, StartJitter};
-use crate::tasks::{CARRY, Task};
+use crate::task::Task;
+use crate::tasks::CARRY;
 use crate::world::layout;
 use crate::{Error, Result};
 

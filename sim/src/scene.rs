@@ -16,7 +16,7 @@ use nalgebra::Vector3;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::tasks::Task;
+use crate::task::Task;
 use crate::world::{self, Object, layout};
 use crate::{Error, Result};
 

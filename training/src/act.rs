@@ -9,46 +9,11 @@
 //! Shapes as [`crate::DiffusionPolicy`]: images `(batch, 3, h, w)`, state and history
 //! `(batch, 11)`, chunks `(batch, horizon, 11)`, masks `(batch, horizon)`.
 
-use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor, nn, nn::Module};
 
-use crate::policy::{Batch, PolicyConfig};
-use crate::resnet::{EncoderShape, ResNet18Gn};
-
-/// ACT settings. Defaults: the paper's baseline (4 encoder and 4 decoder layers, chunk 16,
-/// KL weight 10).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ActConfig {
-    /// Transformer width. Default 256.
-    pub d_model: i64,
-    /// Attention heads. Default 8.
-    pub heads: i64,
-    /// Encoder layers (the CVAE posterior encoder has as many). Default 4.
-    pub encoder_layers: i64,
-    /// Decoder layers. Default 4.
-    pub decoder_layers: i64,
-    /// Feed-forward width. Default 1024.
-    pub ff_dim: i64,
-    /// Style latent size. Default 32.
-    pub latent_dim: i64,
-    /// Weight of the KL term. Default 10.
-    pub kl_weight: f64,
-}
-
-impl Default for ActConfig {
-    fn default() -> Self {
-        Self {
-            d_model: 256,
-            heads: 8,
-            encoder_layers: 4,
-            decoder_layers: 4,
-            ff_dim: 1024,
-            latent_dim: 32,
-            kl_weight: 10.0,
-        }
-    }
-}
+use crate::batch::Batch;
+use crate::config::{ActConfig, PolicyConfig};
+use crate::resnet::{EncoderShape, Pooling, ResNet18Gn};
 
 /// Multi-head attention.
 #[derive(Debug)]
@@ -173,7 +138,7 @@ impl Act {
         let encoder = ResNet18Gn::with_shape(
             &(p / "encoder"),
             EncoderShape {
-                pooling: crate::resnet::Pooling::Avg,
+                pooling: Pooling::Avg,
                 ..encoder
             },
         );
@@ -346,7 +311,7 @@ mod tests {
             ..PolicyConfig::default()
         };
         let act = Act::new(&vs.root(), &policy, 32);
-        let [chest, hand, state, delta, target, mask] = crate::policy::tests::two_modes(32);
+        let [chest, hand, state, delta, target, mask] = crate::batch::tests::two_modes(32);
         let obs = Batch {
             chest: &chest,
             hand: &hand,

@@ -1,14 +1,160 @@
 //! Training settings (paper §V-A) as one TOML, with the paper's defaults and named presets,
 //! and the schedules they imply: linear warm-up then cosine learning rate, and Diffusion
-//! Policy's EMA warm-up.
+//! Policy's EMA warm-up. The network's settings (`PolicyConfig`, with the ACT baseline's
+//! `ActConfig`) live here too, beneath both networks, so that neither network module needs
+//! the other.
 
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+use tch::{Kind, Tensor};
 
-use crate::act::ActConfig;
-use crate::policy::{ModelKind, PolicyConfig};
+use crate::resnet::{EncoderShape, Pooling};
+use crate::schedule::ScheduleConfig;
 use crate::unet::UnetConfig;
+
+/// The policy's network settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PolicyConfig {
+    /// The denoiser. Default [`UnetConfig::default`].
+    pub unet: UnetConfig,
+    /// The diffusion schedule. Default [`ScheduleConfig::default`].
+    pub schedule: ScheduleConfig,
+    /// Action chunk length `T_p`. Default 16.
+    pub horizon: i64,
+    /// Action and state width. Default 11.
+    pub action_dim: i64,
+    /// Channels after the encoder's stem: 64 is ResNet-18 (512 features); the tiny preset
+    /// narrows it. Default 64.
+    pub encoder_width: i64,
+    /// Whether the encoder's stem max-pools (ResNet-18's does; without, the last feature map
+    /// is twice as fine, for small images). Default true.
+    #[serde(default = "yes")]
+    pub encoder_stem_maxpool: bool,
+    /// How the encoder's last feature map is pooled. Default `avg` (the paper's);
+    /// `{ spatial_softmax = { keypoints = K } }` keeps where things are in the image.
+    #[serde(default)]
+    pub encoder_pooling: Pooling,
+    /// Whether the base pose of `s_t` (relative to the episode's start) is an input. Trials
+    /// start anywhere within 10 cm and ±15°, so the pose relative to the start does not say
+    /// where the robot is in the room: without it the policy reads that from the images.
+    /// Default true (the paper's `s_t`).
+    #[serde(default = "yes")]
+    pub state_base_input: bool,
+    /// Whether `Δs_{t-1}` is an input. The previous step's motion predicts the next one so
+    /// well in smooth demonstrations that a network can copy it instead of reading the
+    /// images (the "copycat" problem of behaviour cloning with history). Default true (the
+    /// paper's observation).
+    #[serde(default = "yes")]
+    pub delta_state_input: bool,
+    /// The model: `diffusion` (the paper's) or `act` (the baseline). Default diffusion.
+    pub model: ModelKind,
+    /// ACT's settings (with `model = "act"`).
+    pub act: ActConfig,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl PolicyConfig {
+    /// `s_t` as the network takes it: the normalised state with the base pose zeroed when it
+    /// is not an input.
+    pub fn state_input(&self, state: &Tensor) -> Tensor {
+        let state = state.to_kind(Kind::Float);
+        if self.state_base_input {
+            return state;
+        }
+        let dim = state.size().last().copied().unwrap_or(0);
+        let keep = Tensor::ones([dim], (Kind::Float, state.device()));
+        let _ = keep.narrow(0, 0, 3.min(dim)).fill_(0.0);
+        state * keep
+    }
+
+    /// `Δs_{t-1}` as the network takes it: zeroed when it is not an input.
+    pub fn delta_state_input(&self, delta_state: &Tensor) -> Tensor {
+        let d = delta_state.to_kind(Kind::Float);
+        if self.delta_state_input {
+            d
+        } else {
+            d.zeros_like()
+        }
+    }
+
+    /// The encoder's shape.
+    pub fn encoder_shape(&self) -> EncoderShape {
+        EncoderShape {
+            width: self.encoder_width,
+            stem_maxpool: self.encoder_stem_maxpool,
+            pooling: self.encoder_pooling,
+        }
+    }
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        Self {
+            unet: UnetConfig::default(),
+            schedule: ScheduleConfig::default(),
+            horizon: 16,
+            action_dim: 11,
+            encoder_width: 64,
+            encoder_stem_maxpool: true,
+            encoder_pooling: Pooling::Avg,
+            state_base_input: true,
+            delta_state_input: true,
+            model: ModelKind::Diffusion,
+            act: ActConfig::default(),
+        }
+    }
+}
+
+/// Which policy network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// The cross-view diffusion policy.
+    #[default]
+    Diffusion,
+    /// The ACT baseline.
+    Act,
+}
+
+/// ACT settings. Defaults: the paper's baseline (4 encoder and 4 decoder layers, chunk 16,
+/// KL weight 10).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActConfig {
+    /// Transformer width. Default 256.
+    pub d_model: i64,
+    /// Attention heads. Default 8.
+    pub heads: i64,
+    /// Encoder layers (the CVAE posterior encoder has as many). Default 4.
+    pub encoder_layers: i64,
+    /// Decoder layers. Default 4.
+    pub decoder_layers: i64,
+    /// Feed-forward width. Default 1024.
+    pub ff_dim: i64,
+    /// Style latent size. Default 32.
+    pub latent_dim: i64,
+    /// Weight of the KL term. Default 10.
+    pub kl_weight: f64,
+}
+
+impl Default for ActConfig {
+    fn default() -> Self {
+        Self {
+            d_model: 256,
+            heads: 8,
+            encoder_layers: 4,
+            decoder_layers: 4,
+            ff_dim: 1024,
+            latent_dim: 32,
+            kl_weight: 10.0,
+        }
+    }
+}
 
 /// EMA of the weights (Diffusion Policy's `EMAModel`): `decay = 1 − (1 + step / inv_gamma)^−power`,
 /// clamped to `[min_decay, max_decay]`.
@@ -184,9 +330,7 @@ impl Preset {
                         encoder_stem_maxpool: false,
                         // Keypoints and the average: 50 % against 33 % with keypoints alone
                         // on the same light-task data and trials (BENCHMARKS.md).
-                        encoder_pooling: crate::resnet::Pooling::SpatialSoftmaxAndAvg {
-                            keypoints: 32,
-                        },
+                        encoder_pooling: Pooling::SpatialSoftmaxAndAvg { keypoints: 32 },
                         unet: UnetConfig {
                             down_dims: vec![64, 128],
                             ..tiny.policy.unet.clone()
@@ -353,7 +497,7 @@ mod tests {
         assert!(!sim.policy.encoder_stem_maxpool);
         assert_eq!(
             sim.policy.encoder_pooling,
-            crate::resnet::Pooling::SpatialSoftmaxAndAvg { keypoints: 32 }
+            Pooling::SpatialSoftmaxAndAvg { keypoints: 32 }
         );
     }
 }

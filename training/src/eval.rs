@@ -6,10 +6,10 @@ use tch::{Device, Kind, Tensor};
 
 use mumi_labeling::{Action, State, decode};
 
+use crate::batch::{BatchTensors, seed_of};
 use crate::config::TrainConfig;
 use crate::dataset::Dataset;
-use crate::policy::Net;
-use crate::trainer::{BatchTensors, seed_of};
+use crate::net::Net;
 
 /// Errors of sampled chunks against labels, means over the valid steps of every chunk.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -20,10 +20,11 @@ use mumi_labeling::{Action, DIM, State, Stats};
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor, nn};
 
+use crate::batch::Batch;
 use crate::config::TrainConfig;
 use crate::dataset::{crop, decode_chw};
 use crate::error::Error;
-use crate::policy::{Batch, Net};
+use crate::net::Net;
 use crate::run::{MODEL_FILE, RunInfo};
 
 /// Number format of the weights at inference.

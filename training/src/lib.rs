@@ -13,6 +13,7 @@
 #![warn(missing_docs)]
 
 mod act;
+mod batch;
 mod config;
 mod dataset;
 mod device;
@@ -20,6 +21,7 @@ mod ema;
 mod error;
 mod eval;
 mod inference;
+mod net;
 mod policy;
 mod resnet;
 mod run;
@@ -28,15 +30,17 @@ mod trainer;
 mod unet;
 
 pub use crate::{
-    act::{Act, ActConfig},
-    config::{ConfigError, EmaConfig, Preset, TrainConfig},
+    act::Act,
+    batch::Batch,
+    config::{ActConfig, ConfigError, EmaConfig, ModelKind, PolicyConfig, Preset, TrainConfig},
     dataset::{DataSource, Dataset, DecodeProgress, SessionSpan, Split, crop, decode_chw},
     device::{DeviceChoice, DeviceError},
     ema::Ema,
     error::Error,
     eval::{OfflineMetrics, evaluate},
     inference::{Observation, Policy, Precision, PredictTiming, Prediction},
-    policy::{Batch, DiffusionPolicy, ModelKind, Net, PolicyConfig},
+    net::Net,
+    policy::DiffusionPolicy,
     resnet::{BasicBlock, EncoderShape, FEATURES, Pooling, ResNet18Gn, spatial_softmax},
     run::{EpochMetrics, MODEL_FILE, Progress, RUN_JSON, RunInfo, STATE_FILE, TRAINING_VERSION},
     schedule::{Schedule, ScheduleConfig},

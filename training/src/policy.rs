@@ -7,175 +7,13 @@
 //! Shapes: images `(batch, 3, h, w)` in `[0, 1]`; state and history `(batch, 11)`; chunks
 //! `(batch, horizon, 11)`; masks `(batch, horizon)`.
 
-use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor, nn};
 
-use crate::resnet::{EncoderShape, Pooling, ResNet18Gn};
-use crate::schedule::{Schedule, ScheduleConfig};
-use crate::unet::{ConditionalUnet1d, UnetConfig};
-
-/// The policy's network settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PolicyConfig {
-    /// The denoiser. Default [`UnetConfig::default`].
-    pub unet: UnetConfig,
-    /// The diffusion schedule. Default [`ScheduleConfig::default`].
-    pub schedule: ScheduleConfig,
-    /// Action chunk length `T_p`. Default 16.
-    pub horizon: i64,
-    /// Action and state width. Default 11.
-    pub action_dim: i64,
-    /// Channels after the encoder's stem: 64 is ResNet-18 (512 features); the tiny preset
-    /// narrows it. Default 64.
-    pub encoder_width: i64,
-    /// Whether the encoder's stem max-pools (ResNet-18's does; without, the last feature map
-    /// is twice as fine, for small images). Default true.
-    #[serde(default = "yes")]
-    pub encoder_stem_maxpool: bool,
-    /// How the encoder's last feature map is pooled. Default `avg` (the paper's);
-    /// `{ spatial_softmax = { keypoints = K } }` keeps where things are in the image.
-    #[serde(default)]
-    pub encoder_pooling: Pooling,
-    /// Whether the base pose of `s_t` (relative to the episode's start) is an input. Trials
-    /// start anywhere within 10 cm and ±15°, so the pose relative to the start does not say
-    /// where the robot is in the room: without it the policy reads that from the images.
-    /// Default true (the paper's `s_t`).
-    #[serde(default = "yes")]
-    pub state_base_input: bool,
-    /// Whether `Δs_{t-1}` is an input. The previous step's motion predicts the next one so
-    /// well in smooth demonstrations that a network can copy it instead of reading the
-    /// images (the "copycat" problem of behaviour cloning with history). Default true (the
-    /// paper's observation).
-    #[serde(default = "yes")]
-    pub delta_state_input: bool,
-    /// The model: `diffusion` (the paper's) or `act` (the baseline). Default diffusion.
-    pub model: ModelKind,
-    /// ACT's settings (with `model = "act"`).
-    pub act: crate::act::ActConfig,
-}
-
-fn yes() -> bool {
-    true
-}
-
-impl PolicyConfig {
-    /// `s_t` as the network takes it: the normalised state with the base pose zeroed when it
-    /// is not an input.
-    pub fn state_input(&self, state: &Tensor) -> Tensor {
-        let state = state.to_kind(Kind::Float);
-        if self.state_base_input {
-            return state;
-        }
-        let dim = state.size().last().copied().unwrap_or(0);
-        let keep = Tensor::ones([dim], (Kind::Float, state.device()));
-        let _ = keep.narrow(0, 0, 3.min(dim)).fill_(0.0);
-        state * keep
-    }
-
-    /// `Δs_{t-1}` as the network takes it: zeroed when it is not an input.
-    pub fn delta_state_input(&self, delta_state: &Tensor) -> Tensor {
-        let d = delta_state.to_kind(Kind::Float);
-        if self.delta_state_input {
-            d
-        } else {
-            d.zeros_like()
-        }
-    }
-
-    /// The encoder's shape.
-    pub fn encoder_shape(&self) -> EncoderShape {
-        EncoderShape {
-            width: self.encoder_width,
-            stem_maxpool: self.encoder_stem_maxpool,
-            pooling: self.encoder_pooling,
-        }
-    }
-}
-
-/// Which policy network.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ModelKind {
-    /// The cross-view diffusion policy.
-    #[default]
-    Diffusion,
-    /// The ACT baseline.
-    Act,
-}
-
-/// A policy network of either kind, as training, evaluation and inference use it.
-pub enum Net {
-    /// The cross-view diffusion policy.
-    Diffusion(Box<DiffusionPolicy>),
-    /// The ACT baseline.
-    Act(Box<crate::act::Act>),
-}
-
-impl Net {
-    /// The network `cfg` names, for `crop`² images, under `p`.
-    pub fn new(p: &nn::Path, cfg: &PolicyConfig, crop: i64) -> Self {
-        match cfg.model {
-            ModelKind::Diffusion => Net::Diffusion(Box::new(DiffusionPolicy::new(p, cfg))),
-            ModelKind::Act => Net::Act(Box::new(crate::act::Act::new(p, cfg, crop))),
-        }
-    }
-
-    /// The training loss of chunks with masks.
-    pub fn loss(&self, obs: &Batch, chunks: &Tensor, mask: &Tensor) -> Tensor {
-        match self {
-            Net::Diffusion(d) => d.loss(obs, chunks, mask),
-            Net::Act(a) => a.loss(obs, chunks, mask),
-        }
-    }
-
-    /// Normalised chunks for observations: DDIM from `noise` (diffusion) or the decoder at
-    /// the prior's mean (ACT, which ignores `noise`).
-    pub fn sample(&self, obs: &Batch, noise: &Tensor) -> Tensor {
-        match self {
-            Net::Diffusion(d) => d.sample(obs, noise),
-            Net::Act(a) => a.predict(obs),
-        }
-    }
-
-    /// Initial noise of a chunk batch from libtorch's generator.
-    pub fn noise(&self, batch: i64, device: tch::Device) -> Tensor {
-        match self {
-            Net::Diffusion(d) => d.noise(batch, device),
-            Net::Act(a) => a.zeros(batch, device),
-        }
-    }
-}
-
-impl Default for PolicyConfig {
-    fn default() -> Self {
-        Self {
-            unet: UnetConfig::default(),
-            schedule: ScheduleConfig::default(),
-            horizon: 16,
-            action_dim: 11,
-            encoder_width: 64,
-            encoder_stem_maxpool: true,
-            encoder_pooling: Pooling::Avg,
-            state_base_input: true,
-            delta_state_input: true,
-            model: ModelKind::Diffusion,
-            act: crate::act::ActConfig::default(),
-        }
-    }
-}
-
-/// One batch of observations (and, for training, target chunks).
-pub struct Batch<'a> {
-    /// Chest images.
-    pub chest: &'a Tensor,
-    /// Hand images.
-    pub hand: &'a Tensor,
-    /// Normalised `s_t`.
-    pub state: &'a Tensor,
-    /// Normalised `Δs_{t-1}`.
-    pub delta_state: &'a Tensor,
-}
+use crate::batch::Batch;
+use crate::config::PolicyConfig;
+use crate::resnet::ResNet18Gn;
+use crate::schedule::Schedule;
+use crate::unet::ConditionalUnet1d;
 
 /// The policy network.
 pub struct DiffusionPolicy {
@@ -354,36 +192,11 @@ impl DiffusionPolicy {
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
     use crate::resnet::FEATURES;
+    use crate::unet::UnetConfig;
     use tch::nn::OptimizerConfig;
-
-    /// Two observations told apart by their images (a pattern and its mirror) and state
-    /// (all ones, all minus ones), with constant target chunks 0.5 and −0.5 and full masks:
-    /// `[chest, hand, state, delta_state, target, mask]`, images `size`².
-    pub(crate) fn two_modes(size: i64) -> [Tensor; 6] {
-        let dev = tch::Device::Cpu;
-        let chest = Tensor::rand([2, 3, size, size], (Kind::Float, dev));
-        let hand = chest.flip([3]);
-        let state = Tensor::cat(
-            &[
-                Tensor::ones([1, 11], (Kind::Float, dev)),
-                -Tensor::ones([1, 11], (Kind::Float, dev)),
-            ],
-            0,
-        );
-        let delta = Tensor::zeros([2, 11], (Kind::Float, dev));
-        let target = Tensor::cat(
-            &[
-                Tensor::full([1, 16, 11], 0.5, (Kind::Float, dev)),
-                Tensor::full([1, 16, 11], -0.5, (Kind::Float, dev)),
-            ],
-            0,
-        );
-        let mask = Tensor::ones([2, 16], (Kind::Float, dev));
-        [chest, hand, state, delta, target, mask]
-    }
 
     fn tiny() -> PolicyConfig {
         PolicyConfig {
@@ -423,7 +236,7 @@ pub(crate) mod tests {
         let mut opt = nn::AdamW::default().build(&vs, 3e-3).unwrap();
         let dev = tch::Device::Cpu;
         // The two observations differ in their images' pattern and in their state.
-        let [chest, hand, state, delta, target, mask] = crate::policy::tests::two_modes(16);
+        let [chest, hand, state, delta, target, mask] = crate::batch::tests::two_modes(16);
         let obs = Batch {
             chest: &chest,
             hand: &hand,

@@ -17,12 +17,13 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Tensor, nn};
 
+use crate::batch::{BatchTensors, seed_of};
 use crate::config::TrainConfig;
-use crate::dataset::{Dataset, Split, crop};
+use crate::dataset::{Dataset, Split};
 use crate::ema::Ema;
 use crate::error::Error;
 use crate::eval::{OfflineMetrics, evaluate};
-use crate::policy::{Batch, Net};
+use crate::net::{Net, network};
 use crate::run::{
     EpochMetrics, MODEL_FILE, Progress, RunInfo, STATE_FILE, TRAINING_VERSION, tmp_path,
 };
@@ -86,61 +87,6 @@ pub enum Event {
     },
     /// The final offline evaluation.
     Offline(OfflineMetrics),
-}
-
-/// The network on a var store, built the same way for training, EMA and inference.
-pub(crate) fn network(vs: &nn::VarStore, cfg: &TrainConfig) -> Net {
-    Net::new(&vs.root(), &cfg.policy, cfg.image_crop)
-}
-
-/// Tensors of one batch on `device`: images cropped (randomly with `offsets`, else centred).
-pub(crate) struct BatchTensors {
-    pub chest: Tensor,
-    pub hand: Tensor,
-    pub state: Tensor,
-    pub delta_state: Tensor,
-    pub chunks: Tensor,
-    pub mask: Tensor,
-}
-
-impl BatchTensors {
-    pub(crate) fn gather(
-        data: &Dataset,
-        rows: &[usize],
-        crop_px: i64,
-        offsets: Option<&[(i64, i64)]>,
-        device: Device,
-    ) -> Self {
-        let idx = Tensor::from_slice(&rows.iter().map(|&r| r as i64).collect::<Vec<_>>());
-        let pick = |t: &Tensor| t.index_select(0, &idx);
-        Self {
-            chest: crop(&pick(&data.chest), crop_px, offsets).to_device(device),
-            hand: crop(&pick(&data.hand), crop_px, offsets).to_device(device),
-            state: pick(&data.state).to_device(device),
-            delta_state: pick(&data.delta_state).to_device(device),
-            chunks: pick(&data.chunks).to_device(device),
-            mask: pick(&data.mask).to_device(device),
-        }
-    }
-
-    pub(crate) fn obs(&self) -> Batch<'_> {
-        Batch {
-            chest: &self.chest,
-            hand: &self.hand,
-            state: &self.state,
-            delta_state: &self.delta_state,
-        }
-    }
-}
-
-/// A 64-bit seed of `(seed, stream, index)` (SplitMix64 mixing).
-pub(crate) fn seed_of(seed: u64, stream: u64, index: u64) -> u64 {
-    let mut z = seed
-        .wrapping_add(stream.wrapping_mul(0x9E37_79B9_7F4A_7C15))
-        .wrapping_add(index.wrapping_mul(0xBF58_476D_1CE4_E5B9));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 const ORDER: u64 = 1;
