@@ -308,7 +308,7 @@ impl Catalog {
     }
 
     /// Appends one label set in one commit; refuses a name that exists.
-    pub fn append_labels(&self, label_set: &str, rows: &[Vec<Value>]) -> Result<Version> {
+    pub(crate) fn append_labels(&self, label_set: &str, rows: &[Vec<Value>]) -> Result<Version> {
         if self.label_sets(&At::Latest)?.iter().any(|s| s == label_set) {
             return Err(Error::LabelSetExists {
                 name: label_set.into(),

@@ -19,6 +19,12 @@
 //! crash between the two commits leaves nothing visible, and every table stays readable at
 //! its previous version. Concurrent appends are retried by the Delta commit protocol.
 //!
+//! ### Typed reads
+//! Rows come back as the records that were written ([`Catalog::session_records`],
+//! [`Catalog::frame_records`], [`Catalog::label_set`]), with one null policy: NaN for a null
+//! float, `None` for a null optional, an error naming table, column and row for a null where
+//! none may be. No other crate names a column; Polars stays the query engine in here.
+//!
 //! ### Snapshots
 //! A snapshot binds a name to the current version of every table; reading [`At::Snapshot`]
 //! time-travels each table to its pinned version, so rows added later change nothing.
@@ -27,6 +33,7 @@
 mod browse;
 mod catalog;
 mod error;
+mod read;
 mod records;
 mod report;
 mod schema;
@@ -35,7 +42,9 @@ pub use crate::{
     browse::{SessionFilter, SessionOverview},
     catalog::{AppendOutcome, At, Catalog, Snapshot, TableVersions, Version, now_ms},
     error::{Error, Result},
-    records::{FrameRecord, SessionBatch, SessionRecord, StoredPose},
+    records::{
+        FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionBatch, SessionRecord, StoredPose,
+    },
     report::{Threshold, report},
     schema::{
         ColumnType, TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec,

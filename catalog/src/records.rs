@@ -1,4 +1,5 @@
-//! Typed rows of the tables, as ingest produces them.
+//! Typed rows of the tables: sessions and frames as ingest writes them, label sets as
+//! labeling writes them; `crate::read` reads them back.
 
 use crate::schema::Value;
 
@@ -167,4 +168,73 @@ pub struct SessionBatch {
     pub session: SessionRecord,
     /// Its frames.
     pub frames: Vec<FrameRecord>,
+}
+
+/// What every row of one label set shares: its name, how and from what it was built.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelSetHeader {
+    /// The set's name.
+    pub name: String,
+    /// The hand frame of its states and actions (`chest` or `global`).
+    pub variant: String,
+    /// The snapshot it was built from.
+    pub snapshot: String,
+    /// That snapshot's `sessions` version.
+    pub snapshot_sessions_version: i64,
+    /// That snapshot's `frames` version.
+    pub snapshot_frames_version: i64,
+    /// The normalisation statistics, JSON (`mumi_labeling::Stats`).
+    pub stats_json: String,
+    /// Version of the labeling.
+    pub labeling_version: String,
+}
+
+/// One row of `labels`: a frame's 11-D state, history and action (labeling's codec).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelRecord {
+    /// The session.
+    pub session_id: String,
+    /// The frame's index on the session's grid.
+    pub frame_index: i32,
+    /// The frame's grid stamp, ns.
+    pub t_ns: i64,
+    /// `s_t`, 11 numbers.
+    pub state: Vec<f64>,
+    /// `Δs_{t-1}`, 11 numbers.
+    pub delta_state: Vec<f64>,
+    /// `a_t`, 11 numbers.
+    pub action: Vec<f64>,
+    /// Whether the action is a real step (false for a session's last frame).
+    pub valid: bool,
+}
+
+impl LabelRecord {
+    /// The row's values in `labels_spec` order, with its set's `header`.
+    pub fn values(&self, header: &LabelSetHeader) -> Vec<Value> {
+        vec![
+            Value::Str(header.name.clone()),
+            Value::Str(header.variant.clone()),
+            Value::Str(header.snapshot.clone()),
+            Value::I64(header.snapshot_sessions_version),
+            Value::I64(header.snapshot_frames_version),
+            Value::Str(self.session_id.clone()),
+            Value::I32(self.frame_index),
+            Value::I64(self.t_ns),
+            Value::F64List(self.state.clone()),
+            Value::F64List(self.delta_state.clone()),
+            Value::F64List(self.action.clone()),
+            Value::Bool(self.valid),
+            Value::Str(header.stats_json.clone()),
+            Value::Str(header.labeling_version.clone()),
+        ]
+    }
+}
+
+/// A label set: its header and its rows, ordered by session and frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelSet {
+    /// What the rows share.
+    pub header: LabelSetHeader,
+    /// The rows.
+    pub rows: Vec<LabelRecord>,
 }

@@ -163,3 +163,93 @@ fn browsing_lists_filters_and_finds_a_session_by_a_prefix_of_its_id() {
     let frames = o.summary.column("frames").unwrap().get(0).unwrap();
     assert_eq!(frames.extract::<u32>(), Some(12));
 }
+
+/// NaN equals NaN here: the records hold NaN where the table holds null.
+fn same_f64(a: f64, b: f64) -> bool {
+    a == b || (a.is_nan() && b.is_nan())
+}
+
+/// Sessions, frames and a label set read back typed are the records written: the nulls of
+/// nullable floats (a NaN anchor residual, an unknown gripper) come back as NaN, the task
+/// segment and scene as written, JPEGs only when asked for.
+#[test]
+fn typed_reads_return_the_records_written() {
+    use mumi_catalog::{LabelRecord, LabelSet, LabelSetHeader};
+    let dir = tempfile::tempdir().unwrap();
+    let cat = Catalog::open(dir.path()).unwrap();
+    let mut with_scene = session("ccc", "run1", 3);
+    with_scene.session.scene = Some("{\"seed\":7}".into());
+    with_scene.session.task_segment_ns = None;
+    let written = [session("aaa", "run1", 4), with_scene];
+    cat.append(&written).unwrap();
+
+    let mut read = cat.session_records(&At::Latest).unwrap();
+    read.sort_by(|a, b| a.session_id.cmp(&b.session_id));
+    assert_eq!(read.len(), 2);
+    for (r, w) in read.iter().zip(&written) {
+        let w = &w.session;
+        assert_eq!(
+            (&r.session_id, &r.task, r.accepted, &r.reject_reasons),
+            (&w.session_id, &w.task, w.accepted, &w.reject_reasons)
+        );
+        assert!(same_f64(r.anchor_rms_mm[1], w.anchor_rms_mm[1]), "{r:?}");
+        assert_eq!(r.anchor_rms_mm[0], w.anchor_rms_mm[0]);
+        assert_eq!((r.task_segment_ns, &r.scene), (w.task_segment_ns, &w.scene));
+        assert_eq!(r.board_detections, w.board_detections);
+        assert_eq!(r.gripper_calibration_m, w.gripper_calibration_m);
+    }
+
+    let frames = cat.frame_records(&At::Latest, "aaa", true).unwrap();
+    assert_eq!(frames.len(), 4);
+    for (r, w) in frames.iter().zip(&written[0].frames) {
+        assert_eq!(
+            (r.frame_index, r.t_ns, r.chest, r.rel),
+            (w.frame_index, w.t_ns, w.chest, w.rel)
+        );
+        assert_eq!((r.base, &r.chest_jpeg), (w.base, &w.chest_jpeg));
+        assert!(same_f64(r.gripper, w.gripper));
+    }
+    let bare = cat.frame_records(&At::Latest, "aaa", false).unwrap();
+    assert!(
+        bare.iter()
+            .all(|f| f.chest_jpeg.is_empty() && f.hand_jpeg.is_empty())
+    );
+    assert!(
+        cat.frame_records(&At::Latest, "zzz", false)
+            .unwrap()
+            .is_empty()
+    );
+
+    let set = LabelSet {
+        header: LabelSetHeader {
+            name: "chest-v1".into(),
+            variant: "chest".into(),
+            snapshot: "s1".into(),
+            snapshot_sessions_version: 1,
+            snapshot_frames_version: 2,
+            stats_json: "{}".into(),
+            labeling_version: "test".into(),
+        },
+        rows: (0..3)
+            .map(|i| LabelRecord {
+                session_id: "aaa".into(),
+                frame_index: i,
+                t_ns: i as i64 * 100,
+                state: vec![i as f64; 11],
+                delta_state: vec![0.5; 11],
+                action: vec![-(i as f64); 11],
+                valid: i < 2,
+            })
+            .collect(),
+    };
+    cat.append_label_set(&set).unwrap();
+    assert_eq!(cat.label_set(&At::Latest, "chest-v1").unwrap(), set);
+    assert!(matches!(
+        cat.append_label_set(&set),
+        Err(Error::LabelSetExists { .. })
+    ));
+    assert!(matches!(
+        cat.label_set(&At::Latest, "nope"),
+        Err(Error::NoLabelSet { .. })
+    ));
+}

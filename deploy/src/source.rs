@@ -130,54 +130,27 @@ impl ReplayLabels {
     ) -> Result<Self, Error> {
         let cat = Catalog::open_existing(catalog)?;
         let at = snapshot.map_or(At::Latest, |s| At::Snapshot(s.to_owned()));
-        let df = cat.labels(&at, label_set)?;
+        let set = cat.label_set(&at, label_set)?;
         let bad = |reason: String| Error::Replay {
             session: session.into(),
             reason,
         };
-        let ids = df
-            .column("session_id")
-            .and_then(|c| c.str().cloned())
-            .map_err(|e| bad(e.to_string()))?;
-        let valid = df
-            .column("valid")
-            .and_then(|c| c.bool().cloned())
-            .map_err(|e| bad(e.to_string()))?;
-        let variant = df
-            .column("variant")
-            .and_then(|c| c.str().cloned())
-            .map_err(|e| bad(e.to_string()))?
-            .get(0)
-            .and_then(Variant::from_name)
-            .ok_or_else(|| bad("the label set names no variant".into()))?;
-        let rows = |name: &str| -> Result<Vec<Vec<f64>>, Error> {
-            let list = df
-                .column(name)
-                .and_then(|c| c.list().cloned())
-                .map_err(|e| bad(e.to_string()))?;
-            Ok((0..df.height())
-                .map(|i| {
-                    list.get_as_series(i)
-                        .and_then(|s| {
-                            s.f64()
-                                .ok()
-                                .map(|c| c.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
-                        })
-                        .unwrap_or_default()
-                })
-                .collect())
-        };
-        let (state_rows, action_rows) = (rows("state")?, rows("action")?);
+        let variant = Variant::from_name(&set.header.variant).ok_or_else(|| {
+            bad(format!(
+                "label set {label_set:?} names variant {:?}, not chest or global",
+                set.header.variant
+            ))
+        })?;
         let (mut states, mut actions) = (Vec::new(), Vec::new());
-        for i in 0..df.height() {
-            if ids.get(i) != Some(session) {
+        for (i, row) in set.rows.iter().enumerate() {
+            if row.session_id != session {
                 continue;
             }
-            let s = State::from_slice(&state_rows[i])
+            let s = State::from_slice(&row.state)
                 .ok_or_else(|| bad(format!("label row {i}: a state of {DIM} numbers")))?;
             states.push(s);
-            if valid.get(i) == Some(true) {
-                let a = Action::from_slice(&action_rows[i])
+            if row.valid {
+                let a = Action::from_slice(&row.action)
                     .ok_or_else(|| bad(format!("label row {i}: an action of {DIM} numbers")))?;
                 actions.push(a);
             }
@@ -210,39 +183,19 @@ pub struct ReplaySession {
 /// in id order.
 pub fn replay_sessions(catalog: &Path, prefix: Option<&str>) -> Result<Vec<ReplaySession>, Error> {
     let cat = Catalog::open_existing(catalog)?;
-    let df = cat.sessions(&At::Latest)?;
     let bad = |reason: String| Error::Replay {
         session: prefix.unwrap_or("*").into(),
         reason,
     };
-    let strs = |name: &str| -> Result<Vec<Option<String>>, Error> {
-        Ok(df
-            .column(name)
-            .and_then(|c| c.str().cloned())
-            .map_err(|e| bad(format!("sessions column {name}: {e}")))?
-            .iter()
-            .map(|v| v.map(str::to_owned))
-            .collect())
-    };
-    let (ids, tasks) = (strs("session_id")?, strs("task")?);
-    let scenes = strs("scene").unwrap_or_else(|_| vec![None; df.height()]);
-    let accepted: Vec<bool> = df
-        .column("accepted")
-        .and_then(|c| c.bool().cloned())
-        .map_err(|e| bad(format!("sessions column accepted: {e}")))?
-        .iter()
-        .map(|v| v.unwrap_or(false))
-        .collect();
     let mut out = Vec::new();
-    for i in 0..df.height() {
-        let Some(id) = &ids[i] else { continue };
-        if !accepted[i] || prefix.is_some_and(|p| !id.starts_with(p)) {
+    for record in cat.session_records(&At::Latest)? {
+        let id = &record.session_id;
+        if !record.accepted || prefix.is_some_and(|p| !id.starts_with(p)) {
             continue;
         }
-        let name = tasks[i].clone().unwrap_or_default();
-        let task = mumi_sim::Task::from_name(&name)
-            .map_err(|e| bad(format!("session {id}: task {name:?}: {e}")))?;
-        let scene = match &scenes[i] {
+        let task = mumi_sim::Task::from_name(&record.task)
+            .map_err(|e| bad(format!("session {id}: task {:?}: {e}", record.task)))?;
+        let scene = match &record.scene {
             Some(json) => Some(
                 mumi_sim::SceneSpec::from_json(json)
                     .map_err(|e| bad(format!("session {id}: {e}")))?,

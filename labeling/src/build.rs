@@ -1,8 +1,8 @@
 //! `mumi label`: a label set from a pinned snapshot, written to the catalog's `labels` table.
 
-use std::collections::HashMap;
-
-use mumi_catalog::{At, Catalog, DataFrame, Value};
+use mumi_catalog::{
+    At, Catalog, FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionRecord, StoredPose,
+};
 use mumi_kinematics::{Isometry3, Se2, Translation3, UnitQuaternion};
 use nalgebra::Quaternion;
 
@@ -28,14 +28,6 @@ pub enum Error {
         snapshot: String,
         /// The task asked for, if any.
         task: Option<String>,
-    },
-    /// A frames column that is missing or of the wrong type.
-    #[error("frames column {column:?}: {reason}")]
-    Column {
-        /// The column.
-        column: String,
-        /// What is wrong.
-        reason: String,
     },
 }
 
@@ -66,69 +58,65 @@ pub struct LabelSetSummary {
 /// A session's id, its frames' (index, stamp) and its labels.
 type Labelled = (String, Vec<(i32, i64)>, SessionLabels);
 
-fn column_f64(df: &DataFrame, name: &str) -> Result<Vec<f64>, Error> {
-    let err = |reason: String| Error::Column {
-        column: name.into(),
-        reason,
-    };
-    let c = df.column(name).map_err(|e| err(e.to_string()))?;
-    let ca = c.f64().map_err(|e| err(e.to_string()))?;
-    Ok(ca.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+/// A stored pose `[x, y, z, qw, qx, qy, qz]` as an isometry.
+fn isometry(p: &StoredPose) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(p[0], p[1], p[2]),
+        UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6])),
+    )
 }
 
-fn pose(df: &DataFrame, prefix: &str) -> Result<Vec<Isometry3<f64>>, Error> {
-    let cols: Vec<Vec<f64>> = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+/// The accepted sessions of `at` (of `task` only, when given), in id order.
+fn accepted_sessions(
+    catalog: &Catalog,
+    at: &At,
+    task: Option<&str>,
+) -> Result<Vec<SessionRecord>, Error> {
+    let mut sessions: Vec<SessionRecord> = catalog
+        .session_records(at)?
+        .into_iter()
+        .filter(|s| s.accepted && task.is_none_or(|t| s.task == t))
+        .collect();
+    sessions.sort_by(|a, b| a.session_id.cmp(&b.session_id));
+    Ok(sessions)
+}
+
+/// One session's labels, cut to its task segment where its record marks one: `None` when
+/// fewer than two frames remain.
+fn label_one(
+    catalog: &Catalog,
+    at: &At,
+    session: &SessionRecord,
+    variant: Variant,
+) -> Result<Option<Labelled>, Error> {
+    let frames = catalog.frame_records(at, &session.session_id, false)?;
+    let kept: Vec<&FrameRecord> = frames
         .iter()
-        .map(|c| column_f64(df, &format!("{prefix}_{c}")))
-        .collect::<Result<_, _>>()?;
-    Ok((0..df.height())
-        .map(|i| {
-            Isometry3::from_parts(
-                Translation3::new(cols[0][i], cols[1][i], cols[2][i]),
-                UnitQuaternion::from_quaternion(Quaternion::new(
-                    cols[3][i], cols[4][i], cols[5][i], cols[6][i],
-                )),
-            )
+        .filter(|f| {
+            session
+                .task_segment_ns
+                .is_none_or(|[a, b]| (a..=b).contains(&f.t_ns))
         })
-        .collect())
-}
-
-/// The task segment of every session whose record marks one: id → `[start, end]` ns.
-fn task_segments(sessions: &DataFrame) -> Result<HashMap<String, [i64; 2]>, Error> {
-    let mut out = HashMap::new();
-    if sessions.height() == 0 {
-        return Ok(out);
+        .collect();
+    if kept.len() < 2 {
+        return Ok(None);
     }
-    let col = |name: &str| {
-        sessions.column(name).map_err(|e| Error::Column {
-            column: name.into(),
-            reason: e.to_string(),
+    let inputs: Vec<FrameInput> = kept
+        .iter()
+        .map(|f| FrameInput {
+            base: Se2::new(f.base[0], f.base[1], f.base[2]),
+            chest: isometry(&f.chest),
+            rel: isometry(&f.rel),
+            hand: isometry(&f.hand),
+            gripper: f.gripper,
         })
-    };
-    let ids = col("session_id")?.str().map_err(|e| Error::Column {
-        column: "session_id".into(),
-        reason: e.to_string(),
-    })?;
-    let ends = |name: &str| -> Result<Vec<Option<i64>>, Error> {
-        // Catalogs written before the segments were stored have no such column: no segments.
-        let Ok(c) = sessions.column(name) else {
-            return Ok(vec![None; sessions.height()]);
-        };
-        Ok(c.i64()
-            .map_err(|e| Error::Column {
-                column: name.into(),
-                reason: e.to_string(),
-            })?
-            .iter()
-            .collect())
-    };
-    let (start, end) = (ends("task_start_ns")?, ends("task_end_ns")?);
-    for (i, id) in ids.iter().enumerate() {
-        if let (Some(id), Some(a), Some(b)) = (id, start[i], end[i]) {
-            out.insert(id.to_owned(), [a, b]);
-        }
-    }
-    Ok(out)
+        .collect();
+    let idx = kept.iter().map(|f| (f.frame_index, f.t_ns)).collect();
+    Ok(Some((
+        session.session_id.clone(),
+        idx,
+        label_session(&inputs, variant, DT_S),
+    )))
 }
 
 /// Builds label set `name` of `variant` from the accepted sessions of `snapshot` (of `task`
@@ -147,142 +135,52 @@ pub fn build_label_set(
     if catalog.label_sets(&At::Latest)?.iter().any(|s| s == name) {
         return Err(mumi_catalog::Error::LabelSetExists { name: name.into() }.into());
     }
-    let sessions = catalog.sessions(&at)?;
-    let segments = task_segments(&sessions)?;
-    let ids: Vec<String> = if sessions.height() == 0 {
-        Vec::new()
-    } else {
-        let strs = |name: &str| -> Result<Vec<Option<String>>, Error> {
-            let err = |e: mumi_catalog::PolarsError| Error::Column {
-                column: name.into(),
-                reason: e.to_string(),
-            };
-            Ok(sessions
-                .column(name)
-                .map_err(err)?
-                .str()
-                .map_err(err)?
-                .iter()
-                .map(|v| v.map(str::to_owned))
-                .collect())
-        };
-        let err = |e: mumi_catalog::PolarsError| Error::Column {
-            column: "accepted".into(),
-            reason: e.to_string(),
-        };
-        let ok: Vec<bool> = sessions
-            .column("accepted")
-            .map_err(err)?
-            .bool()
-            .map_err(err)?
-            .iter()
-            .map(|a| a.unwrap_or(false))
-            .collect();
-        let (id, tasks) = (strs("session_id")?, strs("task")?);
-        let mut v: Vec<String> = (0..sessions.height())
-            .filter(|&i| ok[i] && task.is_none_or(|t| tasks[i].as_deref() == Some(t)))
-            .filter_map(|i| id[i].clone())
-            .collect();
-        v.sort();
-        v
-    };
-    if ids.is_empty() {
+    let sessions = accepted_sessions(catalog, &at, task)?;
+    if sessions.is_empty() {
         return Err(Error::NoAcceptedSessions {
             snapshot: snapshot.into(),
             task: task.map(str::to_owned),
         });
     }
-
     let mut per_session: Vec<Labelled> = Vec::new();
-    for id in &ids {
-        let f = catalog.frames(&at, Some(id), false)?;
-        let (chest_base, chest, rel, hand) = (
-            (
-                column_f64(&f, "base_x")?,
-                column_f64(&f, "base_y")?,
-                column_f64(&f, "base_yaw")?,
-            ),
-            pose(&f, "chest")?,
-            pose(&f, "rel")?,
-            pose(&f, "hand")?,
-        );
-        let gripper = column_f64(&f, "gripper")?;
-        let idx: Vec<(i32, i64)> = {
-            let fi = f
-                .column("frame_index")
-                .and_then(|c| c.i32().cloned())
-                .map_err(|e| Error::Column {
-                    column: "frame_index".into(),
-                    reason: e.to_string(),
-                })?;
-            let t = f
-                .column("t_ns")
-                .and_then(|c| c.i64().cloned())
-                .map_err(|e| Error::Column {
-                    column: "t_ns".into(),
-                    reason: e.to_string(),
-                })?;
-            fi.iter()
-                .zip(t.iter())
-                .map(|(a, b)| (a.unwrap_or(0), b.unwrap_or(0)))
-                .collect()
-        };
-        // Only the task segment, where the session's record marks one.
-        let keep: Vec<usize> = (0..f.height())
-            .filter(|&i| {
-                segments
-                    .get(id)
-                    .is_none_or(|&[a, b]| (a..=b).contains(&idx[i].1))
-            })
-            .collect();
-        let inputs: Vec<FrameInput> = keep
-            .iter()
-            .map(|&i| FrameInput {
-                base: Se2::new(chest_base.0[i], chest_base.1[i], chest_base.2[i]),
-                chest: chest[i],
-                rel: rel[i],
-                hand: hand[i],
-                gripper: gripper[i],
-            })
-            .collect();
-        if inputs.len() < 2 {
-            continue;
-        }
-        let idx: Vec<(i32, i64)> = keep.iter().map(|&i| idx[i]).collect();
-        per_session.push((id.clone(), idx, label_session(&inputs, variant, DT_S)));
+    for session in &sessions {
+        per_session.extend(label_one(catalog, &at, session, variant)?);
     }
     let all: Vec<&SessionLabels> = per_session.iter().map(|(_, _, l)| l).collect();
     let stats = Stats::fit(&all);
-    let stats_json = serde_json::to_string(&stats).unwrap_or_default();
     let lateral: Vec<f64> = all
         .iter()
         .flat_map(|l| l.lateral_mps.iter().map(|v| v.abs()))
         .collect();
     let lateral_q99_mps = mumi_kinematics::quantile(&lateral, 0.99).unwrap_or(0.0);
 
-    let mut rows = Vec::new();
-    for (id, idx, l) in &per_session {
-        for (k, &(frame_index, t_ns)) in idx.iter().enumerate() {
-            rows.push(vec![
-                Value::Str(name.into()),
-                Value::Str(variant.name().into()),
-                Value::Str(snapshot.into()),
-                Value::I64(pinned.versions.sessions as i64),
-                Value::I64(pinned.versions.frames as i64),
-                Value::Str(id.clone()),
-                Value::I32(frame_index),
-                Value::I64(t_ns),
-                Value::F64List(l.states[k].to_vec().to_vec()),
-                Value::F64List(l.delta_states[k].to_vec().to_vec()),
-                Value::F64List(l.actions[k].to_vec().to_vec()),
-                Value::Bool(l.valid[k]),
-                Value::Str(stats_json.clone()),
-                Value::Str(LABELING_VERSION.into()),
-            ]);
-        }
-    }
+    let header = LabelSetHeader {
+        name: name.into(),
+        variant: variant.name().into(),
+        snapshot: snapshot.into(),
+        snapshot_sessions_version: pinned.versions.sessions as i64,
+        snapshot_frames_version: pinned.versions.frames as i64,
+        stats_json: serde_json::to_string(&stats).unwrap_or_default(),
+        labeling_version: LABELING_VERSION.into(),
+    };
+    let rows: Vec<LabelRecord> = per_session
+        .iter()
+        .flat_map(|(id, idx, l)| {
+            idx.iter()
+                .enumerate()
+                .map(move |(k, &(frame_index, t_ns))| LabelRecord {
+                    session_id: id.clone(),
+                    frame_index,
+                    t_ns,
+                    state: l.states[k].to_vec().to_vec(),
+                    delta_state: l.delta_states[k].to_vec().to_vec(),
+                    action: l.actions[k].to_vec().to_vec(),
+                    valid: l.valid[k],
+                })
+        })
+        .collect();
     let frames = rows.len();
-    let labels_version = catalog.append_labels(name, &rows)?;
+    let labels_version = catalog.append_label_set(&LabelSet { header, rows })?;
     Ok(LabelSetSummary {
         name: name.into(),
         variant,

@@ -10,7 +10,7 @@ use std::collections::HashMap;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
-use mumi_catalog::{At, Catalog, DataFrame, TableVersions};
+use mumi_catalog::{At, Catalog, TableVersions};
 use mumi_labeling::{Action, DIM, SessionLabels, State, Stats, chunk};
 use opencv::core::{Mat, Size};
 use opencv::prelude::*;
@@ -128,83 +128,21 @@ pub struct Dataset {
 /// Progress of image decoding: `(done, total)` frames.
 pub type DecodeProgress<'a> = &'a (dyn Fn(usize, usize) + Sync);
 
-fn column<'a>(
-    df: &'a DataFrame,
-    name: &str,
+/// The 11-D rows of one labels column, each checked for its width.
+fn fixed_rows<'a>(
+    rows: impl Iterator<Item = &'a Vec<f64>>,
+    column: &str,
     table: &Path,
-) -> Result<&'a mumi_catalog::Column, Error> {
-    df.column(name).map_err(|e| Error::Column {
-        column: name.into(),
-        path: table.to_path_buf(),
-        reason: e.to_string(),
-    })
-}
-
-fn strings(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<String>, Error> {
-    let ca = column(df, name, table)?
-        .str()
-        .map_err(col_err(name, table))?;
-    Ok(ca
-        .iter()
-        .map(|s| s.unwrap_or_default().to_owned())
-        .collect())
-}
-
-fn col_err(name: &str, table: &Path) -> impl Fn(mumi_catalog::PolarsError) -> Error {
-    let (name, table) = (name.to_owned(), table.to_path_buf());
-    move |e| Error::Column {
-        column: name.clone(),
-        path: table.clone(),
-        reason: e.to_string(),
-    }
-}
-
-fn ints(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<i32>, Error> {
-    let ca = column(df, name, table)?
-        .i32()
-        .map_err(col_err(name, table))?;
-    Ok(ca.iter().map(|v| v.unwrap_or(-1)).collect())
-}
-
-fn bools(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<bool>, Error> {
-    let ca = column(df, name, table)?
-        .bool()
-        .map_err(col_err(name, table))?;
-    Ok(ca.iter().map(|v| v.unwrap_or(false)).collect())
-}
-
-fn binaries(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<Vec<u8>>, Error> {
-    let ca = column(df, name, table)?
-        .binary()
-        .map_err(col_err(name, table))?;
-    Ok(ca.iter().map(|b| b.unwrap_or_default().to_vec()).collect())
-}
-
-fn rows_f64(df: &DataFrame, name: &str, table: &Path) -> Result<Vec<[f64; DIM]>, Error> {
-    let bad = |reason: String| Error::Column {
-        column: name.into(),
-        path: table.to_path_buf(),
-        reason,
-    };
-    let c = column(df, name, table)?;
-    let list = c.list().map_err(|e| bad(e.to_string()))?;
-    let mut out = Vec::with_capacity(df.height());
-    for i in 0..list.len() {
-        let s = list
-            .get_as_series(i)
-            .ok_or_else(|| bad(format!("row {i} is null")))?;
-        let v: Vec<f64> = s
-            .f64()
-            .map_err(|e| bad(e.to_string()))?
-            .iter()
-            .map(|x| x.unwrap_or(f64::NAN))
-            .collect();
-        let row: [f64; DIM] = v
-            .try_into()
-            .map_err(|v: Vec<f64>| bad(format!("row {i} has {} numbers, not {DIM}", v.len())))?;
-        out.push(row);
-    }
-    Ok(out)
+) -> Result<Vec<[f64; DIM]>, Error> {
+    rows.enumerate()
+        .map(|(i, r)| {
+            <[f64; DIM]>::try_from(r.as_slice()).map_err(|_| Error::Column {
+                column: column.into(),
+                path: table.to_path_buf(),
+                reason: format!("row {i} has {} numbers, not {DIM}", r.len()),
+            })
+        })
+        .collect()
 }
 
 /// Decodes a JPEG to RGB, resized to `size`², as CHW bytes.
@@ -255,33 +193,32 @@ impl Dataset {
     ) -> Result<Self, Error> {
         let pinned = catalog.snapshot(snapshot)?;
         let at = At::Snapshot(snapshot.to_owned());
-        let labels = catalog.labels(&at, label_set)?;
+        let set = catalog.label_set(&at, label_set)?;
         let table = catalog.root().join("labels");
-        let ids = strings(&labels, "session_id", &table)?;
-        let frame_index = ints(&labels, "frame_index", &table)?;
-        let valid = bools(&labels, "valid", &table)?;
-        let states = rows_f64(&labels, "state", &table)?;
-        let deltas = rows_f64(&labels, "delta_state", &table)?;
-        let actions = rows_f64(&labels, "action", &table)?;
-        let first = |name: &str| -> Result<String, Error> {
-            Ok(strings(&labels, name, &table)?
-                .into_iter()
-                .next()
-                .unwrap_or_default())
-        };
-        let stats: Stats = serde_json::from_str(&first("stats")?).map_err(|e| Error::Column {
-            column: "stats".into(),
-            path: table.clone(),
-            reason: e.to_string(),
-        })?;
+        let ids: Vec<String> = set.rows.iter().map(|r| r.session_id.clone()).collect();
+        let frame_index: Vec<i32> = set.rows.iter().map(|r| r.frame_index).collect();
+        let valid: Vec<bool> = set.rows.iter().map(|r| r.valid).collect();
+        let states = fixed_rows(set.rows.iter().map(|r| &r.state), "state", &table)?;
+        let deltas = fixed_rows(
+            set.rows.iter().map(|r| &r.delta_state),
+            "delta_state",
+            &table,
+        )?;
+        let actions = fixed_rows(set.rows.iter().map(|r| &r.action), "action", &table)?;
+        let stats: Stats =
+            serde_json::from_str(&set.header.stats_json).map_err(|e| Error::Column {
+                column: "stats".into(),
+                path: table.clone(),
+                reason: e.to_string(),
+            })?;
         let source = DataSource {
             catalog: catalog.root().to_path_buf(),
             snapshot: snapshot.to_owned(),
             versions: pinned.versions,
             label_set: label_set.to_owned(),
-            variant: first("variant")?,
-            labels_from_snapshot: first("snapshot")?,
-            labeling_version: first("labeling_version")?,
+            variant: set.header.variant.clone(),
+            labels_from_snapshot: set.header.snapshot.clone(),
+            labeling_version: set.header.labeling_version.clone(),
             tasks: Vec::new(),
             camera_px: None,
         };
@@ -314,7 +251,7 @@ impl Dataset {
         for s in &sessions {
             let range = s.start..s.start + s.len;
             let labels = SessionLabels {
-                // `rows_f64` checked every row's width, so these parse.
+                // `fixed_rows` checked every row's width, so these parse.
                 states: states[range.clone()]
                     .iter()
                     .filter_map(|r| State::from_slice(r))
@@ -406,15 +343,11 @@ impl Dataset {
 
 /// The distinct tasks of `sessions`, sorted.
 fn tasks_of(catalog: &Catalog, at: &At, sessions: &[SessionSpan]) -> Result<Vec<String>, Error> {
-    let table = catalog.root().join("sessions");
-    let df = catalog.sessions(at)?;
-    let ids = strings(&df, "session_id", &table)?;
-    let tasks = strings(&df, "task", &table)?;
-    let mut out: Vec<String> = ids
-        .iter()
-        .zip(tasks)
-        .filter(|(id, _)| sessions.iter().any(|s| &s.id == *id))
-        .map(|(_, t)| t)
+    let mut out: Vec<String> = catalog
+        .session_records(at)?
+        .into_iter()
+        .filter(|r| sessions.iter().any(|s| s.id == r.session_id))
+        .map(|r| r.task)
         .collect();
     out.sort();
     out.dedup();
@@ -423,12 +356,11 @@ fn tasks_of(catalog: &Catalog, at: &At, sessions: &[SessionSpan]) -> Result<Vec<
 
 /// The chest camera's resolution in session `id`, from its first image.
 fn camera_px(catalog: &Catalog, at: &At, id: &str) -> Result<Option<[u32; 2]>, Error> {
-    let table = catalog.root().join("frames");
-    let frames = catalog.frames(at, Some(id), true)?;
-    let Some(jpeg) = binaries(&frames, "chest_jpeg", &table)?.into_iter().next() else {
+    let frames = catalog.frame_records(at, id, true)?;
+    let Some(first) = frames.first() else {
         return Ok(None);
     };
-    let size = Mat::from_slice(&jpeg)
+    let size = Mat::from_slice(&first.chest_jpeg)
         .and_then(|buf| opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_COLOR))
         .map(|m| [m.cols() as u32, m.rows() as u32])
         .ok()
@@ -486,16 +418,14 @@ fn images(
 
     let mut chest = vec![0u8; n * per];
     let mut hand = vec![0u8; n * per];
-    let table = catalog.root().join("frames");
     let done = std::sync::atomic::AtomicUsize::new(0);
     for s in sessions {
-        let frames = catalog.frames(at, Some(&s.id), true)?;
-        let idx = ints(&frames, "frame_index", &table)?;
-        let row_of: HashMap<i32, usize> = idx.iter().enumerate().map(|(r, &i)| (i, r)).collect();
-        let (cj, hj) = (
-            binaries(&frames, "chest_jpeg", &table)?,
-            binaries(&frames, "hand_jpeg", &table)?,
-        );
+        let frames = catalog.frame_records(at, &s.id, true)?;
+        let row_of: HashMap<i32, usize> = frames
+            .iter()
+            .enumerate()
+            .map(|(r, f)| (f.frame_index, r))
+            .collect();
         let out_c = &mut chest[s.start * per..(s.start + s.len) * per];
         let out_h = &mut hand[s.start * per..(s.start + s.len) * per];
         out_c
@@ -508,8 +438,9 @@ fn images(
                     session: s.id.clone(),
                     frame_index: fi,
                 })?;
-                for (out, jpegs, cam) in [(c, &cj, "chest"), (h, &hj, "hand")] {
-                    let img = decode_chw(&jpegs[row], size).map_err(|reason| Error::Image {
+                let f = &frames[row];
+                for (out, jpeg, cam) in [(c, &f.chest_jpeg, "chest"), (h, &f.hand_jpeg, "hand")] {
+                    let img = decode_chw(jpeg, size).map_err(|reason| Error::Image {
                         session: s.id.clone(),
                         frame_index: fi,
                         camera: cam,

@@ -342,68 +342,19 @@ pub fn train(
         source,
         path: run.to_path_buf(),
     })?;
-    tch::manual_seed(cfg.seed as i64);
-    let vs = nn::VarStore::new(device);
-    let policy = network(&vs, cfg);
-    let shadow = nn::VarStore::new(device);
-    let ema_policy = network(&shadow, cfg);
-    let mut ema =
-        Ema::new(shadow, &vs, &cfg.ema).map_err(Error::torch("copying weights to the EMA"))?;
-    let mut opt = AdamW::new(&vs, cfg);
-    let parameters: i64 = vs
-        .trainable_variables()
-        .iter()
-        .map(|t| t.numel() as i64)
-        .sum();
-
-    let existing = run.join(crate::run::RUN_JSON).exists();
+    let mut learner = Learner::new(cfg, device)?;
     let mut info = if opts.resume {
-        let old = RunInfo::read(run)?;
-        if old.data != data.source || old.config != *cfg || old.split != split {
-            return Err(Error::Run {
-                path: run.to_path_buf(),
-                reason: "--resume with other data or settings than the checkpoint's".into(),
-            });
-        }
-        load_state(run, &vs, &mut ema, &mut opt)?;
-        if opt.steps != old.progress.steps_done {
-            return Err(Error::Run {
-                path: run.join(STATE_FILE),
-                reason: format!(
-                    "checkpoint at step {}, run.json at {}",
-                    opt.steps, old.progress.steps_done
-                ),
-            });
-        }
-        old
+        learner.resume(run, data, cfg, &split)?
     } else {
-        if existing {
-            return Err(Error::Run {
-                path: run.to_path_buf(),
-                reason: "holds a run already: --resume it or choose another --out".into(),
-            });
-        }
-        RunInfo {
-            code_version: TRAINING_VERSION.into(),
-            data: data.source.clone(),
-            split: split.clone(),
-            config: cfg.clone(),
-            stats: data.stats.clone(),
-            device: format!("{device:?}").to_lowercase(),
-            parameters,
-            train_samples: train_rows.len(),
-            progress: Progress {
-                epochs_done: 0,
-                steps_done: 0,
-                total_steps: total,
-                steps_per_epoch,
-            },
-            epochs: Vec::new(),
-            offline: None,
-        }
+        let progress = Progress {
+            epochs_done: 0,
+            steps_done: 0,
+            total_steps: total,
+            steps_per_epoch,
+        };
+        learner.fresh_run(run, data, cfg, split, train_rows.len(), progress)?
     };
 
-    let max_crop = (cfg.image_resize - cfg.image_crop).max(0);
     let first = info.progress.epochs_done;
     let last = opts
         .stop_after_epochs
@@ -416,11 +367,175 @@ pub fn train(
             ORDER,
             epoch as u64,
         )));
-        let mut loss_sum = 0.0;
-        let mut lr = 0.0;
-        let mut seen = 0usize;
+        let (loss_sum, lr, seen) = learner.epoch(data, &order, cfg, total, epoch, observe);
+        let seconds = started.elapsed().as_secs_f64();
+        let metrics = EpochMetrics {
+            epoch,
+            train_loss: loss_sum / steps_per_epoch as f64,
+            val_loss: val_loss(&learner.ema_policy, data, &val_rows, cfg, device),
+            lr,
+            samples_per_s: seen as f64 / seconds.max(1e-9),
+            seconds,
+        };
+        observe(&Event::Epoch(metrics.clone()));
+        let shown = every_quarter(if val_rows.is_empty() {
+            &train_rows
+        } else {
+            &val_rows
+        });
+        observe(&chunk_event(
+            &learner.ema_policy,
+            data,
+            &shown,
+            cfg,
+            epoch,
+            device,
+        ));
+        info.epochs.push(metrics);
+        info.progress.epochs_done = epoch + 1;
+        info.progress.steps_done = learner.opt.steps;
+        save_state(run, &learner.vs, &learner.ema, &learner.opt)?;
+        info.write(run)?;
+    }
+    if info.progress.epochs_done == epochs && info.offline.is_none() {
+        let rows = if val_rows.is_empty() {
+            &train_rows[..train_rows.len().min(opts.eval_samples)]
+        } else {
+            &val_rows[..]
+        };
+        let metrics = evaluate(&learner.ema_policy, data, rows, cfg, device);
+        observe(&Event::Offline(metrics.clone()));
+        info.offline = Some(metrics);
+        info.write(run)?;
+    }
+    Ok(info)
+}
+
+/// Four rows spread over `rows`: the chunks a training recording shows each epoch.
+fn every_quarter(rows: &[usize]) -> Vec<usize> {
+    rows.iter()
+        .step_by(rows.len().div_ceil(4).max(1))
+        .copied()
+        .collect()
+}
+
+/// The network being trained, its EMA shadow, and the optimiser.
+struct Learner {
+    vs: nn::VarStore,
+    policy: Net,
+    ema: Ema,
+    ema_policy: Net,
+    opt: AdamW,
+}
+
+impl Learner {
+    /// A fresh network from `cfg.seed` (libtorch's generator seeded first, so the initial
+    /// weights are the seed's), its EMA copy and a new optimiser.
+    fn new(cfg: &TrainConfig, device: Device) -> Result<Self, Error> {
+        tch::manual_seed(cfg.seed as i64);
+        let vs = nn::VarStore::new(device);
+        let policy = network(&vs, cfg);
+        let shadow = nn::VarStore::new(device);
+        let ema_policy = network(&shadow, cfg);
+        let ema =
+            Ema::new(shadow, &vs, &cfg.ema).map_err(Error::torch("copying weights to the EMA"))?;
+        let opt = AdamW::new(&vs, cfg);
+        Ok(Self {
+            vs,
+            policy,
+            ema,
+            ema_policy,
+            opt,
+        })
+    }
+
+    /// Trainable parameters.
+    fn parameters(&self) -> i64 {
+        self.vs
+            .trainable_variables()
+            .iter()
+            .map(|t| t.numel() as i64)
+            .sum()
+    }
+
+    /// The run at `run` reloaded from its checkpoint: an error unless it was trained on the
+    /// same data, settings and split, and its checkpoint is at the step `run.json` says.
+    fn resume(
+        &mut self,
+        run: &Path,
+        data: &Dataset,
+        cfg: &TrainConfig,
+        split: &Split,
+    ) -> Result<RunInfo, Error> {
+        let old = RunInfo::read(run)?;
+        if old.data != data.source || old.config != *cfg || old.split != *split {
+            return Err(Error::Run {
+                path: run.to_path_buf(),
+                reason: "--resume with other data or settings than the checkpoint's".into(),
+            });
+        }
+        load_state(run, &self.vs, &mut self.ema, &mut self.opt)?;
+        if self.opt.steps != old.progress.steps_done {
+            return Err(Error::Run {
+                path: run.join(STATE_FILE),
+                reason: format!(
+                    "checkpoint at step {}, run.json at {}",
+                    self.opt.steps, old.progress.steps_done
+                ),
+            });
+        }
+        Ok(old)
+    }
+
+    /// A new run's record: an error if `run` holds one already.
+    fn fresh_run(
+        &self,
+        run: &Path,
+        data: &Dataset,
+        cfg: &TrainConfig,
+        split: Split,
+        train_samples: usize,
+        progress: Progress,
+    ) -> Result<RunInfo, Error> {
+        if run.join(crate::run::RUN_JSON).exists() {
+            return Err(Error::Run {
+                path: run.to_path_buf(),
+                reason: "holds a run already: --resume it or choose another --out".into(),
+            });
+        }
+        Ok(RunInfo {
+            code_version: TRAINING_VERSION.into(),
+            data: data.source.clone(),
+            split,
+            config: cfg.clone(),
+            stats: data.stats.clone(),
+            device: format!("{:?}", self.vs.device()).to_lowercase(),
+            parameters: self.parameters(),
+            train_samples,
+            progress,
+            epochs: Vec::new(),
+            offline: None,
+        })
+    }
+
+    /// One epoch of optimiser steps over the rows in `order`, batch by batch, each batch's
+    /// crops and noise from the seed streams of its step: the summed batch losses, the last
+    /// learning rate, and the samples seen.
+    fn epoch(
+        &mut self,
+        data: &Dataset,
+        order: &[usize],
+        cfg: &TrainConfig,
+        total: u64,
+        epoch: usize,
+        observe: &mut dyn FnMut(&Event),
+    ) -> (f64, f64, usize) {
+        let started = Instant::now();
+        let device = self.vs.device();
+        let max_crop = (cfg.image_resize - cfg.image_crop).max(0);
+        let (mut loss_sum, mut lr, mut seen) = (0.0, 0.0, 0usize);
         for part in order.chunks(cfg.batch_size) {
-            let step = opt.steps;
+            let step = self.opt.steps;
             let mut rng = ChaCha8Rng::seed_from_u64(seed_of(cfg.seed, CROPS, step));
             let offsets: Vec<(i64, i64)> = part
                 .iter()
@@ -433,64 +548,24 @@ pub fn train(
                 .collect();
             let b = BatchTensors::gather(data, part, cfg.image_crop, Some(&offsets), device);
             tch::manual_seed(seed_of(cfg.seed, TORCH, step) as i64);
-            opt.zero_grad();
-            let loss = policy.loss(&b.obs(), &b.chunks, &b.mask);
+            self.opt.zero_grad();
+            let loss = self.policy.loss(&b.obs(), &b.chunks, &b.mask);
             loss.backward();
             lr = cfg.lr_at(step, total);
-            opt.step(lr);
-            ema.update(&vs);
+            self.opt.step(lr);
+            self.ema.update(&self.vs);
             let l = loss.double_value(&[]);
             loss_sum += l;
             seen += part.len();
             observe(&Event::Step {
                 epoch,
-                step: opt.steps,
+                step: self.opt.steps,
                 total,
                 loss: l,
                 lr,
                 samples_per_s: seen as f64 / started.elapsed().as_secs_f64().max(1e-9),
             });
         }
-        let seconds = started.elapsed().as_secs_f64();
-        let metrics = EpochMetrics {
-            epoch,
-            train_loss: loss_sum / steps_per_epoch as f64,
-            val_loss: val_loss(&ema_policy, data, &val_rows, cfg, device),
-            lr,
-            samples_per_s: seen as f64 / seconds.max(1e-9),
-            seconds,
-        };
-        observe(&Event::Epoch(metrics.clone()));
-        let shown: Vec<usize> = if val_rows.is_empty() {
-            train_rows
-                .iter()
-                .step_by(train_rows.len().div_ceil(4).max(1))
-                .copied()
-                .collect()
-        } else {
-            val_rows
-                .iter()
-                .step_by(val_rows.len().div_ceil(4).max(1))
-                .copied()
-                .collect()
-        };
-        observe(&chunk_event(&ema_policy, data, &shown, cfg, epoch, device));
-        info.epochs.push(metrics);
-        info.progress.epochs_done = epoch + 1;
-        info.progress.steps_done = opt.steps;
-        save_state(run, &vs, &ema, &opt)?;
-        info.write(run)?;
+        (loss_sum, lr, seen)
     }
-    if info.progress.epochs_done == epochs && info.offline.is_none() {
-        let rows = if val_rows.is_empty() {
-            &train_rows[..train_rows.len().min(opts.eval_samples)]
-        } else {
-            &val_rows[..]
-        };
-        let metrics = evaluate(&ema_policy, data, rows, cfg, device);
-        observe(&Event::Offline(metrics.clone()));
-        info.offline = Some(metrics);
-        info.write(run)?;
-    }
-    Ok(info)
 }

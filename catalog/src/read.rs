@@ -1,0 +1,390 @@
+//! Typed reads: the tables' rows back as the records that were written, so that no crate
+//! but this one names a column. One null policy for every table: a null in a nullable float
+//! column reads as NaN (NaN is what was written as null), in a nullable integer or string
+//! column as `None`; a null where the schema allows none is an error naming the table, the
+//! column and the row. Columns a table gained after a catalog was written (the sessions'
+//! task segment and scene) read as `None` from an older catalog.
+
+use crate::catalog::{At, Catalog, Version};
+use crate::records::{FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionRecord};
+use crate::{DataFrame, Error, Result};
+
+/// A frame's columns, read with the table's name for errors.
+struct Columns<'a> {
+    df: &'a DataFrame,
+    table: &'static str,
+}
+
+impl<'a> Columns<'a> {
+    fn new(df: &'a DataFrame, table: &'static str) -> Self {
+        Self { df, table }
+    }
+
+    fn err(&self, column: &str, reason: String) -> Error {
+        Error::Schema {
+            table: self.table,
+            column: leak(column),
+            reason,
+        }
+    }
+
+    fn column(&self, name: &str) -> Result<&'a crate::Column> {
+        self.df
+            .column(name)
+            .map_err(|e| self.err(name, e.to_string()))
+    }
+
+    /// Values that must be there: a null is an error naming its row.
+    fn required<T>(&self, name: &str, values: impl Iterator<Item = Option<T>>) -> Result<Vec<T>> {
+        values
+            .enumerate()
+            .map(|(row, v)| v.ok_or_else(|| self.err(name, format!("row {row} is null"))))
+            .collect()
+    }
+
+    fn strs(&self, name: &str) -> Result<Vec<String>> {
+        let c = self.column(name)?;
+        let ca = c.str().map_err(|e| self.err(name, e.to_string()))?;
+        self.required(name, ca.iter().map(|v| v.map(str::to_owned)))
+    }
+
+    /// Optional strings; a column the table does not have reads as all `None`.
+    fn opt_strs(&self, name: &str) -> Result<Vec<Option<String>>> {
+        let Ok(c) = self.df.column(name) else {
+            return Ok(vec![None; self.df.height()]);
+        };
+        let ca = c.str().map_err(|e| self.err(name, e.to_string()))?;
+        Ok(ca.iter().map(|v| v.map(str::to_owned)).collect())
+    }
+
+    fn i64s(&self, name: &str) -> Result<Vec<i64>> {
+        let c = self.column(name)?;
+        let ca = c.i64().map_err(|e| self.err(name, e.to_string()))?;
+        self.required(name, ca.iter())
+    }
+
+    /// Optional integers; a column the table does not have reads as all `None`.
+    fn opt_i64s(&self, name: &str) -> Result<Vec<Option<i64>>> {
+        let Ok(c) = self.df.column(name) else {
+            return Ok(vec![None; self.df.height()]);
+        };
+        let ca = c.i64().map_err(|e| self.err(name, e.to_string()))?;
+        Ok(ca.iter().collect())
+    }
+
+    fn i32s(&self, name: &str) -> Result<Vec<i32>> {
+        let c = self.column(name)?;
+        let ca = c.i32().map_err(|e| self.err(name, e.to_string()))?;
+        self.required(name, ca.iter())
+    }
+
+    /// Floats, null as NaN.
+    fn f64s(&self, name: &str) -> Result<Vec<f64>> {
+        let c = self.column(name)?;
+        let ca = c.f64().map_err(|e| self.err(name, e.to_string()))?;
+        Ok(ca.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+    }
+
+    fn bools(&self, name: &str) -> Result<Vec<bool>> {
+        let c = self.column(name)?;
+        let ca = c.bool().map_err(|e| self.err(name, e.to_string()))?;
+        self.required(name, ca.iter())
+    }
+
+    fn bins(&self, name: &str) -> Result<Vec<Vec<u8>>> {
+        let c = self.column(name)?;
+        let ca = c.binary().map_err(|e| self.err(name, e.to_string()))?;
+        self.required(name, ca.iter().map(|v| v.map(<[u8]>::to_vec)))
+    }
+
+    /// Lists of strings (a null list is an error; a null string in one is dropped).
+    fn str_lists(&self, name: &str) -> Result<Vec<Vec<String>>> {
+        let c = self.column(name)?;
+        let list = c.list().map_err(|e| self.err(name, e.to_string()))?;
+        (0..list.len())
+            .map(|row| {
+                let s = list
+                    .get_as_series(row)
+                    .ok_or_else(|| self.err(name, format!("row {row} is null")))?;
+                let ca = s.str().map_err(|e| self.err(name, e.to_string()))?;
+                Ok(ca.iter().flatten().map(str::to_owned).collect())
+            })
+            .collect()
+    }
+
+    /// Lists of floats (a null list is an error; a null float in one reads as NaN).
+    fn f64_lists(&self, name: &str) -> Result<Vec<Vec<f64>>> {
+        let c = self.column(name)?;
+        let list = c.list().map_err(|e| self.err(name, e.to_string()))?;
+        (0..list.len())
+            .map(|row| {
+                let s = list
+                    .get_as_series(row)
+                    .ok_or_else(|| self.err(name, format!("row {row} is null")))?;
+                let ca = s.f64().map_err(|e| self.err(name, e.to_string()))?;
+                Ok(ca.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+            })
+            .collect()
+    }
+
+    /// The seven columns `{prefix}_{x,y,z,qw,qx,qy,qz}` as stored poses.
+    fn poses(&self, prefix: &str) -> Result<Vec<[f64; 7]>> {
+        let cols: Vec<Vec<f64>> = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+            .iter()
+            .map(|c| self.f64s(&format!("{prefix}_{c}")))
+            .collect::<Result<_>>()?;
+        Ok((0..self.df.height())
+            .map(|i| std::array::from_fn(|k| cols[k][i]))
+            .collect())
+    }
+
+    /// Two columns `{prefix}_chest` and `{prefix}_hand` as pairs.
+    fn f64_pairs(&self, prefix: &str) -> Result<Vec<[f64; 2]>> {
+        let (a, b) = (
+            self.f64s(&format!("{prefix}_chest"))?,
+            self.f64s(&format!("{prefix}_hand"))?,
+        );
+        Ok(a.into_iter().zip(b).map(|(a, b)| [a, b]).collect())
+    }
+}
+
+/// Column names in errors are `&'static str` (the schema's); a name built at run time is
+/// leaked once, which only happens on an error path.
+fn leak(name: &str) -> &'static str {
+    use crate::schema::{frames_spec, labels_spec, sessions_spec};
+    [sessions_spec(), frames_spec(), labels_spec()]
+        .iter()
+        .flat_map(|spec| spec.names())
+        .find(|n| *n == name)
+        .unwrap_or_else(|| Box::leak(name.to_owned().into_boxed_str()))
+}
+
+/// The `sessions` rows of a frame, in its order.
+fn session_records(df: &DataFrame) -> Result<Vec<SessionRecord>> {
+    if df.height() == 0 {
+        return Ok(Vec::new());
+    }
+    let c = Columns::new(df, "sessions");
+    let (ids, sources, tasks, operators) = (
+        c.strs("session_id")?,
+        c.strs("source")?,
+        c.strs("task")?,
+        c.strs("operator")?,
+    );
+    let (duration, accepted, reasons) = (
+        c.f64s("duration_s")?,
+        c.bools("accepted")?,
+        c.str_lists("reject_reasons")?,
+    );
+    let board = [
+        c.i64s("board_detections_chest")?,
+        c.i64s("board_detections_hand")?,
+    ];
+    let (anchor_mm, anchor_deg, sigma_max, sigma_p95, jump, dropped) = (
+        c.f64_pairs("anchor_rms_mm")?,
+        c.f64_pairs("anchor_rms_deg")?,
+        c.f64_pairs("vio_sigma_max_mm")?,
+        c.f64_pairs("vio_sigma_p95_mm")?,
+        c.f64_pairs("stamp_jump_ms")?,
+        c.f64_pairs("dropped_frames_pct")?,
+    );
+    let (displacement, reach, lateral, sync) = (
+        c.f64s("displacement_m")?,
+        c.f64s("hand_reach_max_m")?,
+        c.f64s("lateral_v_q99_mps")?,
+        c.f64s("sync_max_ms")?,
+    );
+    let (open, closed, detections) = (
+        c.f64s("gripper_open_m")?,
+        c.f64s("gripper_closed_m")?,
+        c.i64s("gripper_detections")?,
+    );
+    let (version, ingest_id, at_ms) = (
+        c.strs("ingest_version")?,
+        c.strs("ingest_id")?,
+        c.i64s("ingested_at_ms")?,
+    );
+    let (start, end, scene) = (
+        c.opt_i64s("task_start_ns")?,
+        c.opt_i64s("task_end_ns")?,
+        c.opt_strs("scene")?,
+    );
+    Ok((0..df.height())
+        .map(|i| SessionRecord {
+            session_id: ids[i].clone(),
+            source: sources[i].clone(),
+            task: tasks[i].clone(),
+            operator: operators[i].clone(),
+            duration_s: duration[i],
+            accepted: accepted[i],
+            reject_reasons: reasons[i].clone(),
+            board_detections: [board[0][i], board[1][i]],
+            anchor_rms_mm: anchor_mm[i],
+            anchor_rms_deg: anchor_deg[i],
+            vio_sigma_max_mm: sigma_max[i],
+            vio_sigma_p95_mm: sigma_p95[i],
+            stamp_jump_ms: jump[i],
+            dropped_frames_pct: dropped[i],
+            displacement_m: displacement[i],
+            hand_reach_max_m: reach[i],
+            lateral_v_q99_mps: lateral[i],
+            sync_max_ms: sync[i],
+            gripper_calibration_m: [open[i], closed[i]],
+            gripper_detections: detections[i],
+            ingest_version: version[i].clone(),
+            ingest_id: ingest_id[i].clone(),
+            ingested_at_ms: at_ms[i],
+            task_segment_ns: start[i].zip(end[i]).map(|(a, b)| [a, b]),
+            scene: scene[i].clone(),
+        })
+        .collect())
+}
+
+/// The `frames` rows of a frame, in its order; the JPEGs empty when the frame has none.
+fn frame_records(df: &DataFrame) -> Result<Vec<FrameRecord>> {
+    if df.height() == 0 {
+        return Ok(Vec::new());
+    }
+    let c = Columns::new(df, "frames");
+    let images = |name: &str| -> Result<Vec<Vec<u8>>> {
+        if df.column(name).is_ok() {
+            c.bins(name)
+        } else {
+            Ok(vec![Vec::new(); df.height()])
+        }
+    };
+    let (index, t) = (c.i32s("frame_index")?, c.i64s("t_ns")?);
+    let (chest, hand, rel) = (c.poses("chest")?, c.poses("hand")?, c.poses("rel")?);
+    let base = [c.f64s("base_x")?, c.f64s("base_y")?, c.f64s("base_yaw")?];
+    let gripper = c.f64s("gripper")?;
+    let (chest_jpeg, hand_jpeg) = (images("chest_jpeg")?, images("hand_jpeg")?);
+    let (chest_dt, hand_dt) = (c.f64s("chest_image_dt_ms")?, c.f64s("hand_image_dt_ms")?);
+    let mut chest_jpeg = chest_jpeg.into_iter();
+    let mut hand_jpeg = hand_jpeg.into_iter();
+    Ok((0..df.height())
+        .map(|i| FrameRecord {
+            frame_index: index[i],
+            t_ns: t[i],
+            chest: chest[i],
+            hand: hand[i],
+            rel: rel[i],
+            base: [base[0][i], base[1][i], base[2][i]],
+            gripper: gripper[i],
+            chest_jpeg: chest_jpeg.next().unwrap_or_default(),
+            hand_jpeg: hand_jpeg.next().unwrap_or_default(),
+            chest_image_dt_ms: chest_dt[i],
+            hand_image_dt_ms: hand_dt[i],
+        })
+        .collect())
+}
+
+/// One label set's rows of a frame (already filtered to the set and sorted).
+fn label_set(df: &DataFrame, name: &str) -> Result<LabelSet> {
+    let c = Columns::new(df, "labels");
+    let (ids, index, t) = (
+        c.strs("session_id")?,
+        c.i32s("frame_index")?,
+        c.i64s("t_ns")?,
+    );
+    let (states, deltas, actions, valid) = (
+        c.f64_lists("state")?,
+        c.f64_lists("delta_state")?,
+        c.f64_lists("action")?,
+        c.bools("valid")?,
+    );
+    let first = |column: &str| -> Result<String> {
+        c.strs(column)?
+            .into_iter()
+            .next()
+            .ok_or_else(|| c.err(column, format!("label set {name:?} has no rows")))
+    };
+    let first_i64 = |column: &str| -> Result<i64> {
+        c.i64s(column)?
+            .into_iter()
+            .next()
+            .ok_or_else(|| c.err(column, format!("label set {name:?} has no rows")))
+    };
+    let header = LabelSetHeader {
+        name: name.to_owned(),
+        variant: first("variant")?,
+        snapshot: first("snapshot")?,
+        snapshot_sessions_version: first_i64("snapshot_sessions_version")?,
+        snapshot_frames_version: first_i64("snapshot_frames_version")?,
+        stats_json: first("stats")?,
+        labeling_version: first("labeling_version")?,
+    };
+    let mut states = states.into_iter();
+    let mut deltas = deltas.into_iter();
+    let mut actions = actions.into_iter();
+    let rows = (0..df.height())
+        .map(|i| LabelRecord {
+            session_id: ids[i].clone(),
+            frame_index: index[i],
+            t_ns: t[i],
+            state: states.next().unwrap_or_default(),
+            delta_state: deltas.next().unwrap_or_default(),
+            action: actions.next().unwrap_or_default(),
+            valid: valid[i],
+        })
+        .collect();
+    Ok(LabelSet { header, rows })
+}
+
+impl Catalog {
+    /// The `sessions` rows as of `at`, one per session id (the first written wins), in the
+    /// table's order.
+    pub fn session_records(&self, at: &At) -> Result<Vec<SessionRecord>> {
+        session_records(&self.sessions(at)?)
+    }
+
+    /// One session's frames as of `at`, in frame order, with their JPEGs when `with_images`
+    /// (else the JPEG fields are empty).
+    pub fn frame_records(
+        &self,
+        at: &At,
+        session_id: &str,
+        with_images: bool,
+    ) -> Result<Vec<FrameRecord>> {
+        frame_records(&self.frames(at, Some(session_id), with_images)?)
+    }
+
+    /// Label set `name` as of `at`: its header and its rows ordered by session and frame; an
+    /// error naming the set when it does not resolve there.
+    pub fn label_set(&self, at: &At, name: &str) -> Result<LabelSet> {
+        label_set(&self.labels(at, name)?, name)
+    }
+
+    /// Appends label set `set` in one commit; refuses a name that exists.
+    pub fn append_label_set(&self, set: &LabelSet) -> Result<Version> {
+        let rows: Vec<_> = set.rows.iter().map(|r| r.values(&set.header)).collect();
+        self.append_labels(&set.header.name, &rows)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Column, DataFrame};
+
+    /// A null in a required column names the table, the column and the row; in a nullable
+    /// float it is NaN; a column a table gained later reads as `None`.
+    #[test]
+    fn one_null_policy() {
+        let df = DataFrame::new_infer_height(vec![
+            Column::new("t_ns".into(), [Some(1i64), None]),
+            Column::new("gripper".into(), [Some(0.5f64), None]),
+        ])
+        .unwrap();
+        let c = Columns::new(&df, "frames");
+        let err = c.i64s("t_ns").unwrap_err().to_string();
+        assert!(
+            err.contains("frames") && err.contains("t_ns") && err.contains("row 1"),
+            "{err}"
+        );
+        let g = c.f64s("gripper").unwrap();
+        assert_eq!(g[0], 0.5);
+        assert!(g[1].is_nan());
+        assert_eq!(c.opt_i64s("task_start_ns").unwrap(), [None, None]);
+        assert!(c.f64s("nope").unwrap_err().to_string().contains("nope"));
+    }
+}
