@@ -211,7 +211,7 @@ impl Dataset {
                 path: table.clone(),
                 reason: e.to_string(),
             })?;
-        let source = DataSource {
+        let mut source = DataSource {
             catalog: catalog.root().to_path_buf(),
             snapshot: snapshot.to_owned(),
             versions: pinned.versions,
@@ -222,58 +222,10 @@ impl Dataset {
             tasks: Vec::new(),
             camera_px: None,
         };
-        let mut source = source;
-
-        // Sessions in id order (the labels are sorted by session and frame).
-        let mut sessions: Vec<SessionSpan> = Vec::new();
-        for (row, id) in ids.iter().enumerate() {
-            match sessions.last_mut() {
-                Some(s) if &s.id == id => s.len += 1,
-                _ => sessions.push(SessionSpan {
-                    id: id.clone(),
-                    start: row,
-                    len: 1,
-                    samples: Vec::new(),
-                }),
-            }
-            if valid[row]
-                && let Some(s) = sessions.last_mut()
-            {
-                s.samples.push(row);
-            }
-        }
-
-        // Chunks per session with the labeling's own padding and mask.
+        let sessions = session_spans(&ids, &valid);
         let n = ids.len();
-        let mut chunk_rows = Vec::with_capacity(n * horizon * DIM);
-        let mut mask_rows = Vec::with_capacity(n * horizon);
-        let mut raw_states = Vec::with_capacity(n);
-        for s in &sessions {
-            let range = s.start..s.start + s.len;
-            let labels = SessionLabels {
-                // `fixed_rows` checked every row's width, so these parse.
-                states: states[range.clone()]
-                    .iter()
-                    .filter_map(|r| State::from_slice(r))
-                    .collect(),
-                delta_states: Vec::new(),
-                actions: actions[range.clone()]
-                    .iter()
-                    .map(|r| Action::from_slice(r).unwrap_or(Action::hold(1.0)))
-                    .collect(),
-                valid: valid[range.clone()].to_vec(),
-                lateral_mps: Vec::new(),
-                gripper_filled: 0,
-            };
-            raw_states.extend(labels.states.iter().copied());
-            for t in 0..s.len {
-                let (acts, mask) = chunk(&labels, t, horizon);
-                for a in &acts {
-                    chunk_rows.extend(stats.action.normalize(&a.to_vec()).map(|x| x as f32));
-                }
-                mask_rows.extend(mask.iter().map(|&m| if m { 1f32 } else { 0.0 }));
-            }
-        }
+        let (chunk_rows, mask_rows, raw_states) =
+            chunk_rows(&sessions, &states, &actions, &valid, &stats, horizon);
         let norm = |rows: &[[f64; DIM]], nz: &mumi_labeling::Normalizer| -> Tensor {
             let flat: Vec<f32> = rows
                 .iter()
@@ -339,6 +291,72 @@ impl Dataset {
             .flat_map(|s| s.samples.iter().copied())
             .collect()
     }
+}
+
+/// The sessions of label rows sorted by session and frame, in that order: where each
+/// starts, its length, and its rows with a valid action (the training samples).
+fn session_spans(ids: &[String], valid: &[bool]) -> Vec<SessionSpan> {
+    let mut sessions: Vec<SessionSpan> = Vec::new();
+    for (row, id) in ids.iter().enumerate() {
+        match sessions.last_mut() {
+            Some(s) if &s.id == id => s.len += 1,
+            _ => sessions.push(SessionSpan {
+                id: id.clone(),
+                start: row,
+                len: 1,
+                samples: Vec::new(),
+            }),
+        }
+        if valid[row]
+            && let Some(s) = sessions.last_mut()
+        {
+            s.samples.push(row);
+        }
+    }
+    sessions
+}
+
+/// Every row's action chunk of `horizon`, normalised, with the labeling's own padding and
+/// mask, chunked within its session: `(chunks, masks, raw states)`, flat f32 for the tensors.
+fn chunk_rows(
+    sessions: &[SessionSpan],
+    states: &[[f64; DIM]],
+    actions: &[[f64; DIM]],
+    valid: &[bool],
+    stats: &Stats,
+    horizon: usize,
+) -> (Vec<f32>, Vec<f32>, Vec<State>) {
+    let n = states.len();
+    let mut chunk_rows = Vec::with_capacity(n * horizon * DIM);
+    let mut mask_rows = Vec::with_capacity(n * horizon);
+    let mut raw_states = Vec::with_capacity(n);
+    for s in sessions {
+        let range = s.start..s.start + s.len;
+        let labels = SessionLabels {
+            // `fixed_rows` checked every row's width, so these parse.
+            states: states[range.clone()]
+                .iter()
+                .filter_map(|r| State::from_slice(r))
+                .collect(),
+            delta_states: Vec::new(),
+            actions: actions[range.clone()]
+                .iter()
+                .map(|r| Action::from_slice(r).unwrap_or(Action::hold(1.0)))
+                .collect(),
+            valid: valid[range.clone()].to_vec(),
+            lateral_mps: Vec::new(),
+            gripper_filled: 0,
+        };
+        raw_states.extend(labels.states.iter().copied());
+        for t in 0..s.len {
+            let (acts, mask) = chunk(&labels, t, horizon);
+            for a in &acts {
+                chunk_rows.extend(stats.action.normalize(&a.to_vec()).map(|x| x as f32));
+            }
+            mask_rows.extend(mask.iter().map(|&m| if m { 1f32 } else { 0.0 }));
+        }
+    }
+    (chunk_rows, mask_rows, raw_states)
 }
 
 /// The distinct tasks of `sessions`, sorted.
