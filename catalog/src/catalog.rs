@@ -10,7 +10,9 @@ use polars::prelude::*;
 use tokio::runtime::Runtime;
 
 use crate::records::SessionBatch;
-use crate::schema::{TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec};
+use crate::schema::{
+    ColumnType, TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec,
+};
 use crate::{Error, Result};
 
 /// A table's version.
@@ -63,6 +65,21 @@ pub struct AppendOutcome {
 pub struct Catalog {
     root: PathBuf,
     rt: Runtime,
+}
+
+/// The Polars type a column of `ty` reads as.
+fn polars_type(ty: ColumnType) -> polars::prelude::DataType {
+    use polars::prelude::DataType as P;
+    match ty {
+        ColumnType::Str => P::String,
+        ColumnType::I64 => P::Int64,
+        ColumnType::I32 => P::Int32,
+        ColumnType::F64 => P::Float64,
+        ColumnType::Bool => P::Boolean,
+        ColumnType::Bin => P::Binary,
+        ColumnType::StrList => P::List(Box::new(P::String)),
+        ColumnType::F64List => P::List(Box::new(P::Float64)),
+    }
 }
 
 fn delta<'a>(table: &'static str, root: &'a Path) -> impl Fn(DeltaTableError) -> Error + 'a {
@@ -162,6 +179,50 @@ impl Catalog {
         })
     }
 
+    /// Adds the nullable columns `spec` has and the table does not (a catalog written before
+    /// they existed), in one commit, before a write; older rows read them as null (reads
+    /// never write: a catalog on read-only storage stays readable). A missing column that
+    /// may not be null cannot be added: an error naming it.
+    async fn evolve(&self, spec: &TableSpec) -> Result<()> {
+        let err = delta(spec.name, &self.root);
+        {
+            let table = self.load(spec.name, None).await?;
+            let schema = table.snapshot().map_err(&err)?.schema();
+            let missing: Vec<_> = spec
+                .delta_fields()
+                .into_iter()
+                .filter(|f| !schema.contains(f.name()))
+                .collect();
+            if missing.is_empty() {
+                return Ok(());
+            }
+            if let Some(f) = missing.iter().find(|f| !f.is_nullable()) {
+                return Err(Error::Schema {
+                    table: spec.name,
+                    column: spec
+                        .names()
+                        .into_iter()
+                        .find(|n| *n == f.name())
+                        .unwrap_or("?"),
+                    reason: "missing from an existing table and not nullable".into(),
+                });
+            }
+            match table.add_columns().with_fields(missing).await {
+                Ok(_) => Ok(()),
+                // Another process added them first.
+                Err(e) => {
+                    let table = self.load(spec.name, None).await?;
+                    let schema = table.snapshot().map_err(&err)?.schema();
+                    if spec.names().iter().all(|n| schema.contains(n)) {
+                        Ok(())
+                    } else {
+                        Err(err(e))
+                    }
+                }
+            }
+        }
+    }
+
     async fn load(&self, spec_name: &'static str, version: Option<Version>) -> Result<DeltaTable> {
         let url = self.url(spec_name)?;
         let err = delta(spec_name, &self.root);
@@ -193,6 +254,7 @@ impl Catalog {
         rows: &[Vec<Value>],
         what: &str,
     ) -> Result<Version> {
+        self.evolve(spec).await?;
         let mut table = self.load(spec.name, None).await?;
         let err = delta(spec.name, &self.root);
         let mut writer = RecordBatchWriter::for_table(&table)
@@ -362,25 +424,40 @@ impl Catalog {
         columns: Option<&[&str]>,
     ) -> Result<DataFrame> {
         let (files, _) = self.rt.block_on(self.files(table, version))?;
-        let wanted: Option<Vec<String>> = columns.map(|c| {
-            c.iter()
-                .filter(|c| !spec.partition_by.contains(c))
-                .map(|c| c.to_string())
-                .collect()
-        });
+        // The stored columns asked for (all of them by default), in the spec's order.
+        let wanted: Vec<(&str, ColumnType)> = spec
+            .columns
+            .iter()
+            .filter(|(n, _, _)| !spec.partition_by.contains(n))
+            .filter(|(n, _, _)| columns.is_none_or(|c| c.contains(n)))
+            .map(|&(n, ty, _)| (n, ty))
+            .collect();
         let mut out: Option<DataFrame> = None;
         for path in files {
             let file = std::fs::File::open(&path).map_err(|source| Error::Io {
                 source,
                 path: path.clone(),
             })?;
-            let mut df = ParquetReader::new(file)
-                .with_columns(wanted.clone())
-                .finish()
-                .map_err(|source| Error::Polars {
-                    source,
-                    path: path.clone(),
-                })?;
+            let pe = |source| Error::Polars {
+                source,
+                path: path.clone(),
+            };
+            let mut reader = ParquetReader::new(file);
+            let stored = reader.schema().map_err(pe)?;
+            // A file written before a column was added lacks it: read what it has, then
+            // fill the rest with nulls of the column's type.
+            let present: Vec<String> = wanted
+                .iter()
+                .filter(|(n, _)| stored.contains(n))
+                .map(|(n, _)| n.to_string())
+                .collect();
+            let mut df = reader.with_columns(Some(present)).finish().map_err(pe)?;
+            for &(name, ty) in &wanted {
+                if !stored.contains(name) {
+                    let null = Column::full_null(name.into(), df.height(), &polars_type(ty));
+                    df.with_column(null).map_err(pe)?;
+                }
+            }
             for part in &spec.partition_by {
                 if columns.is_some_and(|c| !c.contains(part)) {
                     continue;
@@ -598,4 +675,93 @@ pub fn now_ms() -> i64 {
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_millis() as i64)
         .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::records::{SessionBatch, SessionRecord};
+
+    fn record(id: &str, period: Option<i64>) -> SessionRecord {
+        SessionRecord {
+            session_id: id.into(),
+            source: format!("/data/{id}.mcap"),
+            task: "turn_off_the_light".into(),
+            operator: "op".into(),
+            duration_s: 1.0,
+            accepted: true,
+            reject_reasons: vec![],
+            board_detections: [1, 1],
+            anchor_rms_mm: [1.0, 1.0],
+            anchor_rms_deg: [0.1, 0.1],
+            vio_sigma_max_mm: [1.0, 1.0],
+            vio_sigma_p95_mm: [1.0, 1.0],
+            stamp_jump_ms: [0.0, 0.0],
+            dropped_frames_pct: [0.0, 0.0],
+            displacement_m: 1.0,
+            hand_reach_max_m: 0.5,
+            lateral_v_q99_mps: 0.01,
+            sync_max_ms: 5.0,
+            gripper_calibration_m: [0.1, 0.03],
+            gripper_detections: 3,
+            ingest_version: "test".into(),
+            ingest_id: "run".into(),
+            ingested_at_ms: 1,
+            task_segment_ns: None,
+            scene: None,
+            grid_period_ns: period,
+        }
+    }
+
+    /// A catalog written before the sessions had their scene and grid period: it stays
+    /// readable as it is (the new columns read as None), and the next write adds the columns,
+    /// keeping the old rows and landing the new one with its values.
+    #[test]
+    fn an_older_table_gains_new_nullable_columns_at_its_next_write() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut old = sessions_spec();
+        old.columns.truncate(old.columns.len() - 2);
+        {
+            let cat = Catalog {
+                root: std::fs::canonicalize(dir.path()).unwrap(),
+                rt: tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .unwrap(),
+            };
+            for spec in [old.clone(), frames_spec(), snapshots_spec(), labels_spec()] {
+                cat.ensure(&spec).unwrap();
+            }
+            let mut row = record("old", None).values(0);
+            row.truncate(old.columns.len());
+            cat.rt
+                .block_on(cat.append_rows(&old, &[row], "test"))
+                .unwrap();
+        }
+        let cat = Catalog::open(dir.path()).unwrap();
+        let before = cat.session_records(&At::Latest).unwrap();
+        assert_eq!(before.len(), 1);
+        assert_eq!((before[0].grid_period_ns, &before[0].scene), (None, &None));
+        let v = cat.versions().unwrap().sessions;
+
+        cat.append(&[SessionBatch {
+            session: record("new", Some(100_000_000)),
+            frames: vec![],
+        }])
+        .unwrap();
+        let mut after = cat.session_records(&At::Latest).unwrap();
+        after.sort_by(|a, b| a.session_id.cmp(&b.session_id));
+        let periods: Vec<_> = after
+            .iter()
+            .map(|r| (r.session_id.as_str(), r.grid_period_ns))
+            .collect();
+        assert_eq!(periods, [("new", Some(100_000_000)), ("old", None)]);
+        // The add-column commit and the append: two versions; the old one still reads.
+        assert_eq!(cat.versions().unwrap().sessions, v + 2);
+        let old_rows = cat
+            .read_table("sessions", &sessions_spec(), Some(v), None)
+            .unwrap()
+            .height();
+        assert_eq!(old_rows, 1);
+    }
 }

@@ -3,7 +3,7 @@
 //! column reads as NaN (NaN is what was written as null), in a nullable integer or string
 //! column as `None`; a null where the schema allows none is an error naming the table, the
 //! column and the row. Columns a table gained after a catalog was written (the sessions'
-//! task segment and scene) read as `None` from an older catalog.
+//! task segment, scene and grid period) read as `None` from an older catalog.
 
 use crate::catalog::{At, Catalog, Version};
 use crate::records::{FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionRecord};
@@ -204,10 +204,11 @@ fn session_records(df: &DataFrame) -> Result<Vec<SessionRecord>> {
         c.strs("ingest_id")?,
         c.i64s("ingested_at_ms")?,
     );
-    let (start, end, scene) = (
+    let (start, end, scene, period) = (
         c.opt_i64s("task_start_ns")?,
         c.opt_i64s("task_end_ns")?,
         c.opt_strs("scene")?,
+        c.opt_i64s("grid_period_ns")?,
     );
     Ok((0..df.height())
         .map(|i| SessionRecord {
@@ -236,6 +237,7 @@ fn session_records(df: &DataFrame) -> Result<Vec<SessionRecord>> {
             ingested_at_ms: at_ms[i],
             task_segment_ns: start[i].zip(end[i]).map(|(a, b)| [a, b]),
             scene: scene[i].clone(),
+            grid_period_ns: period[i],
         })
         .collect())
 }

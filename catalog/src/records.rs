@@ -61,6 +61,10 @@ pub struct SessionRecord {
     /// The scene the session was recorded in, JSON (`mumi_sim::SceneSpec` for the
     /// synthetic rig), when the record holds one.
     pub scene: Option<String>,
+    /// The period of the session's frame grid, ns (ingest's `assembly.rate_hz`: 10 Hz is
+    /// 100 000 000). `None` in catalogs written before it was stored: the frames' stamps
+    /// give it then.
+    pub grid_period_ns: Option<i64>,
 }
 
 impl SessionRecord {
@@ -106,6 +110,7 @@ impl SessionRecord {
             None => v.extend([Value::Null, Value::Null]),
         }
         v.push(self.scene.clone().map_or(Value::Null, Value::Str));
+        v.push(self.grid_period_ns.map_or(Value::Null, Value::I64));
         v
     }
 }

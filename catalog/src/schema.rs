@@ -130,6 +130,7 @@ pub fn sessions_spec() -> TableSpec {
         ("task_start_ns", I64, true),
         ("task_end_ns", I64, true),
         ("scene", Str, true),
+        ("grid_period_ns", I64, true),
     ]);
     TableSpec {
         name: "sessions",

@@ -34,6 +34,7 @@ fn session(id: &str, ingest: &str, frames: usize) -> SessionBatch {
         ingested_at_ms: 1,
         task_segment_ns: Some([10, 20]),
         scene: None,
+        grid_period_ns: Some(100_000_000),
     };
     let frames = (0..frames)
         .map(|i| FrameRecord {
@@ -195,6 +196,7 @@ fn typed_reads_return_the_records_written() {
         assert!(same_f64(r.anchor_rms_mm[1], w.anchor_rms_mm[1]), "{r:?}");
         assert_eq!(r.anchor_rms_mm[0], w.anchor_rms_mm[0]);
         assert_eq!((r.task_segment_ns, &r.scene), (w.task_segment_ns, &w.scene));
+        assert_eq!(r.grid_period_ns, w.grid_period_ns);
         assert_eq!(r.board_detections, w.board_detections);
         assert_eq!(r.gripper_calibration_m, w.gripper_calibration_m);
     }

@@ -270,11 +270,33 @@ impl RobotConfig {
     pub fn dt_s(&self) -> f64 {
         1.0 / self.control_hz
     }
+
+    /// Refuses actions labelled on a grid of `grid_period_s` when the robot is controlled at
+    /// another period: each action is one grid step, so the robot would run them too fast
+    /// or too slow. Equal within 0.1 %.
+    pub fn check_grid_period(&self, grid_period_s: f64) -> Result<(), Error> {
+        if (grid_period_s - self.dt_s()).abs() <= 1e-3 * self.dt_s() {
+            return Ok(());
+        }
+        Err(Error::GridPeriod {
+            labels_s: grid_period_s,
+            control_s: self.dt_s(),
+        })
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn labels_on_another_grid_than_the_control_period_are_refused() {
+        let cfg = RobotConfig::default();
+        assert!(cfg.check_grid_period(0.1).is_ok());
+        assert!(cfg.check_grid_period(0.10005).is_ok());
+        let err = cfg.check_grid_period(0.05).unwrap_err().to_string();
+        assert!(err.contains("control_hz = 20"), "{err}");
+    }
 
     #[test]
     fn a_total_latency_keeps_the_input_and_dispatch_and_gives_the_network_the_rest() {

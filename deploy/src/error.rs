@@ -40,6 +40,14 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// Actions labelled on another grid than the robot's control period.
+    #[error("the labels step every {labels_s} s but the robot is controlled every {control_s} s: set control_hz = {} in the robot config", 1.0 / labels_s)]
+    GridPeriod {
+        /// The labels' grid period, s.
+        labels_s: f64,
+        /// The robot's control period, s.
+        control_s: f64,
+    },
     /// A latency that cannot be split.
     #[error("latency {total_s} s: expected a finite latency of 0 s or more")]
     Latency {

@@ -117,6 +117,8 @@ pub struct ReplayLabels {
     pub actions: Vec<Action>,
     /// The label set's variant.
     pub variant: Variant,
+    /// The period of the session's frame grid, s: the step of each action.
+    pub grid_period_s: f64,
 }
 
 impl ReplayLabels {
@@ -141,11 +143,12 @@ impl ReplayLabels {
                 set.header.variant
             ))
         })?;
-        let (mut states, mut actions) = (Vec::new(), Vec::new());
+        let (mut states, mut actions, mut stamps) = (Vec::new(), Vec::new(), Vec::new());
         for (i, row) in set.rows.iter().enumerate() {
             if row.session_id != session {
                 continue;
             }
+            stamps.push(row.t_ns);
             let s = State::from_slice(&row.state)
                 .ok_or_else(|| bad(format!("label row {i}: a state of {DIM} numbers")))?;
             states.push(s);
@@ -160,10 +163,13 @@ impl ReplayLabels {
                 "no valid labels in label set {label_set:?} (sessions are named by id: `mumi catalog ls`)"
             )));
         }
+        let grid_period_s = mumi_labeling::grid_period_s(&stamps)
+            .ok_or_else(|| bad("fewer than two labelled frames: no grid period".into()))?;
         Ok(Self {
             states,
             actions,
             variant,
+            grid_period_s,
         })
     }
 }
@@ -227,13 +233,13 @@ impl ReplayPolicy {
         }
     }
 
-    /// Replays a session's labels through its states.
-    pub fn of_labels(name: &str, labels: ReplayLabels, dt_s: f64, delay_s: f64) -> Self {
+    /// Replays a session's labels through its states, one action per period of its grid.
+    pub fn of_labels(name: &str, labels: ReplayLabels, delay_s: f64) -> Self {
         Self {
             actions: labels.actions,
             states: Some(labels.states),
             variant: labels.variant,
-            dt_s,
+            dt_s: labels.grid_period_s,
             delay_s,
             stall_after_s: None,
             name: name.into(),
@@ -348,8 +354,9 @@ mod tests {
             states: states.clone(),
             actions,
             variant: Variant::Chest,
+            grid_period_s: 0.1,
         };
-        let mut r = ReplayPolicy::of_labels("s", labels, 0.1, 0.0);
+        let mut r = ReplayPolicy::of_labels("s", labels, 0.0);
         // The robot is 2 cm behind and 1 cm low at t = 0.5 (frame 5).
         let mut here = states[5];
         here.base = Se2::new(0.13, 0.0, 0.0);

@@ -146,6 +146,8 @@ pub struct Processed {
     pub task_segment_ns: Option<[i64; 2]>,
     /// The scene the record holds (`scene`, JSON), kept verbatim.
     pub scene: Option<String>,
+    /// The frame grid's period, ns (`None` for a session that could not be read).
+    pub grid_period_ns: Option<i64>,
 }
 
 impl Processed {
@@ -173,6 +175,7 @@ impl Processed {
             imu_from_camera: [None, None],
             task_segment_ns: None,
             scene: None,
+            grid_period_ns: None,
         }
     }
 }
@@ -638,6 +641,7 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
         imu_from_camera: [rec.chest.imu_from_camera, rec.hand.imu_from_camera],
         task_segment_ns,
         scene,
+        grid_period_ns: Some((1e9 / cfg.assembly.rate_hz).round() as i64),
     }
 }
 

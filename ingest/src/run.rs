@@ -71,6 +71,7 @@ pub fn to_batch(p: &mut Processed, ingest_id: &str) -> SessionBatch {
         ingested_at_ms: now_ms(),
         task_segment_ns: p.task_segment_ns,
         scene: p.scene.clone(),
+        grid_period_ns: p.grid_period_ns,
     };
     let frames = p
         .frames

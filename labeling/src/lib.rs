@@ -29,7 +29,7 @@ pub mod codec;
 mod labels;
 
 pub use crate::{
-    build::{DT_S, Error, LABELING_VERSION, LabelSetSummary, build_label_set},
+    build::{Error, LABELING_VERSION, LabelSetSummary, build_label_set, grid_period_s},
     codec::{Action, DIM, State, decode, encode, encode_trajectory, step},
     labels::{
         ACTION_FLOOR, CONSTANT_RANGE, FrameInput, Normalizer, STATE_FLOOR, SessionLabels, Stats,

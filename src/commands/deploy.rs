@@ -220,8 +220,13 @@ fn learned(
     precision: Precision,
     device: &str,
     network_s: Option<f64>,
+    cfg: &RobotConfig,
 ) -> anyhow::Result<LearnedPolicy> {
     let info = RunInfo::read(run).with_context(|| format!("reading run {run:?}"))?;
+    if let Some(period_s) = info.data.grid_period_s {
+        cfg.check_grid_period(period_s)
+            .with_context(|| format!("deploying run {run:?}"))?;
+    }
     let Some(variant) = Variant::from_name(&info.data.variant) else {
         bail!(
             "run {run:?} was trained on labels of variant {:?} (expected chest or global)",
@@ -314,7 +319,7 @@ fn plan_trials(
         rig.height = h;
     }
     let network_s = p.latency_ms.map(|_| cfg.latency.network_s);
-    let policy = learned(run, p.precision, &p.device, network_s)?;
+    let policy = learned(run, p.precision, &p.device, network_s, cfg)?;
     let planned = (0..a.episodes)
         .map(|i| Planned {
             setting: Setting::Trial(task),
@@ -401,13 +406,9 @@ fn run_episode(
     let mut replay = match (&*episodes, &ep.replay) {
         (Episodes::Replay { root, label_set }, Some(id)) => {
             let labels = ReplayLabels::from_catalog(root, label_set, None, id)?;
-            let dt_s = mumi_labeling::DT_S;
-            Some(ReplayPolicy::of_labels(
-                id,
-                labels,
-                dt_s,
-                cfg.latency.network_s,
-            ))
+            cfg.check_grid_period(labels.grid_period_s)
+                .with_context(|| format!("replaying session {id}"))?;
+            Some(ReplayPolicy::of_labels(id, labels, cfg.latency.network_s))
         }
         _ => None,
     };
@@ -439,7 +440,13 @@ fn run_episode(
             (Some(r), _) => Box::new(r),
             (None, Episodes::Learned { run, policy }) => {
                 let p = &a.policy;
-                Box::new(learned(run, p.precision, &p.device, policy.network_s())?)
+                Box::new(learned(
+                    run,
+                    p.precision,
+                    &p.device,
+                    policy.network_s(),
+                    cfg,
+                )?)
             }
             (None, Episodes::Replay { .. }) => bail!("nothing to deploy"),
         };
@@ -552,7 +559,7 @@ fn run_on_robot(
     a: &RobotArgs,
     cfg: &RobotConfig,
 ) -> anyhow::Result<EpisodeSummary> {
-    let source = learned(&a.run, a.precision, "auto", None)?;
+    let source = learned(&a.run, a.precision, "auto", None, cfg)?;
     let s = mumi_deploy::run_realtime(robot, Box::new(source), cfg, a.max_s, estop(), &mut |_| {})?;
     robot.emergency_stop()?;
     print_episode(0, a.task.name(), &s);

@@ -48,6 +48,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         s.frames,
         s.labels_version
     );
+    if s.grid_period_s > 0.0 {
+        println!(
+            "frame grid: {:.0} ms ({:.0} Hz), the step of every action",
+            s.grid_period_s * 1e3,
+            1.0 / s.grid_period_s
+        );
+    }
     let verdict = if s.lateral_q99_mps < 0.03 {
         "under"
     } else {

@@ -48,6 +48,10 @@ pub struct DataSource {
     /// renders at to match).
     #[serde(default)]
     pub camera_px: Option<[u32; 2]>,
+    /// The labels' frame grid period, s: one action per period (`None` in runs trained
+    /// before it was recorded).
+    #[serde(default)]
+    pub grid_period_s: Option<f64>,
 }
 
 /// The sessions of each split, by id.
@@ -221,6 +225,7 @@ impl Dataset {
             labeling_version: set.header.labeling_version.clone(),
             tasks: Vec::new(),
             camera_px: None,
+            grid_period_s: None,
         };
         let sessions = session_spans(&ids, &valid);
         let n = ids.len();
@@ -239,6 +244,13 @@ impl Dataset {
         let mask = Tensor::from_slice(&mask_rows).view([n as i64, horizon as i64]);
 
         source.tasks = tasks_of(catalog, &at, &sessions)?;
+        source.grid_period_s = sessions.first().and_then(|s| {
+            let stamps: Vec<i64> = set.rows[s.start..s.start + s.len]
+                .iter()
+                .map(|r| r.t_ns)
+                .collect();
+            mumi_labeling::grid_period_s(&stamps)
+        });
         source.camera_px = match sessions.first() {
             Some(s) => camera_px(catalog, &at, &s.id)?,
             None => None,
