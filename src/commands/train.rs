@@ -32,6 +32,11 @@ pub struct Args {
     /// Overrides the config's seed.
     #[arg(long)]
     seed: Option<u64>,
+    /// Overrides the config's optimiser-step budget (whole epochs of at least this many
+    /// steps). The `sim` preset's is 5000; 8000 is the light task's better recipe on 100
+    /// demonstrations (BENCHMARKS.md), ~27 minutes on 2 cores.
+    #[arg(long)]
+    steps: Option<u64>,
     /// auto, cpu or cuda.
     #[arg(long, default_value = "auto")]
     device: String,
@@ -49,11 +54,12 @@ pub struct Args {
     rrd: Option<PathBuf>,
 }
 
-/// The config of `--config` or `--preset` (default: the paper's), with `--seed`.
+/// The config of `--config` or `--preset` (default: the paper's), with `--seed` and `--steps`.
 pub fn config(
     path: Option<&PathBuf>,
     preset: Option<Preset>,
     seed: Option<u64>,
+    steps: Option<u64>,
 ) -> anyhow::Result<TrainConfig> {
     let mut cfg = match (path, preset) {
         (Some(p), _) => TrainConfig::from_file(p)?,
@@ -62,6 +68,10 @@ pub fn config(
     };
     if let Some(s) = seed {
         cfg.seed = s;
+    }
+    if let Some(n) = steps {
+        anyhow::ensure!(n > 0, "--steps must be at least 1");
+        cfg.steps = Some(n);
     }
     Ok(cfg)
 }
@@ -84,7 +94,7 @@ fn print_run(out: &std::path::Path, cfg: &TrainConfig, info: &mumi_training::Run
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let cfg = config(args.config.as_ref(), args.preset, args.seed)?;
+    let cfg = config(args.config.as_ref(), args.preset, args.seed, args.steps)?;
     let device = args.device.parse::<DeviceChoice>()?.resolve()?;
     let catalog = Catalog::open_existing(&args.catalog)
         .with_context(|| format!("opening catalog {:?}", args.catalog))?;
