@@ -77,7 +77,7 @@ impl<'a> EpisodeRecorder<'a> {
         &mut self,
         odom_start: Se2,
         variant: Variant,
-        world: Option<&Box<WorldView>>,
+        world: Option<&WorldView>,
     ) -> mumi_viz::Result<()> {
         self.odom_start = odom_start;
         self.variant = variant;
@@ -113,12 +113,7 @@ impl<'a> EpisodeRecorder<'a> {
     }
 
     /// One control tick: the true world (robot, objects, goal distances) and the command.
-    fn tick(
-        &mut self,
-        t_s: f64,
-        c: &Command,
-        world: Option<&Box<WorldView>>,
-    ) -> mumi_viz::Result<()> {
+    fn tick(&mut self, t_s: f64, c: &Command, world: Option<&WorldView>) -> mumi_viz::Result<()> {
         let (p, r) = (&self.prefix, self.rec);
         r.set_seconds("sim_time", t_s);
         r.set_sequence("tick", *self.tick);
@@ -230,13 +225,13 @@ impl<'a> EpisodeRecorder<'a> {
                 odom_start,
                 variant,
                 world,
-            } => self.start(*odom_start, *variant, world.as_ref()),
+            } => self.start(*odom_start, *variant, world.as_deref()),
             DeployEvent::Tick {
                 t_s,
                 command,
                 world,
                 ..
-            } => self.tick(*t_s, command, world.as_ref()),
+            } => self.tick(*t_s, command, world.as_deref()),
             DeployEvent::Splice {
                 t_s,
                 splice,
