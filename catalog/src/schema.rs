@@ -244,127 +244,96 @@ impl TableSpec {
     /// A record batch of rows (each a value per column, in order), in the table's Arrow
     /// `schema` (the writer's, derived from the Delta schema).
     pub fn batch(&self, rows: &[Vec<Value>], schema: SchemaRef) -> Result<RecordBatch> {
-        let mut arrays: Vec<ArrayRef> = Vec::with_capacity(self.columns.len());
-        for (c, &(name, ty, nullable)) in self.columns.iter().enumerate() {
-            let bad = |v: &Value| Error::Schema {
-                table: self.name,
-                column: name,
-                reason: format!("value {v:?} for a {ty:?} column"),
-            };
-            let get = |r: &Vec<Value>| r.get(c).cloned().unwrap_or(Value::Null);
-            let array: ArrayRef = match ty {
-                ColumnType::Str => {
-                    let mut b = StringBuilder::new();
-                    for r in rows {
-                        match get(r) {
-                            Value::Str(s) => b.append_value(s),
-                            Value::Null if nullable => b.append_null(),
-                            v => return Err(bad(&v)),
-                        }
-                    }
-                    Arc::new(b.finish())
-                }
-                ColumnType::I64 => {
-                    let mut b = Int64Builder::new();
-                    for r in rows {
-                        match get(r) {
-                            Value::I64(x) => b.append_value(x),
-                            Value::Null if nullable => b.append_null(),
-                            v => return Err(bad(&v)),
-                        }
-                    }
-                    Arc::new(b.finish())
-                }
-                ColumnType::I32 => {
-                    let mut b = Int32Builder::new();
-                    for r in rows {
-                        match get(r) {
-                            Value::I32(x) => b.append_value(x),
-                            Value::Null if nullable => b.append_null(),
-                            v => return Err(bad(&v)),
-                        }
-                    }
-                    Arc::new(b.finish())
-                }
-                ColumnType::F64 => {
-                    let mut b = Float64Builder::new();
-                    for r in rows {
-                        match get(r) {
-                            Value::F64(x) if x.is_finite() => b.append_value(x),
-                            Value::F64(_) | Value::Null if nullable => b.append_null(),
-                            v => return Err(bad(&v)),
-                        }
-                    }
-                    Arc::new(b.finish())
-                }
-                ColumnType::Bool => {
-                    let mut b = BooleanBuilder::new();
-                    for r in rows {
-                        match get(r) {
-                            Value::Bool(x) => b.append_value(x),
-                            Value::Null if nullable => b.append_null(),
-                            v => return Err(bad(&v)),
-                        }
-                    }
-                    Arc::new(b.finish())
-                }
-                ColumnType::Bin => {
-                    let mut b = BinaryBuilder::new();
-                    for r in rows {
-                        match get(r) {
-                            Value::Bin(x) => b.append_value(x),
-                            Value::Null if nullable => b.append_null(),
-                            v => return Err(bad(&v)),
-                        }
-                    }
-                    Arc::new(b.finish())
-                }
-                ColumnType::StrList => {
-                    // The element field as the Delta schema has it.
-                    let element = match schema.field_with_name(name).map(|f| f.data_type().clone())
-                    {
-                        Ok(ArrowType::List(f)) => f.as_ref().clone(),
-                        _ => Field::new("element", ArrowType::Utf8, true),
-                    };
-                    let mut b = ListBuilder::new(StringBuilder::new()).with_field(element);
-                    for r in rows {
-                        match get(r) {
-                            Value::StrList(xs) => {
-                                for x in xs {
-                                    b.values().append_value(x);
-                                }
-                                b.append(true);
-                            }
-                            v => return Err(bad(&v)),
-                        }
-                    }
-                    Arc::new(b.finish())
-                }
-                ColumnType::F64List => {
-                    let element = match schema.field_with_name(name).map(|f| f.data_type().clone())
-                    {
-                        Ok(ArrowType::List(f)) => f.as_ref().clone(),
-                        _ => Field::new("element", ArrowType::Float64, true),
-                    };
-                    let mut b = ListBuilder::new(Float64Builder::new()).with_field(element);
-                    for r in rows {
-                        match get(r) {
-                            Value::F64List(xs) => {
-                                b.values().append_slice(&xs);
-                                b.append(true);
-                            }
-                            v => return Err(bad(&v)),
-                        }
-                    }
-                    Arc::new(b.finish())
-                }
-            };
-            arrays.push(array);
-        }
+        let arrays = (0..self.columns.len())
+            .map(|c| self.array(c, rows, &schema))
+            .collect::<Result<Vec<ArrayRef>>>()?;
         RecordBatch::try_new(schema, arrays).map_err(|e| Error::Schema {
             table: self.name,
             column: "*",
             reason: e.to_string(),
+        })
+    }
+
+    /// Column `c` of `rows` as an Arrow array: a value of another type, or a null where the
+    /// column allows none, is an error naming the column; a non-finite float is stored null
+    /// where the column allows it.
+    fn array(&self, c: usize, rows: &[Vec<Value>], schema: &SchemaRef) -> Result<ArrayRef> {
+        let (name, ty, nullable) = self.columns[c];
+        let bad = |v: &Value| Error::Schema {
+            table: self.name,
+            column: name,
+            reason: format!("value {v:?} for a {ty:?} column"),
+        };
+        let get = |r: &Vec<Value>| r.get(c).cloned().unwrap_or(Value::Null);
+        // A scalar column: one value per row, or a null where the column allows it.
+        macro_rules! scalars {
+            ($builder:ty, $variant:ident) => {{
+                let mut b = <$builder>::new();
+                for r in rows {
+                    match get(r) {
+                        Value::$variant(x) => b.append_value(x),
+                        Value::Null if nullable => b.append_null(),
+                        v => return Err(bad(&v)),
+                    }
+                }
+                Arc::new(b.finish()) as ArrayRef
+            }};
+        }
+        // A list column's element field as the Delta schema has it.
+        let element = |default: ArrowType| match schema
+            .field_with_name(name)
+            .map(|f| f.data_type().clone())
+        {
+            Ok(ArrowType::List(f)) => f.as_ref().clone(),
+            _ => Field::new("element", default, true),
+        };
+        Ok(match ty {
+            ColumnType::Str => scalars!(StringBuilder, Str),
+            ColumnType::I64 => scalars!(Int64Builder, I64),
+            ColumnType::I32 => scalars!(Int32Builder, I32),
+            ColumnType::Bool => scalars!(BooleanBuilder, Bool),
+            ColumnType::Bin => scalars!(BinaryBuilder, Bin),
+            ColumnType::F64 => {
+                let mut b = Float64Builder::new();
+                for r in rows {
+                    match get(r) {
+                        Value::F64(x) if x.is_finite() => b.append_value(x),
+                        Value::F64(_) | Value::Null if nullable => b.append_null(),
+                        v => return Err(bad(&v)),
+                    }
+                }
+                Arc::new(b.finish())
+            }
+            ColumnType::StrList => {
+                let mut b =
+                    ListBuilder::new(StringBuilder::new()).with_field(element(ArrowType::Utf8));
+                for r in rows {
+                    match get(r) {
+                        Value::StrList(xs) => {
+                            for x in xs {
+                                b.values().append_value(x);
+                            }
+                            b.append(true);
+                        }
+                        v => return Err(bad(&v)),
+                    }
+                }
+                Arc::new(b.finish())
+            }
+            ColumnType::F64List => {
+                let mut b =
+                    ListBuilder::new(Float64Builder::new()).with_field(element(ArrowType::Float64));
+                for r in rows {
+                    match get(r) {
+                        Value::F64List(xs) => {
+                            b.values().append_slice(&xs);
+                            b.append(true);
+                        }
+                        v => return Err(bad(&v)),
+                    }
+                }
+                Arc::new(b.finish())
+            }
         })
     }
 }
