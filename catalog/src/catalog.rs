@@ -179,45 +179,44 @@ impl Catalog {
         })
     }
 
-    /// Adds the nullable columns `spec` has and the table does not (a catalog written before
-    /// they existed), in one commit, before a write; older rows read them as null (reads
-    /// never write: a catalog on read-only storage stays readable). A missing column that
-    /// may not be null cannot be added: an error naming it.
-    async fn evolve(&self, spec: &TableSpec) -> Result<()> {
+    /// The table of `spec` as the next write should see it: with the nullable columns `spec`
+    /// has and the table does not (a catalog written before they existed) added in a commit
+    /// of their own; older rows read them as null (reads never write: a catalog on read-only
+    /// storage stays readable). A missing column that may not be null cannot be added: an
+    /// error naming it.
+    async fn table_for_write(&self, spec: &TableSpec) -> Result<DeltaTable> {
         let err = delta(spec.name, &self.root);
-        {
-            let table = self.load(spec.name, None).await?;
-            let schema = table.snapshot().map_err(&err)?.schema();
-            let missing: Vec<_> = spec
-                .delta_fields()
-                .into_iter()
-                .filter(|f| !schema.contains(f.name()))
-                .collect();
-            if missing.is_empty() {
-                return Ok(());
-            }
-            if let Some(f) = missing.iter().find(|f| !f.is_nullable()) {
-                return Err(Error::Schema {
-                    table: spec.name,
-                    column: spec
-                        .names()
-                        .into_iter()
-                        .find(|n| *n == f.name())
-                        .unwrap_or("?"),
-                    reason: "missing from an existing table and not nullable".into(),
-                });
-            }
-            match table.add_columns().with_fields(missing).await {
-                Ok(_) => Ok(()),
-                // Another process added them first.
-                Err(e) => {
-                    let table = self.load(spec.name, None).await?;
-                    let schema = table.snapshot().map_err(&err)?.schema();
-                    if spec.names().iter().all(|n| schema.contains(n)) {
-                        Ok(())
-                    } else {
-                        Err(err(e))
-                    }
+        let table = self.load(spec.name, None).await?;
+        let schema = table.snapshot().map_err(&err)?.schema();
+        let missing: Vec<_> = spec
+            .delta_fields()
+            .into_iter()
+            .filter(|f| !schema.contains(f.name()))
+            .collect();
+        if missing.is_empty() {
+            return Ok(table);
+        }
+        if let Some(f) = missing.iter().find(|f| !f.is_nullable()) {
+            return Err(Error::Schema {
+                table: spec.name,
+                column: spec
+                    .names()
+                    .into_iter()
+                    .find(|n| *n == f.name())
+                    .unwrap_or("?"),
+                reason: "missing from an existing table and not nullable".into(),
+            });
+        }
+        match table.add_columns().with_fields(missing).await {
+            Ok(table) => Ok(table),
+            // Another process added them first.
+            Err(e) => {
+                let table = self.load(spec.name, None).await?;
+                let schema = table.snapshot().map_err(&err)?.schema();
+                if spec.names().iter().all(|n| schema.contains(n)) {
+                    Ok(table)
+                } else {
+                    Err(err(e))
                 }
             }
         }
@@ -254,8 +253,7 @@ impl Catalog {
         rows: &[Vec<Value>],
         what: &str,
     ) -> Result<Version> {
-        self.evolve(spec).await?;
-        let mut table = self.load(spec.name, None).await?;
+        let mut table = self.table_for_write(spec).await?;
         let err = delta(spec.name, &self.root);
         let mut writer = RecordBatchWriter::for_table(&table)
             .map_err(&err)?

@@ -294,17 +294,21 @@ fn label_set(df: &DataFrame, name: &str) -> Result<LabelSet> {
         c.f64_lists("action")?,
         c.bools("valid")?,
     );
+    // The set-level columns repeat on every row: the first row's value is the set's.
+    let no_rows = |column: &str| c.err(column, format!("label set {name:?} has no rows"));
     let first = |column: &str| -> Result<String> {
-        c.strs(column)?
-            .into_iter()
-            .next()
-            .ok_or_else(|| c.err(column, format!("label set {name:?} has no rows")))
+        let ca = c
+            .column(column)?
+            .str()
+            .map_err(|e| c.err(column, e.to_string()))?;
+        ca.get(0).map(str::to_owned).ok_or_else(|| no_rows(column))
     };
     let first_i64 = |column: &str| -> Result<i64> {
-        c.i64s(column)?
-            .into_iter()
-            .next()
-            .ok_or_else(|| c.err(column, format!("label set {name:?} has no rows")))
+        let ca = c
+            .column(column)?
+            .i64()
+            .map_err(|e| c.err(column, e.to_string()))?;
+        ca.get(0).ok_or_else(|| no_rows(column))
     };
     let header = LabelSetHeader {
         name: name.to_owned(),
