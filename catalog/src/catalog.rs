@@ -686,22 +686,14 @@ mod tests {
             source: format!("/data/{id}.mcap"),
             task: "turn_off_the_light".into(),
             operator: "op".into(),
-            duration_s: 1.0,
             accepted: true,
             reject_reasons: vec![],
-            board_detections: [1, 1],
-            anchor_rms_mm: [1.0, 1.0],
-            anchor_rms_deg: [0.1, 0.1],
-            vio_sigma_max_mm: [1.0, 1.0],
-            vio_sigma_p95_mm: [1.0, 1.0],
-            stamp_jump_ms: [0.0, 0.0],
-            dropped_frames_pct: [0.0, 0.0],
-            displacement_m: 1.0,
-            hand_reach_max_m: 0.5,
-            lateral_v_q99_mps: 0.01,
-            sync_max_ms: 5.0,
+            quality: {
+                let mut q = crate::Quality::default();
+                q.set(crate::Metric::Duration, 1.0);
+                q
+            },
             gripper_calibration_m: [0.1, 0.03],
-            gripper_detections: 3,
             ingest_version: "test".into(),
             ingest_id: "run".into(),
             ingested_at_ms: 1,
@@ -711,14 +703,26 @@ mod tests {
         }
     }
 
-    /// A catalog written before the sessions had their scene and grid period: it stays
-    /// readable as it is (the new columns read as None), and the next write adds the columns,
-    /// keeping the old rows and landing the new one with its values.
+    /// A catalog written before the sessions had their scene, grid period and stamp counts,
+    /// with its columns in another order: it stays readable as it is (the new columns read as
+    /// None or NaN), and the next write adds the columns, keeping the old rows and landing the
+    /// new one with its values in the right columns.
     #[test]
     fn an_older_table_gains_new_nullable_columns_at_its_next_write() {
         let dir = tempfile::tempdir().unwrap();
-        let mut old = sessions_spec();
+        // The layout before the quality table: no scene, grid period or stamp counts, and
+        // `duration_s` after the identity columns.
+        let spec = sessions_spec();
+        let mut old = spec.clone();
         old.columns.truncate(old.columns.len() - 2);
+        old.columns.retain(|c| !c.0.starts_with("stamps_backwards"));
+        let d = old
+            .columns
+            .iter()
+            .position(|c| c.0 == "duration_s")
+            .unwrap();
+        let duration = old.columns.remove(d);
+        old.columns.insert(4, duration);
         {
             let cat = Catalog {
                 root: std::fs::canonicalize(dir.path()).unwrap(),
@@ -730,8 +734,12 @@ mod tests {
             for spec in [old.clone(), frames_spec(), snapshots_spec(), labels_spec()] {
                 cat.ensure(&spec).unwrap();
             }
-            let mut row = record("old", None).values(0);
-            row.truncate(old.columns.len());
+            let new_row = record("old", None).values(0);
+            let row: Vec<_> = old
+                .names()
+                .iter()
+                .map(|n| new_row[spec.names().iter().position(|m| m == n).unwrap()].clone())
+                .collect();
             cat.rt
                 .block_on(cat.append_rows(&old, &[row], "test"))
                 .unwrap();
@@ -754,6 +762,19 @@ mod tests {
             .map(|r| (r.session_id.as_str(), r.grid_period_ns))
             .collect();
         assert_eq!(periods, [("new", Some(100_000_000)), ("old", None)]);
+        // Columns land by name whatever the table's order; a gained count reads as NaN.
+        let durations: Vec<f64> = after.iter().map(|r| r.duration_s()).collect();
+        assert_eq!(durations, [1.0, 1.0]);
+        assert!(
+            after[1]
+                .quality
+                .node(crate::Metric::StampsBackwards, 0)
+                .is_nan()
+        );
+        assert_eq!(
+            after[0].quality.node(crate::Metric::StampsBackwards, 0),
+            0.0
+        );
         // The add-column commit and the append: two versions; the old one still reads.
         assert_eq!(cat.versions().unwrap().sessions, v + 2);
         let old_rows = cat

@@ -33,6 +33,7 @@
 mod browse;
 mod catalog;
 mod error;
+mod quality;
 mod read;
 mod records;
 mod report;
@@ -42,6 +43,7 @@ pub use crate::{
     browse::{SessionFilter, SessionOverview},
     catalog::{AppendOutcome, At, Catalog, Snapshot, TableVersions, Version, now_ms},
     error::{Error, Result},
+    quality::{Check, Kind, METRICS, Metric, MetricSpec, NODES, Quality, Scope, quality_columns},
     records::{
         FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionBatch, SessionRecord, StoredPose,
     },

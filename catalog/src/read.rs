@@ -6,6 +6,7 @@
 //! task segment, scene and grid period) read as `None` from an older catalog.
 
 use crate::catalog::{At, Catalog, Version};
+use crate::quality::Quality;
 use crate::records::{FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionRecord};
 use crate::{DataFrame, Error, Result};
 
@@ -138,13 +139,17 @@ impl<'a> Columns<'a> {
             .collect())
     }
 
-    /// Two columns `{prefix}_chest` and `{prefix}_hand` as pairs.
-    fn f64_pairs(&self, prefix: &str) -> Result<Vec<[f64; 2]>> {
-        let (a, b) = (
-            self.f64s(&format!("{prefix}_chest"))?,
-            self.f64s(&format!("{prefix}_hand"))?,
-        );
-        Ok(a.into_iter().zip(b).map(|(a, b)| [a, b]).collect())
+    /// Numbers of an integer or float column as floats, null (or a column the table does
+    /// not have) as NaN.
+    fn numbers(&self, name: &str) -> Result<Vec<f64>> {
+        let Ok(c) = self.df.column(name) else {
+            return Ok(vec![f64::NAN; self.df.height()]);
+        };
+        let c = c
+            .cast(&polars::prelude::DataType::Float64)
+            .map_err(|e| self.err(name, e.to_string()))?;
+        let ca = c.f64().map_err(|e| self.err(name, e.to_string()))?;
+        Ok(ca.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
     }
 }
 
@@ -171,34 +176,12 @@ fn session_records(df: &DataFrame) -> Result<Vec<SessionRecord>> {
         c.strs("task")?,
         c.strs("operator")?,
     );
-    let (duration, accepted, reasons) = (
-        c.f64s("duration_s")?,
-        c.bools("accepted")?,
-        c.str_lists("reject_reasons")?,
-    );
-    let board = [
-        c.i64s("board_detections_chest")?,
-        c.i64s("board_detections_hand")?,
-    ];
-    let (anchor_mm, anchor_deg, sigma_max, sigma_p95, jump, dropped) = (
-        c.f64_pairs("anchor_rms_mm")?,
-        c.f64_pairs("anchor_rms_deg")?,
-        c.f64_pairs("vio_sigma_max_mm")?,
-        c.f64_pairs("vio_sigma_p95_mm")?,
-        c.f64_pairs("stamp_jump_ms")?,
-        c.f64_pairs("dropped_frames_pct")?,
-    );
-    let (displacement, reach, lateral, sync) = (
-        c.f64s("displacement_m")?,
-        c.f64s("hand_reach_max_m")?,
-        c.f64s("lateral_v_q99_mps")?,
-        c.f64s("sync_max_ms")?,
-    );
-    let (open, closed, detections) = (
-        c.f64s("gripper_open_m")?,
-        c.f64s("gripper_closed_m")?,
-        c.i64s("gripper_detections")?,
-    );
+    let (accepted, reasons) = (c.bools("accepted")?, c.str_lists("reject_reasons")?);
+    let quality = crate::quality::quality_columns()
+        .into_iter()
+        .map(|(name, m, n)| Ok((m, n, c.numbers(&name)?)))
+        .collect::<Result<Vec<_>>>()?;
+    let (open, closed) = (c.f64s("gripper_open_m")?, c.f64s("gripper_closed_m")?);
     let (version, ingest_id, at_ms) = (
         c.strs("ingest_version")?,
         c.strs("ingest_id")?,
@@ -216,22 +199,19 @@ fn session_records(df: &DataFrame) -> Result<Vec<SessionRecord>> {
             source: sources[i].clone(),
             task: tasks[i].clone(),
             operator: operators[i].clone(),
-            duration_s: duration[i],
             accepted: accepted[i],
             reject_reasons: reasons[i].clone(),
-            board_detections: [board[0][i], board[1][i]],
-            anchor_rms_mm: anchor_mm[i],
-            anchor_rms_deg: anchor_deg[i],
-            vio_sigma_max_mm: sigma_max[i],
-            vio_sigma_p95_mm: sigma_p95[i],
-            stamp_jump_ms: jump[i],
-            dropped_frames_pct: dropped[i],
-            displacement_m: displacement[i],
-            hand_reach_max_m: reach[i],
-            lateral_v_q99_mps: lateral[i],
-            sync_max_ms: sync[i],
+            quality: {
+                let mut q = Quality::default();
+                for (m, n, values) in &quality {
+                    match n {
+                        Some(n) => q.set_node(*m, *n, values[i]),
+                        None => q.set(*m, values[i]),
+                    }
+                }
+                q
+            },
             gripper_calibration_m: [open[i], closed[i]],
-            gripper_detections: detections[i],
             ingest_version: version[i].clone(),
             ingest_id: ingest_id[i].clone(),
             ingested_at_ms: at_ms[i],

@@ -1,6 +1,7 @@
 //! Typed rows of the tables: sessions and frames as ingest writes them, label sets as
 //! labeling writes them; `crate::read` reads them back.
 
+use crate::quality::{Metric, Quality};
 use crate::schema::Value;
 
 /// A pose as stored: position (m) then quaternion `(w, x, y, z)`.
@@ -17,38 +18,14 @@ pub struct SessionRecord {
     pub task: String,
     /// Operator from the metadata record.
     pub operator: String,
-    /// Span of the 10 Hz grid, s.
-    pub duration_s: f64,
     /// Whether every quality check passed.
     pub accepted: bool,
     /// `metric=value>threshold` or a name, for every failed check.
     pub reject_reasons: Vec<String>,
-    /// Board detections, chest and hand.
-    pub board_detections: [i64; 2],
-    /// Anchor residual RMS, mm, chest and hand.
-    pub anchor_rms_mm: [f64; 2],
-    /// Anchor residual RMS, degrees.
-    pub anchor_rms_deg: [f64; 2],
-    /// Largest VIO position sigma, mm.
-    pub vio_sigma_max_mm: [f64; 2],
-    /// 95th percentile VIO position sigma, mm.
-    pub vio_sigma_p95_mm: [f64; 2],
-    /// Largest stamp gap beyond the period, ms.
-    pub stamp_jump_ms: [f64; 2],
-    /// Camera frames missing, %.
-    pub dropped_frames_pct: [f64; 2],
-    /// Largest base displacement, m.
-    pub displacement_m: f64,
-    /// Largest hand distance from the arm base, m.
-    pub hand_reach_max_m: f64,
-    /// 0.99-quantile of lateral base speed, m/s.
-    pub lateral_v_q99_mps: f64,
-    /// Largest image-to-grid offset, ms.
-    pub sync_max_ms: f64,
+    /// Every quality metric ([`crate::METRICS`]), the grid's span (`duration_s`) among them.
+    pub quality: Quality,
     /// Gripper calibration: fingertip distance open, closed, m.
     pub gripper_calibration_m: [f64; 2],
-    /// Fingertip detections.
-    pub gripper_detections: i64,
     /// Version of the processing.
     pub ingest_version: String,
     /// The ingest run that wrote this row (its frames carry the same id).
@@ -68,6 +45,11 @@ pub struct SessionRecord {
 }
 
 impl SessionRecord {
+    /// Span of the frame grid, s.
+    pub fn duration_s(&self) -> f64 {
+        self.quality.get(Metric::Duration)
+    }
+
     /// The row's values in `sessions_spec` order.
     pub fn values(&self, n_frames: usize) -> Vec<Value> {
         let f = Value::F64;
@@ -76,31 +58,14 @@ impl SessionRecord {
             Value::Str(self.source.clone()),
             Value::Str(self.task.clone()),
             Value::Str(self.operator.clone()),
-            f(self.duration_s),
             Value::I64(n_frames as i64),
             Value::Bool(self.accepted),
             Value::StrList(self.reject_reasons.clone()),
-            Value::I64(self.board_detections[0]),
-            Value::I64(self.board_detections[1]),
         ];
-        for pair in [
-            self.anchor_rms_mm,
-            self.anchor_rms_deg,
-            self.vio_sigma_max_mm,
-            self.vio_sigma_p95_mm,
-            self.stamp_jump_ms,
-            self.dropped_frames_pct,
-        ] {
-            v.extend([f(pair[0]), f(pair[1])]);
-        }
+        v.extend(self.quality.values());
         v.extend([
-            f(self.displacement_m),
-            f(self.hand_reach_max_m),
-            f(self.lateral_v_q99_mps),
-            f(self.sync_max_ms),
             f(self.gripper_calibration_m[0]),
             f(self.gripper_calibration_m[1]),
-            Value::I64(self.gripper_detections),
             Value::Str(self.ingest_version.clone()),
             Value::Str(self.ingest_id.clone()),
             Value::I64(self.ingested_at_ms),

@@ -8,7 +8,10 @@ use std::fmt::Write as _;
 use plotters::prelude::*;
 use polars::prelude::*;
 
+use std::collections::HashMap;
+
 use crate::catalog::{At, Catalog};
+use crate::records::SessionRecord;
 use crate::{Error, Result};
 
 /// A quality threshold to draw on its metric's histogram.
@@ -16,6 +19,8 @@ use crate::{Error, Result};
 pub struct Threshold {
     /// The `sessions` column, e.g. `anchor_rms_mm_hand`.
     pub column: String,
+    /// Its unit, as printed (empty for a count).
+    pub unit: &'static str,
     /// The limit.
     pub limit: f64,
     /// Whether values above (true) or below (false) the limit fail.
@@ -175,44 +180,37 @@ fn lines_svg(title: &str, series: &[Series], equal_aspect: bool) -> Result<Strin
     Ok(svg)
 }
 
-/// Builds the report of the catalog as of `at`.
+/// Builds the report of the catalog as of `at`: a summary, the sessions table, each checked
+/// metric's histogram against its threshold, and each session's plots.
 pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<String> {
-    let sessions = catalog.sessions(at)?;
+    let mut sessions = catalog.session_records(at)?;
+    sessions.sort_by(|a, b| (&a.task, &a.source).cmp(&(&b.task, &b.source)));
     let frames = catalog.frames(at, None, false)?;
-    let pe = |source| Error::Polars {
-        source,
-        path: catalog.root().to_path_buf(),
-    };
-    let sessions = if sessions.height() > 0 {
-        sessions
-            .sort(["task", "source"], Default::default())
-            .map_err(pe)?
-    } else {
-        sessions
-    };
-    let n = sessions.height();
-    let ids = strs(&sessions, "session_id");
-    let accepted: Vec<bool> = sessions
-        .column("accepted")
-        .ok()
-        .and_then(|c| {
-            c.bool()
-                .ok()
-                .map(|b| b.iter().map(|x| x.unwrap_or(false)).collect())
-        })
-        .unwrap_or_default();
-    let durations: Vec<f64> = f64s(&sessions, "duration_s")
-        .into_iter()
-        .map(|d| d.unwrap_or(0.0))
-        .collect();
-    let total: f64 = durations.iter().sum();
-    let passed: f64 = durations
-        .iter()
-        .zip(&accepted)
-        .filter(|(_, a)| **a)
-        .map(|(d, _)| d)
-        .sum();
+    let mut html = summary(catalog, at, &sessions);
+    html.push_str(&sessions_table(&sessions, &frames));
+    html.push_str(&histograms(&sessions, thresholds)?);
+    html.push_str(&session_plots(catalog, &sessions, &frames)?);
+    html.push_str("</body></html>\n");
+    Ok(html)
+}
 
+fn verdict(accepted: bool) -> (&'static str, &'static str) {
+    if accepted {
+        ("ok", "pass")
+    } else {
+        ("bad", "fail")
+    }
+}
+
+/// The page head and the summary line: sessions, verdicts, the share of time that passed.
+fn summary(catalog: &Catalog, at: &At, sessions: &[SessionRecord]) -> String {
+    let total: f64 = sessions.iter().map(|s| s.duration_s()).sum();
+    let passed: f64 = sessions
+        .iter()
+        .filter(|s| s.accepted)
+        .map(|s| s.duration_s())
+        .sum();
+    let accepted = sessions.iter().filter(|s| s.accepted).count();
     let mut html = String::new();
     let _ = write!(
         html,
@@ -221,14 +219,14 @@ pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<St
          td,th{{border:1px solid #ccc;padding:3px 6px;text-align:left}} .ok{{color:#080;font-weight:bold}} .bad{{color:#b00;font-weight:bold}} \
          .grid{{display:flex;flex-wrap:wrap;gap:8px}} h3{{margin-bottom:4px}}</style></head><body>\
          <h1>Mobile UMI — data quality</h1><p>Catalog <code>{}</code>, {}.</p>\
-         <p><b>{n}</b> sessions, <b>{}</b> accepted, <b>{}</b> rejected; <b>{:.1} %</b> of {:.1} s of recorded time passed.</p>",
+         <p><b>{}</b> sessions, <b>{accepted}</b> accepted, <b>{}</b> rejected; <b>{:.1} %</b> of {:.1} s of recorded time passed.</p>",
         esc(&catalog.root().display().to_string()),
         match at {
             At::Latest => "newest versions".to_string(),
             At::Snapshot(s) => format!("snapshot <code>{}</code>", esc(s)),
         },
-        accepted.iter().filter(|a| **a).count(),
-        accepted.iter().filter(|a| !**a).count(),
+        sessions.len(),
+        sessions.len() - accepted,
         if total > 0.0 {
             100.0 * passed / total
         } else {
@@ -236,64 +234,58 @@ pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<St
         },
         total
     );
+    html
+}
 
-    // Sessions table.
-    html.push_str("<h2>Sessions</h2><table><tr><th>session</th><th>task</th><th>verdict</th><th>s</th><th>frames</th><th>reasons</th><th>source</th></tr>");
-    let reasons: Vec<String> = sessions
-        .column("reject_reasons")
-        .ok()
-        .and_then(|c| {
-            c.list().ok().map(|l| {
-                (0..l.len())
-                    .map(|i| {
-                        l.get_as_series(i)
-                            .and_then(|s| {
-                                s.str()
-                                    .ok()
-                                    .map(|ca| ca.iter().flatten().collect::<Vec<_>>().join(", "))
-                            })
-                            .unwrap_or_default()
-                    })
-                    .collect()
-            })
-        })
-        .unwrap_or_default();
-    let (mut tasks, mut sources) = (strs(&sessions, "task"), strs(&sessions, "source"));
-    // A column missing from an older catalog reads as empty: pad every column to n rows.
-    let mut ids = ids;
-    let mut accepted = accepted;
-    let mut durations = durations;
-    ids.resize(n, String::new());
-    tasks.resize(n, String::new());
-    sources.resize(n, String::new());
-    accepted.resize(n, false);
-    durations.resize(n, 0.0);
-    let n_frames = f64s(&sessions, "n_frames");
-    for i in 0..n {
+/// One row per session: id, task, verdict, length, frames, reasons, source.
+fn sessions_table(sessions: &[SessionRecord], frames: &DataFrame) -> String {
+    let mut n_frames: HashMap<String, usize> = HashMap::new();
+    for id in strs(frames, "session_id") {
+        *n_frames.entry(id).or_default() += 1;
+    }
+    let mut html = String::from(
+        "<h2>Sessions</h2><table><tr><th>session</th><th>task</th><th>verdict</th><th>s</th><th>frames</th><th>reasons</th><th>source</th></tr>",
+    );
+    for s in sessions {
+        let (class, word) = verdict(s.accepted);
         let _ = write!(
             html,
-            "<tr><td><code>{}</code></td><td>{}</td><td class=\"{}\">{}</td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            esc(&ids[i]),
-            esc(&tasks[i]),
-            if accepted[i] { "ok" } else { "bad" },
-            if accepted[i] { "pass" } else { "fail" },
-            durations[i],
-            n_frames.get(i).copied().flatten().unwrap_or(0.0),
-            esc(reasons.get(i).map(String::as_str).unwrap_or("")),
-            esc(&sources[i])
+            "<tr><td><code>{}</code></td><td>{}</td><td class=\"{class}\">{word}</td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            esc(&s.session_id),
+            esc(&s.task),
+            s.duration_s(),
+            n_frames.get(&s.session_id).copied().unwrap_or(0),
+            esc(&s.reject_reasons.join(", ")),
+            esc(&s.source)
         );
     }
     html.push_str("</table>");
+    html
+}
 
-    // Metric histograms.
-    html.push_str("<h2>Metrics against their thresholds</h2><div class=\"grid\">");
+/// Each thresholded metric's histogram over the sessions (a metric no session has is left
+/// out).
+fn histograms(sessions: &[SessionRecord], thresholds: &[Threshold]) -> Result<String> {
+    let mut html = String::from("<h2>Metrics against their thresholds</h2><div class=\"grid\">");
     for t in thresholds {
-        let values: Vec<f64> = f64s(&sessions, &t.column).into_iter().flatten().collect();
-        if values.is_empty() && n > 0 {
+        let values: Vec<f64> = sessions
+            .iter()
+            .filter_map(|s| {
+                let columns = s.quality.columns();
+                columns.into_iter().find(|c| c.0 == t.column).map(|c| c.3)
+            })
+            .filter(|v| v.is_finite())
+            .collect();
+        if values.is_empty() && !sessions.is_empty() {
             continue;
         }
+        let unit = if t.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {}", t.unit)
+        };
         let title = format!(
-            "{} ({} {})",
+            "{} ({} {}{unit})",
             t.column,
             if t.upper { "max" } else { "min" },
             t.limit
@@ -301,74 +293,88 @@ pub fn report(catalog: &Catalog, at: &At, thresholds: &[Threshold]) -> Result<St
         html.push_str(&histogram_svg(&title, &values, Some(t))?);
     }
     html.push_str("</div>");
+    Ok(html)
+}
 
-    // Per-session plots.
-    html.push_str("<h2>Sessions, one by one</h2>");
-    for i in 0..n {
-        let id = &ids[i];
+/// Per session: the base path, the chest-relative hand over time and in x–z, the gripper.
+fn session_plots(
+    catalog: &Catalog,
+    sessions: &[SessionRecord],
+    frames: &DataFrame,
+) -> Result<String> {
+    let pe = |source| Error::Polars {
+        source,
+        path: catalog.root().to_path_buf(),
+    };
+    let mut html = String::from("<h2>Sessions, one by one</h2>");
+    for s in sessions {
         let f = if frames.height() > 0 {
             frames
                 .clone()
                 .lazy()
-                .filter(col("session_id").eq(lit(id.clone())))
+                .filter(col("session_id").eq(lit(s.session_id.clone())))
                 .collect()
                 .map_err(pe)?
         } else {
             frames.clone()
         };
+        let (class, word) = verdict(s.accepted);
         let _ = write!(
             html,
-            "<h3>{} <small>{} · <span class=\"{}\">{}</span></small></h3><div class=\"grid\">",
-            esc(&sources[i]),
-            esc(&tasks[i]),
-            if accepted[i] { "ok" } else { "bad" },
-            if accepted[i] { "pass" } else { "fail" }
+            "<h3>{} <small>{} · <span class=\"{class}\">{word}</span></small></h3><div class=\"grid\">",
+            esc(&s.source),
+            esc(&s.task),
         );
         if f.height() == 0 {
             html.push_str("<p>no frames</p></div>");
             continue;
         }
-        let xy = |a: &str, b: &str| -> Vec<(f64, f64)> {
-            f64s(&f, a)
-                .into_iter()
-                .zip(f64s(&f, b))
-                .filter_map(|(x, y)| Some((x?, y?)))
-                .collect()
-        };
-        let t0 = f64s(&f, "t_ns").first().copied().flatten().unwrap_or(0.0);
-        let time_of = |name: &str| -> Vec<(f64, f64)> {
-            f64s(&f, "t_ns")
-                .into_iter()
-                .zip(f64s(&f, name))
-                .filter_map(|(t, v)| Some(((t? - t0) * 1e-9, v?)))
-                .collect()
-        };
-        html.push_str(&lines_svg(
-            "base path, top view (m)",
-            &[("base", xy("base_x", "base_y"), BLUE)],
-            true,
-        )?);
-        html.push_str(&lines_svg(
-            "hand relative to chest (m)",
-            &[
-                ("x right", time_of("rel_x"), RED),
-                ("y down", time_of("rel_y"), GREEN),
-                ("z forward", time_of("rel_z"), BLUE),
-            ],
-            false,
-        )?);
-        html.push_str(&lines_svg(
-            "hand path in chest, x–z (m)",
-            &[("x, z", xy("rel_x", "rel_z"), MAGENTA)],
-            true,
-        )?);
-        html.push_str(&lines_svg(
-            "gripper aperture over time (s)",
-            &[("gripper", time_of("gripper"), BLACK)],
-            false,
-        )?);
+        html.push_str(&frame_plots(&f)?);
         html.push_str("</div>");
     }
-    html.push_str("</body></html>\n");
+    Ok(html)
+}
+
+/// The four plots of one session's frames.
+fn frame_plots(f: &DataFrame) -> Result<String> {
+    let xy = |a: &str, b: &str| -> Vec<(f64, f64)> {
+        f64s(f, a)
+            .into_iter()
+            .zip(f64s(f, b))
+            .filter_map(|(x, y)| Some((x?, y?)))
+            .collect()
+    };
+    let t0 = f64s(f, "t_ns").first().copied().flatten().unwrap_or(0.0);
+    let time_of = |name: &str| -> Vec<(f64, f64)> {
+        f64s(f, "t_ns")
+            .into_iter()
+            .zip(f64s(f, name))
+            .filter_map(|(t, v)| Some(((t? - t0) * 1e-9, v?)))
+            .collect()
+    };
+    let mut html = lines_svg(
+        "base path, top view (m)",
+        &[("base", xy("base_x", "base_y"), BLUE)],
+        true,
+    )?;
+    html.push_str(&lines_svg(
+        "hand relative to chest (m)",
+        &[
+            ("x right", time_of("rel_x"), RED),
+            ("y down", time_of("rel_y"), GREEN),
+            ("z forward", time_of("rel_z"), BLUE),
+        ],
+        false,
+    )?);
+    html.push_str(&lines_svg(
+        "hand path in chest, x–z (m)",
+        &[("x, z", xy("rel_x", "rel_z"), MAGENTA)],
+        true,
+    )?);
+    html.push_str(&lines_svg(
+        "gripper aperture over time (s)",
+        &[("gripper", time_of("gripper"), BLACK)],
+        false,
+    )?);
     Ok(html)
 }

@@ -1,11 +1,11 @@
 //! The tables' columns: one list per table, from which both the Delta schema (table creation)
 //! and the Arrow record batches (writes) are derived, so the two never disagree.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use deltalake_core::arrow::array::{
     ArrayRef, BinaryBuilder, BooleanBuilder, Float64Builder, Int32Builder, Int64Builder,
-    ListBuilder, StringBuilder,
+    ListBuilder, StringBuilder, new_null_array,
 };
 use deltalake_core::arrow::datatypes::{DataType as ArrowType, Field, SchemaRef};
 use deltalake_core::arrow::record_batch::RecordBatch;
@@ -69,7 +69,7 @@ pub struct TableSpec {
 }
 
 fn pose_columns(prefix: &'static str) -> Vec<(&'static str, ColumnType, bool)> {
-    // Leaked once per process: the column names are static by design.
+    // Leaked once per process (the spec is built once): the column names are static by design.
     ["x", "y", "z", "qw", "qx", "qy", "qz"]
         .into_iter()
         .map(|c| {
@@ -82,8 +82,14 @@ fn pose_columns(prefix: &'static str) -> Vec<(&'static str, ColumnType, bool)> {
         .collect()
 }
 
-/// The `sessions` table: one row per session (DESIGN.md §7).
+/// The `sessions` table: one row per session (DESIGN.md §7), its quality metrics the
+/// columns of [`crate::METRICS`].
 pub fn sessions_spec() -> TableSpec {
+    static SPEC: OnceLock<TableSpec> = OnceLock::new();
+    SPEC.get_or_init(build_sessions_spec).clone()
+}
+
+fn build_sessions_spec() -> TableSpec {
     use ColumnType::*;
     let mut columns = vec![
         ("session_id", Str, false),
@@ -92,38 +98,14 @@ pub fn sessions_spec() -> TableSpec {
         ("operator", Str, false),
     ];
     columns.extend([
-        ("duration_s", F64, false),
         ("n_frames", I64, false),
         ("accepted", Bool, false),
         ("reject_reasons", StrList, false),
     ]);
-    for m in ["board_detections_chest", "board_detections_hand"] {
-        columns.push((m, I64, false));
-    }
-    for m in [
-        "anchor_rms_mm_chest",
-        "anchor_rms_mm_hand",
-        "anchor_rms_deg_chest",
-        "anchor_rms_deg_hand",
-        "vio_sigma_max_mm_chest",
-        "vio_sigma_max_mm_hand",
-        "vio_sigma_p95_mm_chest",
-        "vio_sigma_p95_mm_hand",
-        "stamp_jump_ms_chest",
-        "stamp_jump_ms_hand",
-        "dropped_frames_pct_chest",
-        "dropped_frames_pct_hand",
-        "displacement_m",
-        "hand_reach_max_m",
-        "lateral_v_q99_mps",
-        "sync_max_ms",
-        "gripper_open_m",
-        "gripper_closed_m",
-    ] {
-        columns.push((m, F64, true));
-    }
+    columns.extend(crate::quality::schema_columns());
     columns.extend([
-        ("gripper_detections", I64, false),
+        ("gripper_open_m", F64, true),
+        ("gripper_closed_m", F64, true),
         ("ingest_version", Str, false),
         ("ingest_id", Str, false),
         ("ingested_at_ms", I64, false),
@@ -141,6 +123,11 @@ pub fn sessions_spec() -> TableSpec {
 
 /// The `frames` table: one row per 10 Hz step, partitioned by session.
 pub fn frames_spec() -> TableSpec {
+    static SPEC: OnceLock<TableSpec> = OnceLock::new();
+    SPEC.get_or_init(build_frames_spec).clone()
+}
+
+fn build_frames_spec() -> TableSpec {
     use ColumnType::*;
     let mut columns = vec![
         ("session_id", Str, false),
@@ -241,11 +228,31 @@ impl TableSpec {
         self.columns.iter().map(|c| c.0).collect()
     }
 
-    /// A record batch of rows (each a value per column, in order), in the table's Arrow
-    /// `schema` (the writer's, derived from the Delta schema).
+    /// A record batch of rows (each a value per column, in spec order), in the table's Arrow
+    /// `schema` (the writer's, derived from the Delta schema). Columns are matched by name, so
+    /// a table whose columns were laid out in another order (an older catalog, or columns
+    /// added by schema evolution) takes the rows as they are; a column of the table the spec
+    /// does not have is written null where it may be.
     pub fn batch(&self, rows: &[Vec<Value>], schema: SchemaRef) -> Result<RecordBatch> {
-        let arrays = (0..self.columns.len())
-            .map(|c| self.array(c, rows, &schema))
+        let arrays = schema
+            .fields()
+            .iter()
+            .map(
+                |field| match self.columns.iter().position(|c| c.0 == field.name()) {
+                    Some(c) => self.array(c, rows, &schema),
+                    None if field.is_nullable() => {
+                        Ok(new_null_array(field.data_type(), rows.len()))
+                    }
+                    None => Err(Error::Schema {
+                        table: self.name,
+                        column: "*",
+                        reason: format!(
+                            "the table's column {} is not nullable and unknown here",
+                            field.name()
+                        ),
+                    }),
+                },
+            )
             .collect::<Result<Vec<ArrayRef>>>()?;
         RecordBatch::try_new(schema, arrays).map_err(|e| Error::Schema {
             table: self.name,

@@ -1,7 +1,24 @@
 //! The catalog's Delta tables: append, dedupe, read back with Polars, snapshots and time
 //! travel, and frames of uncommitted sessions staying invisible.
 
-use mumi_catalog::{At, Catalog, Error, FrameRecord, SessionBatch, SessionFilter, SessionRecord};
+use mumi_catalog::{
+    At, Catalog, Error, FrameRecord, Metric, Quality, SessionBatch, SessionFilter, SessionRecord,
+};
+
+/// The metrics of a test session with `frames` frames: one not computed (NaN).
+fn quality(frames: usize) -> Quality {
+    let mut q = Quality::default();
+    q.set(Metric::Duration, frames as f64 / 10.0);
+    q.set_node(Metric::BoardDetections, 0, 12.0);
+    q.set_node(Metric::BoardDetections, 1, 9.0);
+    q.set_node(Metric::AnchorRmsMm, 0, 3.1);
+    q.set_node(Metric::AnchorRmsMm, 1, f64::NAN);
+    q.set_node(Metric::StampsBackwards, 1, 2.0);
+    q.set(Metric::LateralSpeed, 0.01);
+    q.set(Metric::SyncMax, 7.0);
+    q.set(Metric::GripperDetections, 5.0);
+    q
+}
 
 fn session(id: &str, ingest: &str, frames: usize) -> SessionBatch {
     let session = SessionRecord {
@@ -9,26 +26,14 @@ fn session(id: &str, ingest: &str, frames: usize) -> SessionBatch {
         source: format!("/data/{id}.mcap"),
         task: "tea_bag_placement".into(),
         operator: "op".into(),
-        duration_s: frames as f64 / 10.0,
         accepted: frames > 1,
         reject_reasons: if frames > 1 {
             vec![]
         } else {
             vec!["duration_s=0.100<2".into(), "truncated".into()]
         },
-        board_detections: [12, 9],
-        anchor_rms_mm: [3.1, f64::NAN],
-        anchor_rms_deg: [0.3, 0.4],
-        vio_sigma_max_mm: [1.0, 1.2],
-        vio_sigma_p95_mm: [0.9, 1.1],
-        stamp_jump_ms: [0.0, 0.0],
-        dropped_frames_pct: [0.0, 0.0],
-        displacement_m: 1.0,
-        hand_reach_max_m: 0.5,
-        lateral_v_q99_mps: 0.01,
-        sync_max_ms: 7.0,
+        quality: quality(frames),
         gripper_calibration_m: [0.1, 0.03],
-        gripper_detections: 5,
         ingest_version: "test".into(),
         ingest_id: ingest.into(),
         ingested_at_ms: 1,
@@ -193,11 +198,12 @@ fn typed_reads_return_the_records_written() {
             (&r.session_id, &r.task, r.accepted, &r.reject_reasons),
             (&w.session_id, &w.task, w.accepted, &w.reject_reasons)
         );
-        assert!(same_f64(r.anchor_rms_mm[1], w.anchor_rms_mm[1]), "{r:?}");
-        assert_eq!(r.anchor_rms_mm[0], w.anchor_rms_mm[0]);
+        // Every metric reads back as written, the NaN one as NaN, counts as counts.
+        for ((c, _, _, a), (_, _, _, b)) in r.quality.columns().iter().zip(w.quality.columns()) {
+            assert!(same_f64(*a, b), "{c}: {a} vs {b}");
+        }
         assert_eq!((r.task_segment_ns, &r.scene), (w.task_segment_ns, &w.scene));
         assert_eq!(r.grid_period_ns, w.grid_period_ns);
-        assert_eq!(r.board_detections, w.board_detections);
         assert_eq!(r.gripper_calibration_m, w.gripper_calibration_m);
     }
 

@@ -5,10 +5,11 @@
 //! ```toml
 //! [topics]
 //! odometry = "/{node}/vio/odom"
-//! [quality]
+//! [quality]                # any limit of mumi_catalog::METRICS, by its key
 //! vio_sigma_max_mm = 30.0
 //! ```
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -16,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::anchor::AnchorConfig;
 use crate::detect::DetectConfig;
 use crate::{Error, Result};
+use mumi_catalog::{Check, METRICS, Metric};
 use mumi_session::TopicNames;
 
 /// Resampling and smoothing (§III-F).
@@ -42,110 +44,113 @@ impl Default for AssemblyConfig {
     }
 }
 
-/// Quality thresholds (DESIGN.md §7); a session beyond any is stored with
-/// `accepted = false` and the reason `metric=value>threshold`.
+/// Quality limits (DESIGN.md §7): the rig's `[quality]` table sets the limit of any check of
+/// [`mumi_catalog::METRICS`] by its key (`vio_sigma_max_mm`, `anchor_rms_max_mm`,
+/// `anchor_rms_max_deg`, `board_detections_min`, `stamp_jump_max_ms`,
+/// `dropped_frames_max_pct`, `displacement_max_m`, `hand_reach_max_m`,
+/// `lateral_v_q99_max_mps`, `sync_max_ms`, `duration_min_s`); the table's default holds for
+/// the others. A session beyond any limit is stored with `accepted = false` and the reason
+/// `metric=value>limit`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(try_from = "RawQuality", into = "RawQuality")]
 pub struct QualityConfig {
-    /// Largest VIO position sigma of a node, mm. Default 50.
-    pub vio_sigma_max_mm: f64,
-    /// Largest anchoring residual RMS, mm. Default 30 (the paper measured 12.1).
-    pub anchor_rms_max_mm: f64,
-    /// Largest anchoring residual RMS, degrees. Default 2 (the paper measured 0.86).
-    pub anchor_rms_max_deg: f64,
-    /// Fewest board detections per node, among the frames ingest looks at. Default 10.
-    pub board_detections_min: usize,
-    /// Largest base displacement from the first frame, m (the workspace). Default 4.
-    pub displacement_max_m: f64,
+    /// Limits the rig sets, by the metric they bound.
+    pub limits: BTreeMap<Metric, f64>,
     /// The arm base in the chest camera frame, m: where the robot's arm would be mounted
-    /// relative to its body camera (below and ahead of it). Default (0, 0.3, 0.1).
+    /// relative to its body camera (below and ahead of it), for the hand-reach metric.
+    /// Default (0, 0.3, 0.1).
     pub arm_base_in_chest_m: [f64; 3],
-    /// Largest hand distance from the arm base, m (Piper: 0.627). Default 0.627.
-    pub hand_reach_max_m: f64,
-    /// Largest image-to-grid offset, ms (30 Hz nearest neighbour: ≤ 16.7). Default 25.
-    pub sync_max_ms: f64,
-    /// Largest 0.99-quantile of the base's lateral speed, m/s. Default 0.15: the paper
-    /// expects under 0.03 for forward/backward/turn-in-place gaits, but a chest camera ahead
-    /// of the turning axis moves sideways when the operator turns (0.11 in the fixtures).
-    pub lateral_v_q99_max_mps: f64,
-    /// Largest stamp gap beyond a stream's period, ms. Default 250.
-    pub stamp_jump_max_ms: f64,
-    /// Largest share of camera frames missing, %. Default 10.
-    pub dropped_frames_max_pct: f64,
-    /// Shortest span both nodes cover, s. Default 2.
-    pub duration_min_s: f64,
 }
 
 impl Default for QualityConfig {
     fn default() -> Self {
         Self {
-            vio_sigma_max_mm: 50.0,
-            anchor_rms_max_mm: 30.0,
-            anchor_rms_max_deg: 2.0,
-            board_detections_min: 10,
-            displacement_max_m: 4.0,
+            limits: BTreeMap::new(),
             arm_base_in_chest_m: [0.0, 0.3, 0.1],
-            hand_reach_max_m: 0.627,
-            sync_max_ms: 25.0,
-            lateral_v_q99_max_mps: 0.15,
-            stamp_jump_max_ms: 250.0,
-            dropped_frames_max_pct: 10.0,
-            duration_min_s: 2.0,
         }
     }
 }
 
-impl QualityConfig {
-    /// Each thresholded `sessions` column with its limit, for the quality report.
-    pub fn thresholds(&self) -> Vec<mumi_catalog::Threshold> {
-        let t = |column: String, limit: f64, upper: bool| mumi_catalog::Threshold {
-            column,
-            limit,
-            upper,
-        };
-        let mut out = Vec::new();
-        for node in ["chest", "hand"] {
-            out.push(t(
-                format!("vio_sigma_max_mm_{node}"),
-                self.vio_sigma_max_mm,
-                true,
-            ));
-            out.push(t(
-                format!("anchor_rms_mm_{node}"),
-                self.anchor_rms_max_mm,
-                true,
-            ));
-            out.push(t(
-                format!("anchor_rms_deg_{node}"),
-                self.anchor_rms_max_deg,
-                true,
-            ));
-            out.push(t(
-                format!("board_detections_{node}"),
-                self.board_detections_min as f64,
-                false,
-            ));
-            out.push(t(
-                format!("stamp_jump_ms_{node}"),
-                self.stamp_jump_max_ms,
-                true,
-            ));
-            out.push(t(
-                format!("dropped_frames_pct_{node}"),
-                self.dropped_frames_max_pct,
-                true,
-            ));
+/// The key of the one `[quality]` entry that is not a limit.
+const ARM_BASE_KEY: &str = "arm_base_in_chest_m";
+
+/// A `[quality]` entry as written: a limit, or the arm base point.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(untagged)]
+enum RawEntry {
+    Limit(f64),
+    Point([f64; 3]),
+}
+
+type RawQuality = BTreeMap<String, RawEntry>;
+
+impl TryFrom<RawQuality> for QualityConfig {
+    type Error = String;
+
+    fn try_from(raw: RawQuality) -> std::result::Result<Self, String> {
+        let mut cfg = Self::default();
+        for (key, entry) in raw {
+            match (Metric::of_key(&key), entry) {
+                (None, RawEntry::Point(p)) if key == ARM_BASE_KEY => cfg.arm_base_in_chest_m = p,
+                (Some(m), RawEntry::Limit(v)) => {
+                    cfg.limits.insert(m, v);
+                }
+                (None, _) if key != ARM_BASE_KEY => {
+                    let keys: Vec<&str> = METRICS.iter().filter_map(|s| s.check.key()).collect();
+                    return Err(format!(
+                        "unknown field `{key}`, expected `{ARM_BASE_KEY}` or a limit: {}",
+                        keys.join(", ")
+                    ));
+                }
+                (_, _) => return Err(format!("`{key}` has the wrong type")),
+            }
         }
-        out.push(t("displacement_m".into(), self.displacement_max_m, true));
-        out.push(t("hand_reach_max_m".into(), self.hand_reach_max_m, true));
-        out.push(t(
-            "lateral_v_q99_mps".into(),
-            self.lateral_v_q99_max_mps,
-            true,
-        ));
-        out.push(t("sync_max_ms".into(), self.sync_max_ms, true));
-        out.push(t("duration_s".into(), self.duration_min_s, false));
-        out
+        Ok(cfg)
+    }
+}
+
+impl From<QualityConfig> for RawQuality {
+    fn from(cfg: QualityConfig) -> Self {
+        let mut raw: RawQuality = METRICS
+            .iter()
+            .filter_map(|s| {
+                Some((
+                    s.check.key()?.to_owned(),
+                    RawEntry::Limit(cfg.limit(s.metric)),
+                ))
+            })
+            .collect();
+        raw.insert(
+            ARM_BASE_KEY.into(),
+            RawEntry::Point(cfg.arm_base_in_chest_m),
+        );
+        raw
+    }
+}
+
+impl QualityConfig {
+    /// The limit of a metric's check: the rig's, else the table's default (NaN for a metric
+    /// without a check).
+    pub fn limit(&self, m: Metric) -> f64 {
+        self.limits
+            .get(&m)
+            .copied()
+            .or_else(|| m.spec().check.default_limit())
+            .unwrap_or(f64::NAN)
+    }
+
+    /// Each checked `sessions` column with its limit, for the quality report.
+    pub fn thresholds(&self) -> Vec<mumi_catalog::Threshold> {
+        mumi_catalog::quality_columns()
+            .into_iter()
+            .filter(|(_, m, _)| !matches!(m.spec().check, Check::None))
+            .map(|(column, m, _)| mumi_catalog::Threshold {
+                column,
+                unit: m.spec().unit,
+                limit: self.limit(m),
+                upper: m.spec().check.upper(),
+            })
+            .collect()
     }
 }
 
@@ -213,8 +218,8 @@ mod tests {
         )
         .unwrap();
         let cfg = IngestConfig::from_file(&p).unwrap();
-        assert_eq!(cfg.quality.vio_sigma_max_mm, 20.0);
-        assert_eq!(cfg.quality.sync_max_ms, 25.0);
+        assert_eq!(cfg.quality.limit(Metric::VioSigmaMax), 20.0);
+        assert_eq!(cfg.quality.limit(Metric::SyncMax), 25.0);
         assert_eq!(cfg.topics.imu, "/{node}/imu");
         std::fs::write(&p, "[quality]\nvio_sigma = 20.0\n").unwrap();
         let err = IngestConfig::from_file(&p).unwrap_err().to_string();
@@ -222,6 +227,9 @@ mod tests {
             err.contains("vio_sigma") && err.contains("rig.toml"),
             "{err}"
         );
+        std::fs::write(&p, "[quality]\narm_base_in_chest_m = 2.0\n").unwrap();
+        let err = IngestConfig::from_file(&p).unwrap_err().to_string();
+        assert!(err.contains("arm_base_in_chest_m"), "{err}");
         std::fs::write(&p, "[assembly]\nsavgol_window = 4\n").unwrap();
         let err = IngestConfig::from_file(&p).unwrap_err().to_string();
         assert!(

@@ -7,7 +7,8 @@
 //! [`mumi_session::Recording`] into 10 Hz frames: the ChArUco board detected in both cameras
 //! ([`Detector`]), each node's VIO anchored to the board's frame ([`robust_anchor`]), the hand
 //! made chest-relative, the base projected to SE(2), the gripper read from the fingertip
-//! markers, and the quality metrics the gate checks. [`ingest`] does that for every session
+//! markers, and the quality metrics the gate checks (the table of them is
+//! [`mumi_catalog::METRICS`]; the rig sets their limits in [`QualityConfig`]). [`ingest`] does that for every session
 //! under a path, in parallel, and commits the rows to the catalog in batches.
 //!
 //! ### Bad input
@@ -30,6 +31,6 @@ pub use crate::{
         decode_gray, isometry_from_rvec_tvec,
     },
     error::{Error, Result},
-    process::{FrameRow, INGEST_VERSION, Metrics, NodeMetrics, Processed, process},
+    process::{FrameRow, INGEST_VERSION, Processed, process},
     run::{BATCH_SESSIONS, IngestSummary, ingest, ingest_one, to_batch},
 };

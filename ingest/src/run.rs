@@ -40,32 +40,15 @@ fn stored(p: &Isometry3<f64>) -> [f64; 7] {
 
 /// A processed session as catalog rows (consumes the frames' JPEG bytes).
 pub fn to_batch(p: &mut Processed, ingest_id: &str) -> SessionBatch {
-    let m = &p.metrics;
-    let pair = |f: fn(&crate::process::NodeMetrics) -> f64| [f(&m.chest), f(&m.hand)];
     let session = SessionRecord {
         session_id: p.session_id.clone(),
         source: p.source.display().to_string(),
         task: p.task.clone(),
         operator: p.operator.clone(),
-        duration_s: p.duration_s,
         accepted: p.accepted(),
         reject_reasons: p.reject_reasons.clone(),
-        board_detections: [
-            m.chest.board_detections as i64,
-            m.hand.board_detections as i64,
-        ],
-        anchor_rms_mm: pair(|n| n.anchor_rms_mm),
-        anchor_rms_deg: pair(|n| n.anchor_rms_deg),
-        vio_sigma_max_mm: pair(|n| n.vio_sigma_max_mm),
-        vio_sigma_p95_mm: pair(|n| n.vio_sigma_p95_mm),
-        stamp_jump_ms: pair(|n| n.stamp_jump_max_ms),
-        dropped_frames_pct: pair(|n| n.dropped_frames_pct),
-        displacement_m: m.displacement_m,
-        hand_reach_max_m: m.hand_reach_max_m,
-        lateral_v_q99_mps: m.lateral_v_q99_mps,
-        sync_max_ms: m.sync_max_ms,
+        quality: p.quality.clone(),
         gripper_calibration_m: p.gripper_calibration_m,
-        gripper_detections: m.gripper_detections as i64,
         ingest_version: INGEST_VERSION.into(),
         ingest_id: ingest_id.into(),
         ingested_at_ms: now_ms(),

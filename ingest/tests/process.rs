@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use mumi_catalog::Metric;
 use mumi_ingest::{IngestConfig, Processed, process};
 use mumi_session::{TopicNames, read_recording};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
@@ -62,12 +63,12 @@ fn run(name: &str, truth: &str) -> Processed {
     eprintln!(
         "{name}: {} frames, rel error {mm:.2} mm / {deg:.3}° RMS, gripper {grip:.3}; anchors chest {:.2} mm / {:.3}° ({} det), hand {:.2} mm / {:.3}° ({} det); reasons {:?}",
         p.frames.len(),
-        p.metrics.chest.anchor_rms_mm,
-        p.metrics.chest.anchor_rms_deg,
-        p.metrics.chest.board_detections,
-        p.metrics.hand.anchor_rms_mm,
-        p.metrics.hand.anchor_rms_deg,
-        p.metrics.hand.board_detections,
+        p.quality.node(Metric::AnchorRmsMm, 0),
+        p.quality.node(Metric::AnchorRmsDeg, 0),
+        p.quality.node(Metric::BoardDetections, 0),
+        p.quality.node(Metric::AnchorRmsMm, 1),
+        p.quality.node(Metric::AnchorRmsDeg, 1),
+        p.quality.node(Metric::BoardDetections, 1),
         p.reject_reasons
     );
     assert!(mm <= 5.0, "{name}: rel position error {mm} mm RMS");
@@ -80,7 +81,7 @@ fn run(name: &str, truth: &str) -> Processed {
 fn session_a_decouples_within_bounds() {
     let p = run("session-a.mcap", "session-a.truth.csv");
     assert!(p.frames.len() >= 29, "{} frames", p.frames.len());
-    assert!(p.metrics.chest.anchor_rms_mm.is_finite() && p.metrics.hand.anchor_rms_mm.is_finite());
+    assert!((0..2).all(|n| p.quality.node(Metric::AnchorRmsMm, n).is_finite()));
     assert!(p.accepted(), "{:?}", p.reject_reasons);
     assert_eq!(p.task, "tea_bag_placement");
 }
@@ -92,7 +93,10 @@ fn session_b_decouples_within_bounds() {
     assert!(p.accepted(), "{:?}", p.reject_reasons);
     // 10 Hz grid on absolute 100 ms boundaries; images at most half a frame away.
     assert!(p.frames.iter().all(|f| f.t_ns % 100_000_000 == 0));
-    assert!(p.metrics.sync_max_ms <= 16.7 + 7.0);
+    assert!(p.quality.get(Metric::SyncMax) <= 16.7 + 7.0);
+    // The fixtures' operator turns with the chest camera ahead of the turning axis.
+    let lateral = p.quality.get(Metric::LateralSpeed);
+    assert!(lateral > 0.0 && lateral < 0.15, "lateral q99 {lateral} m/s");
 }
 
 /// Damage made in memory on a good recording: each gets its named reason.

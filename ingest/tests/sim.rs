@@ -3,6 +3,7 @@
 //! with the reason that names it.
 
 use indicatif::ProgressBar;
+use mumi_catalog::Metric;
 use mumi_ingest::{IngestConfig, Processed, process};
 use mumi_session::{TopicNames, read_recording};
 use mumi_sim::{Fault, RigConfig, Task, plan, simulate_session};
@@ -57,26 +58,22 @@ fn all_four_tasks_decouple_within_bounds_and_pass() {
     for task in Task::ALL {
         let (p, truth) = run(task, None, None);
         let (mm, deg, grip) = errors(&p, &truth);
-        let m = &p.metrics;
+        let q = &p.quality;
+        let metrics: Vec<String> = q
+            .columns()
+            .iter()
+            .map(|(c, _, _, v)| format!("{c} {v:.3}"))
+            .collect();
         eprintln!(
-            "{task}: {} frames, rel {mm:.2} mm / {deg:.3}°, gripper {grip:.3}; board det {}/{}, anchor {:.1}/{:.1} mm, reach {:.3} m, lateral q99 {:.3} m/s, disp {:.2} m, sync {:.1} ms, vio sigma {:.1}/{:.1} mm",
+            "{task}: {} frames, rel {mm:.2} mm / {deg:.3}°, gripper {grip:.3}; {}",
             p.frames.len(),
-            m.chest.board_detections,
-            m.hand.board_detections,
-            m.chest.anchor_rms_mm,
-            m.hand.anchor_rms_mm,
-            m.hand_reach_max_m,
-            m.lateral_v_q99_mps,
-            m.displacement_m,
-            m.sync_max_ms,
-            m.chest.vio_sigma_max_mm,
-            m.hand.vio_sigma_max_mm
+            metrics.join(", ")
         );
         assert!(mm <= 5.0 && deg <= 0.5, "{task}: {mm} mm, {deg}°");
         assert!(grip < 0.05, "{task}: gripper error {grip}");
         assert!(p.accepted(), "{task}: {:?}", p.reject_reasons);
         assert!(
-            m.lateral_v_q99_mps < 0.03,
+            q.get(Metric::LateralSpeed) < 0.03,
             "{task}: the sim operator keeps lateral speed under 3 cm/s"
         );
     }

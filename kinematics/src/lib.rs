@@ -56,7 +56,7 @@ pub use crate::{
     se2::{Se2, d_se2, wrap_angle},
     so3::{d_so3, hemisphere, quat_from_wxyz, quat_to_wxyz},
     stats::quantile,
-    unicycle::{UnicycleStep, project_nonholonomic},
+    unicycle::{UnicycleStep, lateral_speed_q99_mps, lateral_speeds_mps, project_nonholonomic},
 };
 pub use nalgebra::{
     Isometry3, Matrix3, Point3, Quaternion, Translation3, UnitQuaternion, Vector2, Vector3,

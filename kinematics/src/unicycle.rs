@@ -60,6 +60,22 @@ pub fn project_nonholonomic(path: &[Se2], dt_s: f64) -> (Vec<Se2>, Vec<f64>) {
     (out, lateral)
 }
 
+/// The lateral speed `v⊥` of every step of a planar path sampled every `dt_s`, m/s: the one
+/// definition ([`UnicycleStep::between`]) that the labels' projection drops and the sessions'
+/// quality metric bounds.
+pub fn lateral_speeds_mps(path: &[Se2], dt_s: f64) -> Vec<f64> {
+    path.windows(2)
+        .map(|w| UnicycleStep::between(&w[0], &w[1], dt_s).lateral_mps)
+        .collect()
+}
+
+/// The 0.99-quantile of `|v⊥|` over lateral speeds, m/s (the paper expects under 0.03 for
+/// forward, backward and turn-in-place gaits); `None` for no finite speed.
+pub fn lateral_speed_q99_mps(lateral_mps: &[f64]) -> Option<f64> {
+    let abs: Vec<f64> = lateral_mps.iter().map(|v| v.abs()).collect();
+    crate::quantile(&abs, 0.99)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

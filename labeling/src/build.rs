@@ -75,7 +75,7 @@ pub struct LabelSetSummary {
     pub frames: usize,
     /// The 0.99-quantile over all sessions of the lateral base speed the projection dropped,
     /// m/s (the paper's protocol keeps it under 0.03).
-    pub lateral_q99_mps: f64,
+    pub lateral_v_q99_mps: f64,
     /// The frame grid's period every session shares, s (0 for a set without sessions).
     pub grid_period_s: f64,
     /// Frames whose unknown gripper was filled from a neighbour.
@@ -213,9 +213,9 @@ pub fn build_label_set(
     let stats = Stats::fit(&all);
     let lateral: Vec<f64> = all
         .iter()
-        .flat_map(|l| l.lateral_mps.iter().map(|v| v.abs()))
+        .flat_map(|l| l.lateral_mps.iter().copied())
         .collect();
-    let lateral_q99_mps = mumi_kinematics::quantile(&lateral, 0.99).unwrap_or(0.0);
+    let lateral_v_q99_mps = mumi_kinematics::lateral_speed_q99_mps(&lateral).unwrap_or(0.0);
 
     let header = LabelSetHeader {
         name: name.into(),
@@ -250,7 +250,7 @@ pub fn build_label_set(
         snapshot: snapshot.into(),
         sessions: per_session.len(),
         frames,
-        lateral_q99_mps,
+        lateral_v_q99_mps,
         grid_period_s,
         gripper_filled: all.iter().map(|l| l.gripper_filled).sum(),
         stats,

@@ -74,10 +74,10 @@ pub struct SessionLabels {
 }
 
 impl SessionLabels {
-    /// The 0.99-quantile of the dropped lateral speed, m/s (the paper expects < 0.03).
-    pub fn lateral_q99_mps(&self) -> f64 {
-        let v: Vec<f64> = self.lateral_mps.iter().map(|x| x.abs()).collect();
-        mumi_kinematics::quantile(&v, 0.99).unwrap_or(0.0)
+    /// The 0.99-quantile of the dropped lateral speed, m/s (the paper expects < 0.03;
+    /// [`mumi_kinematics::lateral_speed_q99_mps`], the sessions' `lateral_v_q99_mps`).
+    pub fn lateral_v_q99_mps(&self) -> f64 {
+        mumi_kinematics::lateral_speed_q99_mps(&self.lateral_mps).unwrap_or(0.0)
     }
 }
 
@@ -428,9 +428,9 @@ mod tests {
         // Walking (0.3, 0.03) m/s in W_c with the heading at 0.2 rad: the lateral part.
         let expect = (-0.3 * 0.2f64.sin() + 0.03 * 0.2f64.cos()).abs();
         assert!(
-            (l.lateral_q99_mps() - expect).abs() < 1e-9,
+            (l.lateral_v_q99_mps() - expect).abs() < 1e-9,
             "{}",
-            l.lateral_q99_mps()
+            l.lateral_v_q99_mps()
         );
         // The projected base only moves along its heading: each action's Δy is ~0.
         assert!(l.actions.iter().all(|a| a.base.y_m.abs() < 1e-12));

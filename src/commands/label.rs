@@ -55,14 +55,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             1.0 / s.grid_period_s
         );
     }
-    let verdict = if s.lateral_q99_mps < 0.03 {
+    let verdict = if s.lateral_v_q99_mps < 0.03 {
         "under"
     } else {
         "OVER"
     };
     println!(
         "lateral speed dropped by the non-holonomic projection: q0.99 = {:.4} m/s ({verdict} 0.03)",
-        s.lateral_q99_mps
+        s.lateral_v_q99_mps
     );
     if s.gripper_filled > 0 {
         println!(
