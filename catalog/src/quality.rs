@@ -9,8 +9,6 @@
 
 use std::collections::BTreeMap;
 
-use crate::schema::{ColumnType, Value};
-
 /// The nodes a per-node metric has a column for, in order.
 pub const NODES: [&str; 2] = ["chest", "hand"];
 
@@ -238,22 +236,6 @@ pub fn quality_columns() -> Vec<(String, Metric, Option<usize>)> {
         .collect()
 }
 
-/// The `sessions` columns of the quality table: a count as a nullable integer, a measurement
-/// as a nullable float (null where it could not be computed).
-pub(crate) fn schema_columns() -> Vec<(&'static str, ColumnType, bool)> {
-    quality_columns()
-        .into_iter()
-        .map(|(name, m, _)| {
-            let ty = match m.spec().kind {
-                Kind::Real => ColumnType::F64,
-                Kind::Count => ColumnType::I64,
-            };
-            // Leaked once per process: the column names are static by design.
-            (&*Box::leak(name.into_boxed_str()), ty, true)
-        })
-        .collect()
-}
-
 /// A session's quality values: per metric one number, or one per node; 0 until measured,
 /// NaN where it could not be (stored null).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -295,18 +277,6 @@ impl Quality {
         quality_columns()
             .into_iter()
             .map(|(c, m, n)| (c, m, n, self.at(m, n)))
-            .collect()
-    }
-
-    /// The stored values, in [`quality_columns`] order (a count as an integer, a NaN as null).
-    pub(crate) fn values(&self) -> Vec<Value> {
-        self.columns()
-            .into_iter()
-            .map(|(_, m, _, v)| match (m.spec().kind, v.is_finite()) {
-                (_, false) => Value::Null,
-                (Kind::Real, true) => Value::F64(v),
-                (Kind::Count, true) => Value::I64(v as i64),
-            })
             .collect()
     }
 
@@ -373,14 +343,5 @@ mod tests {
                 "sync_max_ms=30.000>25",
             ]
         );
-        // A NaN is stored null, a count as an integer.
-        let values = q.values();
-        let at = |c: &str| {
-            let i = quality_columns().iter().position(|x| x.0 == c).unwrap();
-            values[i].clone()
-        };
-        assert_eq!(at("anchor_rms_mm_chest"), Value::Null);
-        assert_eq!(at("stamps_backwards_hand"), Value::I64(3));
-        assert_eq!(at("duration_s"), Value::F64(5.0));
     }
 }

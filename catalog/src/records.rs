@@ -1,7 +1,7 @@
 //! Typed rows of the tables: sessions and frames as ingest writes them, label sets as
 //! labeling writes them; `crate::read` reads them back.
 
-use crate::quality::{Metric, Quality};
+use crate::quality::{Kind, Metric, Quality};
 use crate::schema::Value;
 
 /// A pose as stored: position (m) then quaternion `(w, x, y, z)`.
@@ -62,7 +62,14 @@ impl SessionRecord {
             Value::Bool(self.accepted),
             Value::StrList(self.reject_reasons.clone()),
         ];
-        v.extend(self.quality.values());
+        // The quality table's columns: a count as an integer, a NaN as null.
+        v.extend(self.quality.columns().into_iter().map(|(_, m, _, x)| {
+            match (m.spec().kind, x.is_finite()) {
+                (_, false) => Value::Null,
+                (Kind::Real, true) => Value::F64(x),
+                (Kind::Count, true) => Value::I64(x as i64),
+            }
+        }));
         v.extend([
             f(self.gripper_calibration_m[0]),
             f(self.gripper_calibration_m[1]),

@@ -11,6 +11,7 @@ use deltalake_core::arrow::datatypes::{DataType as ArrowType, Field, SchemaRef};
 use deltalake_core::arrow::record_batch::RecordBatch;
 use deltalake_core::kernel::{ArrayType, DataType, StructField};
 
+use crate::quality::Kind;
 use crate::{Error, Result};
 
 /// A column's type.
@@ -102,7 +103,7 @@ fn build_sessions_spec() -> TableSpec {
         ("accepted", Bool, false),
         ("reject_reasons", StrList, false),
     ]);
-    columns.extend(crate::quality::schema_columns());
+    columns.extend(quality_columns());
     columns.extend([
         ("gripper_open_m", F64, true),
         ("gripper_closed_m", F64, true),
@@ -119,6 +120,22 @@ fn build_sessions_spec() -> TableSpec {
         columns,
         partition_by: vec![],
     }
+}
+
+/// The `sessions` columns of the quality table: a count as a nullable integer, a measurement
+/// as a nullable float (null where it could not be computed).
+fn quality_columns() -> Vec<(&'static str, ColumnType, bool)> {
+    crate::quality::quality_columns()
+        .into_iter()
+        .map(|(name, m, _)| {
+            let ty = match m.spec().kind {
+                Kind::Real => ColumnType::F64,
+                Kind::Count => ColumnType::I64,
+            };
+            // Leaked once per process (the spec is built once): the names are static by design.
+            (&*Box::leak(name.into_boxed_str()), ty, true)
+        })
+        .collect()
 }
 
 /// The `frames` table: one row per 10 Hz step, partitioned by session.

@@ -222,11 +222,39 @@ pub fn render(
     )
     .map_err(cv("image"))?;
     let camera_from_world = world_from_camera.inverse();
-    let kmat = Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0);
+    for v in visible_quads(quads, k, &camera_from_world) {
+        paint(&mut image, &v, k, &camera_from_world)?;
+    }
+    Ok(image)
+}
 
-    // Visible quads with their clipped outline and depth, painted far to near.
-    let mut visible: Vec<(f64, &Quad, Vec<Point>, f64)> = Vec::new();
-    for quad in quads {
+/// A quad in view: its clipped outline in pixels, its nearest depth, and the distance it is
+/// painted by (far to near).
+struct Visible<'a> {
+    quad: &'a Quad,
+    pixels: Vec<Point>,
+    z_min_m: f64,
+    order_m: f64,
+}
+
+/// The pixel bounding box of an outline: (min x, max x, min y, max y).
+fn bounds(pixels: &[Point]) -> (i32, i32, i32, i32) {
+    pixels.iter().fold(
+        (i32::MAX, i32::MIN, i32::MAX, i32::MIN),
+        |(x0, x1, y0, y1), p| (x0.min(p.x), x1.max(p.x), y0.min(p.y), y1.max(p.y)),
+    )
+}
+
+/// The quads facing the camera and inside the image, clipped at the near plane, sorted far
+/// to near.
+fn visible_quads<'a>(
+    quads: &[&'a Quad],
+    k: &Intrinsics,
+    camera_from_world: &Isometry3<f64>,
+) -> Vec<Visible<'a>> {
+    let (w, h) = (k.width as i32, k.height as i32);
+    let mut visible: Vec<Visible> = Vec::new();
+    for &quad in quads {
         let camera_from_quad = camera_from_world * quad.world_from_quad;
         // The camera centre in quad coordinates: the face is seen from z < 0.
         let eye = camera_from_quad.inverse() * Point3::origin();
@@ -250,12 +278,7 @@ pub fn render(
                 Point::new(u.clamp(-1e6, 1e6) as i32, v.clamp(-1e6, 1e6) as i32)
             })
             .collect();
-        let (min_x, max_x) = pixels
-            .iter()
-            .fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.x), b.max(p.x)));
-        let (min_y, max_y) = pixels
-            .iter()
-            .fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
+        let (min_x, max_x, min_y, max_y) = bounds(&pixels);
         if max_x < 0 || max_y < 0 || min_x >= w || min_y >= h {
             continue;
         }
@@ -263,87 +286,98 @@ pub fn render(
             .iter()
             .fold(Vector3::zeros(), |acc, p| acc + p.coords)
             / 4.0;
-        let z_min = clipped
+        let z_min_m = clipped
             .iter()
             .map(|p| p.z)
             .fold(f64::INFINITY, f64::min)
             .max(NEAR_M);
-        visible.push((centre.norm() - quad.depth_bias_m, quad, pixels, z_min));
+        visible.push(Visible {
+            quad,
+            pixels,
+            z_min_m,
+            order_m: centre.norm() - quad.depth_bias_m,
+        });
     }
-    visible.sort_by(|a, b| b.0.total_cmp(&a.0));
+    visible.sort_by(|a, b| b.order_m.total_cmp(&a.order_m));
+    visible
+}
 
-    for (_, quad, pixels, z_min) in visible {
-        let camera_from_quad = camera_from_world * quad.world_from_quad;
-        let r = camera_from_quad.rotation.to_rotation_matrix();
-        let t = camera_from_quad.translation.vector;
-        // The quad's width on screen where it is nearest: picks the mip level.
-        let edge_px = k.fx * quad.width_m / z_min;
-        let texture = quad.texture.level_for(edge_px);
-        let sx = quad.width_m / f64::from(texture.cols());
-        let sy = quad.height_m / f64::from(texture.rows());
-        // texture pixel (u, v) → camera point R (u sx, v sy, 0) + t → image K p.
-        let plane =
-            Matrix3::from_columns(&[r.matrix().column(0) * sx, r.matrix().column(1) * sy, t]);
-        let homography = kmat * plane;
+/// Paints one visible quad: its texture (the mip level for its nearest on-screen width)
+/// warped by the plane's homography into its bounding box, masked by its outline.
+fn paint(
+    image: &mut Mat,
+    v: &Visible,
+    k: &Intrinsics,
+    camera_from_world: &Isometry3<f64>,
+) -> Result<()> {
+    let (w, h) = (k.width as i32, k.height as i32);
+    let quad = v.quad;
+    let camera_from_quad = camera_from_world * quad.world_from_quad;
+    let r = camera_from_quad.rotation.to_rotation_matrix();
+    let t = camera_from_quad.translation.vector;
+    // The quad's width on screen where it is nearest: picks the mip level.
+    let edge_px = k.fx * quad.width_m / v.z_min_m;
+    let texture = quad.texture.level_for(edge_px);
+    let sx = quad.width_m / f64::from(texture.cols());
+    let sy = quad.height_m / f64::from(texture.rows());
+    // texture pixel (u, v) → camera point R (u sx, v sy, 0) + t → image K p.
+    let plane = Matrix3::from_columns(&[r.matrix().column(0) * sx, r.matrix().column(1) * sy, t]);
+    let kmat = Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0);
+    let homography = kmat * plane;
 
-        let (min_x, max_x) = pixels
-            .iter()
-            .fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.x), b.max(p.x)));
-        let (min_y, max_y) = pixels
-            .iter()
-            .fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
-        let x0 = min_x.clamp(0, w - 1);
-        let y0 = min_y.clamp(0, h - 1);
-        let x1 = (max_x + 1).clamp(0, w);
-        let y1 = (max_y + 1).clamp(0, h);
-        if x1 <= x0 || y1 <= y0 {
-            continue;
-        }
-        let roi = Rect::new(x0, y0, x1 - x0, y1 - y0);
-        let shift = Matrix3::new(
-            1.0,
-            0.0,
-            -f64::from(x0),
-            0.0,
-            1.0,
-            -f64::from(y0),
-            0.0,
-            0.0,
-            1.0,
-        );
-        let hm = shift * homography;
-        let hcv = Mat::from_slice_2d(&[
-            [hm[(0, 0)], hm[(0, 1)], hm[(0, 2)]],
-            [hm[(1, 0)], hm[(1, 1)], hm[(1, 2)]],
-            [hm[(2, 0)], hm[(2, 1)], hm[(2, 2)]],
-        ])
-        .map_err(cv("homography"))?;
-        let mut warped = Mat::default();
-        imgproc::warp_perspective(
-            texture,
-            &mut warped,
-            &hcv,
-            Size::new(roi.width, roi.height),
-            imgproc::INTER_LINEAR,
-            core::BORDER_REPLICATE,
-            Scalar::all(0.0),
-        )
-        .map_err(cv("warp_perspective"))?;
-        let mut mask =
-            Mat::new_rows_cols_with_default(roi.height, roi.width, core::CV_8UC1, Scalar::all(0.0))
-                .map_err(cv("mask"))?;
-        let outline: Vector<Point> = pixels
-            .iter()
-            .map(|p| Point::new(p.x - x0, p.y - y0))
-            .collect();
-        imgproc::fill_convex_poly(&mut mask, &outline, Scalar::all(255.0), imgproc::LINE_8, 0)
-            .map_err(cv("fill_convex_poly"))?;
-        let mut target = Mat::roi_mut(&mut image, roi).map_err(cv("roi"))?;
-        warped
-            .copy_to_masked(&mut target, &mask)
-            .map_err(cv("copy_to"))?;
+    let (min_x, max_x, min_y, max_y) = bounds(&v.pixels);
+    let x0 = min_x.clamp(0, w - 1);
+    let y0 = min_y.clamp(0, h - 1);
+    let x1 = (max_x + 1).clamp(0, w);
+    let y1 = (max_y + 1).clamp(0, h);
+    if x1 <= x0 || y1 <= y0 {
+        return Ok(());
     }
-    Ok(image)
+    let roi = Rect::new(x0, y0, x1 - x0, y1 - y0);
+    let shift = Matrix3::new(
+        1.0,
+        0.0,
+        -f64::from(x0),
+        0.0,
+        1.0,
+        -f64::from(y0),
+        0.0,
+        0.0,
+        1.0,
+    );
+    let hm = shift * homography;
+    let hcv = Mat::from_slice_2d(&[
+        [hm[(0, 0)], hm[(0, 1)], hm[(0, 2)]],
+        [hm[(1, 0)], hm[(1, 1)], hm[(1, 2)]],
+        [hm[(2, 0)], hm[(2, 1)], hm[(2, 2)]],
+    ])
+    .map_err(cv("homography"))?;
+    let mut warped = Mat::default();
+    imgproc::warp_perspective(
+        texture,
+        &mut warped,
+        &hcv,
+        Size::new(roi.width, roi.height),
+        imgproc::INTER_LINEAR,
+        core::BORDER_REPLICATE,
+        Scalar::all(0.0),
+    )
+    .map_err(cv("warp_perspective"))?;
+    let mut mask =
+        Mat::new_rows_cols_with_default(roi.height, roi.width, core::CV_8UC1, Scalar::all(0.0))
+            .map_err(cv("mask"))?;
+    let outline: Vector<Point> = v
+        .pixels
+        .iter()
+        .map(|p| Point::new(p.x - x0, p.y - y0))
+        .collect();
+    imgproc::fill_convex_poly(&mut mask, &outline, Scalar::all(255.0), imgproc::LINE_8, 0)
+        .map_err(cv("fill_convex_poly"))?;
+    let mut target = Mat::roi_mut(image, roi).map_err(cv("roi"))?;
+    warped
+        .copy_to_masked(&mut target, &mask)
+        .map_err(cv("copy_to"))?;
+    Ok(())
 }
 
 /// Sutherland-Hodgman clipping of a polygon (camera frame) against `z >= NEAR_M`.

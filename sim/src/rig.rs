@@ -618,7 +618,10 @@ fn imu_truth(
     (omega, b.rotation.inverse() * (acc + gravity_up))
 }
 
-/// Simulates one session into `out_dir`, ticking `progress` once per camera frame rendered.
+/// Simulates one session into `out_dir`, ticking `progress` once per camera frame rendered:
+/// the clocks, the VIO worlds, the camera frames (rendered in parallel), the IMU and VIO
+/// streams, the session file, and the truth beside it. The random draws follow one order, so
+/// one seed gives the same files.
 pub fn simulate_session(
     spec: &SessionSpec,
     cfg: &RigConfig,
@@ -633,12 +636,84 @@ pub fn simulate_session(
     let duration = spec.seconds.map_or(scene.motion.duration_s(), |s| {
         s.min(scene.motion.duration_s())
     });
-    let fault = spec.fault;
-    let normal = |s: f64| {
-        Normal::new(0.0, s.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"))
-    };
+    let clocks = clocks(cfg, spec.fault, duration);
+    let vio_from_g = vio_worlds(&mut rng);
+    let frames = frame_times(cfg, spec.fault, duration, &clocks, &mut rng);
+    progress.inc_length(frames.len() as u64);
+    let jpegs = render_frames(&scene, cfg, &frames, progress)?;
 
-    let clocks = [
+    // Everything else, with log times.
+    let t0 = cfg.t0_ns;
+    let extrinsics = Node::ALL.map(|node| cfg.imu_from_camera(node));
+    let mut out: Vec<(i64, Out)> = vec![(t0, static_tf(&extrinsics, t0))];
+    for node in Node::ALL {
+        let rig = NodeRig {
+            node,
+            clock: clocks[node as usize],
+            imu_from_camera: extrinsics[node as usize],
+            t0_ns: t0,
+            duration_s: duration,
+        };
+        let intrinsics = cfg.intrinsics(node);
+        for t in times(0.0, 1.0, duration) {
+            let stamp = rig.clock.stamp_ns(t0, t + 1e-6);
+            out.push((stamp, Out::Info(node, intrinsics.to_camera_info(stamp))));
+        }
+        imu_stream(&scene, cfg, &rig, &mut rng, &mut out);
+        let diverge_at_s = if spec.fault == Some(Fault::VioDiverged) && node == Node::Hand {
+            0.5 * duration
+        } else {
+            f64::INFINITY
+        };
+        let vio_from_g = vio_from_g[node as usize];
+        vio_stream(
+            &scene,
+            cfg,
+            &rig,
+            vio_from_g,
+            diverge_at_s,
+            &mut rng,
+            &mut out,
+        );
+    }
+    for (i, &(node, t)) in frames.iter().enumerate() {
+        let stamp = clocks[node as usize].stamp_ns(t0, t);
+        out.push((stamp + 2_000_000, Out::Image(node, i)));
+    }
+    out.sort_by_key(|(log, _)| *log);
+
+    std::fs::create_dir_all(out_dir).map_err(|source| Error::Io {
+        source,
+        path: out_dir.to_path_buf(),
+    })?;
+    let mcap = out_dir.join(format!("{}.mcap", spec.name));
+    let meta = cfg.meta(&scene, duration);
+    write_session(&mcap, cfg, &meta, &out, &frames, &jpegs, &clocks)?;
+    if spec.fault == Some(Fault::Truncated) {
+        truncate_mid_chunk(&mcap, 0.6)?;
+    }
+    let truth = Truth {
+        scene: &scene,
+        vio_from_g: &vio_from_g,
+        extrinsics: &extrinsics,
+        duration_s: duration,
+    };
+    let (truth_csv, truth_json) = write_truth(out_dir, spec, cfg, &truth)?;
+    let bytes = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
+    Ok(SessionOutput {
+        mcap,
+        truth_csv,
+        truth_json,
+        frames: frames.len(),
+        seconds: duration,
+        bytes,
+    })
+}
+
+/// The nodes' clocks: the chest's is the reference, the hand's is offset (and jumps with the
+/// time-jump fault).
+fn clocks(cfg: &RigConfig, fault: Option<Fault>, duration_s: f64) -> [Clock; 2] {
+    [
         Clock {
             offset_s: 0.0,
             jump_at_s: f64::INFINITY,
@@ -647,35 +722,43 @@ pub fn simulate_session(
         Clock {
             offset_s: cfg.hand_offset_s,
             jump_at_s: if fault == Some(Fault::TimeJump) {
-                0.4 * duration
+                0.4 * duration_s
             } else {
                 f64::INFINITY
             },
             jump_s: 1.5,
         },
-    ];
-    // VIO worlds: gravity-aligned, a random yaw and offset from G.
-    let vio_from_g: Vec<Isometry3<f64>> = (0..2)
-        .map(|_| {
-            Isometry3::from_parts(
-                Translation3::new(
-                    rng.random_range(-2.0..2.0),
-                    rng.random_range(-2.0..2.0),
-                    rng.random_range(-0.2..0.2),
-                ),
-                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(-PI..PI)),
-            )
-        })
-        .collect();
+    ]
+}
 
-    // Image frames to render, per node; dropped-frames loses bursts.
+/// Each node's VIO world `T^{V_i}_G`: gravity-aligned, a random yaw and offset from G.
+fn vio_worlds(rng: &mut ChaCha8Rng) -> [Isometry3<f64>; 2] {
+    [(); 2].map(|_| {
+        Isometry3::from_parts(
+            Translation3::new(
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-0.2..0.2),
+            ),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(-PI..PI)),
+        )
+    })
+}
+
+/// The camera frames to render, (node, time s); the dropped-frames fault loses bursts of
+/// 8-20 frames every 1-2 s of recording (about a quarter).
+fn frame_times(
+    cfg: &RigConfig,
+    fault: Option<Fault>,
+    duration_s: f64,
+    clocks: &[Clock; 2],
+    rng: &mut ChaCha8Rng,
+) -> Vec<(Node, f64)> {
     let mut frames: Vec<(Node, f64)> = Vec::new();
-    for (ni, node) in Node::ALL.into_iter().enumerate() {
-        let ts = times(clocks[ni].offset_s, cfg.fps, duration);
-        // Bursts of 8-20 frames lost every 1-2 s of recording (about a quarter).
+    for node in Node::ALL {
         let mut drop_until = -1.0;
         let mut next_burst = rng.random_range(0.5..1.5);
-        for t in ts {
+        for t in times(clocks[node as usize].offset_s, cfg.fps, duration_s) {
             if fault == Some(Fault::DroppedFrames) {
                 if t < drop_until {
                     continue;
@@ -689,9 +772,18 @@ pub fn simulate_session(
             frames.push((node, t));
         }
     }
-    progress.inc_length(frames.len() as u64);
-    let intrinsics = [cfg.intrinsics(Node::Chest), cfg.intrinsics(Node::Hand)];
-    let jpegs: Vec<Vec<u8>> = frames
+    frames
+}
+
+/// Every frame rendered and JPEG-encoded, in parallel, in `frames`' order.
+fn render_frames(
+    scene: &Scene,
+    cfg: &RigConfig,
+    frames: &[(Node, f64)],
+    progress: &ProgressBar,
+) -> Result<Vec<Vec<u8>>> {
+    let intrinsics = Node::ALL.map(|node| cfg.intrinsics(node));
+    frames
         .par_iter()
         .map(|&(node, t)| {
             let state = scene.motion.at(t);
@@ -704,147 +796,166 @@ pub fn simulate_session(
             progress.inc(1);
             Ok(jpeg)
         })
-        .collect::<Result<_>>()?;
+        .collect()
+}
 
-    // Everything else, with log times.
-    let t0 = cfg.t0_ns;
-    let mut out: Vec<(i64, Out)> = Vec::new();
-    let extrinsics = [
-        cfg.imu_from_camera(Node::Chest),
-        cfg.imu_from_camera(Node::Hand),
-    ];
-    out.push((
-        t0,
-        Out::Tf(msgs::TfMessage {
-            transforms: Node::ALL
-                .into_iter()
-                .map(|node| msgs::TransformStamped {
-                    header: header(t0, &format!("{node}_imu")),
-                    child_frame_id: format!("{node}_color_optical_frame"),
-                    transform: msgs::Transform {
-                        translation: ros_vec(&extrinsics[node as usize].translation.vector),
-                        rotation: ros_quat(&extrinsics[node as usize].rotation),
-                    },
-                })
-                .collect(),
-        }),
-    ));
-    for (ni, node) in Node::ALL.into_iter().enumerate() {
-        let clock = clocks[ni];
-        for t in times(0.0, 1.0, duration) {
-            let stamp = clock.stamp_ns(t0, t + 1e-6);
-            out.push((stamp, Out::Info(node, intrinsics[ni].to_camera_info(stamp))));
-        }
-        let imu_frame = format!("{node}_imu");
-        let (gn, an) = (normal(cfg.gyro_sigma_radps), normal(cfg.accel_sigma_mps2));
-        let gyro_bias = Vector3::from_fn(|_, _| rng.random_range(-0.002..0.002));
-        let accel_bias = Vector3::from_fn(|_, _| rng.random_range(-0.02..0.02));
-        for t in times(clock.offset_s, cfg.imu_hz, duration) {
-            let (w, f) = imu_truth(&scene, node, &extrinsics[ni], t);
-            let w = w + gyro_bias + Vector3::from_fn(|_, _| gn.sample(&mut rng));
-            let f = f + accel_bias + Vector3::from_fn(|_, _| an.sample(&mut rng));
-            let stamp = clock.stamp_ns(t0, t);
-            let msg = msgs::Imu {
-                header: header(stamp, &imu_frame),
-                orientation: msgs::Quaternion::default(),
-                orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                angular_velocity: ros_vec(&w),
-                angular_velocity_covariance: diag3(cfg.gyro_sigma_radps.powi(2)),
-                linear_acceleration: ros_vec(&f),
-                linear_acceleration_covariance: diag3(cfg.accel_sigma_mps2.powi(2)),
-            };
-            out.push((stamp + 500_000, Out::Imu(node, msg)));
-        }
-        // VIO at the camera rate: drift random walk, white noise, growing covariance.
-        let v = cfg.vio;
-        let diverge_at = if fault == Some(Fault::VioDiverged) && node == Node::Hand {
-            0.5 * duration
-        } else {
-            f64::INFINITY
-        };
-        let mut drift = Vector3::zeros();
-        let mut yaw_drift = 0.0;
-        let mut last_t = clock.offset_s;
-        let world_frame = format!("{node}_vio_world");
-        for t in times(clock.offset_s, cfg.fps, duration) {
-            let dt = (t - last_t).max(0.0);
-            last_t = t;
-            let mut step_sigma = v.drift_m_per_sqrt_s * dt.sqrt();
-            let mut cov_pos =
-                v.position_sigma_m.powi(2) + v.drift_m_per_sqrt_s.powi(2) * (t - clock.offset_s);
-            if t >= diverge_at {
-                let since = t - diverge_at;
-                if since < dt + 1e-9 {
-                    drift += Vector3::new(0.25, -0.15, 0.08); // the jump
-                }
-                step_sigma = 0.2 * dt.sqrt();
-                cov_pos =
-                    (v.position_sigma_m * (since / 0.5).exp()).min(1.0).powi(2) + 0.04 * since;
-            }
-            drift += Vector3::from_fn(|_, _| normal(step_sigma).sample(&mut rng));
-            yaw_drift += normal(v.yaw_drift_rad_per_sqrt_s * dt.sqrt()).sample(&mut rng);
-            let s = scene.motion.at(t);
-            let cam = if node == Node::Chest {
-                s.world_from_chest
-            } else {
-                s.world_from_hand
-            };
-            let g_from_imu = cam * extrinsics[ni].inverse();
-            let noise_t = Vector3::from_fn(|_, _| normal(v.position_sigma_m).sample(&mut rng));
-            let noise_r = Vector3::from_fn(|_, _| normal(v.rotation_sigma_rad).sample(&mut rng));
-            let drifted = Isometry3::from_parts(
-                Translation3::from(drift),
-                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_drift),
-            );
-            let est = vio_from_g[ni]
-                * drifted
-                * g_from_imu
-                * Isometry3::from_parts(
-                    Translation3::from(noise_t),
-                    UnitQuaternion::from_scaled_axis(noise_r),
-                );
-            let cov_rot = v.rotation_sigma_rad.powi(2)
-                + v.yaw_drift_rad_per_sqrt_s.powi(2) * (t - clock.offset_s);
-            let mut covariance = [0.0; 36];
-            for i in 0..3 {
-                covariance[i * 7] = cov_pos;
-                covariance[(i + 3) * 7] = cov_rot;
-            }
-            let stamp = clock.stamp_ns(t0, t);
-            let msg = msgs::Odometry {
-                header: header(stamp, &world_frame),
-                child_frame_id: format!("{node}_imu"),
-                pose: msgs::PoseWithCovariance {
-                    pose: msgs::Pose {
-                        position: ros_vec(&est.translation.vector),
-                        orientation: ros_quat(&est.rotation),
-                    },
-                    covariance,
+/// The static transforms: each node's camera in its IMU frame.
+fn static_tf(extrinsics: &[Isometry3<f64>; 2], t0_ns: i64) -> Out {
+    Out::Tf(msgs::TfMessage {
+        transforms: Node::ALL
+            .into_iter()
+            .map(|node| msgs::TransformStamped {
+                header: header(t0_ns, &format!("{node}_imu")),
+                child_frame_id: format!("{node}_color_optical_frame"),
+                transform: msgs::Transform {
+                    translation: ros_vec(&extrinsics[node as usize].translation.vector),
+                    rotation: ros_quat(&extrinsics[node as usize].rotation),
                 },
-                twist: Default::default(),
-            };
-            out.push((stamp + 4_000_000, Out::Odom(node, Box::new(msg))));
-        }
-    }
-    for (i, &(node, t)) in frames.iter().enumerate() {
-        let stamp = clocks[node as usize].stamp_ns(t0, t);
-        out.push((stamp + 2_000_000, Out::Image(node, i)));
-    }
-    out.sort_by_key(|(log, _)| *log);
+            })
+            .collect(),
+    })
+}
 
-    std::fs::create_dir_all(out_dir).map_err(|source| Error::Io {
-        source,
-        path: out_dir.to_path_buf(),
-    })?;
-    let mcap = out_dir.join(format!("{}.mcap", spec.name));
+/// One node of the rig as the streams need it.
+struct NodeRig {
+    node: Node,
+    clock: Clock,
+    imu_from_camera: Isometry3<f64>,
+    t0_ns: i64,
+    duration_s: f64,
+}
+
+/// The node's IMU: the true angular velocity and specific force, a constant bias and white
+/// noise.
+fn imu_stream(
+    scene: &Scene,
+    cfg: &RigConfig,
+    rig: &NodeRig,
+    rng: &mut ChaCha8Rng,
+    out: &mut Vec<(i64, Out)>,
+) {
+    let node = rig.node;
+    let imu_frame = format!("{node}_imu");
+    let (gn, an) = (normal(cfg.gyro_sigma_radps), normal(cfg.accel_sigma_mps2));
+    let gyro_bias = Vector3::from_fn(|_, _| rng.random_range(-0.002..0.002));
+    let accel_bias = Vector3::from_fn(|_, _| rng.random_range(-0.02..0.02));
+    for t in times(rig.clock.offset_s, cfg.imu_hz, rig.duration_s) {
+        let (w, f) = imu_truth(scene, node, &rig.imu_from_camera, t);
+        let w = w + gyro_bias + Vector3::from_fn(|_, _| gn.sample(rng));
+        let f = f + accel_bias + Vector3::from_fn(|_, _| an.sample(rng));
+        let stamp = rig.clock.stamp_ns(rig.t0_ns, t);
+        let msg = msgs::Imu {
+            header: header(stamp, &imu_frame),
+            orientation: msgs::Quaternion::default(),
+            orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            angular_velocity: ros_vec(&w),
+            angular_velocity_covariance: diag3(cfg.gyro_sigma_radps.powi(2)),
+            linear_acceleration: ros_vec(&f),
+            linear_acceleration_covariance: diag3(cfg.accel_sigma_mps2.powi(2)),
+        };
+        out.push((stamp + 500_000, Out::Imu(node, msg)));
+    }
+}
+
+/// The node's VIO at the camera rate, in its own world `vio_from_g`: a drift random walk,
+/// white noise and a growing covariance; from `diverge_at_s` on, a jump and a blow-up (the
+/// VIO-diverged fault).
+fn vio_stream(
+    scene: &Scene,
+    cfg: &RigConfig,
+    rig: &NodeRig,
+    vio_from_g: Isometry3<f64>,
+    diverge_at_s: f64,
+    rng: &mut ChaCha8Rng,
+    out: &mut Vec<(i64, Out)>,
+) {
+    let (node, v, offset_s) = (rig.node, cfg.vio, rig.clock.offset_s);
+    let mut drift = Vector3::zeros();
+    let mut yaw_drift = 0.0;
+    let mut last_t = offset_s;
+    let world_frame = format!("{node}_vio_world");
+    for t in times(offset_s, cfg.fps, rig.duration_s) {
+        let dt = (t - last_t).max(0.0);
+        last_t = t;
+        let mut step_sigma = v.drift_m_per_sqrt_s * dt.sqrt();
+        let mut cov_pos =
+            v.position_sigma_m.powi(2) + v.drift_m_per_sqrt_s.powi(2) * (t - offset_s);
+        if t >= diverge_at_s {
+            let since = t - diverge_at_s;
+            if since < dt + 1e-9 {
+                drift += Vector3::new(0.25, -0.15, 0.08); // the jump
+            }
+            step_sigma = 0.2 * dt.sqrt();
+            cov_pos = (v.position_sigma_m * (since / 0.5).exp()).min(1.0).powi(2) + 0.04 * since;
+        }
+        drift += Vector3::from_fn(|_, _| normal(step_sigma).sample(rng));
+        yaw_drift += normal(v.yaw_drift_rad_per_sqrt_s * dt.sqrt()).sample(rng);
+        let s = scene.motion.at(t);
+        let cam = if node == Node::Chest {
+            s.world_from_chest
+        } else {
+            s.world_from_hand
+        };
+        let g_from_imu = cam * rig.imu_from_camera.inverse();
+        let noise_t = Vector3::from_fn(|_, _| normal(v.position_sigma_m).sample(rng));
+        let noise_r = Vector3::from_fn(|_, _| normal(v.rotation_sigma_rad).sample(rng));
+        let drifted = Isometry3::from_parts(
+            Translation3::from(drift),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_drift),
+        );
+        let est = vio_from_g
+            * drifted
+            * g_from_imu
+            * Isometry3::from_parts(
+                Translation3::from(noise_t),
+                UnitQuaternion::from_scaled_axis(noise_r),
+            );
+        let cov_rot =
+            v.rotation_sigma_rad.powi(2) + v.yaw_drift_rad_per_sqrt_s.powi(2) * (t - offset_s);
+        let mut covariance = [0.0; 36];
+        for i in 0..3 {
+            covariance[i * 7] = cov_pos;
+            covariance[(i + 3) * 7] = cov_rot;
+        }
+        let stamp = rig.clock.stamp_ns(rig.t0_ns, t);
+        let msg = msgs::Odometry {
+            header: header(stamp, &world_frame),
+            child_frame_id: format!("{node}_imu"),
+            pose: msgs::PoseWithCovariance {
+                pose: msgs::Pose {
+                    position: ros_vec(&est.translation.vector),
+                    orientation: ros_quat(&est.rotation),
+                },
+                covariance,
+            },
+            twist: Default::default(),
+        };
+        out.push((stamp + 4_000_000, Out::Odom(node, Box::new(msg))));
+    }
+}
+
+/// A zero-mean normal of standard deviation `sigma` (0 for a negative one).
+fn normal(sigma: f64) -> Normal<f64> {
+    Normal::new(0.0, sigma.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"))
+}
+
+/// The session file: every message in log-time order.
+fn write_session(
+    mcap: &Path,
+    cfg: &RigConfig,
+    meta: &SessionMeta,
+    out: &[(i64, Out)],
+    frames: &[(Node, f64)],
+    jpegs: &[Vec<u8>],
+    clocks: &[Clock; 2],
+) -> Result<()> {
     let topics = TopicNames::default();
-    let mut writer =
-        SessionWriter::create(&mcap, &topics, cfg.compression, &cfg.meta(&scene, duration))?;
-    for (log, msg) in &out {
+    let mut writer = SessionWriter::create(mcap, &topics, cfg.compression, meta)?;
+    for (log, msg) in out {
         match msg {
             Out::Image(node, i) => {
                 let (_, t) = frames[*i];
-                let stamp = clocks[*node as usize].stamp_ns(t0, t);
+                let stamp = clocks[*node as usize].stamp_ns(cfg.t0_ns, t);
                 let m = msgs::CompressedImage {
                     header: header(stamp, &format!("{node}_color_optical_frame")),
                     format: "jpeg".into(),
@@ -859,19 +970,35 @@ pub fn simulate_session(
         }
     }
     writer.finish()?;
-    if fault == Some(Fault::Truncated) {
-        truncate_mid_chunk(&mcap, 0.6)?;
-    }
+    Ok(())
+}
 
+/// What the truth files say besides the scene's own motion.
+struct Truth<'a> {
+    scene: &'a Scene,
+    vio_from_g: &'a [Isometry3<f64>; 2],
+    extrinsics: &'a [Isometry3<f64>; 2],
+    duration_s: f64,
+}
+
+/// The truth beside the session: `NAME.truth.csv` (100 Hz poses) and `NAME.truth.json` (the
+/// fixed transforms, the arguments, the scene and its events).
+fn write_truth(
+    out_dir: &Path,
+    spec: &SessionSpec,
+    cfg: &RigConfig,
+    truth: &Truth,
+) -> Result<(PathBuf, PathBuf)> {
+    let (scene, duration, fault, t0) = (truth.scene, truth.duration_s, spec.fault, cfg.t0_ns);
     let truth_csv = out_dir.join(format!("{}.truth.csv", spec.name));
-    write_truth_csv(&truth_csv, &scene, t0, duration)?;
+    write_truth_csv(&truth_csv, scene, t0, duration)?;
     let truth_json = out_dir.join(format!("{}.truth.json", spec.name));
     let json = serde_json::json!({
         "g_from_board": scene.stage.world.world_from_board.map(|p| matrix(&p)),
-        "chest_vio_from_g": matrix(&vio_from_g[0]),
-        "hand_vio_from_g": matrix(&vio_from_g[1]),
-        "chest_imu_from_cam": matrix(&extrinsics[0]),
-        "hand_imu_from_cam": matrix(&extrinsics[1]),
+        "chest_vio_from_g": matrix(&truth.vio_from_g[0]),
+        "hand_vio_from_g": matrix(&truth.vio_from_g[1]),
+        "chest_imu_from_cam": matrix(&truth.extrinsics[0]),
+        "hand_imu_from_cam": matrix(&truth.extrinsics[1]),
         "truth_frame": "G: gravity-aligned world of the generator; base pose = chest camera centre and optical-axis heading in G",
         "args": {
             "name": spec.name, "task": spec.task.name(), "seed": spec.seed, "seconds": duration,
@@ -891,15 +1018,7 @@ pub fn simulate_session(
         source,
         path: truth_json.clone(),
     })?;
-    let bytes = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
-    Ok(SessionOutput {
-        mcap,
-        truth_csv,
-        truth_json,
-        frames: frames.len(),
-        seconds: duration,
-        bytes,
-    })
+    Ok((truth_csv, truth_json))
 }
 
 fn diag3(v: f64) -> [f64; 9] {
