@@ -517,7 +517,7 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
             }
         };
         let s = run_episode(&a, &cfg, &rig, ep, &mut episodes, &mut observe)?;
-        if let Some(l) = &logger {
+        if let Some(l) = logger.as_mut() {
             l.finish();
         }
         bar.inc(1);

@@ -21,7 +21,11 @@
 //! val/loss                    every epoch's validation loss
 //! chunks/<i>/sampled|label    sampled and labelled hand paths at each epoch's end (`epoch`)
 //! ```
+//!
+//! The deploy layout (`deploy/ep<NNN>/…`) is in [`deploy`].
 #![warn(missing_docs)]
+
+pub mod deploy;
 
 use std::path::Path;
 
