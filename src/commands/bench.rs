@@ -1,11 +1,10 @@
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::bail;
-use mumi_kinematics::quantile;
-use mumi_labeling::{Action, Normalizer, State, Stats};
-use mumi_training::{DeviceChoice, Observation, Policy, Precision, Preset};
-use serde::Serialize;
+use mumi_labeling::{Action, State};
+use mumi_training::{
+    DeviceChoice, LatencyReport, Observation, Policy, Precision, Preset, bench_predict, unit_stats,
+};
 
 /// Benchmarks on this machine.
 #[derive(Debug, clap::Args)]
@@ -106,25 +105,6 @@ struct PolicyArgs {
     json: bool,
 }
 
-#[derive(Debug, Serialize)]
-struct Report {
-    network: String,
-    precision: Precision,
-    film_cache: bool,
-    device: String,
-    threads: i32,
-    parameters: i64,
-    image_px: i64,
-    iters: usize,
-    p50_ms: f64,
-    p95_ms: f64,
-    mean_preprocess_ms: f64,
-    mean_encoder_ms: f64,
-    mean_denoise_ms: f64,
-    /// Largest |this − f32| of a normalised chunk, same weights and noise.
-    max_abs_diff_vs_f32: Option<f64>,
-}
-
 /// A chest and a hand JPEG of a simulated session one second in (the rig's default 640x400
 /// cameras), what a robot's frames cost to decode.
 fn test_frames() -> anyhow::Result<[Vec<u8>; 2]> {
@@ -144,21 +124,8 @@ fn test_frames() -> anyhow::Result<[Vec<u8>; 2]> {
     Ok(out)
 }
 
-fn unit_stats() -> Stats {
-    let n = Normalizer {
-        min: vec![-1.0; 11],
-        max: vec![1.0; 11],
-        floor: Vec::new(),
-    };
-    Stats {
-        state: n.clone(),
-        delta_state: n.clone(),
-        action: n,
-    }
-}
-
 /// The benchmark's line (and its bf16/mixed difference line), or its JSON.
-fn print_report(report: &Report, json: bool) -> anyhow::Result<()> {
+fn print_report(report: &LatencyReport, json: bool) -> anyhow::Result<()> {
     if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -235,51 +202,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         delta_state: Action::hold(0.8),
     };
-    let mut total = Vec::with_capacity(a.iters);
-    let mut parts = [0.0f64; 3];
-    for _ in 0..a.iters {
-        let t = Instant::now();
-        let p = policy.predict(&obs)?;
-        total.push(t.elapsed().as_secs_f64() * 1e3);
-        parts[0] += p.timing.preprocess_ms;
-        parts[1] += p.timing.encoder_ms;
-        parts[2] += p.timing.denoise_ms;
-    }
-    let diff = if precision != Precision::F32 {
-        let f32p = &reference;
-        let c = policy.config().image_crop;
-        let img = tch::Tensor::rand([1, 3, c, c], (tch::Kind::Float, device));
-        let s = tch::Tensor::rand([1, 11], (tch::Kind::Float, device)) * 2.0 - 1.0;
-        let d = tch::Tensor::zeros([1, 11], (tch::Kind::Float, device));
-        policy.seed(7);
-        let x = policy.sample_normalised(&img, &img.flip([3]), &s, &d);
-        f32p.seed(7);
-        let y = f32p.sample_normalised(&img, &img.flip([3]), &s, &d);
-        Some((x - y).abs().max().double_value(&[]))
-    } else {
-        None
-    };
-    let n = a.iters as f64;
-    let report = Report {
-        network: name,
-        precision,
-        film_cache: !a.no_film_cache,
-        device: format!("{device:?}").to_lowercase(),
-        threads: tch::get_num_threads(),
-        parameters: policy
-            .var_store()
-            .variables()
-            .values()
-            .map(|t| t.numel() as i64)
-            .sum(),
-        image_px: policy.config().image_crop,
-        iters: a.iters,
-        p50_ms: quantile(&total, 0.5).unwrap_or(f64::NAN),
-        p95_ms: quantile(&total, 0.95).unwrap_or(f64::NAN),
-        mean_preprocess_ms: parts[0] / n,
-        mean_encoder_ms: parts[1] / n,
-        mean_denoise_ms: parts[2] / n,
-        max_abs_diff_vs_f32: diff,
-    };
+    let report = bench_predict(name, &policy, &reference, &obs, a.iters)?;
     print_report(&report, a.json)
 }

@@ -204,6 +204,16 @@ impl Policy {
         &self.net
     }
 
+    /// The device it runs on.
+    pub fn device(&self) -> Device {
+        self.device
+    }
+
+    /// Whether the FiLM step projections are cached (see [`Self::set_film_cache`]).
+    pub fn film_cache(&self) -> bool {
+        self.film_cache
+    }
+
     /// The var store (parameter counts, dtype checks).
     pub fn var_store(&self) -> &nn::VarStore {
         &self.vs

@@ -14,6 +14,7 @@
 
 mod act;
 mod batch;
+mod bench;
 mod config;
 mod dataset;
 mod device;
@@ -32,6 +33,7 @@ mod unet;
 pub use crate::{
     act::Act,
     batch::Batch,
+    bench::{LatencyReport, bench_predict, unit_stats},
     config::{ActConfig, ConfigError, EmaConfig, ModelKind, PolicyConfig, Preset, TrainConfig},
     dataset::{DataSource, Dataset, DecodeProgress, SessionSpan, Split, crop, decode_chw},
     device::{DeviceChoice, DeviceError},
