@@ -97,9 +97,9 @@ struct PolicyArgs {
     /// step parts cached at load and the condition's once per call.
     #[arg(long)]
     no_film_cache: bool,
-    /// auto, cpu or cuda.
-    #[arg(long, default_value = "auto")]
-    device: String,
+    /// Where the network runs.
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
+    device: DeviceChoice,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -163,7 +163,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if a.iters == 0 {
         bail!("--iters must be at least 1");
     }
-    let device = a.device.parse::<DeviceChoice>()?.resolve()?;
+    let device = a.device.resolve()?;
     let (name, load): (String, Box<dyn Fn(Precision) -> anyhow::Result<Policy>>) =
         match (&a.run, a.preset) {
             (Some(run), _) => {

@@ -53,9 +53,9 @@ struct PolicyArgs {
     /// Weights' number format.
     #[arg(long, value_enum, default_value_t = Precision::F32)]
     precision: Precision,
-    /// auto, cpu or cuda.
-    #[arg(long, default_value = "auto")]
-    device: String,
+    /// Where the network runs.
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
+    device: DeviceChoice,
 }
 
 #[derive(Debug, clap::Args)]
@@ -218,7 +218,7 @@ fn robot_config_with(
 fn learned(
     run: &Path,
     precision: Precision,
-    device: &str,
+    device: DeviceChoice,
     network_s: Option<f64>,
     cfg: &RobotConfig,
 ) -> anyhow::Result<LearnedPolicy> {
@@ -233,7 +233,7 @@ fn learned(
             info.data.variant
         );
     };
-    let device = device.parse::<DeviceChoice>()?.resolve()?;
+    let device = device.resolve()?;
     let policy =
         Policy::load(run, device, precision).with_context(|| format!("loading run {run:?}"))?;
     Ok(LearnedPolicy::new(policy, network_s, variant))
@@ -319,7 +319,7 @@ fn plan_trials(
         rig.height = h;
     }
     let network_s = p.latency_ms.map(|_| cfg.latency.network_s);
-    let policy = learned(run, p.precision, &p.device, network_s, cfg)?;
+    let policy = learned(run, p.precision, p.device, network_s, cfg)?;
     let planned = (0..a.episodes)
         .map(|i| Planned {
             setting: Setting::Trial(task),
@@ -443,7 +443,7 @@ fn run_episode(
                 Box::new(learned(
                     run,
                     p.precision,
-                    &p.device,
+                    p.device,
                     policy.network_s(),
                     cfg,
                 )?)
@@ -559,7 +559,7 @@ fn run_on_robot(
     a: &RobotArgs,
     cfg: &RobotConfig,
 ) -> anyhow::Result<EpisodeSummary> {
-    let source = learned(&a.run, a.precision, "auto", None, cfg)?;
+    let source = learned(&a.run, a.precision, DeviceChoice::Auto, None, cfg)?;
     let s = mumi_deploy::run_realtime(robot, Box::new(source), cfg, a.max_s, estop(), &mut |_| {})?;
     robot.emergency_stop()?;
     print_episode(0, a.task.name(), &s);

@@ -32,9 +32,9 @@ struct OfflineArgs {
     /// Weights' number format.
     #[arg(long, value_enum, default_value_t = Precision::F32)]
     precision: Precision,
-    /// auto, cpu or cuda.
-    #[arg(long, default_value = "auto")]
-    device: String,
+    /// Where the network runs.
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
+    device: DeviceChoice,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -59,7 +59,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let What::Offline(a) = args.what;
     let info = RunInfo::read(&a.run)?;
     let precision = a.precision;
-    let device = a.device.parse::<DeviceChoice>()?.resolve()?;
+    let device = a.device.resolve()?;
     let root = a
         .catalog
         .clone()

@@ -32,19 +32,12 @@ fn view(p: &mumi_ingest::Processed) -> mumi_viz::IngestView<'_> {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| p.session_id.clone());
-    let samples = |node: usize| -> Vec<mumi_kinematics::Isometry3<f64>> {
-        let imu_from_camera = p.imu_from_camera[node];
-        p.detections[node]
-            .iter()
-            .filter_map(|(t, b)| Some(p.vio[node].at(*t)? * imu_from_camera? * b.camera_from_board))
-            .collect()
-    };
     mumi_viz::IngestView {
         name,
         chest_vio: &p.vio[0],
         hand_vio: &p.vio[1],
         chest_world_from_hand_world: p.chest_world_from_hand_world,
-        detections: [samples(0), samples(1)],
+        detections: [p.tag_samples(0), p.tag_samples(1)],
         anchors: [
             p.anchors[0].as_ref().map(|a| a.world_from_tag),
             p.anchors[1].as_ref().map(|a| a.world_from_tag),

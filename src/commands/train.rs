@@ -37,9 +37,9 @@ pub struct Args {
     /// demonstrations (BENCHMARKS.md), ~27 minutes on 2 cores.
     #[arg(long)]
     steps: Option<u64>,
-    /// auto, cpu or cuda.
-    #[arg(long, default_value = "auto")]
-    device: String,
+    /// Where the network runs.
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
+    device: DeviceChoice,
     /// Continue the checkpoint in OUT.
     #[arg(long)]
     resume: bool,
@@ -95,7 +95,7 @@ fn print_run(out: &std::path::Path, cfg: &TrainConfig, info: &mumi_training::Run
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = config(args.config.as_ref(), args.preset, args.seed, args.steps)?;
-    let device = args.device.parse::<DeviceChoice>()?.resolve()?;
+    let device = args.device.resolve()?;
     let catalog = Catalog::open_existing(&args.catalog)
         .with_context(|| format!("opening catalog {:?}", args.catalog))?;
     let cache = args

@@ -26,15 +26,7 @@ pub(super) fn anchor(
     Node::ALL.map(|node| {
         let i = node as usize;
         let imu_from_camera = rec.node(node).imu_from_camera?;
-        // Weighted by the board pose's expected precision: more corners, nearer, better.
-        let samples: Vec<(Isometry3<f64>, f64)> = boards[i]
-            .iter()
-            .filter_map(|(t, b)| {
-                let z = b.camera_from_board.translation.vector.norm().max(0.1);
-                let w = b.corners as f64 / z.powf(ANCHOR_WEIGHT_POW);
-                Some((vio[i].at(*t)? * imu_from_camera * b.camera_from_board, w))
-            })
-            .collect();
+        let samples = tag_samples(&vio[i], &imu_from_camera, &boards[i]);
         let anchor = robust_anchor_weighted(&samples, &cfg.anchor);
         let (mm, deg, outliers) = anchor.as_ref().map_or((f64::NAN, f64::NAN, 0), |a| {
             (a.rms_mm, a.rms_deg, a.outliers)
@@ -44,6 +36,24 @@ pub(super) fn anchor(
         quality.set_node(Metric::AnchorOutliers, i, outliers as f64);
         anchor
     })
+}
+
+/// Each board sighting as an anchor sample `T^{W_i}_{tag} = T^{W_i}_{I_i}(t) T^{I_i}_{C_i}
+/// T^{C_i}_{tag}` (VIO interpolated at the image stamp; a sighting outside the VIO span is
+/// left out), weighted by the board pose's expected precision: more corners, nearer, better.
+pub(crate) fn tag_samples(
+    vio: &Trajectory,
+    imu_from_camera: &Isometry3<f64>,
+    boards: &[(i64, BoardObservation)],
+) -> Vec<(Isometry3<f64>, f64)> {
+    boards
+        .iter()
+        .filter_map(|(t, b)| {
+            let z = b.camera_from_board.translation.vector.norm().max(0.1);
+            let w = b.corners as f64 / z.powf(ANCHOR_WEIGHT_POW);
+            Some((vio.at(*t)? * imu_from_camera * b.camera_from_board, w))
+        })
+        .collect()
 }
 
 /// `T^{W_c}_{W_h}`, when both nodes are anchored.

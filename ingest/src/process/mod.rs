@@ -96,6 +96,18 @@ impl Processed {
         self.reject_reasons.is_empty()
     }
 
+    /// Node `node`'s anchor samples `T^{W_i}_{tag}`, one per board sighting inside its VIO
+    /// span (none without its camera extrinsic): what the anchor averaged.
+    pub fn tag_samples(&self, node: usize) -> Vec<Isometry3<f64>> {
+        let Some(imu_from_camera) = self.imu_from_camera[node] else {
+            return Vec::new();
+        };
+        anchoring::tag_samples(&self.vio[node], &imu_from_camera, &self.detections[node])
+            .into_iter()
+            .map(|(pose, _)| pose)
+            .collect()
+    }
+
     /// Span of the frame grid, s.
     pub fn duration_s(&self) -> f64 {
         self.quality.get(Metric::Duration)
