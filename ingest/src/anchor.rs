@@ -97,12 +97,9 @@ fn residuals(samples: &[Isometry3<f64>], mean: &Isometry3<f64>) -> Vec<(f64, f64
         .collect()
 }
 
-fn median(mut xs: Vec<f64>) -> f64 {
-    if xs.is_empty() {
-        return 0.0;
-    }
-    xs.sort_by(f64::total_cmp);
-    xs[xs.len() / 2]
+/// The median ([`mumi_kinematics::quantile`] at one half); 0 without a finite value.
+fn median(xs: Vec<f64>) -> f64 {
+    mumi_kinematics::quantile(&xs, 0.5).unwrap_or(0.0)
 }
 
 /// The robust anchor of board poses in one VIO world: the mean, re-estimated after dropping

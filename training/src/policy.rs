@@ -297,8 +297,27 @@ mod tests {
             opt.backward_step(&l);
         }
         let sample = tch::no_grad(|| policy.sample_given_condition(&cond, &policy.noise(32, dev)));
-        let err = (sample - &target).abs().mean(Kind::Float).double_value(&[]);
-        eprintln!("denoiser overfit: mean |sample − target| = {err:.4}");
-        assert!(err < 0.1, "mean |sample − target| = {err}");
+        let err = (&sample - &target)
+            .abs()
+            .mean(Kind::Float)
+            .double_value(&[]);
+        // Every sample lies nearer its own condition's chunk than the other mode's (a sample
+        // that ignored its condition would sit between them, 0.3 from both on average).
+        let own = (&sample - &target)
+            .abs()
+            .mean_dim(&[1i64, 2][..], false, Kind::Float);
+        let other = (&sample + &target)
+            .abs()
+            .mean_dim(&[1i64, 2][..], false, Kind::Float);
+        let wrong = own.gt_tensor(&other).sum(Kind::Int64).int64_value(&[]);
+        eprintln!(
+            "denoiser overfit: mean |sample − target| = {err:.4}, {wrong} of 32 nearer the other mode"
+        );
+        // Libtorch's reductions run on threads the parallel tests share, so the same seed
+        // lands 0.066–0.10 apart from run to run (measured): the bound leaves room for that.
+        assert!(
+            wrong == 0 && err < 0.15,
+            "mean |sample − target| = {err}, {wrong} wrong"
+        );
     }
 }
