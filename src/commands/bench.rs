@@ -3,8 +3,10 @@ use std::path::PathBuf;
 use anyhow::bail;
 use mumi_labeling::{Action, State};
 use mumi_training::{
-    DeviceChoice, LatencyReport, Observation, Policy, Precision, Preset, bench_predict, unit_stats,
+    LatencyReport, Observation, Policy, Precision, Preset, bench_predict, unit_stats,
 };
+
+use super::NetworkArgs;
 
 /// Benchmarks on this machine.
 #[derive(Debug, clap::Args)]
@@ -90,16 +92,12 @@ struct PolicyArgs {
     /// Timed predictions.
     #[arg(long, default_value_t = 20)]
     iters: usize,
-    /// Weights' number format: bf16 all weights, mixed a bf16 encoder and f32 denoiser.
-    #[arg(long, value_enum, default_value_t = Precision::F32)]
-    precision: Precision,
+    #[command(flatten)]
+    network: NetworkArgs,
     /// Project `[step ; condition]` whole in every FiLM (as training does) instead of the
     /// step parts cached at load and the condition's once per call.
     #[arg(long)]
     no_film_cache: bool,
-    /// Where the network runs.
-    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
-    device: DeviceChoice,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -159,11 +157,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         What::Policy(a) => a,
         What::OpenLoop(a) => return open_loop(a),
     };
-    let precision = a.precision;
+    let precision = a.network.precision;
     if a.iters == 0 {
         bail!("--iters must be at least 1");
     }
-    let device = a.device.resolve()?;
+    let device = a.network.device.resolve()?;
     let (name, load): (String, Box<dyn Fn(Precision) -> anyhow::Result<Policy>>) =
         match (&a.run, a.preset) {
             (Some(run), _) => {
@@ -184,11 +182,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 )
             }
         };
-    let reference = load(Precision::F32)?;
-    let mut policy = match precision {
-        Precision::F32 => load(Precision::F32)?,
-        other => reference.converted(other)?,
-    };
+    let reference = a.network.steps(load(Precision::F32)?)?;
+    let mut policy = reference.converted(precision)?;
     policy.set_film_cache(!a.no_film_cache);
     let [chest, hand] = test_frames()?;
     let obs = Observation {

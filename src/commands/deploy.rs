@@ -9,7 +9,9 @@ use mumi_deploy::{
 };
 use mumi_labeling::Variant;
 use mumi_sim::{RigConfig, SceneSpec, SimRobotConfig, Task};
-use mumi_training::{DeviceChoice, Policy, Precision, RunInfo};
+use mumi_training::RunInfo;
+
+use super::NetworkArgs;
 use serde::Serialize;
 
 /// Run a policy closed loop: on the simulated mobile manipulator, or on the AgileX Tracer
@@ -50,12 +52,8 @@ struct PolicyArgs {
     /// learned policy's chunks take its own measured time otherwise.
     #[arg(long, allow_negative_numbers = true)]
     latency_ms: Option<f64>,
-    /// Weights' number format.
-    #[arg(long, value_enum, default_value_t = Precision::F32)]
-    precision: Precision,
-    /// Where the network runs.
-    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
-    device: DeviceChoice,
+    #[command(flatten)]
+    network: NetworkArgs,
 }
 
 #[derive(Debug, clap::Args)]
@@ -134,9 +132,8 @@ struct RobotArgs {
     /// Stop after this long, s.
     #[arg(long, default_value_t = 120.0)]
     max_s: f64,
-    /// Weights' number format.
-    #[arg(long, value_enum, default_value_t = Precision::F32)]
-    precision: Precision,
+    #[command(flatten)]
+    network: NetworkArgs,
     /// Summary JSON.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -213,12 +210,11 @@ fn robot_config_with(
     Ok(cfg)
 }
 
-/// The learned policy of `run`; with `network_s`, its chunks take that long (its own measured
-/// time otherwise).
+/// The learned policy of `run`, loaded as `network` says; with `network_s`, its chunks take
+/// that long (its own measured time otherwise).
 fn learned(
     run: &Path,
-    precision: Precision,
-    device: DeviceChoice,
+    network: &NetworkArgs,
     network_s: Option<f64>,
     cfg: &RobotConfig,
 ) -> anyhow::Result<LearnedPolicy> {
@@ -233,10 +229,7 @@ fn learned(
             info.data.variant
         );
     };
-    let device = device.resolve()?;
-    let policy =
-        Policy::load(run, device, precision).with_context(|| format!("loading run {run:?}"))?;
-    Ok(LearnedPolicy::new(policy, network_s, variant))
+    Ok(LearnedPolicy::new(network.load(run)?, network_s, variant))
 }
 
 fn print_episode(i: usize, what: &str, s: &EpisodeSummary) {
@@ -319,7 +312,7 @@ fn plan_trials(
         rig.height = h;
     }
     let network_s = p.latency_ms.map(|_| cfg.latency.network_s);
-    let policy = learned(run, p.precision, p.device, network_s, cfg)?;
+    let policy = learned(run, &p.network, network_s, cfg)?;
     let planned = (0..a.episodes)
         .map(|i| Planned {
             setting: Setting::Trial(task),
@@ -440,13 +433,7 @@ fn run_episode(
             (Some(r), _) => Box::new(r),
             (None, Episodes::Learned { run, policy }) => {
                 let p = &a.policy;
-                Box::new(learned(
-                    run,
-                    p.precision,
-                    p.device,
-                    policy.network_s(),
-                    cfg,
-                )?)
+                Box::new(learned(run, &p.network, policy.network_s(), cfg)?)
             }
             (None, Episodes::Replay { .. }) => bail!("nothing to deploy"),
         };
@@ -559,7 +546,7 @@ fn run_on_robot(
     a: &RobotArgs,
     cfg: &RobotConfig,
 ) -> anyhow::Result<EpisodeSummary> {
-    let source = learned(&a.run, a.precision, DeviceChoice::Auto, None, cfg)?;
+    let source = learned(&a.run, &a.network, None, cfg)?;
     let s = mumi_deploy::run_realtime(robot, Box::new(source), cfg, a.max_s, estop(), &mut |_| {})?;
     robot.emergency_stop()?;
     print_episode(0, a.task.name(), &s);

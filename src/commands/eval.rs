@@ -2,7 +2,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use mumi_catalog::Catalog;
-use mumi_training::{DeviceChoice, OfflineMetrics, Policy, Precision, RunInfo};
+use mumi_training::{OfflineMetrics, RunInfo};
+
+use super::NetworkArgs;
 
 /// Evaluate a trained policy.
 #[derive(Debug, clap::Args)]
@@ -29,12 +31,8 @@ struct OfflineArgs {
     /// Chunks to evaluate at most (evenly spaced over the validation frames).
     #[arg(long, default_value_t = 256)]
     samples: usize,
-    /// Weights' number format.
-    #[arg(long, value_enum, default_value_t = Precision::F32)]
-    precision: Precision,
-    /// Where the network runs.
-    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
-    device: DeviceChoice,
+    #[command(flatten)]
+    network: NetworkArgs,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -58,8 +56,7 @@ pub fn print_offline(m: &OfflineMetrics) {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let What::Offline(a) = args.what;
     let info = RunInfo::read(&a.run)?;
-    let precision = a.precision;
-    let device = a.device.resolve()?;
+    let device = a.network.device.resolve()?;
     let root = a
         .catalog
         .clone()
@@ -82,7 +79,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             a.run
         );
     }
-    let policy = Policy::load(&a.run, device, precision)?;
+    let policy = a.network.load(&a.run)?;
     let split = if info.split.val.is_empty() {
         &info.split.train
     } else {
@@ -91,7 +88,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let all = data.samples_of(split);
     let n = all.len().min(a.samples);
     let rows: Vec<usize> = (0..n).map(|i| all[i * all.len() / n.max(1)]).collect();
-    let m = mumi_training::evaluate(policy.network(), &data, &rows, &info.config, device);
+    let m = mumi_training::evaluate(policy.network(), &data, &rows, policy.config(), device);
     if a.json {
         println!("{}", serde_json::to_string_pretty(&m)?);
     } else {

@@ -1,6 +1,10 @@
 //! One module per subcommand; each one's doc comment is its `--help` text.
 
+use std::path::Path;
+
+use anyhow::Context;
 use clap::{Parser, Subcommand};
+use mumi_training::{DeviceChoice, Policy, Precision};
 
 mod bench;
 mod catalog;
@@ -43,5 +47,38 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Deploy(args) => deploy::run(args),
+    }
+}
+
+/// How a trained network is loaded: its number format, its device and its DDIM steps.
+#[derive(Debug, Clone, clap::Args)]
+pub struct NetworkArgs {
+    /// Weights' number format.
+    #[arg(long, value_enum, default_value_t = Precision::F32)]
+    pub precision: Precision,
+    /// Where the network runs.
+    #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
+    pub device: DeviceChoice,
+    /// DDIM steps per chunk (default: the run's, 10 unless it was trained with another):
+    /// fewer denoising passes, coarser samples; any count in 1..=K samples the same weights.
+    #[arg(long)]
+    pub inference_steps: Option<usize>,
+}
+
+impl NetworkArgs {
+    /// The run's policy as these arguments ask.
+    pub fn load(&self, run: &Path) -> anyhow::Result<Policy> {
+        let device = self.device.resolve()?;
+        let policy = Policy::load(run, device, self.precision)
+            .with_context(|| format!("loading run {run:?}"))?;
+        self.steps(policy)
+    }
+
+    /// `policy` with `--inference-steps` applied.
+    pub fn steps(&self, policy: Policy) -> anyhow::Result<Policy> {
+        Ok(match self.inference_steps {
+            Some(k) => policy.with_inference_steps(k)?,
+            None => policy,
+        })
     }
 }

@@ -302,6 +302,7 @@ mod tests {
 
     #[test]
     fn shapes_and_an_overfit_of_two_chunks() {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(4);
         let dev = tch::Device::Cpu;
         let vs = nn::VarStore::new(dev);

@@ -64,6 +64,7 @@ mod tests {
     /// weights through safetensors.
     #[test]
     fn libtorch_computes_learns_and_saves() {
+        let _rng = crate::torch_rng_lock();
         let device = DeviceChoice::Cpu.resolve().unwrap();
         let a = Tensor::from_slice(&[1.0f32, 2.0, 3.0, 4.0])
             .reshape([2, 2])
@@ -104,6 +105,7 @@ mod tests {
 
     #[test]
     fn parses_choices() {
+        let _rng = crate::torch_rng_lock();
         assert_eq!("cpu".parse::<DeviceChoice>().unwrap(), DeviceChoice::Cpu);
         assert!("tpu".parse::<DeviceChoice>().is_err());
         if !tch::Cuda::is_available() {

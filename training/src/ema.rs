@@ -67,6 +67,7 @@ mod tests {
 
     #[test]
     fn averages_with_the_warm_up_decay() {
+        let _rng = crate::torch_rng_lock();
         let model = VarStore::new(Device::Cpu);
         let w = model.root().var("w", &[2], nn::Init::Const(1.0));
         let shadow = VarStore::new(Device::Cpu);

@@ -80,6 +80,14 @@ pub enum Error {
         /// What was being done.
         context: String,
     },
+    /// A DDIM step count the policy cannot sample with.
+    #[error("--inference-steps {steps}: {reason}")]
+    InferenceSteps {
+        /// The steps asked for.
+        steps: usize,
+        /// Why not.
+        reason: String,
+    },
     /// An observation the policy cannot take.
     #[error("observation: {reason}")]
     Observation {

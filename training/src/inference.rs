@@ -125,8 +125,34 @@ impl Policy {
     /// The same weights in another precision (convert from an f32 policy: converting down
     /// and back loses digits), warmed up.
     pub fn converted(&self, precision: Precision) -> Result<Self, Error> {
+        self.rebuilt(self.cfg.clone(), precision)
+    }
+
+    /// The same weights sampling with `steps` DDIM steps instead of the run's (10 by
+    /// default; evenly spaced over the `K` training steps), warmed up: the denoiser was
+    /// trained on every `k`, so any count from 1 to `K` is a valid sampler, trading
+    /// denoising passes for precision. An ACT policy, which does not denoise, is refused.
+    pub fn with_inference_steps(&self, steps: usize) -> Result<Self, Error> {
+        let train_steps = self.cfg.policy.schedule.train_steps;
+        let reason = match &self.net {
+            Net::Act(_) => Some("an ACT policy does not denoise".to_string()),
+            Net::Diffusion(_) if steps == 0 || steps > train_steps => Some(format!(
+                "must lie in 1..={train_steps} (the training steps)"
+            )),
+            Net::Diffusion(_) => None,
+        };
+        if let Some(reason) = reason {
+            return Err(Error::InferenceSteps { steps, reason });
+        }
+        let mut cfg = self.cfg.clone();
+        cfg.policy.schedule.inference_steps = steps;
+        self.rebuilt(cfg, self.precision)
+    }
+
+    /// This policy's weights (as f32) in a network of `cfg`, at `precision`.
+    fn rebuilt(&self, cfg: TrainConfig, precision: Precision) -> Result<Self, Error> {
         let mut vs = nn::VarStore::new(self.device);
-        let net = Net::new(&vs.root(), &self.cfg.policy, self.cfg.image_crop);
+        let net = Net::new(&vs.root(), &cfg.policy, cfg.image_crop);
         vs.copy(&self.vs)
             .map_err(Error::torch("copying the weights"))?;
         vs.set_kind(Kind::Float);
@@ -134,7 +160,7 @@ impl Policy {
             vs,
             net,
             self.stats.clone(),
-            self.cfg.clone(),
+            cfg,
             self.device,
             precision,
         ))
@@ -349,20 +375,45 @@ impl Policy {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bench::unit_stats;
     use crate::config::Preset;
-    use mumi_labeling::Normalizer;
 
-    fn unit_stats() -> Stats {
-        let n = Normalizer {
-            min: vec![-1.0; DIM],
-            max: vec![1.0; DIM],
-            floor: Vec::new(),
+    /// Another DDIM step count keeps the weights: the run's own count gives the same chunk,
+    /// another count another one; a count outside 1..=K, or an ACT policy, is refused.
+    #[test]
+    fn inference_steps_can_be_changed_at_load() {
+        let _rng = crate::torch_rng_lock();
+        let cfg = Preset::Tiny.config();
+        let p = Policy::untrained(&cfg, unit_stats(), Device::Cpu, Precision::F32);
+        let c = cfg.image_crop;
+        tch::manual_seed(5);
+        let img = Tensor::rand([1, 3, c, c], (Kind::Float, Device::Cpu));
+        let s = Tensor::rand([1, DIM as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let d = Tensor::zeros([1, DIM as i64], (Kind::Float, Device::Cpu));
+        let chunk = |p: &Policy| {
+            p.seed(9);
+            p.sample_normalised(&img, &img.flip([3]), &s, &d)
         };
-        Stats {
-            state: n.clone(),
-            delta_state: n.clone(),
-            action: n,
+        let own = cfg.policy.schedule.inference_steps;
+        let same = p.with_inference_steps(own).unwrap();
+        let diff = (chunk(&same) - chunk(&p)).abs().max().double_value(&[]);
+        assert!(diff < 1e-6, "{diff}");
+        let five = p.with_inference_steps(5).unwrap();
+        assert_eq!(five.config().policy.schedule.inference_steps, 5);
+        let diff = (chunk(&five) - chunk(&p)).abs().max().double_value(&[]);
+        assert!(diff > 1e-4, "{diff}");
+        for bad in [0, cfg.policy.schedule.train_steps + 1] {
+            let e = p.with_inference_steps(bad).err().map(|e| e.to_string());
+            assert!(e.is_some_and(|e| e.contains("1..=")), "{bad}");
         }
+        let act = Policy::untrained(
+            &Preset::ActTiny.config(),
+            unit_stats(),
+            Device::Cpu,
+            Precision::F32,
+        );
+        let e = act.with_inference_steps(5).err().map(|e| e.to_string());
+        assert!(e.is_some_and(|e| e.contains("ACT")));
     }
 
     /// bf16 changes chunks by at most a stated tolerance of the f32 result (same weights,
@@ -370,6 +421,7 @@ mod tests {
     /// everywhere.
     #[test]
     fn lower_precision_stays_within_tolerance_of_f32() {
+        let _rng = crate::torch_rng_lock();
         let cfg = Preset::Tiny.config();
         let f32p = Policy::untrained(&cfg, unit_stats(), Device::Cpu, Precision::F32);
         let c = cfg.image_crop;
@@ -390,6 +442,7 @@ mod tests {
 
     #[test]
     fn predict_gives_a_denormalised_chunk_and_names_bad_images() {
+        let _rng = crate::torch_rng_lock();
         let cfg = Preset::Tiny.config();
         let p = Policy::untrained(&cfg, unit_stats(), Device::Cpu, Precision::F32);
         let state = State::from_slice(&[0.0, 0.0, 0.0, 0.2, 0.1, 0.5, 1.0, 0.0, 0.0, 0.0, 1.0])

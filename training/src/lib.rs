@@ -49,3 +49,12 @@ pub use crate::{
     trainer::{Event, TrainOptions, train},
     unet::{ConditionalUnet1d, Conv1dBlock, FilmResBlock, UnetConfig, sinusoidal_embedding},
 };
+
+/// Tests that seed or draw from libtorch's one global generator (a network's initial weights
+/// included) hold this lock, so that a test's seed fixes what it draws: the harness runs
+/// tests on threads that share the generator.
+#[cfg(test)]
+pub(crate) fn torch_rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}

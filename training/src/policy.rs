@@ -212,6 +212,7 @@ mod tests {
 
     #[test]
     fn ddim_update_matches_the_f64_schedule() {
+        let _rng = crate::torch_rng_lock();
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let p = DiffusionPolicy::new(&vs.root(), &tiny());
         let x = Tensor::from_slice(&[0.2f64, -0.5, 3.0]).to_kind(Kind::Double);
@@ -230,6 +231,7 @@ mod tests {
     /// needs a longer overfit: the trainer's test.)
     #[test]
     fn loss_falls_and_samples_are_bounded() {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(1);
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let policy = DiffusionPolicy::new(&vs.root(), &tiny());
@@ -262,6 +264,7 @@ mod tests {
     /// chunks for the same noise.
     #[test]
     fn prepared_sampling_equals_plain_sampling() {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(5);
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let policy = DiffusionPolicy::new(&vs.root(), &tiny());
@@ -278,6 +281,7 @@ mod tests {
     /// of their condition.
     #[test]
     fn denoiser_overfits_two_modes() {
+        let _rng = crate::torch_rng_lock();
         const ITERS: usize = 1500;
         tch::manual_seed(3);
         let vs = nn::VarStore::new(tch::Device::Cpu);
@@ -313,8 +317,8 @@ mod tests {
         eprintln!(
             "denoiser overfit: mean |sample − target| = {err:.4}, {wrong} of 32 nearer the other mode"
         );
-        // Libtorch's reductions run on threads the parallel tests share, so the same seed
-        // lands 0.066–0.10 apart from run to run (measured): the bound leaves room for that.
+        // Measured 0.071 alone; 0.066–0.10 when other tests drew from libtorch's global
+        // generator in between (before `torch_rng_lock`): the bound leaves room for a seed.
         assert!(
             wrong == 0 && err < 0.15,
             "mean |sample − target| = {err}, {wrong} wrong"

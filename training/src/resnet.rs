@@ -280,6 +280,7 @@ mod tests {
 
     #[test]
     fn spatial_softmax_finds_where_a_map_peaks_and_keeps_the_map_s_resolution() {
+        let _rng = crate::torch_rng_lock();
         // One map peaking at the top-right corner, one at the bottom-left: (1, -1), (-1, 1).
         let mut m = vec![0f32; 2 * 4 * 4];
         m[3] = 50.0; // map 0, row 0, col 3
@@ -301,6 +302,7 @@ mod tests {
 
     #[test]
     fn keypoints_and_average_concatenate_where_and_what() {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(0);
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let net = narrow_unpooled_stem(&vs, Pooling::SpatialSoftmaxAndAvg { keypoints: 32 });
@@ -319,6 +321,7 @@ mod tests {
 
     #[test]
     fn pools_to_512_features_with_resnet18_size() {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(0);
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let net = ResNet18Gn::new(&vs.root());

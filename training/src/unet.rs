@@ -346,6 +346,7 @@ mod tests {
 
     #[test]
     fn shapes_round_trip_through_the_u() {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(0);
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let cfg = UnetConfig {
@@ -369,6 +370,7 @@ mod tests {
 
     #[test]
     fn split_films_equal_the_full_forward() {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(2);
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let cfg = UnetConfig {
@@ -394,6 +396,7 @@ mod tests {
 
     #[test]
     fn default_network_has_the_papers_size() {
+        let _rng = crate::torch_rng_lock();
         let vs = nn::VarStore::new(tch::Device::Cpu);
         // Condition: two 512-d ResNet-18 features + s_t (11) + Δs_{t-1} (11).
         let _net = ConditionalUnet1d::new(&vs.root(), &UnetConfig::default(), 11, 2 * 512 + 22);
@@ -412,6 +415,7 @@ mod tests {
 
     #[test]
     fn sinusoidal_embedding_known_values() {
+        let _rng = crate::torch_rng_lock();
         let e = sinusoidal_embedding(&Tensor::from_slice(&[0i64, 1]), 4);
         let v: Vec<f32> = Vec::try_from(e.flatten(0, -1)).unwrap();
         // half = 2, freqs = [1, 1e-4]: step 0 → [0, 0, 1, 1]; step 1 → [sin 1, sin 1e-4, cos 1, cos 1e-4].
