@@ -43,6 +43,7 @@ mod robot;
 mod safety;
 mod source;
 pub mod tracer;
+mod trials;
 
 pub use crate::{
     camera::Cameras,
@@ -62,4 +63,5 @@ pub use crate::{
     source::{
         ChunkSource, LearnedPolicy, Obs, ReplayLabels, ReplayPolicy, ReplaySession, replay_sessions,
     },
+    trials::{PlannedEpisode, Setting, SimEpisodes, plan_replays, plan_trials},
 };

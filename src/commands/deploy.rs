@@ -5,10 +5,11 @@ use anyhow::{Context, bail};
 use mumi_catalog::{At, Catalog};
 use mumi_deploy::{
     Aggregate, ChunkSource, DeployEvent, DryRun, EpisodeRecorder, EpisodeSummary, LearnedPolicy,
-    Matching, ReplayLabels, ReplayPolicy, Robot, RobotConfig, SimBackend, replay_sessions,
+    Matching, PlannedEpisode, ReplayLabels, ReplayPolicy, Robot, RobotConfig, SimEpisodes,
+    plan_replays, plan_trials, replay_sessions,
 };
 use mumi_labeling::Variant;
-use mumi_sim::{RigConfig, SceneSpec, SimRobotConfig, Task};
+use mumi_sim::{RigConfig, Task};
 use mumi_training::RunInfo;
 
 use super::NetworkArgs;
@@ -264,20 +265,6 @@ fn write_summary(path: Option<&PathBuf>, report: &Report) -> anyhow::Result<()> 
     Ok(())
 }
 
-/// Where an episode runs: a trial of a task, or a recorded session's scene.
-enum Setting {
-    Trial(Task),
-    Scene(Box<SceneSpec>),
-}
-
-/// One episode to run: its setting, seed, and (for a replay) its session.
-struct Planned {
-    setting: Setting,
-    task: Task,
-    seed: u64,
-    replay: Option<String>,
-}
-
 /// What the episodes run: a trained run's policy, or a catalog's demonstrations replayed.
 enum Episodes {
     Learned {
@@ -292,13 +279,13 @@ enum Episodes {
 
 /// `--episodes` trials of the run's task (of `--task`, or the one it was trained on), in
 /// scenes drawn by the protocol at the camera size it was trained at.
-fn plan_trials(
+fn trials_of_run(
     a: &SimArgs,
     run: &Path,
     task_arg: Option<Task>,
     cfg: &RobotConfig,
     rig: &mut RigConfig,
-) -> anyhow::Result<(Vec<Planned>, Episodes)> {
+) -> anyhow::Result<(Vec<PlannedEpisode>, Episodes)> {
     let p = &a.policy;
     let info = RunInfo::read(run).with_context(|| format!("reading run {run:?}"))?;
     let task = match (task_arg, info.data.tasks.as_slice()) {
@@ -313,14 +300,7 @@ fn plan_trials(
     }
     let network_s = p.latency_ms.map(|_| cfg.latency.network_s);
     let policy = learned(run, &p.network, network_s, cfg)?;
-    let planned = (0..a.episodes)
-        .map(|i| Planned {
-            setting: Setting::Trial(task),
-            task,
-            seed: a.seed + i as u64,
-            replay: None,
-        })
-        .collect();
+    let planned = plan_trials(task, a.episodes, a.seed);
     let run = run.to_path_buf();
     let policy = Box::new(policy);
     Ok((planned, Episodes::Learned { run, policy }))
@@ -328,11 +308,11 @@ fn plan_trials(
 
 /// The replays `spec` names (`replay:SESSION` repeated `--episodes` times, or `replay:all`
 /// once each, of `--task` when given), each in its session's recorded scene.
-fn plan_replays(
+fn replays_of(
     a: &SimArgs,
     spec: &str,
     task_arg: Option<Task>,
-) -> anyhow::Result<(Vec<Planned>, Episodes)> {
+) -> anyhow::Result<(Vec<PlannedEpisode>, Episodes)> {
     let p = &a.policy;
     let Some(which) = spec.strip_prefix("replay:") else {
         bail!("--policy {spec:?}: expected replay:SESSION or replay:all");
@@ -361,28 +341,7 @@ fn plan_replays(
         bail!("replay:all: no accepted session{of_task} in {root:?}");
     }
     let repeat = if which == "all" { 1 } else { a.episodes };
-    let mut planned = Vec::with_capacity(sessions.len() * repeat);
-    for (k, s) in sessions.iter().enumerate() {
-        for r in 0..repeat {
-            let setting = match &s.scene {
-                Some(scene) => Setting::Scene(Box::new(scene.clone())),
-                None => {
-                    tracing::warn!(
-                        "session {} records no scene: replayed in a trial of {}",
-                        s.id,
-                        s.task
-                    );
-                    Setting::Trial(s.task)
-                }
-            };
-            planned.push(Planned {
-                setting,
-                task: task_arg.unwrap_or(s.task),
-                seed: a.seed + (k * repeat + r) as u64,
-                replay: Some(s.id.clone()),
-            });
-        }
-    }
+    let planned = plan_replays(&sessions, task_arg, repeat, a.seed);
     let root = root.clone();
     Ok((planned, Episodes::Replay { root, label_set }))
 }
@@ -392,7 +351,7 @@ fn run_episode(
     a: &SimArgs,
     cfg: &RobotConfig,
     rig: &RigConfig,
-    ep: &Planned,
+    ep: &PlannedEpisode,
     episodes: &mut Episodes,
     observe: &mut dyn FnMut(&DeployEvent),
 ) -> anyhow::Result<EpisodeSummary> {
@@ -405,28 +364,13 @@ fn run_episode(
         }
         _ => None,
     };
-    let max_s = replay
-        .as_ref()
-        .map_or(a.max_s, |r| a.max_s.min(r.duration_s() + 3.0));
-    // A trial starts as the protocol draws it (the sim robot's default); a replay where its
-    // demonstration did.
-    let trial = SimRobotConfig::default();
-    let (jitter_m, jitter_rad) = match replay {
-        Some(_) => (0.0, 0.0),
-        None => (trial.start_jitter_m, trial.start_jitter_rad),
+    let episodes_on = SimEpisodes {
+        max_s: a.max_s,
+        start_jitter_m: a.start_jitter_m,
+        start_jitter_rad: a.start_jitter_deg.map(f64::to_radians),
     };
-    let sim_cfg = SimRobotConfig {
-        actuation_delay_s: cfg.latency.dispatch_s,
-        time_limit_s: max_s,
-        start_jitter_m: a.start_jitter_m.unwrap_or(jitter_m),
-        start_jitter_rad: a.start_jitter_deg.map_or(jitter_rad, f64::to_radians),
-        ..trial
-    };
-    let input_s = cfg.latency.input_s;
-    let mut robot = match &ep.setting {
-        Setting::Trial(task) => SimBackend::trial(*task, ep.seed, rig, &sim_cfg, input_s)?,
-        Setting::Scene(scene) => SimBackend::in_scene(scene, ep.seed, rig, &sim_cfg, input_s)?,
-    };
+    let replay_s = replay.as_ref().map(|r| r.duration_s());
+    let (mut robot, max_s) = episodes_on.robot(ep, rig, cfg, replay_s)?;
     if a.realtime {
         // The inference thread owns its source: a fresh one per episode.
         let mut source: Box<dyn ChunkSource> = match (replay, &*episodes) {
@@ -482,8 +426,8 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     let task_arg = a.task;
     let mut rig = RigConfig::default();
     let (planned, mut episodes) = match (&a.policy.run, &a.policy.policy) {
-        (Some(run), _) => plan_trials(&a, run, task_arg, &cfg, &mut rig)?,
-        (None, Some(spec)) => plan_replays(&a, spec, task_arg)?,
+        (Some(run), _) => trials_of_run(&a, run, task_arg, &cfg, &mut rig)?,
+        (None, Some(spec)) => replays_of(&a, spec, task_arg)?,
         (None, None) => bail!("give --run RUN or --policy replay:SESSION"),
     };
     let rec = match &a.rrd {
@@ -574,13 +518,17 @@ fn robot(a: RobotArgs) -> anyhow::Result<()> {
         let base = mumi_deploy::can::CandumpBus::new(&a.base_can, log.clone(), path);
         let arm = mumi_deploy::can::CandumpBus::new(&a.arm_can, log, path);
         let task = a.task;
-        let sim_cfg = SimRobotConfig {
-            actuation_delay_s: cfg.latency.dispatch_s,
-            time_limit_s: a.max_s,
-            ..SimRobotConfig::default()
+        let trial = SimEpisodes {
+            max_s: a.max_s,
+            start_jitter_m: None,
+            start_jitter_rad: None,
         };
-        let input_s = cfg.latency.input_s;
-        let sim = SimBackend::trial(task, 0, &RigConfig::default(), &sim_cfg, input_s)?;
+        let (sim, _) = trial.robot(
+            &plan_trials(task, 1, 0)[0],
+            &RigConfig::default(),
+            &cfg,
+            None,
+        )?;
         let mut robot = DryRun::new(sim, Box::new(base), Box::new(arm), &cfg.mount)?;
         let s = run_on_robot(&mut robot, &a, &cfg)?;
         println!(

@@ -1,0 +1,170 @@
+//! Episodes on the simulated robot as an evaluation plans them: trials of a task in scenes
+//! the protocol draws (§V-A: objects reset ±2 cm / ±5°, the start within 10 cm / ±15°), or
+//! replays of recorded sessions in their own scenes from their own starts; and the
+//! simulated robot each one runs on. `mumi deploy sim` (and a study) plans with these and
+//! picks the chunk source.
+
+use mumi_sim::{RigConfig, SceneSpec, SimRobotConfig, Task};
+
+use crate::config::RobotConfig;
+use crate::error::Error;
+use crate::robot::SimBackend;
+use crate::source::ReplaySession;
+
+/// Where an episode runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Setting {
+    /// A trial of a task: the scene drawn by the protocol from the episode's seed.
+    Trial(Task),
+    /// A recorded session's scene.
+    Scene(Box<SceneSpec>),
+}
+
+/// One episode to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedEpisode {
+    /// Its scene.
+    pub setting: Setting,
+    /// The task its success is judged by.
+    pub task: Task,
+    /// Its seed (scene draw, start, actuation error, the policy's noise).
+    pub seed: u64,
+    /// The replayed session, for a replay.
+    pub replay: Option<String>,
+}
+
+/// `n` trials of `task`, seeds `seed`, `seed + 1`, ….
+pub fn plan_trials(task: Task, n: usize, seed: u64) -> Vec<PlannedEpisode> {
+    (0..n)
+        .map(|i| PlannedEpisode {
+            setting: Setting::Trial(task),
+            task,
+            seed: seed + i as u64,
+            replay: None,
+        })
+        .collect()
+}
+
+/// Each session replayed `repeat` times in its recorded scene (a session that records none:
+/// in a trial of its task, with a warning), judged by `task` when given (its own otherwise),
+/// seeds counting up from `seed`.
+pub fn plan_replays(
+    sessions: &[ReplaySession],
+    task: Option<Task>,
+    repeat: usize,
+    seed: u64,
+) -> Vec<PlannedEpisode> {
+    let mut planned = Vec::with_capacity(sessions.len() * repeat);
+    for (k, s) in sessions.iter().enumerate() {
+        for r in 0..repeat {
+            let setting = match &s.scene {
+                Some(scene) => Setting::Scene(Box::new(scene.clone())),
+                None => {
+                    tracing::warn!(
+                        "session {} records no scene: replayed in a trial of {}",
+                        s.id,
+                        s.task
+                    );
+                    Setting::Trial(s.task)
+                }
+            };
+            planned.push(PlannedEpisode {
+                setting,
+                task: task.unwrap_or(s.task),
+                seed: seed + (k * repeat + r) as u64,
+                replay: Some(s.id.clone()),
+            });
+        }
+    }
+    planned
+}
+
+/// How planned episodes run on the simulated robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimEpisodes {
+    /// Episode time limit, s (a replay also ends 3 s after its demonstration).
+    pub max_s: f64,
+    /// Start randomisation radius, m; `None`: the protocol's for a trial
+    /// ([`SimRobotConfig::default`], 10 cm), 0 for a replay, which starts where its
+    /// demonstration did.
+    pub start_jitter_m: Option<f64>,
+    /// Start heading randomisation, rad; `None` as for the radius (±15° for a trial).
+    pub start_jitter_rad: Option<f64>,
+}
+
+impl SimEpisodes {
+    /// The simulated robot of `ep` with the robot config's actuation delay (its dispatch
+    /// latency) and image age (its input latency), and the episode's time limit;
+    /// `replay_duration_s` is the replayed demonstration's length.
+    pub fn robot(
+        &self,
+        ep: &PlannedEpisode,
+        rig: &RigConfig,
+        cfg: &RobotConfig,
+        replay_duration_s: Option<f64>,
+    ) -> Result<(SimBackend, f64), Error> {
+        let max_s = replay_duration_s.map_or(self.max_s, |d| self.max_s.min(d + 3.0));
+        let trial = SimRobotConfig::default();
+        let (jitter_m, jitter_rad) = match replay_duration_s {
+            Some(_) => (0.0, 0.0),
+            None => (trial.start_jitter_m, trial.start_jitter_rad),
+        };
+        let sim_cfg = SimRobotConfig {
+            actuation_delay_s: cfg.latency.dispatch_s,
+            time_limit_s: max_s,
+            start_jitter_m: self.start_jitter_m.unwrap_or(jitter_m),
+            start_jitter_rad: self.start_jitter_rad.unwrap_or(jitter_rad),
+            ..trial
+        };
+        let input_s = cfg.latency.input_s;
+        let robot = match &ep.setting {
+            Setting::Trial(task) => SimBackend::trial(*task, ep.seed, rig, &sim_cfg, input_s)?,
+            Setting::Scene(scene) => SimBackend::in_scene(scene, ep.seed, rig, &sim_cfg, input_s)?,
+        };
+        Ok((robot, max_s))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trials_count_seeds_up_and_replays_repeat_each_session() {
+        let t = plan_trials(Task::TurnOffTheLight, 3, 1000);
+        let seeds: Vec<u64> = t.iter().map(|e| e.seed).collect();
+        assert_eq!(seeds, [1000, 1001, 1002]);
+        assert!(
+            t.iter()
+                .all(|e| e.setting == Setting::Trial(Task::TurnOffTheLight))
+        );
+        let sessions = [
+            ReplaySession {
+                id: "a".into(),
+                task: Task::BookPlacement,
+                scene: None,
+            },
+            ReplaySession {
+                id: "b".into(),
+                task: Task::TeaBagPlacement,
+                scene: None,
+            },
+        ];
+        let r = plan_replays(&sessions, None, 2, 7);
+        let got: Vec<(&str, u64, Task)> = r
+            .iter()
+            .map(|e| (e.replay.as_deref().unwrap_or(""), e.seed, e.task))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                ("a", 7, Task::BookPlacement),
+                ("a", 8, Task::BookPlacement),
+                ("b", 9, Task::TeaBagPlacement),
+                ("b", 10, Task::TeaBagPlacement),
+            ]
+        );
+        // Without a recorded scene a replay runs in a trial of its task.
+        assert_eq!(r[0].setting, Setting::Trial(Task::BookPlacement));
+    }
+}
