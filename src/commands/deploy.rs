@@ -72,6 +72,11 @@ struct SimArgs {
     /// Chunk splicing: state (eq. 6), by time, or none (from the chunk's first action).
     #[arg(long, value_enum, default_value_t = Matching::State)]
     matching: Matching,
+    /// Waypoints executed per chunk before the next is due, `T_a` (default: the robot
+    /// config's, the paper's 8). At or below the latency in ticks, the next inference starts
+    /// as soon as the last returns.
+    #[arg(long)]
+    executed: Option<usize>,
     /// Seed of the first episode (then +1 each).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -164,6 +169,8 @@ struct Episode<'a> {
     #[serde(skip_serializing_if = "Option::is_none")]
     session: Option<String>,
     matching: &'a str,
+    /// `T_a`: waypoints executed per chunk before the next was due.
+    executed: usize,
     #[serde(flatten)]
     summary: &'a EpisodeSummary,
 }
@@ -420,6 +427,12 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     let matching = a.matching;
     let mut cfg = robot_config_with(a.robot_config.as_ref(), a.policy.latency_ms)?;
     cfg.matching = matching;
+    if let Some(n) = a.executed {
+        if n == 0 {
+            bail!("--executed must be at least 1");
+        }
+        cfg.executed = n;
+    }
     if a.start_jitter_m.is_some_and(|m| m < 0.0) || a.start_jitter_deg.is_some_and(|d| d < 0.0) {
         bail!("--start-jitter-m and --start-jitter-deg must not be negative");
     }
@@ -469,6 +482,7 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
                 seed: ep.seed,
                 session: ep.replay.clone(),
                 matching: matching.name(),
+                executed: cfg.executed,
                 summary: s,
             })
             .collect(),
@@ -546,6 +560,7 @@ fn robot(a: RobotArgs) -> anyhow::Result<()> {
             seed: 0,
             session: None,
             matching: cfg.matching.name(),
+            executed: cfg.executed,
             summary: &s,
         }],
         aggregate: Aggregate::of(std::slice::from_ref(&s)),
