@@ -99,6 +99,18 @@ pub struct EpisodeSummary {
 }
 
 impl EpisodeSummary {
+    /// The failure mode: the first sub-goal missed (`timed out before press switch` is
+    /// `press switch`), or the outcome when every sub-goal was reached; `None` on success.
+    pub fn failure_mode(&self) -> Option<String> {
+        if self.success {
+            return None;
+        }
+        Some(match self.goals.iter().find(|g| !g.reached()) {
+            Some(g) => g.label.clone(),
+            None => self.outcome.clone(),
+        })
+    }
+
     /// One line per sub-goal: `✓ grasp book at 9.3 s` / `✗ place book on mat: closest
     /// 7.1 cm, final 7.4 cm`.
     pub fn goal_lines(&self) -> Vec<String> {
@@ -223,11 +235,7 @@ impl Aggregate {
 
 fn failure_modes(episodes: &[EpisodeSummary]) -> Vec<(String, usize)> {
     let mut counts: std::collections::BTreeMap<String, usize> = Default::default();
-    for e in episodes.iter().filter(|e| !e.success) {
-        let mode = match e.goals.iter().find(|g| !g.reached()) {
-            Some(g) => g.label.clone(),
-            None => e.outcome.clone(),
-        };
+    for mode in episodes.iter().filter_map(EpisodeSummary::failure_mode) {
         *counts.entry(mode).or_default() += 1;
     }
     let mut v: Vec<(String, usize)> = counts.into_iter().collect();

@@ -79,6 +79,14 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// A trained run that cannot be deployed as it is.
+    #[error("run {run:?}: {reason}")]
+    Run {
+        /// The run folder.
+        run: std::path::PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// The robot reported a fault or stopped answering.
     #[error("robot: {reason}")]
     Robot {

@@ -63,5 +63,5 @@ pub use crate::{
     source::{
         ChunkSource, LearnedPolicy, Obs, ReplayLabels, ReplayPolicy, ReplaySession, replay_sessions,
     },
-    trials::{PlannedEpisode, Setting, SimEpisodes, plan_replays, plan_trials},
+    trials::{PlannedEpisode, Setting, SimEpisodes, plan_replays, plan_trials, rig_of_run},
 };

@@ -6,8 +6,9 @@ use std::time::Instant;
 
 use mumi_catalog::{At, Catalog};
 use mumi_labeling::{Action, DIM, HORIZON, State, Variant, encode};
-use mumi_training::{Observation, Policy};
+use mumi_training::{Observation, Policy, RunInfo};
 
+use crate::config::RobotConfig;
 use crate::error::Error;
 
 /// What a chunk source sees.
@@ -53,6 +54,32 @@ impl LearnedPolicy {
             latency_s,
             variant,
         }
+    }
+
+    /// `policy`, loaded from run folder `run`, as `cfg` deploys it: with the variant of the
+    /// labels it was trained on (its states and actions in their frame), and `latency_s` as
+    /// in [`new`](Self::new). Refused when the labels' frame grid is not the control period,
+    /// or the run names a variant this build does not know.
+    pub fn of_run(
+        run: &Path,
+        policy: Policy,
+        latency_s: Option<f64>,
+        cfg: &RobotConfig,
+    ) -> Result<Self, Error> {
+        let info = RunInfo::read(run)?;
+        if let Some(period_s) = info.data.grid_period_s {
+            cfg.check_grid_period(period_s)?;
+        }
+        let Some(variant) = Variant::from_name(&info.data.variant) else {
+            return Err(Error::Run {
+                run: run.to_path_buf(),
+                reason: format!(
+                    "trained on labels of variant {:?} (expected chest or global)",
+                    info.data.variant
+                ),
+            });
+        };
+        Ok(Self::new(policy, latency_s, variant))
     }
 
     /// The network time its chunks are set to take, s (`None`: their measured time).

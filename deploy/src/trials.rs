@@ -5,11 +5,13 @@
 //! picks the chunk source.
 
 use mumi_sim::{RigConfig, SceneSpec, SimRobotConfig, Task};
+use mumi_training::RunInfo;
 
 use crate::config::RobotConfig;
+use crate::episode::{DeployEvent, EpisodeSummary, run_simulated};
 use crate::error::Error;
 use crate::robot::SimBackend;
-use crate::source::ReplaySession;
+use crate::source::{ChunkSource, ReplaySession};
 
 /// Where an episode runs.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,6 +125,33 @@ impl SimEpisodes {
         };
         Ok((robot, max_s))
     }
+
+    /// `ep` run in simulated time: its robot ([`robot`](Self::robot)), `source` reseeded
+    /// from the episode's seed, the loop closed until success or the time limit.
+    pub fn run_simulated(
+        &self,
+        ep: &PlannedEpisode,
+        rig: &RigConfig,
+        cfg: &RobotConfig,
+        source: &mut dyn ChunkSource,
+        replay_duration_s: Option<f64>,
+        observe: &mut dyn FnMut(&DeployEvent),
+    ) -> Result<EpisodeSummary, Error> {
+        let (mut robot, max_s) = self.robot(ep, rig, cfg, replay_duration_s)?;
+        source.reset(ep.seed);
+        run_simulated(&mut robot, source, cfg, max_s, observe)
+    }
+}
+
+/// The simulated rig a run's policy sees: the default rig at the camera size the run was
+/// trained at (its images are resized the same way then).
+pub fn rig_of_run(info: &RunInfo) -> RigConfig {
+    let mut rig = RigConfig::default();
+    if let Some([w, h]) = info.data.camera_px {
+        rig.width = w;
+        rig.height = h;
+    }
+    rig
 }
 
 #[cfg(test)]

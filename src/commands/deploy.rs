@@ -6,9 +6,8 @@ use mumi_catalog::{At, Catalog};
 use mumi_deploy::{
     Aggregate, ChunkSource, DeployEvent, DryRun, EpisodeRecorder, EpisodeSummary, LearnedPolicy,
     Matching, PlannedEpisode, ReplayLabels, ReplayPolicy, Robot, RobotConfig, SimEpisodes,
-    plan_replays, plan_trials, replay_sessions,
+    plan_replays, plan_trials, replay_sessions, rig_of_run,
 };
-use mumi_labeling::Variant;
 use mumi_sim::{RigConfig, Task};
 use mumi_training::RunInfo;
 
@@ -226,18 +225,8 @@ fn learned(
     network_s: Option<f64>,
     cfg: &RobotConfig,
 ) -> anyhow::Result<LearnedPolicy> {
-    let info = RunInfo::read(run).with_context(|| format!("reading run {run:?}"))?;
-    if let Some(period_s) = info.data.grid_period_s {
-        cfg.check_grid_period(period_s)
-            .with_context(|| format!("deploying run {run:?}"))?;
-    }
-    let Some(variant) = Variant::from_name(&info.data.variant) else {
-        bail!(
-            "run {run:?} was trained on labels of variant {:?} (expected chest or global)",
-            info.data.variant
-        );
-    };
-    Ok(LearnedPolicy::new(network.load(run)?, network_s, variant))
+    LearnedPolicy::of_run(run, network.load(run)?, network_s, cfg)
+        .with_context(|| format!("deploying run {run:?}"))
 }
 
 fn print_episode(i: usize, what: &str, s: &EpisodeSummary) {
@@ -301,10 +290,7 @@ fn trials_of_run(
         (None, []) => Task::TurnOffTheLight,
         (None, many) => bail!("run {run:?} was trained on tasks {many:?}: pick one with --task"),
     };
-    if let Some([w, h]) = info.data.camera_px {
-        rig.width = w;
-        rig.height = h;
-    }
+    *rig = rig_of_run(&info);
     let network_s = p.latency_ms.map(|_| cfg.latency.network_s);
     let policy = learned(run, &p.network, network_s, cfg)?;
     let planned = plan_trials(task, a.episodes, a.seed);
@@ -377,8 +363,8 @@ fn run_episode(
         start_jitter_rad: a.start_jitter_deg.map(f64::to_radians),
     };
     let replay_s = replay.as_ref().map(|r| r.duration_s());
-    let (mut robot, max_s) = episodes_on.robot(ep, rig, cfg, replay_s)?;
     if a.realtime {
+        let (mut robot, max_s) = episodes_on.robot(ep, rig, cfg, replay_s)?;
         // The inference thread owns its source: a fresh one per episode.
         let mut source: Box<dyn ChunkSource> = match (replay, &*episodes) {
             (Some(r), _) => Box::new(r),
@@ -397,10 +383,7 @@ fn run_episode(
         (None, Episodes::Learned { policy, .. }) => policy.as_mut(),
         (None, Episodes::Replay { .. }) => bail!("nothing to deploy"),
     };
-    source.reset(ep.seed);
-    Ok(mumi_deploy::run_simulated(
-        &mut robot, source, cfg, max_s, observe,
-    )?)
+    Ok(episodes_on.run_simulated(ep, rig, cfg, source, replay_s, observe)?)
 }
 
 /// The console line of the episodes together, and each failure mode's count.

@@ -14,6 +14,7 @@ mod ingest;
 mod label;
 mod progress;
 mod simulate;
+mod study;
 mod train;
 
 /// Mobile UMI: robot-free two-camera demonstrations to a mobile-manipulation policy.
@@ -34,6 +35,7 @@ enum Command {
     Eval(eval::Args),
     Bench(bench::Args),
     Deploy(deploy::Args),
+    Study(study::Args),
 }
 
 /// Runs the parsed command.
@@ -47,6 +49,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Deploy(args) => deploy::run(args),
+        Command::Study(args) => study::run(args),
     }
 }
 

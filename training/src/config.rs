@@ -248,6 +248,28 @@ impl Default for TrainConfig {
     }
 }
 
+impl TrainConfig {
+    /// The same images, encoder and schedule with the ACT baseline's decoder in place of the
+    /// U-Net: a 2-layer, 128-wide, 4-head transformer (the act-tiny and act-sim presets).
+    fn with_small_act(self) -> Self {
+        TrainConfig {
+            policy: PolicyConfig {
+                model: ModelKind::Act,
+                act: ActConfig {
+                    d_model: 128,
+                    heads: 4,
+                    encoder_layers: 2,
+                    decoder_layers: 2,
+                    ff_dim: 256,
+                    ..ActConfig::default()
+                },
+                ..self.policy
+            },
+            ..self
+        }
+    }
+}
+
 /// A named preset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
@@ -265,6 +287,10 @@ pub enum Preset {
     Act,
     /// ACT at the tiny preset's images and encoder, a 2-layer 128-wide transformer.
     ActTiny,
+    /// ACT with the sim preset's images, encoder and schedule and the act-tiny transformer:
+    /// the baseline a study compares with the sim preset's diffusion policy (the same
+    /// observations and training schedule, §V-B).
+    ActSim,
     /// Learns a simulator task on 2 CPU cores in under 30 minutes (BENCHMARKS.md has the
     /// sweep that chose it): 5000 optimiser steps of batch 32 whatever the data, 64² images
     /// without the random-crop shift, the tiny preset's narrow ResNet-18 without the stem's
@@ -296,24 +322,8 @@ impl Preset {
                 },
                 ..TrainConfig::default()
             },
-            Preset::ActTiny => {
-                let tiny = Preset::Tiny.config();
-                TrainConfig {
-                    policy: PolicyConfig {
-                        model: ModelKind::Act,
-                        act: ActConfig {
-                            d_model: 128,
-                            heads: 4,
-                            encoder_layers: 2,
-                            decoder_layers: 2,
-                            ff_dim: 256,
-                            ..ActConfig::default()
-                        },
-                        ..tiny.policy.clone()
-                    },
-                    ..tiny
-                }
-            }
+            Preset::ActTiny => Preset::Tiny.config().with_small_act(),
+            Preset::ActSim => Preset::Sim.config().with_small_act(),
             Preset::Sim => {
                 let tiny = Preset::Tiny.config();
                 TrainConfig {
