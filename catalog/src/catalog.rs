@@ -9,6 +9,7 @@ use deltalake_core::{DeltaTable, DeltaTableError};
 use polars::prelude::*;
 use tokio::runtime::Runtime;
 
+use crate::names::{check_name, partition_value};
 use crate::records::SessionBatch;
 use crate::schema::{
     ColumnType, TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec,
@@ -369,6 +370,7 @@ impl Catalog {
 
     /// Appends one label set in one commit; refuses a name that exists.
     pub(crate) fn append_labels(&self, label_set: &str, rows: &[Vec<Value>]) -> Result<Version> {
+        check_name("label set", label_set)?;
         if self.label_sets(&At::Latest)?.iter().any(|s| s == label_set) {
             return Err(Error::LabelSetExists {
                 name: label_set.into(),
@@ -463,7 +465,7 @@ impl Catalog {
                 let value = path
                     .components()
                     .filter_map(|c| c.as_os_str().to_str())
-                    .find_map(|c| c.strip_prefix(&format!("{part}=")).map(str::to_owned))
+                    .find_map(|c| c.strip_prefix(&format!("{part}=")).map(partition_value))
                     .unwrap_or_default();
                 let col = Column::new((*part).into(), vec![value; df.height()]);
                 df.with_column(col).map_err(|source| Error::Polars {
@@ -590,9 +592,7 @@ impl Catalog {
 
     /// Binds the newest version of every table to `name`; refuses a name that exists.
     pub fn create_snapshot(&self, name: &str) -> Result<Snapshot> {
-        if name.is_empty() || name.contains(char::is_whitespace) {
-            return Err(Error::BadSnapshotName { name: name.into() });
-        }
+        check_name("snapshot", name)?;
         if self.snapshots()?.iter().any(|s| s.name == name) {
             return Err(Error::SnapshotExists { name: name.into() });
         }
@@ -782,5 +782,59 @@ mod tests {
             .unwrap()
             .height();
         assert_eq!(old_rows, 1);
+    }
+
+    /// A label set named before the name rule (a separator and a space in it) sits in a
+    /// percent-encoded partition folder; it lists and reads under its own name. A new one of
+    /// such a name, or a snapshot of one, is refused before anything is written.
+    #[test]
+    fn names_from_before_the_rule_read_back_and_new_ones_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let cat = Catalog::open(dir.path()).unwrap();
+        let old = "a b/c";
+        let row = |i: i32| {
+            let l = |x: f64| Value::F64List(vec![x; 11]);
+            vec![
+                Value::Str(old.into()),
+                Value::Str("chest".into()),
+                Value::Str("v1".into()),
+                Value::I64(1),
+                Value::I64(1),
+                Value::Str("s".into()),
+                Value::I32(i),
+                Value::I64(i64::from(i)),
+                l(0.0),
+                l(0.0),
+                l(1.0),
+                Value::Bool(true),
+                Value::Str("{}".into()),
+                Value::Str("test".into()),
+            ]
+        };
+        cat.rt
+            .block_on(cat.append_rows(&labels_spec(), &[row(0), row(1)], "test"))
+            .unwrap();
+        let folders: Vec<String> = std::fs::read_dir(dir.path().join("labels"))
+            .unwrap()
+            .filter_map(|e| e.ok()?.file_name().into_string().ok())
+            .filter(|n| n.starts_with("label_set="))
+            .collect();
+        assert_eq!(folders.len(), 1);
+        assert_ne!(folders[0], format!("label_set={old}"), "stored encoded");
+        assert_eq!(cat.label_sets(&At::Latest).unwrap(), [old]);
+        assert_eq!(cat.labels(&At::Latest, old).unwrap().height(), 2);
+
+        let e = cat
+            .append_labels("x/../y", &[row(0)])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("label set") && e.contains("x/../y"), "{e}");
+        let outside = dir.path().join("outside");
+        let name = outside.join("y").display().to_string();
+        let e = cat.create_snapshot(&name).unwrap_err().to_string();
+        assert!(e.contains("snapshot name"), "{e}");
+        assert!(cat.create_snapshot("../../z").is_err());
+        assert!(cat.snapshots().unwrap().is_empty());
+        assert!(!outside.exists());
     }
 }

@@ -99,9 +99,11 @@ pub enum Error {
         /// What failed.
         reason: String,
     },
-    /// A snapshot name that cannot be used.
-    #[error("snapshot name {name:?} must be non-empty without spaces")]
-    BadSnapshotName {
+    /// A snapshot or label-set name outside the name rule.
+    #[error("{kind} name {name:?}: expected {}", crate::names::NAME_RULE)]
+    BadName {
+        /// What it names (`snapshot`, `label set`).
+        kind: &'static str,
         /// The name.
         name: String,
     },

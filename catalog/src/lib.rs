@@ -25,6 +25,10 @@
 //! float, `None` for a null optional, an error naming table, column and row for a null where
 //! none may be. No other crate names a column; Polars stays the query engine in here.
 //!
+//! ### Names
+//! Snapshot and label-set names follow one rule ([`NAME_RULE`], [`check_name`]): nothing a
+//! path could be built from escapes the root, and a name reads back as written.
+//!
 //! ### Snapshots
 //! A snapshot binds a name to the current version of every table; reading [`At::Snapshot`]
 //! time-travels each table to its pinned version, so rows added later change nothing.
@@ -33,6 +37,7 @@
 mod browse;
 mod catalog;
 mod error;
+mod names;
 mod quality;
 mod read;
 mod records;
@@ -43,6 +48,7 @@ pub use crate::{
     browse::{SessionFilter, SessionOverview},
     catalog::{AppendOutcome, At, Catalog, Snapshot, TableVersions, Version, now_ms},
     error::{Error, Result},
+    names::{NAME_MAX_LEN, NAME_RULE, check_name, partition_value},
     quality::{Check, Kind, METRICS, Metric, MetricSpec, NODES, Quality, Scope, quality_columns},
     records::{
         FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionBatch, SessionRecord, StoredPose,

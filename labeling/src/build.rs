@@ -192,6 +192,8 @@ pub fn build_label_set(
     name: &str,
     task: Option<&str>,
 ) -> Result<LabelSetSummary, Error> {
+    // Before any work: a name outside the rule.
+    mumi_catalog::check_name("label set", name)?;
     let at = At::Snapshot(snapshot.to_owned());
     let pinned = catalog.snapshot(snapshot)?;
     if catalog.label_sets(&At::Latest)?.iter().any(|s| s == name) {

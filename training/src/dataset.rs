@@ -416,7 +416,14 @@ fn cache_key(
         h.update(&(s.len as u64).to_le_bytes());
     }
     let hex = h.finalize().to_hex();
-    format!("{snapshot}-{size}px-{}", &hex[..16])
+    // The name is readable in the file name only when it is a valid catalog name (no path
+    // separator or `..`; a catalog older than the name rule may hold others): the hash
+    // tells entries apart either way.
+    let readable = match mumi_catalog::check_name("snapshot", snapshot) {
+        Ok(()) => snapshot,
+        Err(_) => "snapshot",
+    };
+    format!("{readable}-{size}px-{}", &hex[..16])
 }
 
 #[allow(clippy::too_many_arguments)]
