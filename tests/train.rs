@@ -1,6 +1,7 @@
 //! End-to-end: `mumi train` on two simulated sessions. The tiny network overfits them (loss
 //! and DDIM chunks against labels); one snapshot and seed give bit-identical weights, also
-//! through `--resume` and after more sessions land in the catalog; bad snapshots, label sets
+//! through `--resume` (also after a kill between a checkpoint and its run.json) and after
+//! more sessions land in the catalog; bad snapshots, label sets
 //! and run folders are refused; `eval offline` and `bench policy` read the run.
 
 use std::path::Path;
@@ -35,6 +36,28 @@ fn config(dir: &Path, name: &str, epochs: usize) -> String {
 
 fn bytes(path: &Path) -> Vec<u8> {
     std::fs::read(path).unwrap()
+}
+
+/// The one checkpoint a committed run folder holds.
+fn checkpoint(run: &Path) -> std::path::PathBuf {
+    let states: Vec<_> = std::fs::read_dir(run)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let n = p.file_name().unwrap().to_string_lossy();
+            n.starts_with("train_state") && n.ends_with(".safetensors")
+        })
+        .collect();
+    assert_eq!(states.len(), 1, "{run:?}: {states:?}");
+    states[0].clone()
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+    }
 }
 
 #[test]
@@ -80,7 +103,7 @@ fn train_overfits_and_reruns_are_bit_identical() {
     go(&a, &[]);
     go(&b, &[]);
     let model = |run: &str| bytes(&Path::new(run).join("model.safetensors"));
-    let state = |run: &str| bytes(&Path::new(run).join("train_state.safetensors"));
+    let state = |run: &str| bytes(&checkpoint(Path::new(run)));
     assert!(
         model(&a) == model(&b),
         "two runs of one snapshot and seed differ"
@@ -94,6 +117,19 @@ fn train_overfits_and_reruns_are_bit_identical() {
     assert!(model(&r) != model(&a));
     let e = fails_v(&train("pinned", "chest", &r, &[]));
     assert!(e.contains("--resume"), "{e}");
+    // Killed after the next checkpoint was written but before run.json named it: run.json
+    // still names the first epoch's, which is still there, and the run resumes from it.
+    let k = out("killed");
+    let first = checkpoint(Path::new(&r));
+    let run_json = bytes(&Path::new(&r).join("run.json"));
+    copy_dir(Path::new(&r), Path::new(&k));
+    go(&k, &["--resume"]);
+    assert!(!Path::new(&k).join(first.file_name().unwrap()).exists());
+    std::fs::write(Path::new(&k).join("run.json"), &run_json).unwrap();
+    std::fs::copy(&first, Path::new(&k).join(first.file_name().unwrap())).unwrap();
+    go(&k, &["--resume"]);
+    assert!(model(&k) == model(&a), "a run resumed after a kill differs");
+    assert!(state(&k) == state(&a));
     go(&r, &["--resume"]);
     assert!(
         model(&r) == model(&a),

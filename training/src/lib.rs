@@ -44,7 +44,10 @@ pub use crate::{
     net::Net,
     policy::DiffusionPolicy,
     resnet::{BasicBlock, EncoderShape, FEATURES, Pooling, ResNet18Gn, spatial_softmax},
-    run::{EpochMetrics, MODEL_FILE, Progress, RUN_JSON, RunInfo, STATE_FILE, TRAINING_VERSION},
+    run::{
+        EpochMetrics, MODEL_FILE, Progress, RUN_JSON, RunInfo, STATE_FILE, TRAINING_VERSION,
+        state_file,
+    },
     schedule::{Schedule, ScheduleConfig},
     trainer::{Event, TrainOptions, train},
     unet::{ConditionalUnet1d, Conv1dBlock, FilmResBlock, UnetConfig, sinusoidal_embedding},

@@ -26,8 +26,34 @@ pub const TRAINING_VERSION: &str = concat!("mumi-training/", env!("CARGO_PKG_VER
 pub const RUN_JSON: &str = "run.json";
 /// The EMA weights.
 pub const MODEL_FILE: &str = "model.safetensors";
-/// Raw weights, EMA and optimiser state.
+/// Raw weights, EMA and optimiser state, as runs before per-step checkpoints named it (still
+/// resumed).
 pub const STATE_FILE: &str = "train_state.safetensors";
+
+/// The checkpoint after `steps` optimiser steps: raw weights, EMA and optimiser state. A
+/// checkpoint is written under its own name before `run.json` names its step, and older ones
+/// are removed after: the rename of `run.json` is the one commit point, so a kill at any
+/// instant leaves the checkpoint `run.json` names on disk.
+pub fn state_file(steps: u64) -> String {
+    format!("train_state-{steps:09}.safetensors")
+}
+
+/// The checkpoint files in `run` other than the one of `keep_steps` (older steps, the legacy
+/// name, temporaries of a killed write): what a committed epoch leaves behind.
+pub(crate) fn stale_states(run: &Path, keep_steps: u64) -> Vec<PathBuf> {
+    let keep = state_file(keep_steps);
+    let Ok(entries) = std::fs::read_dir(run) else {
+        return Vec::new();
+    };
+    entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
+                n != keep && n.starts_with("train_state") && n.contains(".safetensors")
+            })
+        })
+        .collect()
+}
 
 /// How far a run got.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

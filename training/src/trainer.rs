@@ -9,7 +9,7 @@
 //! moments are plain tensors saved with the checkpoint.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use rand::seq::SliceRandom;
@@ -25,7 +25,8 @@ use crate::error::Error;
 use crate::eval::{OfflineMetrics, evaluate};
 use crate::net::{Net, network};
 use crate::run::{
-    EpochMetrics, MODEL_FILE, Progress, RunInfo, STATE_FILE, TRAINING_VERSION, tmp_path,
+    EpochMetrics, MODEL_FILE, Progress, RunInfo, STATE_FILE, TRAINING_VERSION, stale_states,
+    state_file, tmp_path,
 };
 
 /// How a run is driven (not part of its result).
@@ -177,7 +178,7 @@ fn save_state(run: &Path, vs: &nn::VarStore, ema: &Ema, opt: &AdamW) -> Result<(
         Tensor::from_slice(&[opt.steps as i64, ema.steps() as i64]),
     ));
     named.sort_by(|a, b| a.0.cmp(&b.0));
-    let path = run.join(STATE_FILE);
+    let path = run.join(state_file(opt.steps));
     let tmp = tmp_path(&path);
     Tensor::write_safetensors(&named, &tmp).map_err(Error::torch(format!("writing {tmp:?}")))?;
     std::fs::rename(&tmp, &path).map_err(|source| Error::Io { source, path })?;
@@ -193,8 +194,19 @@ fn save_state(run: &Path, vs: &nn::VarStore, ema: &Ema, opt: &AdamW) -> Result<(
     })
 }
 
-fn load_state(run: &Path, vs: &nn::VarStore, ema: &mut Ema, opt: &mut AdamW) -> Result<(), Error> {
-    let path = run.join(STATE_FILE);
+/// The checkpoint `run.json` names (`steps` optimiser steps), or the legacy single file of runs
+/// from before per-step checkpoints.
+fn state_path(run: &Path, steps: u64) -> PathBuf {
+    let path = run.join(state_file(steps));
+    if path.exists() {
+        path
+    } else {
+        run.join(STATE_FILE)
+    }
+}
+
+fn load_state(path: &Path, vs: &nn::VarStore, ema: &mut Ema, opt: &mut AdamW) -> Result<(), Error> {
+    let path = path.to_path_buf();
     let named: BTreeMap<String, Tensor> = Tensor::read_safetensors(&path)
         .map_err(Error::torch(format!("reading {path:?}")))?
         .into_iter()
@@ -394,8 +406,15 @@ pub fn train(
         info.epochs.push(metrics);
         info.progress.epochs_done = epoch + 1;
         info.progress.steps_done = learner.opt.steps;
+        // The checkpoint under its own name, then run.json naming its step (the commit),
+        // then the checkpoints no run.json names any more.
         save_state(run, &learner.vs, &learner.ema, &learner.opt)?;
         info.write(run)?;
+        for stale in stale_states(run, info.progress.steps_done) {
+            if let Err(e) = std::fs::remove_file(&stale) {
+                tracing::warn!("could not remove the old checkpoint {stale:?}: {e}");
+            }
+        }
     }
     if info.progress.epochs_done == epochs && info.offline.is_none() {
         let rows = if val_rows.is_empty() {
@@ -474,10 +493,11 @@ impl Learner {
                 reason: "--resume with other data or settings than the checkpoint's".into(),
             });
         }
-        load_state(run, &self.vs, &mut self.ema, &mut self.opt)?;
+        let state = state_path(run, old.progress.steps_done);
+        load_state(&state, &self.vs, &mut self.ema, &mut self.opt)?;
         if self.opt.steps != old.progress.steps_done {
             return Err(Error::Run {
-                path: run.join(STATE_FILE),
+                path: state,
                 reason: format!(
                     "checkpoint at step {}, run.json at {}",
                     self.opt.steps, old.progress.steps_done
