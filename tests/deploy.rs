@@ -74,6 +74,43 @@ fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
             .success()
     );
 
+    // SIGTERM in real time: the episode under way stops, the rest are not run, the run exits
+    // non-zero and its summary says so, leaving the interrupted episode out of the aggregate.
+    let stopped = p("stopped.json");
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_mumi"))
+        .args([
+            "deploy",
+            "sim",
+            "--catalog",
+            &c,
+            "--policy",
+            &replay,
+            "--episodes",
+            "3",
+            "--realtime",
+            "--summary",
+            &stopped,
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    let kill = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{e}");
+    assert!(e.contains("emergency stop"), "{e}");
+    let s = json(Path::new(&stopped));
+    assert_eq!(s["interrupted"]["episode"], 0, "{s}");
+    assert_eq!(s["interrupted"]["not_run"], 2, "{s}");
+    assert_eq!(s["episodes"][0]["outcome"], "stopped");
+    assert_eq!(s["aggregate"]["episodes"], 0);
+
     // A trained run, closed loop in sim, then the dry run on the robot.
     let cfg = d.join("train.toml");
     std::fs::write(
@@ -184,5 +221,15 @@ fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
         assert!(n("can1", id) >= 15, "{id:#x}: {}", n("can1", id));
     }
     assert_eq!(n("can1", 0x150), 1); // the emergency stop at the end
+    // The log ends with the base commanded to zero, so replaying it onto a bus stops the
+    // robot.
+    let last_base = text
+        .lines()
+        .rev()
+        .filter_map(mumi_deploy::can::CanFrame::parse_candump)
+        .find(|(_, iface, f)| iface == "can0" && f.id == 0x111)
+        .map(|(_, _, f)| f.data)
+        .unwrap();
+    assert_eq!(last_base, vec![0; 8]);
     assert!(stamps.windows(2).all(|w| w[1] >= w[0]));
 }

@@ -246,6 +246,20 @@ impl Link {
         })
     }
 
+    /// The stop every stop path sends, hardware and dry run alike: the base commanded to zero
+    /// (and kept there by the keep-alives), then the arm's emergency stop. Returns the frames
+    /// sent (2).
+    fn stop(&mut self) -> Result<usize, Error> {
+        let zero = MotionCommand {
+            v_mps: 0.0,
+            omega_radps: 0.0,
+        };
+        self.last_base = Some((Instant::now(), zero));
+        self.base_bus.send(&zero.encode())?;
+        self.arm_bus.send(&piper::emergency_stop(true))?;
+        Ok(2)
+    }
+
     /// Sends one command's frames; returns how many and the time it took, s.
     fn send(&mut self, cmd: &Command) -> Result<(usize, f64), Error> {
         let t = Instant::now();
@@ -401,14 +415,7 @@ impl Robot for AgileX {
     }
 
     fn emergency_stop(&mut self) -> Result<(), Error> {
-        self.link.base_bus.send(
-            &MotionCommand {
-                v_mps: 0.0,
-                omega_radps: 0.0,
-            }
-            .encode(),
-        )?;
-        self.link.arm_bus.send(&piper::emergency_stop(true))
+        self.link.stop().map(|_| ())
     }
 
     fn advance(&mut self, dt_s: f64) -> Result<(), Error> {
@@ -495,8 +502,7 @@ impl Robot for DryRun {
     }
 
     fn emergency_stop(&mut self) -> Result<(), Error> {
-        self.link.arm_bus.send(&piper::emergency_stop(true))?;
-        self.frames_sent += 1;
+        self.frames_sent += self.link.stop()?;
         self.sim.emergency_stop()
     }
 
@@ -585,5 +591,10 @@ mod tests {
         assert!(robot.state().unwrap_err().to_string().contains("Tracer"));
         robot.emergency_stop().unwrap();
         assert_eq!(arm.sent().last().unwrap().id, 0x150);
+        let last = base.sent().last().unwrap().clone();
+        assert_eq!((last.id, last.data), (0x111, vec![0; 8]));
+        // The keep-alives after a stop hold the base at zero.
+        robot.keepalive(10.0).unwrap();
+        assert_eq!(base.sent().last().unwrap().data, vec![0; 8]);
     }
 }

@@ -178,6 +178,35 @@ struct Episode<'a> {
 struct Report<'a> {
     episodes: Vec<Episode<'a>>,
     aggregate: Aggregate,
+    /// Set when the emergency stop cut the run short: the episode it interrupted (listed
+    /// with outcome `stopped`, left out of the aggregate) and the episodes not run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    interrupted: Option<Interrupted>,
+}
+
+#[derive(Serialize, Clone, Copy)]
+struct Interrupted {
+    episode: usize,
+    not_run: usize,
+}
+
+/// The aggregate of the episodes that ran to their end (an emergency stop's is left out).
+fn aggregate_of_finished(summaries: &[EpisodeSummary]) -> Aggregate {
+    let finished: Vec<EpisodeSummary> = summaries
+        .iter()
+        .filter(|s| s.outcome != "stopped")
+        .cloned()
+        .collect();
+    Aggregate::of(&finished)
+}
+
+/// The error an interrupted run exits with, after its summary is written.
+fn interrupted_error(i: Interrupted) -> anyhow::Error {
+    anyhow::anyhow!(
+        "emergency stop: episode {} interrupted and {} not run (the summary leaves them out of its aggregate)",
+        i.episode,
+        i.not_run
+    )
 }
 
 fn robot_config(path: Option<&PathBuf>) -> anyhow::Result<RobotConfig> {
@@ -433,6 +462,7 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     let bar = super::progress::bar("deploying", "episodes");
     bar.set_length(planned.len() as u64);
     let mut summaries = Vec::with_capacity(planned.len());
+    let mut interrupted = None;
     let mut tick = 0i64;
     for (i, ep) in planned.iter().enumerate() {
         let mut logger = rec
@@ -454,6 +484,13 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
         };
         bar.suspend(|| print_episode(i, &what, &s));
         summaries.push(s);
+        if a.realtime && estop().load(Ordering::SeqCst) {
+            interrupted = Some(Interrupted {
+                episode: i,
+                not_run: planned.len() - i - 1,
+            });
+            break;
+        }
     }
     bar.finish_and_clear();
     let report = Report {
@@ -469,7 +506,8 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
                 summary: s,
             })
             .collect(),
-        aggregate: Aggregate::of(&summaries),
+        aggregate: aggregate_of_finished(&summaries),
+        interrupted,
     };
     let tasks: std::collections::BTreeSet<&str> = report.episodes.iter().map(|e| e.task).collect();
     let tasks = tasks.into_iter().collect::<Vec<_>>().join(", ");
@@ -478,7 +516,10 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     if let Some(r) = &rec {
         r.flush()?;
     }
-    Ok(())
+    match interrupted {
+        Some(i) => Err(interrupted_error(i)),
+        None => Ok(()),
+    }
 }
 
 /// One real-time episode of a trained run on `robot`, the robot stopped after it.
@@ -546,9 +587,17 @@ fn robot(a: RobotArgs) -> anyhow::Result<()> {
             executed: cfg.executed,
             summary: &s,
         }],
-        aggregate: Aggregate::of(std::slice::from_ref(&s)),
+        aggregate: aggregate_of_finished(std::slice::from_ref(&s)),
+        interrupted: (s.outcome == "stopped").then_some(Interrupted {
+            episode: 0,
+            not_run: 0,
+        }),
     };
-    write_summary(a.summary.as_ref(), &report)
+    write_summary(a.summary.as_ref(), &report)?;
+    match report.interrupted {
+        Some(i) => Err(interrupted_error(i)),
+        None => Ok(()),
+    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
