@@ -28,7 +28,8 @@ pub struct IngestSummary {
     pub skipped: Vec<PathBuf>,
     /// Sessions written, with their verdicts.
     pub written: Vec<Processed>,
-    /// Sources that hold no session, with the reason.
+    /// Sources that hold no session, and entries under them that could not be read, with
+    /// the reason.
     pub not_sessions: Vec<SessionError>,
 }
 
@@ -113,7 +114,10 @@ pub fn ingest(
     let mut paths = Vec::new();
     for source in sources {
         match find_sessions(source) {
-            Ok(found) => paths.extend(found),
+            Ok(found) => {
+                paths.extend(found.sessions);
+                summary.not_sessions.extend(found.skipped);
+            }
             Err(e) => summary.not_sessions.push(e),
         }
     }

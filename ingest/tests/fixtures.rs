@@ -117,7 +117,7 @@ fn session_b_rosbag2_folder_lz4() {
 
 #[test]
 fn finds_both_fixture_sessions_in_the_folder() {
-    let found = mumi_session::find_sessions(&fixtures()).unwrap();
+    let found = mumi_session::find_sessions(&fixtures()).unwrap().sessions;
     let names: Vec<_> = found
         .iter()
         .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())

@@ -41,8 +41,8 @@ pub use crate::{
     error::{Error, Result},
     meta::{BoardSpec, SESSION_RECORD, SessionMeta},
     read::{
-        SESSION_ID_LEN, SourceKind, find_sessions, read_recording, resolve_static, session_id,
-        session_id_of, source_kind,
+        Found, SESSION_ID_LEN, SourceKind, find_sessions, read_recording, resolve_static,
+        session_id, session_id_of, source_kind,
     },
     recording::{Damage, ImageFrame, ImuSample, Intrinsics, NodeRecording, OdomSample, Recording},
     topics::{Node, Stream, TopicNames},

@@ -40,39 +40,82 @@ pub fn source_kind(path: &Path) -> Option<SourceKind> {
     }
 }
 
+/// What a walk of a source found.
+#[derive(Debug, Default)]
+pub struct Found {
+    /// The sessions, sorted, each once however many links lead to it.
+    pub sessions: Vec<PathBuf>,
+    /// Entries that could not be read, with the reason: skipped, the walk went on.
+    pub skipped: Vec<Error>,
+}
+
+/// The identity of a file or folder behind any links: device and inode.
+fn identity(path: &Path) -> Option<(u64, u64)> {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino()))
+}
+
 /// Every session under `path`: the path itself if it is one, else every `.mcap` file and
 /// rosbag2 folder below it (recursively; a rosbag2 folder's own files are not listed again),
-/// sorted.
-pub fn find_sessions(path: &Path) -> Result<Vec<PathBuf>> {
+/// sorted. The walk is bounded: a folder reached again through a link (a cycle, or two links
+/// to one place) is walked once and a session behind two links is listed once; a folder or
+/// entry that cannot be read is reported in [`Found::skipped`] and the rest is walked. Only
+/// a `path` that is neither a session nor a readable folder is an error.
+pub fn find_sessions(path: &Path) -> Result<Found> {
     if source_kind(path).is_some() {
-        return Ok(vec![path.to_path_buf()]);
+        return Ok(Found {
+            sessions: vec![path.to_path_buf()],
+            skipped: Vec::new(),
+        });
     }
     if !path.is_dir() {
         return Err(Error::NotASession {
             path: path.to_path_buf(),
         });
     }
-    let mut found = Vec::new();
+    let mut found = Found::default();
+    let mut seen = std::collections::HashSet::new();
+    seen.extend(identity(path));
     let mut queue = VecDeque::from([path.to_path_buf()]);
+    let mut first = true;
     while let Some(dir) = queue.pop_front() {
-        let entries = std::fs::read_dir(&dir).map_err(|source| Error::Io {
-            source,
-            path: dir.clone(),
-        })?;
+        let entries = match std::fs::read_dir(&dir) {
+            Ok(e) => e,
+            // The folder given must be readable; one below it may not be.
+            Err(source) if first => return Err(Error::Io { source, path: dir }),
+            Err(source) => {
+                found.skipped.push(Error::Io { source, path: dir });
+                continue;
+            }
+        };
+        first = false;
         for entry in entries {
-            let entry = entry.map_err(|source| Error::Io {
-                source,
-                path: dir.clone(),
-            })?;
+            let entry = match entry {
+                Ok(e) => e,
+                Err(source) => {
+                    found.skipped.push(Error::Io {
+                        source,
+                        path: dir.clone(),
+                    });
+                    continue;
+                }
+            };
             let p = entry.path();
-            match source_kind(&p) {
-                Some(_) => found.push(p),
-                None if p.is_dir() => queue.push_back(p),
-                None => {}
+            let kind = source_kind(&p);
+            if kind.is_none() && !p.is_dir() {
+                continue;
+            }
+            // Once per identity: a link back up, or a second link to the same place.
+            if !identity(&p).is_some_and(|id| seen.insert(id)) {
+                continue;
+            }
+            match kind {
+                Some(_) => found.sessions.push(p),
+                None => queue.push_back(p),
             }
         }
     }
-    found.sort();
+    found.sessions.sort();
     Ok(found)
 }
 
@@ -124,6 +167,21 @@ fn session_files(path: &Path) -> Result<Vec<PathBuf>> {
             if info.relative_file_paths.is_empty() {
                 return Err(Error::Rosbag2 {
                     reason: "lists no files".into(),
+                    path: yaml_path,
+                });
+            }
+            // The bag's files stay inside its folder: no absolute path, no `..`.
+            let inside = |f: &str| {
+                Path::new(f).components().all(|c| {
+                    matches!(
+                        c,
+                        std::path::Component::Normal(_) | std::path::Component::CurDir
+                    )
+                })
+            };
+            if let Some(f) = info.relative_file_paths.iter().find(|f| !inside(f)) {
+                return Err(Error::Rosbag2 {
+                    reason: format!("file {f:?} is outside the bag folder"),
                     path: yaml_path,
                 });
             }
@@ -543,5 +601,75 @@ mod tests {
         );
         assert!(resolve_static(&tfs, "a", "z").is_none());
         assert_eq!(resolve_static(&tfs, "b", "b"), Some(Isometry3::identity()));
+    }
+
+    /// A session file (the walk reads names, not contents).
+    fn touch(path: &Path) {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(path, b"").unwrap();
+    }
+
+    #[test]
+    fn the_walk_is_bounded_by_links_and_lists_each_session_once() {
+        use std::os::unix::fs::symlink;
+        let d = tempfile::tempdir().unwrap();
+        let root = d.path();
+        touch(&root.join("a/one.mcap"));
+        touch(&root.join("a/b/two.mcap"));
+        let bag = root.join("c/bag");
+        touch(&bag.join("metadata.yaml"));
+        touch(&bag.join("bag_0.mcap"));
+        // A link back up (a cycle), two links to one folder, a link to a session, a dangling
+        // link.
+        symlink("..", root.join("a/b/up")).unwrap();
+        symlink(root.join("c"), root.join("c_again")).unwrap();
+        symlink(root.join("c"), root.join("a/c_too")).unwrap();
+        symlink(root.join("a/one.mcap"), root.join("one_link.mcap")).unwrap();
+        symlink(root.join("nowhere"), root.join("dangling")).unwrap();
+        let found = find_sessions(root).unwrap();
+        let names: Vec<String> = found
+            .sessions
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        let mut sorted = names.clone();
+        sorted.sort();
+        // one.mcap once (its link is the same file), two.mcap once, the bag once.
+        assert_eq!(sorted.len(), 3, "{:?}", found.sessions);
+        assert!(sorted.contains(&"bag".to_string()) && sorted.contains(&"two.mcap".to_string()));
+        assert!(found.skipped.is_empty(), "{:?}", found.skipped);
+        assert!(find_sessions(&root.join("nowhere")).is_err());
+    }
+
+    #[test]
+    fn a_bag_listing_files_outside_its_folder_is_refused() {
+        let d = tempfile::tempdir().unwrap();
+        for (i, f) in ["/dev/zero", "../other.mcap", "sub/../../x.mcap"]
+            .iter()
+            .enumerate()
+        {
+            let bag = d.path().join(format!("bag{i}"));
+            std::fs::create_dir_all(&bag).unwrap();
+            std::fs::write(
+                bag.join("metadata.yaml"),
+                format!(
+                    "rosbag2_bagfile_information:\n  storage_identifier: mcap\n  relative_file_paths: [\"{f}\"]\n"
+                ),
+            )
+            .unwrap();
+            let e = session_files(&bag).unwrap_err().to_string();
+            assert!(
+                e.contains("outside the bag folder") && e.contains(f),
+                "{f}: {e}"
+            );
+        }
+        let ok = d.path().join("good");
+        std::fs::create_dir_all(&ok).unwrap();
+        std::fs::write(
+            ok.join("metadata.yaml"),
+            "rosbag2_bagfile_information:\n  storage_identifier: mcap\n  relative_file_paths: [\"./a_0.mcap\", \"a_1.mcap\"]\n",
+        )
+        .unwrap();
+        assert_eq!(session_files(&ok).unwrap().len(), 2);
     }
 }
