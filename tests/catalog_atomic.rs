@@ -1,5 +1,7 @@
 //! Catalog writes with real processes: `kill -9` in the middle of an ingest leaves every
-//! table readable at a consistent version, and two ingests into one root at once both land.
+//! table readable at a consistent version, two ingests into one root at once both land, and
+//! the same sessions ingested (or one label set built) by several processes at once land
+//! once.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -133,4 +135,120 @@ fn two_ingests_at_once_both_land() {
         String::from_utf8_lossy(&ob.stderr)
     );
     assert_eq!(assert_consistent(&root), 8, "after {:?}", started.elapsed());
+}
+
+fn wait_all(children: Vec<std::process::Child>) -> Vec<std::process::Output> {
+    children
+        .into_iter()
+        .map(|c| c.wait_with_output().unwrap())
+        .collect()
+}
+
+#[test]
+fn one_source_ingested_by_three_processes_at_once_lands_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("s");
+    simulate(&src, 3, 33);
+    let root = dir.path().join("catalog");
+    let spawn = || {
+        mumi()
+            .args(["ingest", "--catalog"])
+            .arg(&root)
+            .arg(&src)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let outs = wait_all(vec![spawn(), spawn(), spawn()]);
+    let mut written = 0;
+    for o in &outs {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8_lossy(&o.stdout);
+        let n: usize = text
+            .split(" written")
+            .next()
+            .and_then(|h| h.rsplit(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no written count in {text}"));
+        written += n;
+    }
+    assert_eq!(
+        written, 3,
+        "the three ingests together wrote each session once"
+    );
+    assert_eq!(assert_consistent(&root), 3);
+    // As many commits as one ingest alone makes: no process wrote a session again.
+    let alone = dir.path().join("alone");
+    let st = mumi()
+        .args(["ingest", "--catalog"])
+        .arg(&alone)
+        .arg(&src)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let versions = |r: &Path| Catalog::open(r).unwrap().versions().unwrap();
+    assert_eq!(versions(&root), versions(&alone));
+}
+
+#[test]
+fn one_label_set_built_by_three_processes_at_once_is_built_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("s");
+    simulate(&src, 2, 34);
+    let root = dir.path().join("catalog");
+    let c = root.display().to_string();
+    let st = mumi()
+        .args(["ingest", "--catalog", &c])
+        .arg(&src)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let st = mumi()
+        .args(["catalog", "--catalog", &c, "snapshot", "create", "v1"])
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let spawn = || {
+        mumi()
+            .args([
+                "label",
+                "--catalog",
+                &c,
+                "--snapshot",
+                "v1",
+                "--name",
+                "chest",
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let outs = wait_all(vec![spawn(), spawn(), spawn()]);
+    let ok = outs.iter().filter(|o| o.status.success()).count();
+    assert_eq!(ok, 1, "exactly one build lands");
+    for o in outs.iter().filter(|o| !o.status.success()) {
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains("chest") && e.contains("exists"), "{e}");
+    }
+    let cat = Catalog::open(&root).unwrap();
+    let set = cat.label_set(&At::Latest, "chest").unwrap();
+    let mut keys: Vec<(String, i32)> = set
+        .rows
+        .iter()
+        .map(|r| (r.session_id.clone(), r.frame_index))
+        .collect();
+    let n = keys.len();
+    keys.sort();
+    keys.dedup();
+    assert_eq!(
+        keys.len(),
+        n,
+        "each frame labelled once, not once per build"
+    );
+    assert_eq!(cat.versions().unwrap().labels, Some(1));
 }

@@ -268,11 +268,37 @@ impl Catalog {
         writer.flush_and_commit(&mut table).await.map_err(err)
     }
 
+    /// Holds the catalog's writer lock for `what` (`sessions`, `labels`, `snapshots`) until
+    /// the returned file is dropped: an exclusive advisory lock on `ROOT/_locks/WHAT.lock`,
+    /// which the system releases when the process ends however it ends. Writers that check
+    /// before they append (is this session, label set or snapshot name new?) hold it across
+    /// the check and the commit, so two processes cannot both find a name free and both
+    /// write it.
+    fn writer_lock(&self, what: &str) -> Result<std::fs::File> {
+        let dir = self.root.join("_locks");
+        let path = dir.join(format!("{what}.lock"));
+        let io = |source| Error::Io {
+            source,
+            path: path.clone(),
+        };
+        std::fs::create_dir_all(&dir).map_err(io)?;
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(io)?;
+        file.lock().map_err(io)?;
+        Ok(file)
+    }
+
     /// Appends sessions with their frames. Sessions whose id is already in the catalog are
-    /// skipped. Frames commit first, then sessions: a session appears only with its frames,
+    /// skipped (checked under the sessions writer lock, so two ingests of one session at once
+    /// write it once). Frames commit first, then sessions: a session appears only with its frames,
     /// and frames of a session whose row never committed (a crash between) are ignored by
     /// readers, which join on `(session_id, ingest_id)`.
     pub fn append(&self, batches: &[SessionBatch]) -> Result<AppendOutcome> {
+        let _lock = self.writer_lock("sessions")?;
         let known = self.session_ids(&At::Latest)?;
         let mut seen = std::collections::HashSet::new();
         let (fresh, stale): (Vec<&SessionBatch>, Vec<&SessionBatch>) =
@@ -371,6 +397,7 @@ impl Catalog {
     /// Appends one label set in one commit; refuses a name that exists.
     pub(crate) fn append_labels(&self, label_set: &str, rows: &[Vec<Value>]) -> Result<Version> {
         check_name("label set", label_set)?;
+        let _lock = self.writer_lock("labels")?;
         if self.label_sets(&At::Latest)?.iter().any(|s| s == label_set) {
             return Err(Error::LabelSetExists {
                 name: label_set.into(),
@@ -593,6 +620,7 @@ impl Catalog {
     /// Binds the newest version of every table to `name`; refuses a name that exists.
     pub fn create_snapshot(&self, name: &str) -> Result<Snapshot> {
         check_name("snapshot", name)?;
+        let _lock = self.writer_lock("snapshots")?;
         if self.snapshots()?.iter().any(|s| s.name == name) {
             return Err(Error::SnapshotExists { name: name.into() });
         }

@@ -17,7 +17,10 @@
 //! Each table write is one Delta commit. An append commits the frames first, then the
 //! sessions; readers only see frames whose `(session_id, ingest_id)` has a session row, so a
 //! crash between the two commits leaves nothing visible, and every table stays readable at
-//! its previous version. Concurrent appends are retried by the Delta commit protocol.
+//! its previous version. Concurrent appends are retried by the Delta commit protocol; a
+//! writer that checks a name before it appends (a session id, a label set, a snapshot) holds
+//! an advisory lock (`ROOT/_locks/*.lock`, released by the system when its process ends) over
+//! the check and the commit, so two processes at once write it once.
 //!
 //! ### Typed reads
 //! Rows come back as the records that were written ([`Catalog::session_records`],
