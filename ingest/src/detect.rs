@@ -26,6 +26,10 @@ pub struct DetectConfig {
     /// Board detections per node the anchor should average: when the frames the 10 Hz output
     /// uses give fewer, the board is looked for in the other frames too. Default 100.
     pub anchor_samples_min: usize,
+    /// Largest image decoded, pixels (width × height as its JPEG header says): a larger
+    /// image, or one of another size than its camera_info, is a bad image and never
+    /// decoded. Default 16 777 216 (4096²).
+    pub max_image_pixels: u64,
 }
 
 impl Default for DetectConfig {
@@ -35,6 +39,7 @@ impl Default for DetectConfig {
             max_reprojection_px: 2.0,
             min_marker_distance_rate: 0.03,
             anchor_samples_min: 100,
+            max_image_pixels: 4096 * 4096,
         }
     }
 }
@@ -130,13 +135,35 @@ impl Detector {
         })
     }
 
-    /// Decodes a JPEG (to grey) and detects in it.
+    /// Decodes a JPEG (to grey) and detects in it. An image whose header gives another size
+    /// than `intrinsics`, or more pixels than the config allows, is refused undecoded.
     pub fn detect_jpeg(
         &self,
         jpeg: &[u8],
         intrinsics: &Intrinsics,
         fingers: bool,
     ) -> Result<Detection> {
+        let Some((w, h)) = mumi_session::jpeg_size(jpeg) else {
+            return Err(Error::BadImage {
+                reason: format!("{} bytes without a JPEG frame header", jpeg.len()),
+            });
+        };
+        if u64::from(w) * u64::from(h) > self.cfg.max_image_pixels {
+            return Err(Error::BadImage {
+                reason: format!(
+                    "{w}×{h} px is over the {} px limit ([detect] max_image_pixels)",
+                    self.cfg.max_image_pixels
+                ),
+            });
+        }
+        if (w, h) != (intrinsics.width, intrinsics.height) {
+            return Err(Error::BadImage {
+                reason: format!(
+                    "{w}×{h} px, but its camera_info says {}×{}",
+                    intrinsics.width, intrinsics.height
+                ),
+            });
+        }
         let gray = decode_gray(jpeg)?;
         self.detect(&gray, intrinsics, fingers)
     }
@@ -394,5 +421,49 @@ mod tests {
             decode_gray(b"not a jpeg"),
             Err(Error::BadImage { .. })
         ));
+    }
+
+    /// An image of another size than its camera_info, or over the pixel limit, is refused
+    /// from its header, before anything is decoded.
+    #[test]
+    fn images_are_checked_against_camera_info_and_the_pixel_limit() {
+        let meta = fixture_meta();
+        let img = Mat::new_rows_cols_with_default(48, 64, core::CV_8UC1, core::Scalar::all(90.0))
+            .unwrap();
+        let mut jpeg = Vector::<u8>::new();
+        opencv::imgcodecs::imencode(".jpg", &img, &mut jpeg, &Vector::new()).unwrap();
+        let jpeg = jpeg.to_vec();
+        let k = |width, height| Intrinsics {
+            width,
+            height,
+            fx: 50.0,
+            fy: 50.0,
+            cx: 32.0,
+            cy: 24.0,
+            distortion: vec![0.0; 5],
+            frame_id: "c".into(),
+        };
+        let det = Detector::new(&meta, &DetectConfig::default()).unwrap();
+        assert!(det.detect_jpeg(&jpeg, &k(64, 48), false).is_ok());
+        let e = det
+            .detect_jpeg(&jpeg, &k(100000, 48), false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("64×48") && e.contains("camera_info"), "{e}");
+        let small = DetectConfig {
+            max_image_pixels: 1000,
+            ..DetectConfig::default()
+        };
+        let det = Detector::new(&meta, &small).unwrap();
+        let e = det
+            .detect_jpeg(&jpeg, &k(64, 48), false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("max_image_pixels"), "{e}");
+        let e = det
+            .detect_jpeg(b"junk", &k(64, 48), false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("JPEG"), "{e}");
     }
 }

@@ -29,6 +29,7 @@
 
 mod board;
 mod error;
+mod jpeg;
 mod meta;
 pub mod msgs;
 mod read;
@@ -39,6 +40,7 @@ mod write;
 pub use crate::{
     board::{charuco_board, dictionary},
     error::{Error, Result},
+    jpeg::jpeg_size,
     meta::{BoardSpec, SESSION_RECORD, SessionMeta},
     read::{
         Found, SESSION_ID_LEN, SourceKind, find_sessions, read_recording, resolve_static,
