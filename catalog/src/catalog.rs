@@ -91,6 +91,14 @@ fn delta<'a>(table: &'static str, root: &'a Path) -> impl Fn(DeltaTableError) ->
     }
 }
 
+/// The value of partition column `part` in a data file's path (`…/part=value/…`), decoded.
+fn partition_of(path: &Path, part: &str) -> Option<String> {
+    let prefix = format!("{part}=");
+    path.components()
+        .filter_map(|c| c.as_os_str().to_str())
+        .find_map(|c| c.strip_prefix(&prefix).map(partition_value))
+}
+
 impl Catalog {
     /// Opens an existing catalog; an error naming `root` when there is none (a mistyped
     /// path should not silently become an empty catalog).
@@ -430,7 +438,8 @@ impl Catalog {
                 path: self.root.join("labels"),
             });
         }
-        let df = self.read_table("labels", &labels_spec(), lv, None)?;
+        let only = Some(("label_set", label_set));
+        let df = self.read_partition("labels", &labels_spec(), lv, None, only)?;
         let pe = |source| Error::Polars {
             source,
             path: self.root.join("labels"),
@@ -450,7 +459,23 @@ impl Catalog {
         version: Option<Version>,
         columns: Option<&[&str]>,
     ) -> Result<DataFrame> {
-        let (files, _) = self.rt.block_on(self.files(table, version))?;
+        self.read_partition(table, spec, version, columns, None)
+    }
+
+    /// [`read_table`](Self::read_table) of the files of one partition, `(column, value)`,
+    /// alone (when given): the others are not opened.
+    fn read_partition(
+        &self,
+        table: &'static str,
+        spec: &TableSpec,
+        version: Option<Version>,
+        columns: Option<&[&str]>,
+        only: Option<(&str, &str)>,
+    ) -> Result<DataFrame> {
+        let (mut files, _) = self.rt.block_on(self.files(table, version))?;
+        if let Some((part, value)) = only {
+            files.retain(|path| partition_of(path, part).as_deref() == Some(value));
+        }
         // The stored columns asked for (all of them by default), in the spec's order.
         let wanted: Vec<(&str, ColumnType)> = spec
             .columns
@@ -489,11 +514,7 @@ impl Catalog {
                 if columns.is_some_and(|c| !c.contains(part)) {
                     continue;
                 }
-                let value = path
-                    .components()
-                    .filter_map(|c| c.as_os_str().to_str())
-                    .find_map(|c| c.strip_prefix(&format!("{part}=")).map(partition_value))
-                    .unwrap_or_default();
+                let value = partition_of(&path, part).unwrap_or_default();
                 let col = Column::new((*part).into(), vec![value; df.height()]);
                 df.with_column(col).map_err(|source| Error::Polars {
                     source,
@@ -586,7 +607,9 @@ impl Catalog {
             .into_iter()
             .filter(|c| with_images || !c.ends_with("_jpeg"))
             .collect();
-        let frames = self.read_table("frames", &spec, fv, Some(&columns))?;
+        // One session's frames: only its partition's files are opened.
+        let only = session_id.map(|id| ("session_id", id));
+        let frames = self.read_partition("frames", &spec, fv, Some(&columns), only)?;
         let sessions = self.read_table(
             "sessions",
             &sessions_spec(),

@@ -261,3 +261,24 @@ fn typed_reads_return_the_records_written() {
         Err(Error::NoLabelSet { .. })
     ));
 }
+
+/// One session's frames are read from its own partition alone: a damaged file of another
+/// session does not break (or slow) its read, while a read of every session names the file.
+#[test]
+fn one_sessions_frames_come_from_its_partition_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let cat = Catalog::open(dir.path()).unwrap();
+    cat.append(&[session("aaaa", "run", 4), session("bbbb", "run", 5)])
+        .unwrap();
+    let other = dir.path().join("frames").join("session_id=bbbb");
+    for f in std::fs::read_dir(&other).unwrap() {
+        std::fs::write(f.unwrap().path(), b"damaged").unwrap();
+    }
+    let mine = cat.frame_records(&At::Latest, "aaaa", false).unwrap();
+    assert_eq!(mine.len(), 4);
+    let e = cat
+        .frames(&At::Latest, None, false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("session_id=bbbb"), "{e}");
+}
