@@ -5,7 +5,7 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum Error {
     /// A Delta Lake operation on a table failed.
-    #[error("Delta table {table}: {source}: {path:?}")]
+    #[error("Delta table {table} at {path:?}")]
     Delta {
         /// The table.
         table: &'static str,
@@ -16,7 +16,7 @@ pub enum Error {
         path: PathBuf,
     },
     /// Polars failed reading or querying a file.
-    #[error("Polars: {source}: {path:?}")]
+    #[error("Polars, reading {path:?}")]
     Polars {
         /// The Polars error.
         #[source]

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum Error {
     /// A CAN interface failed.
-    #[error("CAN interface {iface}: {source}")]
+    #[error("CAN interface {iface}")]
     Can {
         /// The interface.
         iface: String,
@@ -24,7 +24,7 @@ pub enum Error {
         reason: String,
     },
     /// A file that could not be read or written.
-    #[error("{path:?}: {source}")]
+    #[error("cannot access {path:?}")]
     Io {
         /// The I/O error.
         #[source]

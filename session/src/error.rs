@@ -74,15 +74,15 @@ pub enum Error {
         path: PathBuf,
     },
     /// A message that does not decode as its type.
-    #[error("topic {topic} message #{index} is malformed: {source}: {path:?}")]
+    #[error("topic {topic} message #{index} is malformed: {reason}: {path:?}")]
     Malformed {
         /// The topic.
         topic: String,
         /// Index of the message on its topic.
         index: usize,
-        /// The CDR error.
-        #[source]
-        source: cdr::Error,
+        /// What the CDR decoder said (kept in the message: a session's problems are read
+        /// as text).
+        reason: String,
         /// The file.
         path: PathBuf,
     },

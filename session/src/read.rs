@@ -387,11 +387,11 @@ impl Builder<'_> {
             *n += 1;
             *n - 1
         };
-        if let Err(source) = self.decode(stream, log_time_ns, data) {
+        if let Err(e) = self.decode(stream, log_time_ns, data) {
             self.rec.problems.push(Error::Malformed {
                 topic: channel.topic.clone(),
                 index,
-                source,
+                reason: e.to_string(),
                 path: file.to_path_buf(),
             });
         }

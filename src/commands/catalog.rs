@@ -58,11 +58,15 @@ enum Command {
         #[arg(long)]
         snapshot: Option<String>,
     },
-    /// List the label sets (built with `mumi label`).
+    /// List the label sets (built with `mumi label`): name, hand frame, the snapshot each was
+    /// built from, sessions and frames.
     Labels {
         /// Read the catalog as a snapshot pinned it.
         #[arg(long)]
         snapshot: Option<String>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
     },
     /// Named snapshots: the versions of every table bound to a name.
     Snapshot {
@@ -78,8 +82,20 @@ enum SnapshotCommand {
         /// The snapshot's name.
         name: String,
     },
-    /// List snapshots.
-    Ls,
+    /// List snapshots: name, the table versions it pins, when it was made (UTC).
+    Ls {
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// A time in ms since the epoch as `2026-12-17 01:37:14 UTC`.
+fn utc(ms: i64) -> String {
+    chrono::DateTime::from_timestamp_millis(ms).map_or_else(
+        || format!("{ms} ms"),
+        |t| t.format("%Y-%m-%d %H:%M:%S UTC").to_string(),
+    )
 }
 
 fn at(snapshot: &Option<String>) -> At {
@@ -218,6 +234,54 @@ fn show(catalog: &Catalog, at: &At, session: &str, json: bool) -> anyhow::Result
     Ok(())
 }
 
+fn labels(catalog: &Catalog, at: &At, json: bool) -> anyhow::Result<()> {
+    let mut rows = Vec::new();
+    for name in catalog.label_sets(at)? {
+        let set = catalog.label_set(at, &name)?;
+        let mut sessions: Vec<&str> = set.rows.iter().map(|r| r.session_id.as_str()).collect();
+        sessions.dedup();
+        rows.push((
+            name,
+            set.header.variant,
+            set.header.snapshot,
+            sessions.len(),
+            set.rows.len(),
+        ));
+    }
+    if json {
+        let out: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|(name, variant, snapshot, sessions, frames)| {
+                serde_json::json!({
+                    "name": name,
+                    "variant": variant,
+                    "snapshot": snapshot,
+                    "sessions": sessions,
+                    "frames": frames,
+                })
+            })
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    if rows.is_empty() {
+        println!("no label sets in {}", catalog.root().display());
+        return Ok(());
+    }
+    let strs = |f: &dyn Fn(&(String, String, String, usize, usize)) -> String| {
+        rows.iter().map(f).collect::<Vec<String>>()
+    };
+    let table = DataFrame::new_infer_height(vec![
+        Column::new("name".into(), strs(&|r| r.0.clone())),
+        Column::new("variant".into(), strs(&|r| r.1.clone())),
+        Column::new("built_from".into(), strs(&|r| r.2.clone())),
+        Column::new("sessions".into(), strs(&|r| r.3.to_string())),
+        Column::new("frames".into(), strs(&|r| r.4.to_string())),
+    ])?;
+    print_table(&table);
+    Ok(())
+}
+
 fn snapshot(catalog: &Catalog, command: SnapshotCommand) -> anyhow::Result<()> {
     match command {
         SnapshotCommand::Create { name } => {
@@ -230,21 +294,59 @@ fn snapshot(catalog: &Catalog, command: SnapshotCommand) -> anyhow::Result<()> {
                 s.versions.labels.unwrap_or(0)
             );
         }
-        SnapshotCommand::Ls => {
+        SnapshotCommand::Ls { json } => {
             let snaps = catalog.snapshots()?;
+            if json {
+                let rows: Vec<serde_json::Value> = snaps
+                    .iter()
+                    .map(|s| {
+                        serde_json::json!({
+                            "name": s.name,
+                            "sessions_version": s.versions.sessions,
+                            "frames_version": s.versions.frames,
+                            "labels_version": s.versions.labels,
+                            "created_at_ms": s.created_at_ms,
+                            "created_utc": utc(s.created_at_ms),
+                        })
+                    })
+                    .collect();
+                println!("{}", serde_json::to_string_pretty(&rows)?);
+                return Ok(());
+            }
             if snaps.is_empty() {
                 println!("no snapshots in {}", catalog.root().display());
+                return Ok(());
             }
-            for s in snaps {
-                println!(
-                    "{}  sessions v{}  frames v{}  labels v{}  created {} ms",
-                    s.name,
-                    s.versions.sessions,
-                    s.versions.frames,
-                    s.versions.labels.unwrap_or(0),
-                    s.created_at_ms
-                );
-            }
+            let col = |name: &str, v: Vec<String>| Column::new(name.into(), v);
+            let table = DataFrame::new_infer_height(vec![
+                col("name", snaps.iter().map(|s| s.name.clone()).collect()),
+                col(
+                    "sessions",
+                    snaps
+                        .iter()
+                        .map(|s| format!("v{}", s.versions.sessions))
+                        .collect(),
+                ),
+                col(
+                    "frames",
+                    snaps
+                        .iter()
+                        .map(|s| format!("v{}", s.versions.frames))
+                        .collect(),
+                ),
+                col(
+                    "labels",
+                    snaps
+                        .iter()
+                        .map(|s| s.versions.labels.map_or("-".into(), |v| format!("v{v}")))
+                        .collect(),
+                ),
+                col(
+                    "created",
+                    snaps.iter().map(|s| utc(s.created_at_ms)).collect(),
+                ),
+            ])?;
+            print_table(&table);
         }
     }
     Ok(())
@@ -283,12 +385,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             println!("wrote {}", out.display());
             Ok(())
         }
-        Command::Labels { snapshot } => {
-            for name in catalog.label_sets(&at(&snapshot))? {
-                println!("{name}");
-            }
-            Ok(())
-        }
+        Command::Labels { snapshot, json } => labels(&catalog, &at(&snapshot), json),
         Command::Snapshot { command } => snapshot(&catalog, command),
     }
 }

@@ -61,6 +61,10 @@ fn view(p: &mumi_ingest::Processed) -> mumi_viz::IngestView<'_> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // A mistyped source is an error before anything is created.
+    if let Some(missing) = args.sources.iter().find(|s| !s.exists()) {
+        anyhow::bail!("source {missing:?} does not exist; nothing was ingested");
+    }
     let cfg = match &args.rig {
         Some(path) => IngestConfig::from_file(path)?,
         None => IngestConfig::default(),

@@ -54,7 +54,7 @@ pub enum Error {
         sessions: Vec<String>,
     },
     /// A file of a run that could not be read or written.
-    #[error("{path:?}: {source}")]
+    #[error("cannot access {path:?}")]
     Io {
         /// The I/O error.
         #[source]
@@ -72,7 +72,7 @@ pub enum Error {
         reason: String,
     },
     /// libtorch failed.
-    #[error("libtorch, {context}: {source}")]
+    #[error("libtorch, {context}")]
     Torch {
         /// The libtorch error.
         #[source]

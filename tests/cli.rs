@@ -1,0 +1,87 @@
+//! The command line as a user meets it (issue 13): every listing has `--json`, snapshot
+//! times are human, a closed pipe ends a listing quietly, each error names its cause once,
+//! and a missing ingest source is an error before anything is created.
+
+use std::io::Read;
+use std::process::{Command, Stdio};
+
+mod common;
+
+use common::{fails, ok, pinned_labels};
+
+#[test]
+fn listings_errors_and_pipes_behave() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let c = pinned_labels(d);
+
+    let labels: serde_json::Value =
+        serde_json::from_str(&ok(&["catalog", "--catalog", &c, "labels", "--json"])).unwrap();
+    assert_eq!(labels[0]["name"], "chest");
+    assert_eq!(labels[0]["variant"], "chest");
+    assert_eq!(labels[0]["snapshot"], "raw");
+    assert_eq!(labels[0]["sessions"], 2);
+    let table = ok(&["catalog", "--catalog", &c, "labels"]);
+    assert!(
+        table.contains("built_from") && table.contains("raw"),
+        "{table}"
+    );
+
+    let snaps: serde_json::Value = serde_json::from_str(&ok(&[
+        "catalog",
+        "--catalog",
+        &c,
+        "snapshot",
+        "ls",
+        "--json",
+    ]))
+    .unwrap();
+    let names: Vec<&str> = snaps
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["raw", "pinned"]);
+    assert!(snaps[0]["created_utc"].as_str().unwrap().ends_with("UTC"));
+    let listed = ok(&["catalog", "--catalog", &c, "snapshot", "ls"]);
+    assert!(
+        listed.contains(" UTC") && !listed.contains(" ms"),
+        "{listed}"
+    );
+
+    // A listing whose reader has gone (`| head` done): no panic, no backtrace.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mumi"))
+        .args(["catalog", "--catalog", &c, "ls"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let status = child.wait().unwrap();
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    assert!(status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+
+    // Each error names its cause once.
+    let e = fails(&["deploy", "sim", "--run", "/nonexistent/run"]);
+    assert_eq!(e.matches("No such file or directory").count(), 1, "{e}");
+    assert!(e.contains("/nonexistent/run"), "{e}");
+
+    // A missing source is refused before the catalog folder is created.
+    let fresh = d.join("fresh");
+    let e = fails(&[
+        "ingest",
+        "--catalog",
+        &fresh.display().to_string(),
+        "/nonexistent/session.mcap",
+    ]);
+    assert!(e.contains("/nonexistent/session.mcap"), "{e}");
+    assert!(!fresh.exists());
+}
