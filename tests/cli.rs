@@ -50,6 +50,12 @@ fn listings_errors_and_pipes_behave() {
         "{listed}"
     );
 
+    // A healthy catalog has no orphan frames to repair.
+    let fsck = ok(&["catalog", "--catalog", &c, "fsck"]);
+    assert!(fsck.contains("no orphan frames"), "{fsck}");
+    let fsck = ok(&["catalog", "--catalog", &c, "fsck", "--repair"]);
+    assert!(fsck.contains("no orphan frames"), "{fsck}");
+
     // A listing whose reader has gone (`| head` done): no panic, no backtrace.
     let mut child = Command::new(env!("CARGO_BIN_EXE_mumi"))
         .args(["catalog", "--catalog", &c, "ls"])

@@ -65,7 +65,7 @@ pub struct AppendOutcome {
 /// A catalog root holding the `sessions`, `frames` and `snapshots` Delta tables.
 pub struct Catalog {
     root: PathBuf,
-    rt: Runtime,
+    pub(crate) rt: Runtime,
 }
 
 /// The Polars type a column of `ty` reads as.
@@ -83,7 +83,10 @@ fn polars_type(ty: ColumnType) -> polars::prelude::DataType {
     }
 }
 
-fn delta<'a>(table: &'static str, root: &'a Path) -> impl Fn(DeltaTableError) -> Error + 'a {
+pub(crate) fn delta<'a>(
+    table: &'static str,
+    root: &'a Path,
+) -> impl Fn(DeltaTableError) -> Error + 'a {
     move |source| Error::Delta {
         table,
         source: Box::new(source),
@@ -92,7 +95,7 @@ fn delta<'a>(table: &'static str, root: &'a Path) -> impl Fn(DeltaTableError) ->
 }
 
 /// The value of partition column `part` in a data file's path (`…/part=value/…`), decoded.
-fn partition_of(path: &Path, part: &str) -> Option<String> {
+pub(crate) fn partition_of(path: &Path, part: &str) -> Option<String> {
     let prefix = format!("{part}=");
     path.components()
         .filter_map(|c| c.as_os_str().to_str())
@@ -231,7 +234,11 @@ impl Catalog {
         }
     }
 
-    async fn load(&self, spec_name: &'static str, version: Option<Version>) -> Result<DeltaTable> {
+    pub(crate) async fn load(
+        &self,
+        spec_name: &'static str,
+        version: Option<Version>,
+    ) -> Result<DeltaTable> {
         let url = self.url(spec_name)?;
         let err = delta(spec_name, &self.root);
         match version {
@@ -256,7 +263,7 @@ impl Catalog {
         })
     }
 
-    async fn append_rows(
+    pub(crate) async fn append_rows(
         &self,
         spec: &TableSpec,
         rows: &[Vec<Value>],
@@ -282,7 +289,7 @@ impl Catalog {
     /// before they append (is this session, label set or snapshot name new?) hold it across
     /// the check and the commit, so two processes cannot both find a name free and both
     /// write it.
-    fn writer_lock(&self, what: &str) -> Result<std::fs::File> {
+    pub(crate) fn writer_lock(&self, what: &str) -> Result<std::fs::File> {
         let dir = self.root.join("_locks");
         let path = dir.join(format!("{what}.lock"));
         let io = |source| Error::Io {
@@ -357,7 +364,7 @@ impl Catalog {
     }
 
     /// The parquet files of a table at a version, with their partition values.
-    async fn files(
+    pub(crate) async fn files(
         &self,
         table: &'static str,
         version: Option<Version>,
@@ -452,7 +459,7 @@ impl Catalog {
     }
 
     /// Reads a table's files into one frame, with Hive partition columns added back.
-    fn read_table(
+    pub(crate) fn read_table(
         &self,
         table: &'static str,
         spec: &TableSpec,

@@ -44,6 +44,7 @@ mod names;
 mod quality;
 mod read;
 mod records;
+mod repair;
 mod report;
 mod schema;
 
@@ -56,6 +57,7 @@ pub use crate::{
     records::{
         FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionBatch, SessionRecord, StoredPose,
     },
+    repair::OrphanFile,
     report::{Threshold, report},
     schema::{
         ColumnType, TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec,

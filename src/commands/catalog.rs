@@ -68,6 +68,14 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Check the tables for what a crashed ingest leaves: frames committed without their
+    /// sessions row (mumi never shows them; outside Delta readers do). With --repair, remove
+    /// them in one commit.
+    Fsck {
+        /// Remove what was found (otherwise only report it).
+        #[arg(long)]
+        repair: bool,
+    },
     /// Named snapshots: the versions of every table bound to a name.
     Snapshot {
         #[command(subcommand)]
@@ -282,6 +290,42 @@ fn labels(catalog: &Catalog, at: &At, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn fsck(catalog: &Catalog, repair: bool) -> anyhow::Result<()> {
+    let say = |o: &mumi_catalog::OrphanFile| {
+        println!(
+            "orphan frames: session {} ingest {}: {} rows in {}",
+            o.session_id,
+            o.ingest_id,
+            o.rows,
+            o.path.display()
+        );
+    };
+    if repair {
+        match catalog.remove_orphan_frames()? {
+            None => println!("no orphan frames in {}", catalog.root().display()),
+            Some((version, removed)) => {
+                removed.iter().for_each(say);
+                println!(
+                    "removed {} orphan file(s) from frames (version {version})",
+                    removed.len()
+                );
+            }
+        }
+        return Ok(());
+    }
+    let orphans = catalog.orphan_frames()?;
+    orphans.iter().for_each(say);
+    if orphans.is_empty() {
+        println!("no orphan frames in {}", catalog.root().display());
+    } else {
+        println!(
+            "{} orphan file(s): `mumi catalog fsck --repair` removes them",
+            orphans.len()
+        );
+    }
+    Ok(())
+}
+
 fn snapshot(catalog: &Catalog, command: SnapshotCommand) -> anyhow::Result<()> {
     match command {
         SnapshotCommand::Create { name } => {
@@ -386,6 +430,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Labels { snapshot, json } => labels(&catalog, &at(&snapshot), json),
+        Command::Fsck { repair } => fsck(&catalog, repair),
         Command::Snapshot { command } => snapshot(&catalog, command),
     }
 }
