@@ -44,7 +44,7 @@ else
     echo "== ingest: up to date"
 fi
 snapshot="demo"
-if ! "$mumi" catalog --catalog "$catalog" snapshot ls | grep -q "^$snapshot "; then
+if ! "$mumi" catalog --catalog "$catalog" snapshot ls --json | grep -q "\"name\": \"$snapshot\""; then
     "$mumi" catalog --catalog "$catalog" snapshot create "$snapshot"
 fi
 echo
@@ -52,7 +52,7 @@ echo
 
 # Stage 3: labels (chest-relative, the paper's) of the task's sessions, pinned by a second
 # snapshot; and of every session, for the replays.
-if ! "$mumi" catalog --catalog "$catalog" labels | grep -qx "demo-chest"; then
+if ! "$mumi" catalog --catalog "$catalog" labels --json | grep -q '"name": "demo-chest"'; then
     echo
     echo "== label: decoupled 11-D actions from snapshot $snapshot"
     "$mumi" label --catalog "$catalog" --snapshot "$snapshot" --frame chest --name demo-light --task "$task"

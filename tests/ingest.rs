@@ -247,9 +247,9 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
     .unwrap();
     assert_eq!(now.as_array().unwrap().len(), 12);
     assert_eq!(then.as_array().unwrap().len(), 11);
-    assert!(
-        stdout(&mumi(&["catalog", "--catalog", &catalog, "snapshot", "ls"])).starts_with("first")
-    );
+    let listed = stdout(&mumi(&["catalog", "--catalog", &catalog, "snapshot", "ls"]));
+    let rows: Vec<&str> = listed.lines().skip(1).collect();
+    assert!(rows.len() == 1 && rows[0].starts_with("first "), "{listed}");
 }
 
 /// RMS position (mm) and rotation (deg) error of a session's `rel_*` in the catalog against
