@@ -152,6 +152,8 @@ quality_table! {
     BoardDetections: "board_detections", "", Node, Count, min("board_detections_min", 10.0);
     /// Stamps that ran backwards, over all streams.
     StampsBackwards: "stamps_backwards", "", Node, Count, NONE_ALLOWED;
+    /// Stamps equal to the one before (a stuck or zeroed clock), over all streams, % of steps.
+    StampsRepeated: "stamps_repeated_pct", "%", Node, Real, max("stamps_repeated_max_pct", 5.0);
     /// VIO poses that were not finite.
     NanPoses: "nan_poses", "", Node, Count, NONE_ALLOWED;
     /// Images that did not decode.

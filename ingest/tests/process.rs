@@ -117,6 +117,20 @@ fn backwards_stamps_nan_poses_and_empty_images_are_named() {
         p.reject_reasons
     );
 
+    // A zeroed clock: every stamp of the hand's streams 0.
+    let mut rec = read();
+    rec.hand.images.iter_mut().for_each(|i| i.stamp_ns = 0);
+    rec.hand.imu.iter_mut().for_each(|i| i.stamp_ns = 0);
+    rec.hand.odometry.iter_mut().for_each(|o| o.stamp_ns = 0);
+    let p = process(rec, &cfg);
+    assert!(
+        p.reject_reasons
+            .iter()
+            .any(|r| r == "stamps_repeated_pct_hand=100.000>5"),
+        "{:?}",
+        p.reject_reasons
+    );
+
     let mut rec = read();
     rec.hand.odometry[10].world_from_imu.translation.vector.x = f64::NAN;
     let p = process(rec, &cfg);

@@ -20,13 +20,22 @@ pub(super) fn measure(rec: &Recording, quality: &mut Quality) -> [Trajectory; 2]
             n.odometry.iter().map(|o| o.stamp_ns).collect(),
         ];
         let (mut jump_ms, mut backwards) = (0.0f64, 0usize);
+        let (mut repeated, mut steps) = (0usize, 0usize);
         for s in &streams {
             let (gap, back) = stamp_health(s);
             jump_ms = jump_ms.max(gap);
             backwards += back;
+            repeated += s.windows(2).filter(|w| w[1] == w[0]).count();
+            steps += s.len().saturating_sub(1);
         }
         quality.set_node(Metric::StampJump, i, jump_ms);
         quality.set_node(Metric::StampsBackwards, i, backwards as f64);
+        let repeated_pct = if steps == 0 {
+            0.0
+        } else {
+            100.0 * repeated as f64 / steps as f64
+        };
+        quality.set_node(Metric::StampsRepeated, i, repeated_pct);
         let sigmas: Vec<f64> = n
             .odometry
             .iter()
