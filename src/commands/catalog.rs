@@ -242,49 +242,48 @@ fn show(catalog: &Catalog, at: &At, session: &str, json: bool) -> anyhow::Result
     Ok(())
 }
 
+/// One label set as `catalog labels` lists it.
+#[derive(serde::Serialize)]
+struct LabelSetRow {
+    name: String,
+    variant: String,
+    /// The snapshot it was built from.
+    snapshot: String,
+    sessions: usize,
+    frames: usize,
+}
+
 fn labels(catalog: &Catalog, at: &At, json: bool) -> anyhow::Result<()> {
     let mut rows = Vec::new();
     for name in catalog.label_sets(at)? {
         let set = catalog.label_set(at, &name)?;
         let mut sessions: Vec<&str> = set.rows.iter().map(|r| r.session_id.as_str()).collect();
         sessions.dedup();
-        rows.push((
+        rows.push(LabelSetRow {
+            sessions: sessions.len(),
+            frames: set.rows.len(),
             name,
-            set.header.variant,
-            set.header.snapshot,
-            sessions.len(),
-            set.rows.len(),
-        ));
+            variant: set.header.variant,
+            snapshot: set.header.snapshot,
+        });
     }
     if json {
-        let out: Vec<serde_json::Value> = rows
-            .iter()
-            .map(|(name, variant, snapshot, sessions, frames)| {
-                serde_json::json!({
-                    "name": name,
-                    "variant": variant,
-                    "snapshot": snapshot,
-                    "sessions": sessions,
-                    "frames": frames,
-                })
-            })
-            .collect();
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        println!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
     }
     if rows.is_empty() {
         println!("no label sets in {}", catalog.root().display());
         return Ok(());
     }
-    let strs = |f: &dyn Fn(&(String, String, String, usize, usize)) -> String| {
-        rows.iter().map(f).collect::<Vec<String>>()
+    let column = |name: &str, f: &dyn Fn(&LabelSetRow) -> String| {
+        Column::new(name.into(), rows.iter().map(f).collect::<Vec<String>>())
     };
     let table = DataFrame::new_infer_height(vec![
-        Column::new("name".into(), strs(&|r| r.0.clone())),
-        Column::new("variant".into(), strs(&|r| r.1.clone())),
-        Column::new("built_from".into(), strs(&|r| r.2.clone())),
-        Column::new("sessions".into(), strs(&|r| r.3.to_string())),
-        Column::new("frames".into(), strs(&|r| r.4.to_string())),
+        column("name", &|r| r.name.clone()),
+        column("variant", &|r| r.variant.clone()),
+        column("built_from", &|r| r.snapshot.clone()),
+        column("sessions", &|r| r.sessions.to_string()),
+        column("frames", &|r| r.frames.to_string()),
     ])?;
     print_table(&table);
     Ok(())
