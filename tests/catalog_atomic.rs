@@ -188,7 +188,12 @@ fn one_source_ingested_by_three_processes_at_once_lands_once() {
         .status()
         .unwrap();
     assert!(st.success());
-    let versions = |r: &Path| Catalog::open(r).unwrap().versions().unwrap();
+    // (The labels table is left out: three processes creating the tables at once may add a
+    // commit to it; no rows either way.)
+    let versions = |r: &Path| {
+        let v = Catalog::open(r).unwrap().versions().unwrap();
+        (v.sessions, v.frames)
+    };
     assert_eq!(versions(&root), versions(&alone));
 }
 

@@ -43,8 +43,9 @@ fn names_that_could_escape_the_catalog_are_refused_and_valid_ones_work() {
         assert!(e.contains("name"), "{bad}: {e}");
     }
     assert!(!outside.exists());
-    let listed = ok(&["catalog", "--catalog", &c, "snapshot", "ls"]);
-    assert!(!listed.contains("z"), "{listed}");
+    let listed = ok(&["catalog", "--catalog", &c, "snapshot", "ls", "--json"]);
+    let listed: serde_json::Value = serde_json::from_str(&listed).unwrap();
+    assert_eq!(listed, serde_json::json!([]), "no snapshot was made");
 
     // Valid names of the rule's other characters go all the way to a pinned label set.
     ok(&["catalog", "--catalog", &c, "snapshot", "create", "v1.0-raw"]);

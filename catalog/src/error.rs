@@ -100,12 +100,14 @@ pub enum Error {
         reason: String,
     },
     /// A snapshot or label-set name outside the name rule.
-    #[error("{kind} name {name:?}: expected {}", crate::names::NAME_RULE)]
+    #[error("{kind} name {name:?}: expected {rule}")]
     BadName {
         /// What it names (`snapshot`, `label set`).
         kind: &'static str,
         /// The name.
         name: String,
+        /// The rule it breaks (`NAME_RULE`).
+        rule: &'static str,
     },
 }
 

@@ -28,6 +28,7 @@ pub fn check_name(kind: &'static str, name: &str) -> Result<()> {
         Err(Error::BadName {
             kind,
             name: name.into(),
+            rule: NAME_RULE,
         })
     }
 }
