@@ -11,13 +11,13 @@ use crate::records::{FrameRecord, LabelRecord, LabelSet, LabelSetHeader, Session
 use crate::{DataFrame, Error, Result};
 
 /// A frame's columns, read with the table's name for errors.
-struct Columns<'a> {
+pub(crate) struct Columns<'a> {
     df: &'a DataFrame,
     table: &'static str,
 }
 
 impl<'a> Columns<'a> {
-    fn new(df: &'a DataFrame, table: &'static str) -> Self {
+    pub(crate) fn new(df: &'a DataFrame, table: &'static str) -> Self {
         Self { df, table }
     }
 
@@ -43,7 +43,7 @@ impl<'a> Columns<'a> {
             .collect()
     }
 
-    fn strs(&self, name: &str) -> Result<Vec<String>> {
+    pub(crate) fn strs(&self, name: &str) -> Result<Vec<String>> {
         let c = self.column(name)?;
         let ca = c.str().map_err(|e| self.err(name, e.to_string()))?;
         self.required(name, ca.iter().map(|v| v.map(str::to_owned)))

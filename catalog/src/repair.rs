@@ -14,6 +14,7 @@ use deltalake_core::protocol::DeltaOperation;
 use polars::prelude::*;
 
 use crate::catalog::{Catalog, Version, delta, partition_of};
+use crate::read::Columns;
 use crate::schema::sessions_spec;
 use crate::{Error, Result};
 
@@ -40,22 +41,16 @@ impl Catalog {
             None,
             Some(&["session_id", "ingest_id"]),
         )?;
-        let strs = |name: &str| -> Vec<String> {
-            sessions
-                .column(name)
-                .ok()
-                .and_then(|c| c.str().ok().cloned())
-                .map(|ca| {
-                    ca.iter()
-                        .map(|s| s.unwrap_or_default().to_owned())
-                        .collect()
-                })
-                .unwrap_or_default()
-        };
-        let committed: HashSet<(String, String)> = strs("session_id")
-            .into_iter()
-            .zip(strs("ingest_id"))
-            .collect();
+        // An empty table reads with untyped columns: nothing is committed then.
+        let mut committed: HashSet<(String, String)> = HashSet::new();
+        if sessions.height() > 0 {
+            let cols = Columns::new(&sessions, "sessions");
+            committed.extend(
+                cols.strs("session_id")?
+                    .into_iter()
+                    .zip(cols.strs("ingest_id")?),
+            );
+        }
         let (files, _) = self.rt.block_on(self.files("frames", None))?;
         let mut out = Vec::new();
         for path in files {
@@ -72,13 +67,7 @@ impl Catalog {
                 .with_columns(Some(vec!["ingest_id".into()]))
                 .finish()
                 .map_err(pe)?;
-            let ids: Vec<String> = df
-                .column("ingest_id")
-                .and_then(|c| c.str().cloned())
-                .map_err(pe)?
-                .iter()
-                .map(|s| s.unwrap_or_default().to_owned())
-                .collect();
+            let ids = Columns::new(&df, "frames").strs("ingest_id")?;
             let visible = ids
                 .iter()
                 .any(|id| committed.contains(&(session_id.clone(), id.clone())));

@@ -304,8 +304,6 @@ fn prepare(
         state,
     });
     let t = Training {
-        task,
-        network,
         labels: &labels,
         cfg: &train_cfg,
         run: run.clone(),

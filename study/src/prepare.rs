@@ -10,7 +10,6 @@ use mumi_sim::Task;
 use mumi_training::{Dataset, Event, RunInfo, TrainConfig, TrainOptions};
 
 use crate::error::{Error, Result};
-use crate::rows::Network;
 
 /// The label set a study builds for `task` and `variant`: `study-TASK-VARIANT`.
 pub fn label_set_name(task: Task, variant: Variant) -> String {
@@ -130,10 +129,6 @@ pub fn run_state(run: &Path, cfg: &TrainConfig, labels: &PinnedLabels) -> Result
 /// One network to train, and where.
 #[derive(Debug, Clone)]
 pub struct Training<'a> {
-    /// The task it learns.
-    pub task: Task,
-    /// The network.
-    pub network: Network,
     /// Its labels.
     pub labels: &'a PinnedLabels,
     /// Its config.

@@ -125,11 +125,6 @@ pub struct TrialSettings {
     pub jobs: usize,
 }
 
-/// The network time a chunk takes, s, when the latency is fixed (`None`: measured).
-fn network_s(s: &TrialSettings, fixed: bool) -> Option<f64> {
-    fixed.then_some(s.robot.latency.network_s)
-}
-
 /// Runs the trials of `cell` not in its log yet, appending each to the log as it finishes
 /// (and calling `done` with it); returns all the cell's trials, by seed. `fixed_latency`:
 /// chunks take the robot config's network time instead of their measured time.
@@ -163,7 +158,7 @@ pub fn run_cell(
         Ok(LearnedPolicy::of_run(
             &cell.run,
             policy,
-            network_s(s, fixed_latency),
+            fixed_latency.then_some(s.robot.latency.network_s),
             &robot,
         )?)
     };
