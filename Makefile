@@ -15,7 +15,12 @@ MUMI = $(CARGO_TARGET_DIR)/debug/mumi
 # Outside readers of the catalog, for the interop check (pinned, into .deps/py).
 PY_READERS = deltalake==1.7.0 polars==2.2.0
 
-.PHONY: setup build demo test interop interop-check lint clean-demo
+# PyTorch 2.13 for the side-by-side inference benchmark (the PyPI wheel with its CUDA
+# dependencies, ~4.7 GB; installed once per machine, outside the clone).
+TORCH_PY ?= $(HOME)/.cache/mumi/torch-py
+BENCH_ITERS ?= 20
+
+.PHONY: setup build demo test interop interop-check lint clean-demo bench-policy
 
 setup:
 	@bash scripts/setup.sh
@@ -42,6 +47,14 @@ interop-check:
 	  "$(MUMI)" simulate --out "$$tmp/s" --sessions 2 --seconds 4 --width 320 --height 200 >/dev/null && \
 	  "$(MUMI)" ingest --catalog "$$tmp/c" "$$tmp/s" >/dev/null && \
 	  PYTHONPATH=.deps/py python3 scripts/interop_check.py "$$tmp/c"
+
+# mumi's policy inference beside PyTorch eager on the same network, weights, input and noise,
+# in one run: the paper's network and the fast preset, each precision (BENCHMARKS.md).
+bench-policy: build
+	@[ -f "$(TORCH_PY)/.ready" ] || { python3 -m pip install --quiet --target "$(TORCH_PY)" torch==2.13.0 && touch "$(TORCH_PY)/.ready"; }
+	@for preset in paper fast; do for precision in f32 mixed int8; do \
+	  "$(MUMI)" bench policy --preset $$preset --precision $$precision --iters $(BENCH_ITERS) \
+	    --compare-pytorch --torch-path "$(TORCH_PY)" || exit 1; done; done
 
 lint: setup
 	$(CARGO) fmt --all --check

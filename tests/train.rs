@@ -262,4 +262,36 @@ fn train_overfits_and_reruns_are_bit_identical() {
         r["p50_ms"].as_f64().unwrap() > 0.0 && r["iters"] == 3,
         "{b}"
     );
+    // The trained run's chunks with int8 denoiser weights stay within 5 % of the normalised
+    // range of f32's.
+    let b = ok(&[
+        "bench",
+        "policy",
+        "--run",
+        &fit,
+        "--iters",
+        "2",
+        "--precision",
+        "int8",
+        "--json",
+    ]);
+    let r: serde_json::Value = serde_json::from_str(&b).unwrap();
+    let d = r["max_abs_diff_vs_f32"].as_f64().unwrap();
+    assert!(d < 0.1, "int8 vs f32: {d}");
+    // A PyTorch reference that cannot run is named, with why.
+    let e = fails(&[
+        "bench",
+        "policy",
+        "--run",
+        &fit,
+        "--iters",
+        "1",
+        "--compare-pytorch",
+        "--python",
+        "/nonexistent/python3",
+    ]);
+    assert!(
+        e.contains("PyTorch reference") && e.contains("cannot start"),
+        "{e}"
+    );
 }

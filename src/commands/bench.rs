@@ -3,7 +3,8 @@ use std::path::PathBuf;
 use anyhow::bail;
 use mumi_labeling::{Action, State};
 use mumi_training::{
-    LatencyReport, Observation, Policy, Precision, Preset, bench_predict, unit_stats,
+    LatencyReport, Observation, Policy, Precision, Preset, TorchReference, bench_predict,
+    compare_pytorch, unit_stats,
 };
 
 use super::NetworkArgs;
@@ -98,6 +99,18 @@ struct PolicyArgs {
     /// step parts cached at load and the condition's once per call.
     #[arg(long)]
     no_film_cache: bool,
+    /// Also run the same network in PyTorch eager (f32) on the same weights, input and
+    /// noise, in this run, and print the ratio and the chunks' difference (diffusion policy
+    /// only; `make bench-policy` installs the PyTorch it needs).
+    #[arg(long)]
+    compare_pytorch: bool,
+    /// The Python interpreter for --compare-pytorch.
+    #[arg(long, default_value = "python3", requires = "compare_pytorch")]
+    python: PathBuf,
+    /// A folder holding the `torch` package for --compare-pytorch (put on PYTHONPATH);
+    /// default: $MUMI_TORCH_PYTHONPATH, else the interpreter's own.
+    #[arg(long, requires = "compare_pytorch")]
+    torch_path: Option<PathBuf>,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -198,5 +211,45 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         delta_state: Action::hold(0.8),
     };
     let report = bench_predict(name, &policy, &reference, &obs, a.iters)?;
-    print_report(&report, a.json)
+    if !a.compare_pytorch {
+        return print_report(&report, a.json);
+    }
+    let torch = TorchReference {
+        python: a.python,
+        pythonpath: a
+            .torch_path
+            .or_else(|| std::env::var_os("MUMI_TORCH_PYTHONPATH").map(PathBuf::from)),
+    };
+    let dir = std::env::temp_dir().join(format!("mumi-bench-torch-{}", std::process::id()));
+    let compared = compare_pytorch(&policy, &reference, &torch, a.iters, &dir);
+    let _ = std::fs::remove_dir_all(&dir);
+    let c = compared?;
+    if a.json {
+        let both = serde_json::json!({ "predict": report, "pytorch": c });
+        println!("{}", serde_json::to_string_pretty(&both)?);
+        return Ok(());
+    }
+    print_report(&report, false)?;
+    println!(
+        "network only (encoder + {} DDIM steps, same weights, input and noise, {} threads, {} calls): \
+         mumi {:?} p50 {:.1} ms, p95 {:.1} ms; PyTorch {} eager f32 p50 {:.1} ms, p95 {:.1} ms \
+         (encoder {:.1}, denoiser {:.1} ms): mumi {:.2}x faster at p50",
+        reference.config().policy.schedule.inference_steps,
+        c.threads,
+        c.iters,
+        c.precision,
+        c.mumi_p50_ms,
+        c.mumi_p95_ms,
+        c.torch_version,
+        c.torch_p50_ms,
+        c.torch_p95_ms,
+        c.torch_encoder_ms,
+        c.torch_denoise_ms,
+        c.speedup_p50
+    );
+    println!(
+        "chunk vs PyTorch: max |Δ| {:.2e} for mumi f32 (the same network), {:.4} for mumi {:?} (normalised range [-1, 1])",
+        c.f32_max_abs_diff_vs_torch, c.max_abs_diff_vs_torch, c.precision
+    );
+    Ok(())
 }

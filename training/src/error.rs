@@ -88,6 +88,15 @@ pub enum Error {
         /// Why not.
         reason: String,
     },
+    /// The PyTorch reference of `mumi bench policy --compare-pytorch` could not run, or
+    /// measured another network.
+    #[error("PyTorch reference ({command}): {reason}")]
+    Reference {
+        /// The command run.
+        command: String,
+        /// What went wrong (the end of its standard error when it failed).
+        reason: String,
+    },
     /// An observation the policy cannot take.
     #[error("observation: {reason}")]
     Observation {

@@ -37,9 +37,15 @@ pub enum Precision {
     F32,
     /// bfloat16 weights and activations everywhere, f32 DDIM updates.
     Bf16,
-    /// bfloat16 for the image encoder (large convolutions, where AMX/AVX512-BF16 pay off),
-    /// f32 for the denoiser (small batch-1 convolutions, where bf16 kernels cost more).
+    /// bfloat16 where it pays: the image encoder (large convolutions, AMX / AVX512-BF16), and
+    /// the denoiser's convolutions run as GEMMs on bf16 weights packed at load (at batch 1
+    /// they are bound by the weight bytes each DDIM step reads; half of f32's). The
+    /// denoiser's norms, activations, FiLM and the DDIM updates stay f32; ACT keeps its f32
+    /// decoder.
     Mixed,
+    /// As [`Mixed`](Self::Mixed), with the denoiser's convolution weights quantised to int8
+    /// per output channel (a quarter of f32's bytes; bf16 activations, f32 results).
+    Int8,
 }
 
 /// One observation, as the robot produces it.
@@ -168,7 +174,7 @@ impl Policy {
 
     fn ready(
         mut vs: nn::VarStore,
-        net: Net,
+        mut net: Net,
         stats: Stats,
         cfg: TrainConfig,
         device: Device,
@@ -178,9 +184,16 @@ impl Policy {
         match precision {
             Precision::F32 => {}
             Precision::Bf16 => vs.bfloat16(),
-            Precision::Mixed => {
+            Precision::Mixed | Precision::Int8 => {
                 let mut encoder = vs.root() / "encoder";
                 encoder.bfloat16();
+                let packed = match precision {
+                    Precision::Int8 => Kind::Int8,
+                    _ => Kind::BFloat16,
+                };
+                if let Net::Diffusion(d) = &mut net {
+                    tch::no_grad(|| d.pack_denoiser(packed));
+                }
             }
         }
         let step_films = match &net {
@@ -269,6 +282,36 @@ impl Policy {
                 delta_state,
             })
             .0
+        })
+    }
+
+    /// [`sample_normalised`](Self::sample_normalised) from the given initial noise `(batch,
+    /// horizon, 11)` instead of the policy's generator (comparisons against another
+    /// implementation of the same network). An ACT policy, which draws no noise, ignores it.
+    pub fn sample_normalised_from(
+        &self,
+        chest: &Tensor,
+        hand: &Tensor,
+        state: &Tensor,
+        delta_state: &Tensor,
+        noise: &Tensor,
+    ) -> Tensor {
+        let obs = Batch {
+            chest,
+            hand,
+            state,
+            delta_state,
+        };
+        tch::no_grad(|| match &self.net {
+            Net::Diffusion(d) => {
+                let cond = d.condition(&obs);
+                if self.film_cache {
+                    d.sample_prepared(&cond, &self.step_films, noise)
+                } else {
+                    d.sample_given_condition(&cond, noise)
+                }
+            }
+            Net::Act(a) => a.predict(&obs),
         })
     }
 
@@ -416,9 +459,9 @@ mod tests {
         assert!(e.is_some_and(|e| e.contains("ACT")));
     }
 
-    /// bf16 changes chunks by at most a stated tolerance of the f32 result (same weights,
-    /// same noise): 0.1 (5 % of the normalised range) for the mixed precision, 0.2 for bf16
-    /// everywhere.
+    /// bf16 and int8 change chunks by at most a stated tolerance of the f32 result (same
+    /// weights, same noise): 0.1 (5 % of the normalised range) for the mixed and int8
+    /// precisions, 0.2 for bf16 everywhere.
     #[test]
     fn lower_precision_stays_within_tolerance_of_f32() {
         let _rng = crate::torch_rng_lock();
@@ -431,7 +474,11 @@ mod tests {
         let d = Tensor::zeros([2, DIM as i64], (Kind::Float, Device::Cpu));
         f32p.seed(3);
         let want = f32p.sample_normalised(&img, &img.flip([3]), &s, &d);
-        for (precision, tol) in [(Precision::Mixed, 0.1), (Precision::Bf16, 0.2)] {
+        for (precision, tol) in [
+            (Precision::Mixed, 0.1),
+            (Precision::Int8, 0.1),
+            (Precision::Bf16, 0.2),
+        ] {
             let p = f32p.converted(precision).unwrap();
             p.seed(3);
             let got = p.sample_normalised(&img, &img.flip([3]), &s, &d);

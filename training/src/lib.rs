@@ -33,7 +33,10 @@ mod unet;
 pub use crate::{
     act::Act,
     batch::Batch,
-    bench::{LatencyReport, bench_predict, unit_stats},
+    bench::{
+        LatencyReport, TORCH_REFERENCE_PY, TorchComparison, TorchReference, bench_predict,
+        compare_pytorch, unit_stats,
+    },
     config::{ActConfig, ConfigError, EmaConfig, ModelKind, PolicyConfig, Preset, TrainConfig},
     dataset::{DataSource, Dataset, DecodeProgress, SessionSpan, Split, crop, decode_chw},
     device::{DeviceChoice, DeviceError},

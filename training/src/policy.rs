@@ -13,7 +13,16 @@ use crate::batch::Batch;
 use crate::config::PolicyConfig;
 use crate::resnet::ResNet18Gn;
 use crate::schedule::Schedule;
-use crate::unet::ConditionalUnet1d;
+use crate::unet::{ConditionalUnet1d, Weights};
+
+/// A packed denoiser ([`DiffusionPolicy::pack_denoiser`]) samples the DDIM steps whose
+/// noise-to-clean-sample gain ([`Schedule::eps_to_x0_gain`]) exceeds this on the trained
+/// weights instead: there the packed weights' rounding is amplified most, and deterministic
+/// DDIM carries it to the end. Of the default 10 steps that is the first (gain 7.1; the
+/// second's is 3.3): on the paper's network with int8 weights, the chunk's largest deviation
+/// from f32 is 0.07 with that one step on f32 weights, 0.06 with two, 0.12–0.17 with none
+/// (BENCHMARKS.md, "Policy inference").
+pub const PACKED_MAX_EPS_GAIN: f64 = 4.0;
 
 /// The policy network.
 pub struct DiffusionPolicy {
@@ -124,7 +133,12 @@ impl DiffusionPolicy {
             let kind = self.unet.kind();
             let eps = self
                 .unet
-                .forward(&x.to_kind(kind), &kt, &cond.to_kind(kind))
+                .forward_with(
+                    &x.to_kind(kind),
+                    &kt,
+                    &cond.to_kind(kind),
+                    self.weights_at(k),
+                )
                 .to_kind(Kind::Float);
             x = self.ddim_update(&x, &eps, k, steps.get(i + 1).copied());
         }
@@ -165,11 +179,27 @@ impl DiffusionPolicy {
             };
             let eps = self
                 .unet
-                .forward_films(&x.to_kind(kind), &films)
+                .forward_films_with(&x.to_kind(kind), &films, self.weights_at(k))
                 .to_kind(Kind::Float);
             x = self.ddim_update(&x, &eps, k, steps.get(i + 1).copied());
         }
         x
+    }
+
+    /// Runs the denoiser's convolutions as GEMMs on their weights in `kind` from now on
+    /// ([`ConditionalUnet1d::pack`]): inference only, on loaded weights.
+    pub fn pack_denoiser(&mut self, kind: Kind) {
+        self.unet.pack(kind);
+    }
+
+    /// The weights DDIM step `k` denoises with: the trained ones where the step's gain
+    /// exceeds [`PACKED_MAX_EPS_GAIN`], the packed ones (where packed) after.
+    fn weights_at(&self, k: usize) -> Weights {
+        if self.schedule.eps_to_x0_gain(k) > PACKED_MAX_EPS_GAIN {
+            Weights::Trained
+        } else {
+            Weights::Packed
+        }
     }
 
     /// The network settings.

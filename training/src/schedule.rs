@@ -83,6 +83,14 @@ impl Schedule {
         (a.sqrt(), (1.0 - a).sqrt())
     }
 
+    /// How much an error in the predicted noise at step `k` moves the predicted clean
+    /// sample: `x̂₀ = (x_k − √(1 − ᾱ_k) ε) / √ᾱ_k`, so `√((1 − ᾱ_k) / ᾱ_k)` (7.1 at the
+    /// default schedule's first DDIM step, k = 90; 3.3 at k = 80; below 1 from k = 40).
+    pub fn eps_to_x0_gain(&self, k: usize) -> f64 {
+        let a = self.alphas_cumprod[k.min(self.train_steps() - 1)];
+        ((1.0 - a) / a).sqrt()
+    }
+
     /// The DDIM timesteps, descending: `K/S · (S−1, …, 1, 0)` for `S` inference steps.
     pub fn ddim_timesteps(&self) -> Vec<usize> {
         let s = self.cfg.inference_steps.clamp(1, self.train_steps());
@@ -132,6 +140,22 @@ mod tests {
             epsilon = 1e-12
         );
         assert!(s.alphas_cumprod.windows(2).all(|w| w[1] < w[0]));
+    }
+
+    #[test]
+    fn the_first_ddim_steps_amplify_noise_errors_most() {
+        let s = Schedule::new(&ScheduleConfig::default());
+        let gains: Vec<f64> = s
+            .ddim_timesteps()
+            .iter()
+            .map(|&k| s.eps_to_x0_gain(k))
+            .collect();
+        assert!(gains.windows(2).all(|w| w[1] < w[0]), "{gains:?}");
+        assert!(
+            (gains[0] - 7.1).abs() < 0.1 && (gains[1] - 3.3).abs() < 0.1,
+            "{gains:?}"
+        );
+        assert!(gains[5] < 1.0, "{gains:?}");
     }
 
     #[test]

@@ -34,29 +34,248 @@ impl Default for UnetConfig {
     }
 }
 
+/// Which weights a packed layer computes with in one call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Weights {
+    /// The trained weights, through libtorch's own layer (f32 as trained).
+    Trained,
+    /// The packed GEMM weights where the layer was [`pack`](Conv1d::pack)ed; the trained
+    /// ones elsewhere.
+    Packed,
+}
+
+/// A 1D convolution: libtorch's, as trained, or — once [`pack`](Self::pack)ed for
+/// inference — one GEMM on weights reshaped and converted once.
+///
+/// At batch 1 and horizons of 16, 8 and 4 the denoiser's convolutions are bound by the bytes
+/// of weights they read (the paper's U-Net reads 78 M of them per DDIM step), not by
+/// arithmetic: as a GEMM on bf16 weights the input is unfolded to `(horizon, c_in · kernel)`
+/// rows and multiplied by the `(c_out, c_in · kernel)` weight matrix, half the bytes of f32,
+/// on AMX / AVX512-BF16 where the CPU has them; the result is biased and returned in f32.
+#[derive(Debug)]
+pub struct Conv1d {
+    conv: nn::Conv1D,
+    kernel: i64,
+    stride: i64,
+    padding: i64,
+    packed: Option<Packed>,
+}
+
+/// A layer's weights as one GEMM operand, `(rows, inner)` in the packed kind, and its f32
+/// bias. Packed as [`Kind::Int8`], the rows are quantised symmetrically per row (output
+/// channel) and `scales` holds each row's step (bf16); the activations go in as bf16.
+#[derive(Debug)]
+struct Packed {
+    weight: Tensor,
+    scales: Option<Tensor>,
+    bias: Option<Tensor>,
+}
+
+impl Packed {
+    /// `w` `(rows, inner)` in `kind` (f32, bf16, or int8 with per-row scales).
+    fn new(w: &Tensor, bias: Option<&Tensor>, kind: Kind) -> Self {
+        let bias = bias.map(|b| b.to_kind(Kind::Float));
+        // libtorch's int8 kernel takes inner sizes in whole 32s (it faults on others): the
+        // narrow first layer stays bf16.
+        let inner = w.size().get(1).copied().unwrap_or(0);
+        if kind != Kind::Int8 || inner % 32 != 0 {
+            let kind = if kind == Kind::Int8 {
+                Kind::BFloat16
+            } else {
+                kind
+            };
+            return Self {
+                weight: w.to_kind(kind).contiguous(),
+                scales: None,
+                bias,
+            };
+        }
+        let w = w.to_kind(Kind::Float);
+        let scales = (w.abs().amax([1], true) / 127.0).clamp_min(1e-12);
+        let q = (&w / &scales)
+            .round()
+            .clamp(-127.0, 127.0)
+            .to_kind(Kind::Int8);
+        Self {
+            weight: q.contiguous(),
+            scales: Some(scales.view([-1]).to_kind(Kind::BFloat16)),
+            bias,
+        }
+    }
+
+    /// `x` `(batch, n, inner)` times the weight's rows: `(batch, n, rows)` in f32.
+    fn apply(&self, x: &Tensor) -> Tensor {
+        let y = match &self.scales {
+            Some(scales) => {
+                let (batch, n, inner) = x.size3().unwrap_or((1, 1, 1));
+                x.to_kind(Kind::BFloat16)
+                    .reshape([batch * n, inner])
+                    .contiguous()
+                    .internal_weight_int8pack_mm(&self.weight, scales)
+                    .view([batch, n, -1])
+            }
+            None => x
+                .to_kind(self.weight.kind())
+                .linear::<Tensor>(&self.weight, None),
+        };
+        y.to_kind(Kind::Float)
+    }
+
+    /// The f32 bias, if any.
+    fn bias(&self) -> Option<&Tensor> {
+        self.bias.as_ref()
+    }
+}
+
+impl Conv1d {
+    /// A convolution of `c_in` → `c_out` channels under `p` (weights `p/weight`, `p/bias`).
+    pub fn new(p: nn::Path, c_in: i64, c_out: i64, kernel: i64, stride: i64, padding: i64) -> Self {
+        let cfg = nn::ConvConfig {
+            stride,
+            padding,
+            ..Default::default()
+        };
+        Self {
+            conv: nn::conv1d(p, c_in, c_out, kernel, cfg),
+            kernel,
+            stride,
+            padding,
+            packed: None,
+        }
+    }
+
+    /// Runs this convolution as a GEMM on its weights in `kind` from now on (inference only:
+    /// the packed copy does not follow the trained weights).
+    pub fn pack(&mut self, kind: Kind) {
+        let ws = &self.conv.ws; // (c_out, c_in, kernel)
+        let c_out = ws.size()[0];
+        self.packed = Some(Packed::new(
+            &ws.reshape([c_out, -1]),
+            self.conv.bs.as_ref(),
+            kind,
+        ));
+    }
+
+    /// `(batch, c_in, horizon)` → `(batch, c_out, horizon / stride)` with the given weights.
+    pub fn forward_with(&self, x: &Tensor, weights: Weights) -> Tensor {
+        let Some(p) = self.packed.as_ref().filter(|_| weights == Weights::Packed) else {
+            return self.conv.forward(x);
+        };
+        let (batch, c_in) = (x.size()[0], x.size()[1]);
+        // (batch, horizon', c_in · kernel): channel-major, tap-minor, as the weight's rows.
+        let cols = if self.kernel == 1 && self.stride == 1 {
+            x.transpose(1, 2)
+        } else {
+            x.constant_pad_nd([self.padding, self.padding])
+                .unfold(2, self.kernel, self.stride)
+                .permute([0, 2, 1, 3])
+                .reshape([batch, -1, c_in * self.kernel])
+        };
+        let y = p.apply(&cols);
+        let y = match p.bias() {
+            Some(b) => y + b,
+            None => y,
+        };
+        y.transpose(1, 2)
+    }
+
+    /// The floating-point kind of the trained weights.
+    pub fn kind(&self) -> Kind {
+        self.conv.ws.kind()
+    }
+}
+
+/// A 1D transposed convolution (the U-Net's ×2 upsampling): libtorch's, or packed for
+/// inference as one GEMM to every output tap, `(horizon, c_out · kernel)`, overlap-added to
+/// `stride · horizon` positions.
+#[derive(Debug)]
+pub struct ConvTranspose1d {
+    conv: nn::ConvTranspose1D,
+    kernel: i64,
+    stride: i64,
+    padding: i64,
+    packed: Option<Packed>,
+}
+
+impl ConvTranspose1d {
+    /// A transposed convolution of `c_in` → `c_out` channels under `p`.
+    pub fn new(p: nn::Path, c_in: i64, c_out: i64, kernel: i64, stride: i64, padding: i64) -> Self {
+        let cfg = nn::ConvTransposeConfig {
+            stride,
+            padding,
+            ..Default::default()
+        };
+        Self {
+            conv: nn::conv_transpose1d(p, c_in, c_out, kernel, cfg),
+            kernel,
+            stride,
+            padding,
+            packed: None,
+        }
+    }
+
+    /// Runs this layer as a GEMM on its weights in `kind` from now on (inference only).
+    pub fn pack(&mut self, kind: Kind) {
+        let ws = &self.conv.ws; // (c_in, c_out, kernel)
+        let c_in = ws.size()[0];
+        self.packed = Some(Packed::new(
+            &ws.reshape([c_in, -1]).tr(),
+            self.conv.bs.as_ref(),
+            kind,
+        ));
+    }
+
+    /// `(batch, c_in, horizon)` → `(batch, c_out, stride · (horizon − 1) + kernel − 2 ·
+    /// padding)` with the given weights.
+    pub fn forward_with(&self, x: &Tensor, weights: Weights) -> Tensor {
+        let Some(p) = self.packed.as_ref().filter(|_| weights == Weights::Packed) else {
+            return self.conv.forward(x);
+        };
+        let (batch, _c_in, len) = x.size3().unwrap_or((1, 1, 1));
+        let (k, s) = (self.kernel, self.stride);
+        let c_out = p.weight.size()[0] / k;
+        // Every input position's contribution to its `kernel` output taps.
+        let taps = p.apply(&x.transpose(1, 2)).view([batch, len, c_out, k]);
+        let full_len = s * (len - 1) + k;
+        let out = Tensor::zeros([batch, c_out, full_len], (Kind::Float, x.device()));
+        for j in 0..k {
+            let mut at = out.slice(2, j, j + s * (len - 1) + 1, s);
+            let _ = at.g_add_(&taps.select(3, j).transpose(1, 2));
+        }
+        let out = out.narrow(2, self.padding, full_len - 2 * self.padding);
+        match p.bias() {
+            Some(b) => out + b.view([1, c_out, 1]),
+            None => out,
+        }
+    }
+}
+
 /// Conv1d → GroupNorm → Mish.
 #[derive(Debug)]
 pub struct Conv1dBlock {
-    conv: nn::Conv1D,
+    conv: Conv1d,
     norm: nn::GroupNorm,
 }
 
 impl Conv1dBlock {
     /// A block of `c_in` → `c_out` channels.
     pub fn new(p: &nn::Path, c_in: i64, c_out: i64, kernel: i64, groups: i64) -> Self {
-        let cfg = nn::ConvConfig {
-            padding: kernel / 2,
-            ..Default::default()
-        };
         Self {
-            conv: nn::conv1d(p / "conv", c_in, c_out, kernel, cfg),
+            conv: Conv1d::new(p / "conv", c_in, c_out, kernel, 1, kernel / 2),
             norm: nn::group_norm(p / "norm", groups, c_out, Default::default()),
         }
     }
 
     /// `(batch, c_in, horizon)` → `(batch, c_out, horizon)`.
     pub fn forward(&self, x: &Tensor) -> Tensor {
-        self.norm.forward(&self.conv.forward(x)).mish()
+        self.forward_with(x, Weights::Packed)
+    }
+
+    /// [`forward`](Self::forward) with the given weights.
+    pub fn forward_with(&self, x: &Tensor, weights: Weights) -> Tensor {
+        self.norm
+            .forward(&self.conv.forward_with(x, weights))
+            .mish()
     }
 }
 
@@ -66,7 +285,7 @@ pub struct FilmResBlock {
     block1: Conv1dBlock,
     block2: Conv1dBlock,
     film: nn::Linear,
-    residual: Option<nn::Conv1D>,
+    residual: Option<Conv1d>,
     c_out: i64,
 }
 
@@ -77,9 +296,17 @@ impl FilmResBlock {
             block1: Conv1dBlock::new(&(p / "block1"), c_in, c_out, cfg.kernel, cfg.groups),
             block2: Conv1dBlock::new(&(p / "block2"), c_out, c_out, cfg.kernel, cfg.groups),
             film: nn::linear(p / "film", cond_dim, 2 * c_out, Default::default()),
-            residual: (c_in != c_out)
-                .then(|| nn::conv1d(p / "residual", c_in, c_out, 1, Default::default())),
+            residual: (c_in != c_out).then(|| Conv1d::new(p / "residual", c_in, c_out, 1, 1, 0)),
             c_out,
+        }
+    }
+
+    /// Packs its convolutions ([`Conv1d::pack`]).
+    fn pack(&mut self, kind: Kind) {
+        self.block1.conv.pack(kind);
+        self.block2.conv.pack(kind);
+        if let Some(r) = &mut self.residual {
+            r.pack(kind);
         }
     }
 
@@ -109,13 +336,18 @@ impl FilmResBlock {
 
     /// [`forward`](Self::forward) with the FiLM output `(batch, 2 c_out)` given.
     pub fn forward_film(&self, x: &Tensor, film: &Tensor) -> Tensor {
-        let h = self.block1.forward(x);
+        self.forward_film_with(x, film, Weights::Packed)
+    }
+
+    /// [`forward_film`](Self::forward_film) with the given weights.
+    pub fn forward_film_with(&self, x: &Tensor, film: &Tensor, weights: Weights) -> Tensor {
+        let h = self.block1.forward_with(x, weights);
         let film = film.unsqueeze(-1); // (batch, 2 c_out, 1)
         let scale = film.narrow(1, 0, self.c_out);
         let bias = film.narrow(1, self.c_out, self.c_out);
-        let h = self.block2.forward(&(&h * scale + bias));
+        let h = self.block2.forward_with(&(&h * scale + bias), weights);
         let skip = match &self.residual {
-            Some(conv) => conv.forward(x),
+            Some(conv) => conv.forward_with(x, weights),
             None => x.shallow_clone(),
         };
         h + skip
@@ -138,15 +370,22 @@ struct Level {
 }
 
 enum Resample {
-    Down(nn::Conv1D),
-    Up(nn::ConvTranspose1D),
+    Down(Conv1d),
+    Up(ConvTranspose1d),
 }
 
 impl Resample {
-    fn forward(&self, x: &Tensor) -> Tensor {
+    fn forward(&self, x: &Tensor, weights: Weights) -> Tensor {
         match self {
-            Resample::Down(c) => c.forward(x),
-            Resample::Up(c) => c.forward(x),
+            Resample::Down(c) => c.forward_with(x, weights),
+            Resample::Up(c) => c.forward_with(x, weights),
+        }
+    }
+
+    fn pack(&mut self, kind: Kind) {
+        match self {
+            Resample::Down(c) => c.pack(kind),
+            Resample::Up(c) => c.pack(kind),
         }
     }
 }
@@ -160,7 +399,7 @@ pub struct ConditionalUnet1d {
     mid2: FilmResBlock,
     up: Vec<Level>,
     final_block: Conv1dBlock,
-    final_conv: nn::Conv1D,
+    final_conv: Conv1d,
     step_embed_dim: i64,
 }
 
@@ -182,17 +421,7 @@ impl ConditionalUnet1d {
                     res1: FilmResBlock::new(&(&q / "res1"), cfg, cond_dim, c_in, c_out),
                     res2: FilmResBlock::new(&(&q / "res2"), cfg, cond_dim, c_out, c_out),
                     resample: (i + 1 < n).then(|| {
-                        Resample::Down(nn::conv1d(
-                            &q / "downsample",
-                            c_out,
-                            c_out,
-                            3,
-                            nn::ConvConfig {
-                                stride: 2,
-                                padding: 1,
-                                ..Default::default()
-                            },
-                        ))
+                        Resample::Down(Conv1d::new(&q / "downsample", c_out, c_out, 3, 2, 1))
                     }),
                 }
             })
@@ -208,16 +437,13 @@ impl ConditionalUnet1d {
                     res1: FilmResBlock::new(&(&q / "res1"), cfg, cond_dim, c_out * 2, c_in),
                     res2: FilmResBlock::new(&(&q / "res2"), cfg, cond_dim, c_in, c_in),
                     // Every up level undoes one of the n − 1 downsamplings.
-                    resample: Some(Resample::Up(nn::conv_transpose1d(
+                    resample: Some(Resample::Up(ConvTranspose1d::new(
                         &q / "upsample",
                         c_in,
                         c_in,
                         4,
-                        nn::ConvTransposeConfig {
-                            stride: 2,
-                            padding: 1,
-                            ..Default::default()
-                        },
+                        2,
+                        1,
                     ))),
                 }
             })
@@ -237,7 +463,7 @@ impl ConditionalUnet1d {
                 cfg.kernel,
                 cfg.groups,
             ),
-            final_conv: nn::conv1d(p / "final_conv", start, action_dim, 1, Default::default()),
+            final_conv: Conv1d::new(p / "final_conv", start, action_dim, 1, 1, 0),
             step_embed_dim: e,
         }
     }
@@ -252,13 +478,24 @@ impl ConditionalUnet1d {
     /// Predicted noise for `noisy` `(batch, horizon, action_dim)` at `steps` `(batch,)` given
     /// `global_cond` `(batch, cond)`.
     pub fn forward(&self, noisy: &Tensor, steps: &Tensor, global_cond: &Tensor) -> Tensor {
+        self.forward_with(noisy, steps, global_cond, Weights::Packed)
+    }
+
+    /// [`forward`](Self::forward) with the given weights.
+    pub fn forward_with(
+        &self,
+        noisy: &Tensor,
+        steps: &Tensor,
+        global_cond: &Tensor,
+        weights: Weights,
+    ) -> Tensor {
         let cond = self.condition(steps, global_cond).mish();
         let films: Vec<Tensor> = self
             .blocks()
             .iter()
             .map(|b| b.film.forward(&cond))
             .collect();
-        self.forward_films(noisy, &films)
+        self.forward_films_with(noisy, &films, weights)
     }
 
     /// The FiLM residual blocks in the order [`forward_films`](Self::forward_films) uses them.
@@ -302,15 +539,40 @@ impl ConditionalUnet1d {
 
     /// The floating-point kind of the weights.
     pub fn kind(&self) -> Kind {
-        self.final_conv.ws.kind()
+        self.final_conv.kind()
+    }
+
+    /// Runs every convolution of the U as a GEMM on its weights in `kind` from now on
+    /// ([`Conv1d::pack`]); the norms, activations, FiLM and skips stay in the weights' own
+    /// kind. Inference only: call it on loaded, frozen weights.
+    pub fn pack(&mut self, kind: Kind) {
+        let levels = self.down.iter_mut().chain(self.up.iter_mut());
+        for level in levels {
+            for block in [&mut level.res1, &mut level.res2] {
+                block.pack(kind);
+            }
+            if let Some(r) = &mut level.resample {
+                r.pack(kind);
+            }
+        }
+        self.mid1.pack(kind);
+        self.mid2.pack(kind);
+        self.final_block.conv.pack(kind);
+        self.final_conv.pack(kind);
     }
 
     /// The denoiser with every block's FiLM output given (`films[b]`: `(batch, 2 c_b)`, in
     /// block order): the step and the global condition enter only through them.
     pub fn forward_films(&self, noisy: &Tensor, films: &[Tensor]) -> Tensor {
+        self.forward_films_with(noisy, films, Weights::Packed)
+    }
+
+    /// [`forward_films`](Self::forward_films) with the given weights (a sampler takes the
+    /// trained ones for the steps that amplify the denoiser's error most).
+    pub fn forward_films_with(&self, noisy: &Tensor, films: &[Tensor], weights: Weights) -> Tensor {
         let mut film = films.iter();
         let mut next = |x: &Tensor, b: &FilmResBlock| match film.next() {
-            Some(f) => b.forward_film(x, f),
+            Some(f) => b.forward_film_with(x, f, weights),
             None => x.shallow_clone(),
         };
         let mut x = noisy.transpose(1, 2); // (batch, action_dim, horizon)
@@ -320,7 +582,7 @@ impl ConditionalUnet1d {
             x = next(&x, &level.res2);
             skips.push(x.shallow_clone());
             if let Some(r) = &level.resample {
-                x = r.forward(&x);
+                x = r.forward(&x, weights);
             }
         }
         x = next(&x, &self.mid1);
@@ -331,11 +593,11 @@ impl ConditionalUnet1d {
             x = next(&x, &level.res1);
             x = next(&x, &level.res2);
             if let Some(r) = &level.resample {
-                x = r.forward(&x);
+                x = r.forward(&x, weights);
             }
         }
         self.final_conv
-            .forward(&self.final_block.forward(&x))
+            .forward_with(&self.final_block.forward_with(&x, weights), weights)
             .transpose(1, 2)
     }
 }
@@ -366,6 +628,39 @@ mod tests {
         let d0 = (y.get(0) - y2.get(0)).abs().max().double_value(&[]);
         let d1 = (y.get(1) - y2.get(1)).abs().max().double_value(&[]);
         assert!(d0 > 0.0 && d1 == 0.0, "{d0} {d1}");
+    }
+
+    /// Packed into GEMMs the U computes what libtorch's convolutions compute: to rounding on
+    /// f32 weights (every layer kind: kernel 5 and 1, the stride-2 downsampling, the
+    /// transposed upsampling), within bf16's precision on bf16 weights, and within int8's
+    /// (per-channel steps, bf16 activations) on int8 weights.
+    #[test]
+    fn packed_convolutions_compute_the_same_u() {
+        let _rng = crate::torch_rng_lock();
+        tch::manual_seed(4);
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let cfg = UnetConfig {
+            down_dims: vec![16, 32, 64],
+            kernel: 5,
+            groups: 8,
+            step_embed_dim: 16,
+        };
+        let mut net = ConditionalUnet1d::new(&vs.root(), &cfg, 11, 10);
+        let x = Tensor::randn([2, 16, 11], (Kind::Float, tch::Device::Cpu));
+        let k = Tensor::from_slice(&[3i64, 70]);
+        let c = Tensor::randn([2, 10], (Kind::Float, tch::Device::Cpu));
+        let want = tch::no_grad(|| net.forward(&x, &k, &c));
+        let scale = want.abs().max().double_value(&[]);
+        for (kind, tol) in [
+            (Kind::Float, 1e-5),
+            (Kind::BFloat16, 2e-2),
+            (Kind::Int8, 4e-2),
+        ] {
+            tch::no_grad(|| net.pack(kind));
+            let got = tch::no_grad(|| net.forward(&x, &k, &c));
+            let d = (got - &want).abs().max().double_value(&[]) / scale;
+            assert!(d < tol, "{kind:?}: max |Δ| {d} of the output's range");
+        }
     }
 
     #[test]
