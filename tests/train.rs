@@ -278,6 +278,23 @@ fn train_overfits_and_reruns_are_bit_identical() {
     let r: serde_json::Value = serde_json::from_str(&b).unwrap();
     let d = r["max_abs_diff_vs_f32"].as_f64().unwrap();
     assert!(d < 0.1, "int8 vs f32: {d}");
+    // A latency budget picks the most faithful setting that fits, and refuses one nothing
+    // fits.
+    let b = ok(&[
+        "bench",
+        "policy",
+        "--run",
+        &fit,
+        "--iters",
+        "2",
+        "--budget-ms",
+        "100000",
+        "--json",
+    ]);
+    let r: serde_json::Value = serde_json::from_str(&b).unwrap();
+    assert_eq!(r["precision"], "f32", "{b}");
+    let e = fails(&["bench", "policy", "--run", &fit, "--budget-ms", "0.000001"]);
+    assert!(e.contains("--budget-ms") && e.contains("fastest"), "{e}");
     // A PyTorch reference that cannot run is named, with why.
     let e = fails(&[
         "bench",

@@ -196,7 +196,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         };
     let reference = a.network.steps(load(Precision::F32)?)?;
-    let mut policy = reference.converted(precision)?;
+    let mut policy = match a.network.budget_ms {
+        Some(_) => a.network.fit(reference.converted(Precision::F32)?)?,
+        None => reference.converted(precision)?,
+    };
     policy.set_film_cache(!a.no_film_cache);
     let [chest, hand] = test_frames()?;
     let obs = Observation {

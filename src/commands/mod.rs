@@ -66,15 +66,45 @@ pub struct NetworkArgs {
     /// fewer denoising passes, coarser samples; any count in 1..=K samples the same weights.
     #[arg(long)]
     pub inference_steps: Option<usize>,
+    /// Latency budget of the network (encoder and every DDIM step) on this machine, ms:
+    /// measure the settings from the most faithful down (f32, mixed, int8 at the run's
+    /// steps, then int8 with fewer steps) and take the first whose median fits. Replaces
+    /// --precision and --inference-steps.
+    #[arg(long, conflicts_with_all = ["precision", "inference_steps"])]
+    pub budget_ms: Option<f64>,
 }
 
 impl NetworkArgs {
     /// The run's policy as these arguments ask.
     pub fn load(&self, run: &Path) -> anyhow::Result<Policy> {
         let device = self.device.resolve()?;
-        let policy = Policy::load(run, device, self.precision)
-            .with_context(|| format!("loading run {run:?}"))?;
-        self.steps(policy)
+        let precision = match self.budget_ms {
+            Some(_) => Precision::F32,
+            None => self.precision,
+        };
+        let policy =
+            Policy::load(run, device, precision).with_context(|| format!("loading run {run:?}"))?;
+        self.fit(policy)
+    }
+
+    /// `policy` (loaded in f32 when a budget is given) at the setting these arguments ask:
+    /// the budget's choice, printed on stderr, or `--inference-steps`.
+    pub fn fit(&self, policy: Policy) -> anyhow::Result<Policy> {
+        let Some(budget_ms) = self.budget_ms else {
+            return self.steps(policy);
+        };
+        let (chosen, report) = mumi_training::fit_budget(&policy, budget_ms, 5)?;
+        if let Some(t) = report.chosen() {
+            eprintln!(
+                "budget {budget_ms} ms: {:?} weights, {} DDIM steps (network p50 {:.1} ms; chunk max |Δ| {:.4} from f32 at the run's steps; {} settings measured)",
+                t.precision,
+                t.inference_steps,
+                t.p50_ms,
+                t.max_abs_diff_vs_f32,
+                report.tried.len()
+            );
+        }
+        Ok(chosen)
     }
 
     /// `policy` with `--inference-steps` applied.

@@ -97,6 +97,14 @@ pub enum Error {
         /// What went wrong (the end of its standard error when it failed).
         reason: String,
     },
+    /// A latency budget no inference setting fits, or not a budget.
+    #[error("--budget-ms {budget_ms}: {reason}")]
+    Budget {
+        /// The budget, ms.
+        budget_ms: f64,
+        /// Why not.
+        reason: String,
+    },
     /// An observation the policy cannot take.
     #[error("observation: {reason}")]
     Observation {

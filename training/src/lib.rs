@@ -15,6 +15,7 @@
 mod act;
 mod batch;
 mod bench;
+mod budget;
 mod config;
 mod dataset;
 mod device;
@@ -37,6 +38,7 @@ pub use crate::{
         LatencyReport, TORCH_REFERENCE_PY, TorchComparison, TorchReference, bench_predict,
         compare_pytorch, unit_stats,
     },
+    budget::{BudgetReport, BudgetTry, candidates, fit_budget},
     config::{ActConfig, ConfigError, EmaConfig, ModelKind, PolicyConfig, Preset, TrainConfig},
     dataset::{DataSource, Dataset, DecodeProgress, SessionSpan, Split, crop, decode_chw},
     device::{DeviceChoice, DeviceError},
