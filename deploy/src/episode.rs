@@ -141,12 +141,21 @@ pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
         Outcome::Running | Outcome::Success => "ended",
     };
     Some(match goals.iter().find(|g| !g.reached()) {
-        Some(g) => format!(
-            "{how} before {}: closest {:.1} cm, final {:.1} cm",
-            g.label,
-            100.0 * g.closest_m,
-            100.0 * g.distance_m
-        ),
+        Some(g) => {
+            let closed = match (&g.goal, g.closest_closed_m) {
+                (mumi_sim::Goal::Grasp { .. }, Some(c)) => {
+                    format!("; closed {:.1} cm away at best", 100.0 * c)
+                }
+                (mumi_sim::Goal::Grasp { .. }, None) => "; never closed".to_owned(),
+                _ => String::new(),
+            };
+            format!(
+                "{how} before {}: closest {:.1} cm, final {:.1} cm{closed}",
+                g.label,
+                100.0 * g.closest_m,
+                100.0 * g.distance_m
+            )
+        }
         None => how.to_owned(),
     })
 }
@@ -683,6 +692,34 @@ pub fn hand_pose(s: &State) -> Isometry3<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A missed grasp says whether the gripper closed, and how near; other goals do not.
+    #[test]
+    fn a_missed_grasp_names_how_near_the_gripper_closed() {
+        let status = |goal: mumi_sim::Goal, closed: Option<f64>| GoalStatus {
+            label: goal.label(),
+            goal,
+            reached_at_s: None,
+            closest_m: 0.05,
+            distance_m: 0.4,
+            closest_closed_m: closed,
+        };
+        let grasp = || mumi_sim::Goal::Grasp {
+            object: "tea_bag".into(),
+        };
+        let f = |g: GoalStatus| failure_of(Outcome::TimedOut, &[g]).unwrap();
+        assert_eq!(
+            f(status(grasp(), None)),
+            "timed out before grasp tea_bag: closest 5.0 cm, final 40.0 cm; never closed"
+        );
+        assert!(f(status(grasp(), Some(0.072))).ends_with("; closed 7.2 cm away at best"));
+        let press = mumi_sim::Goal::Press {
+            name: "switch".into(),
+            at_m: [0.0; 3],
+            tolerance_m: 0.025,
+        };
+        assert!(f(status(press, None)).ends_with("final 40.0 cm"));
+    }
 
     #[test]
     fn wilson_intervals_match_known_values() {

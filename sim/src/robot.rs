@@ -132,6 +132,9 @@ pub struct RobotCommand {
     pub gripper: f64,
 }
 
+/// The aperture below which the gripper holds what is within its grasp radius.
+pub const GRASP_APERTURE: f64 = 0.5;
+
 /// How a sub-goal stands.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GoalStatus {
@@ -146,6 +149,11 @@ pub struct GoalStatus {
     pub closest_m: f64,
     /// That distance now (at the end: the final distance), m.
     pub distance_m: f64,
+    /// For a grasp: the closest the grip point came to the object while the gripper was
+    /// closed (aperture below the grasp threshold), m; `None` if it never closed. Tells a
+    /// grasp that closed too far from one that never closed.
+    #[serde(default)]
+    pub closest_closed_m: Option<f64>,
 }
 
 impl GoalStatus {
@@ -156,6 +164,7 @@ impl GoalStatus {
             reached_at_s: None,
             closest_m: f64::INFINITY,
             distance_m: f64::INFINITY,
+            closest_closed_m: None,
         }
     }
 
@@ -487,7 +496,7 @@ impl SimRobot {
                     self.objects[i] = self.settle(i);
                 }
             }
-            None if self.aperture < 0.5 => {
+            None if self.aperture < GRASP_APERTURE => {
                 let near = self
                     .objects
                     .iter()
@@ -540,9 +549,13 @@ impl SimRobot {
                 },
                 Goal::Press { at_m, .. } => (grip - Vector3::from(*at_m)).norm(),
             };
+            let closed = self.aperture < GRASP_APERTURE;
             let g = &mut self.goals[k];
             g.distance_m = d;
             g.closest_m = g.closest_m.min(d);
+            if closed && matches!(g.goal, Goal::Grasp { .. }) && g.reached_at_s.is_none() {
+                g.closest_closed_m = Some(g.closest_closed_m.map_or(d, |c| c.min(d)));
+            }
         }
     }
 
@@ -777,6 +790,17 @@ mod tests {
         let Goal::Place { at_m, .. } = r.goals()[1].goal.clone() else {
             panic!("not a place");
         };
+        // Closed 10 cm above the book: not grasped, and the failure says how far it closed.
+        let mut above = robot(Task::BookPlacement);
+        let h = reach(&above, book + Vector3::new(0.0, 0.0, 0.10));
+        hold(&mut above, h, 1.0, 2.0);
+        assert_eq!(above.goals()[0].closest_closed_m, None, "open so far");
+        let h = reach(&above, book + Vector3::new(0.0, 0.0, 0.10));
+        hold(&mut above, h, 0.0, 1.0);
+        let g = &above.goals()[0];
+        assert!(!g.reached());
+        let closed = g.closest_closed_m.expect("it closed");
+        assert!((closed - 0.10).abs() < 0.03, "{g:?}");
         let h = reach(&r, book);
         hold(&mut r, h, 1.0, 2.0);
         let h = reach(&r, book);
