@@ -3,7 +3,9 @@
     python3 scripts/interop_check.py CATALOG_ROOT
 
 The Python `deltalake` package and Polars open every table and agree with the sessions'
-own frame counts. Exits non-zero with the reason on any mismatch.
+own frame counts, and every frame they see belongs to a committed session (no orphan of a
+killed ingest: `make interop-check` kills one and retries before this runs). Exits non-zero
+with the reason on any mismatch.
 """
 import sys
 
@@ -18,6 +20,8 @@ def main(root: str) -> None:
     if sessions.height == 0:
         sys.exit("interop: no sessions")
     visible = frames.join(sessions.select(["session_id", "ingest_id"]), on=["session_id", "ingest_id"])
+    if visible.height != frames.height:
+        sys.exit(f"interop: {frames.height - visible.height} frames without their sessions row are visible")
     counts = dict(visible.group_by("session_id").len().iter_rows())
     for sid, n in sessions.select(["session_id", "n_frames"]).iter_rows():
         if counts.get(sid, 0) != n:

@@ -1,11 +1,11 @@
-//! Catalog writes with real processes: `kill -9` in the middle of an ingest leaves every
-//! table readable at a consistent version, two ingests into one root at once both land, and
+//! Catalog writes with real processes: `kill -9` at any instant of an ingest leaves every
+//! table readable at a consistent version and a retry lands once, leaving nothing behind, two ingests into one root at once both land, and
 //! the same sessions ingested (or one label set built) by several processes at once land
 //! once.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use mumi_catalog::{At, Catalog};
 
@@ -59,14 +59,47 @@ fn assert_consistent(root: &Path) -> usize {
     sessions.height()
 }
 
+fn ingest(root: &Path, src: &Path) -> String {
+    let out = mumi()
+        .args(["ingest", "--catalog"])
+        .arg(root)
+        .arg(src)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// `kill -9` at ten evenly spaced instants of an ingest (from before the first commit to
+/// after the last; whatever falls between two commits or mid-file): each time every table
+/// reads at a consistent version, and a retry lands every session exactly once and leaves
+/// nothing an outside Delta reader sees beyond mumi's view (no orphan frames, no stray
+/// files).
 #[test]
-fn kill_9_mid_ingest_leaves_tables_readable_and_a_rerun_completes() {
+fn kill_9_at_ten_instants_of_an_ingest_then_a_retry_lands_once_and_leaves_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let sessions = dir.path().join("sessions");
-    simulate(&sessions, 12, 21);
-    let root = dir.path().join("catalog");
-    // Kill at several moments: before any commit, between commits, after some batches.
-    for delay_ms in [300, 1200, 2500] {
+    simulate(&sessions, 4, 21);
+    let alone = dir.path().join("alone");
+    let started = Instant::now();
+    ingest(&alone, &sessions);
+    let whole = started.elapsed();
+    assert_eq!(assert_consistent(&alone), 4);
+    let frames = |root: &Path| {
+        Catalog::open(root)
+            .unwrap()
+            .frames(&At::Latest, None, false)
+            .unwrap()
+            .height()
+    };
+    let expected = frames(&alone);
+    let mut recovered = 0;
+    for k in 1..=10u32 {
+        let root = dir.path().join(format!("killed-{k}"));
         let mut child = mumi()
             .args(["ingest", "--catalog"])
             .arg(&root)
@@ -75,30 +108,24 @@ fn kill_9_mid_ingest_leaves_tables_readable_and_a_rerun_completes() {
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        std::thread::sleep(Duration::from_millis(delay_ms));
+        std::thread::sleep(whole * k / 11);
         let _ = child.kill(); // SIGKILL
         let _ = child.wait();
-        assert_consistent(&root);
+        if root.join("sessions").join("_delta_log").is_dir() {
+            assert!(assert_consistent(&root) <= 4, "instant {k}");
+        }
+        let out = ingest(&root, &sessions);
+        recovered += usize::from(out.contains("recovered:"));
+        assert_eq!(assert_consistent(&root), 4, "instant {k}: {out}");
+        assert_eq!(frames(&root), expected, "instant {k}");
+        let cat = Catalog::open(&root).unwrap();
+        assert_eq!(cat.orphan_frames().unwrap(), vec![], "instant {k}");
+        assert_eq!(cat.stray_files().unwrap(), vec![], "instant {k}");
+        // And once more: nothing new.
+        let again = ingest(&root, &sessions);
+        assert!(again.contains("0 written"), "instant {k}: {again}");
     }
-    let st = mumi()
-        .args(["ingest", "--catalog"])
-        .arg(&root)
-        .arg(&sessions)
-        .stdout(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(st.success());
-    assert_eq!(assert_consistent(&root), 12);
-    // And once more: nothing new.
-    let st = mumi()
-        .args(["ingest", "--catalog"])
-        .arg(&root)
-        .arg(&sessions)
-        .stdout(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(st.success());
-    assert_eq!(assert_consistent(&root), 12);
+    eprintln!("{recovered} of 10 retries cleared a dead writer's leftovers");
 }
 
 #[test]

@@ -3,6 +3,7 @@
 //! and a missing ingest source is an error before anything is created.
 
 use std::io::Read;
+use std::path::Path;
 use std::process::{Command, Stdio};
 
 mod common;
@@ -50,11 +51,50 @@ fn listings_errors_and_pipes_behave() {
         "{listed}"
     );
 
-    // A healthy catalog has no orphan frames to repair.
+    // A healthy catalog has no orphan frames and no stray files to repair.
     let fsck = ok(&["catalog", "--catalog", &c, "fsck"]);
-    assert!(fsck.contains("no orphan frames"), "{fsck}");
+    assert!(
+        fsck.contains("no orphan frames") && fsck.contains("no stray files"),
+        "{fsck}"
+    );
     let fsck = ok(&["catalog", "--catalog", &c, "fsck", "--repair"]);
     assert!(fsck.contains("no orphan frames"), "{fsck}");
+    // A file a killed writer left before its commit: reported by the dry run, which keeps
+    // it, deleted by the repair, the catalog reading the same before and after.
+    let stray = Path::new(&c).join("frames/part-00000-killed-c000.snappy.parquet");
+    std::fs::write(&stray, [0u8; 123]).unwrap();
+    let listing = ok(&["catalog", "--catalog", &c, "ls"]);
+    let fsck = ok(&["catalog", "--catalog", &c, "fsck"]);
+    assert!(
+        fsck.contains("1 stray file(s), 123 bytes") && stray.exists(),
+        "{fsck}"
+    );
+    let fsck = ok(&["catalog", "--catalog", &c, "fsck", "--repair"]);
+    assert!(
+        fsck.contains("deleted 1 stray file(s), 123 bytes") && !stray.exists(),
+        "{fsck}"
+    );
+    assert_eq!(ok(&["catalog", "--catalog", &c, "ls"]), listing);
+
+    // MUMI_LOG=info shows mumi's own events (a commit, naming table and version), not the
+    // Delta kernel's internals.
+    let logged = Command::new(env!("CARGO_BIN_EXE_mumi"))
+        .args(["catalog", "--catalog", &c, "snapshot", "create", "logged"])
+        .env("MUMI_LOG", "info")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&logged.stderr);
+    assert!(logged.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("mumi_catalog")
+            && stderr.contains("committed")
+            && stderr.contains("table=\"snapshots\""),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains("deltalake") && !stderr.contains("kernel"),
+        "{stderr}"
+    );
 
     // A listing whose reader has gone (`| head` done): no panic, no backtrace.
     let mut child = Command::new(env!("CARGO_BIN_EXE_mumi"))

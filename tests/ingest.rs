@@ -52,6 +52,7 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
         "truncated",
         "time-jump",
         "dropped-frames",
+        "damaged-chunk",
     ] {
         mumi(&[
             "simulate",
@@ -85,7 +86,7 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
         rrd_bytes.len()
     );
     assert!(
-        out.contains("11 session(s) found, 11 written (6 accepted, 5 rejected)"),
+        out.contains("12 session(s) found, 12 written (6 accepted, 6 rejected)"),
         "{out}"
     );
     for (fault, reason) in [
@@ -94,6 +95,7 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
         ("truncated", "truncated"),
         ("time-jump", "stamp_jump_ms_hand="),
         ("dropped-frames", "dropped_frames_pct_"),
+        ("damaged-chunk", "-damaged-chunk.mcap#"),
     ] {
         let line = out
             .lines()
@@ -144,7 +146,7 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
     // The same sources again add nothing.
     let again = stdout(&mumi(&["ingest", "--catalog", &catalog, &s, &fixtures()]));
     assert!(
-        again.contains("11 session(s) found, 0 written (0 accepted, 0 rejected), 11 skipped"),
+        again.contains("12 session(s) found, 0 written (0 accepted, 0 rejected), 12 skipped"),
         "{again}"
     );
 
@@ -157,7 +159,7 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
         "--json",
     ])))
     .unwrap();
-    assert_eq!(ls.as_array().unwrap().len(), 11);
+    assert_eq!(ls.as_array().unwrap().len(), 12);
     let rejected: serde_json::Value = serde_json::from_str(&stdout(&mumi(&[
         "catalog",
         "--catalog",
@@ -167,7 +169,7 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
         "--json",
     ])))
     .unwrap();
-    assert_eq!(rejected.as_array().unwrap().len(), 5);
+    assert_eq!(rejected.as_array().unwrap().len(), 6);
     assert!(
         rejected
             .as_array()
@@ -245,8 +247,8 @@ fn ingest_sim_tasks_faults_and_fixtures_then_browse() {
         "--json",
     ])))
     .unwrap();
-    assert_eq!(now.as_array().unwrap().len(), 12);
-    assert_eq!(then.as_array().unwrap().len(), 11);
+    assert_eq!(now.as_array().unwrap().len(), 13);
+    assert_eq!(then.as_array().unwrap().len(), 12);
     let listed = stdout(&mumi(&["catalog", "--catalog", &catalog, "snapshot", "ls"]));
     let rows: Vec<&str> = listed.lines().skip(1).collect();
     assert!(rows.len() == 1 && rows[0].starts_with("first "), "{listed}");

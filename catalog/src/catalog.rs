@@ -87,11 +87,36 @@ pub(crate) fn delta<'a>(
     table: &'static str,
     root: &'a Path,
 ) -> impl Fn(DeltaTableError) -> Error + 'a {
-    move |source| Error::Delta {
-        table,
-        source: Box::new(source),
-        path: root.join(table),
+    move |source| {
+        if disk_full(&source) {
+            return Error::DiskFull {
+                path: root.join(table),
+            };
+        }
+        Error::Delta {
+            table,
+            source: Box::new(source),
+            path: root.join(table),
+        }
     }
+}
+
+/// Whether a Delta error comes from a full file system: an `io::Error` of kind `StorageFull`
+/// (`ENOSPC`) anywhere in its source chain, or its words where a layer kept only the text.
+fn disk_full(e: &DeltaTableError) -> bool {
+    let mut next: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(err) = next {
+        if let Some(io) = err.downcast_ref::<std::io::Error>()
+            && io.kind() == std::io::ErrorKind::StorageFull
+        {
+            return true;
+        }
+        if err.to_string().contains("No space left on device") {
+            return true;
+        }
+        next = err.source();
+    }
+    false
 }
 
 /// The value of partition column `part` in a data file's path (`…/part=value/…`), decoded.
@@ -280,7 +305,15 @@ impl Catalog {
         let batch = spec.batch(rows, writer.arrow_schema())?;
         writer.write(batch).await.map_err(&err)?;
         // Conflicting appends are retried inside the commit (blind appends never conflict).
-        writer.flush_and_commit(&mut table).await.map_err(err)
+        let version = writer.flush_and_commit(&mut table).await.map_err(err)?;
+        tracing::info!(
+            table = spec.name,
+            version,
+            rows = rows.len(),
+            what,
+            "committed"
+        );
+        Ok(version)
     }
 
     /// Holds the catalog's writer lock for `what` (`sessions`, `labels`, `snapshots`) until
@@ -738,6 +771,34 @@ mod tests {
     use super::*;
     use crate::records::{SessionBatch, SessionRecord};
 
+    /// A full disk, however deep delta-rs wraps it (an `io::Error`, or only its words inside
+    /// a Parquet error, as a failed upload leaves it), is one clean error naming the table;
+    /// any other Delta error stays a Delta error.
+    #[test]
+    fn a_full_disk_is_named_as_such() {
+        let root = Path::new("/cat");
+        let full = DeltaTableError::Io {
+            source: std::io::Error::from(std::io::ErrorKind::StorageFull),
+        };
+        let words = DeltaTableError::Parquet {
+            source: deltalake_core::parquet::errors::ParquetError::External(Box::new(
+                std::io::Error::other(
+                    "Unable to copy data to file: No space left on device (os error 28)",
+                ),
+            )),
+        };
+        for e in [full, words] {
+            let e = delta("frames", root)(e);
+            assert!(
+                matches!(&e, Error::DiskFull { path } if path == Path::new("/cat/frames")),
+                "{e:?}"
+            );
+            assert!(e.to_string().contains("no space left"), "{e}");
+        }
+        let other = delta("frames", root)(DeltaTableError::Generic("boom".into()));
+        assert!(matches!(other, Error::Delta { .. }), "{other:?}");
+    }
+
     fn record(id: &str, period: Option<i64>) -> SessionRecord {
         SessionRecord {
             session_id: id.into(),
@@ -881,6 +942,9 @@ mod tests {
         assert_ne!(folders[0], format!("label_set={old}"), "stored encoded");
         assert_eq!(cat.label_sets(&At::Latest).unwrap(), [old]);
         assert_eq!(cat.labels(&At::Latest, old).unwrap().height(), 2);
+        // The log names the encoded folder encoded again: decoded once, its files are the
+        // committed ones, not strays to delete.
+        assert_eq!(cat.stray_files().unwrap(), vec![]);
 
         let e = cat
             .append_labels("x/../y", &[row(0)])

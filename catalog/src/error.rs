@@ -15,6 +15,16 @@ pub enum Error {
         /// The table folder.
         path: PathBuf,
     },
+    /// The file system under a table is full. Nothing was committed: the tables read as
+    /// before, and the next write (an ingest's recovery, `catalog fsck --repair`) deletes the
+    /// partial files.
+    #[error(
+        "no space left on the device of {path:?}: nothing was committed; free space and run again (the partial files are cleared then)"
+    )]
+    DiskFull {
+        /// The table folder being written.
+        path: PathBuf,
+    },
     /// Polars failed reading or querying a file.
     #[error("Polars, reading {path:?}")]
     Polars {
@@ -98,6 +108,14 @@ pub enum Error {
     Report {
         /// What failed.
         reason: String,
+    },
+    /// A commit file of a table's Delta log that does not parse.
+    #[error("Delta log commit does not parse: {reason}: {path:?}")]
+    DeltaLog {
+        /// What is wrong.
+        reason: String,
+        /// The commit file.
+        path: PathBuf,
     },
     /// A snapshot or label-set name outside the name rule.
     #[error("{kind} name {name:?}: expected {rule}")]

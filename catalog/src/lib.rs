@@ -57,7 +57,7 @@ pub use crate::{
     records::{
         FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionBatch, SessionRecord, StoredPose,
     },
-    repair::OrphanFile,
+    repair::{OrphanFile, Recovered, StrayFile},
     report::{Threshold, report},
     schema::{
         ColumnType, TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec,

@@ -1,12 +1,21 @@
-//! What a crashed ingest can leave: frames committed without their sessions row. mumi's
-//! reads never show them (a frame is visible only with its `(session_id, ingest_id)` row),
-//! but outside Delta readers (Python `deltalake`, Polars, DuckDB) see every committed file.
-//! [`Catalog::orphan_frames`] finds them; [`Catalog::remove_orphan_frames`] removes their
-//! files from the table in one Delta commit (the files stay on disk for time travel until a
-//! vacuum).
+//! What a crashed writer can leave, and its repair (`mumi catalog fsck [--repair]`).
+//!
+//! - **Orphan frames**: frames committed without their sessions row (an ingest killed between
+//!   its two commits). mumi's reads never show them (a frame is visible only with its
+//!   `(session_id, ingest_id)` row), but outside Delta readers (Python `deltalake`, Polars,
+//!   DuckDB) see every committed file. [`Catalog::orphan_frames`] finds them;
+//!   [`Catalog::remove_orphan_frames`] removes their files from the table in one Delta commit
+//!   (the files stay on disk: the versions before the repair, which snapshots may pin, still
+//!   read them).
+//! - **Stray files**: data files in a table's folder that no commit of its log names (a writer
+//!   killed after writing its Parquet files and before its commit, or one whose commit
+//!   failed). No reader ever sees them; they take space. [`Catalog::stray_files`] finds them;
+//!   [`Catalog::remove_stray_files`] deletes them under every writer lock, so no writer is
+//!   between its files and its commit. Files that a commit removed stay: older versions read
+//!   them.
 
 use std::collections::HashSet;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use deltalake_core::kernel::Action;
 use deltalake_core::kernel::transaction::CommitBuilder;
@@ -32,7 +41,172 @@ pub struct OrphanFile {
     pub rows: usize,
 }
 
+/// A file in a table's folder that no commit of the table's Delta log names.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StrayFile {
+    /// The table (`sessions`, `frames`, `labels`, `snapshots`).
+    pub table: &'static str,
+    /// The file.
+    pub path: PathBuf,
+    /// Its size, bytes.
+    pub bytes: u64,
+}
+
+/// The catalog's Delta tables.
+const TABLES: [&str; 4] = ["sessions", "frames", "labels", "snapshots"];
+
+/// Every data file any commit of a table's log adds, removes or names as change data: the
+/// paths relative to the table folder, percent-decoded as the log encodes them. A commit file
+/// that cannot be read or parsed is an error naming it (deciding what is stray without it
+/// could delete committed data).
+fn logged_files(table_dir: &Path) -> Result<HashSet<PathBuf>> {
+    let log = table_dir.join("_delta_log");
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| Error::Io { source, path }
+    };
+    let mut out = HashSet::new();
+    for entry in std::fs::read_dir(&log).map_err(io(&log))? {
+        let path = entry.map_err(io(&log))?.path();
+        if path.extension().is_none_or(|e| e != "json") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+        for line in text.lines().filter(|l| !l.trim().is_empty()) {
+            let action: serde_json::Value =
+                serde_json::from_str(line).map_err(|e| Error::DeltaLog {
+                    reason: e.to_string(),
+                    path: path.clone(),
+                })?;
+            for kind in ["add", "remove", "cdc"] {
+                if let Some(p) = action
+                    .get(kind)
+                    .and_then(|a| a.get("path"))
+                    .and_then(|p| p.as_str())
+                {
+                    let decoded = percent_encoding::percent_decode_str(p).decode_utf8_lossy();
+                    out.insert(PathBuf::from(decoded.as_ref()));
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Every file below `dir` but its `_delta_log`, as paths relative to `dir`.
+fn data_files(dir: &Path, rel: &Path, out: &mut Vec<(PathBuf, u64)>) -> Result<()> {
+    let here = dir.join(rel);
+    let io = |source| Error::Io {
+        source,
+        path: here.clone(),
+    };
+    for entry in std::fs::read_dir(&here).map_err(io)? {
+        let entry = entry.map_err(io)?;
+        let name = entry.file_name();
+        let meta = entry.metadata().map_err(io)?;
+        if meta.is_dir() {
+            if rel.as_os_str().is_empty() && name == "_delta_log" {
+                continue;
+            }
+            data_files(dir, &rel.join(&name), out)?;
+        } else if meta.is_file() {
+            out.push((rel.join(&name), meta.len()));
+        }
+    }
+    Ok(())
+}
+
+/// What [`Catalog::recover`] cleared.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Recovered {
+    /// Orphan frame files removed from the `frames` table (in one commit).
+    pub orphans: Vec<OrphanFile>,
+    /// Stray files deleted.
+    pub strays: Vec<StrayFile>,
+}
+
+impl Recovered {
+    /// Whether anything was cleared.
+    pub fn is_empty(&self) -> bool {
+        self.orphans.is_empty() && self.strays.is_empty()
+    }
+}
+
 impl Catalog {
+    /// Clears what writers that died left (orphan frames, stray files), as a database
+    /// recovers on open; every ingest begins with it, so a retry after a crash lands once
+    /// and leaves nothing an outside reader could see twice. Each part runs under the writer
+    /// locks, so only dead writers' leftovers are touched.
+    pub fn recover(&self) -> Result<Recovered> {
+        let orphans = self
+            .remove_orphan_frames()?
+            .map(|(_, o)| o)
+            .unwrap_or_default();
+        let strays = self.remove_stray_files()?;
+        Ok(Recovered { orphans, strays })
+    }
+
+    /// The data files of every table that no commit of its log names, sorted by path. A
+    /// table whose log holds a checkpoint also counts the files of its newest version.
+    pub fn stray_files(&self) -> Result<Vec<StrayFile>> {
+        let mut out = Vec::new();
+        for table in TABLES {
+            let dir = self.root().join(table);
+            if !dir.join("_delta_log").is_dir() {
+                continue;
+            }
+            let mut logged = logged_files(&dir)?;
+            let checkpointed = std::fs::read_dir(dir.join("_delta_log"))
+                .map_err(|source| Error::Io {
+                    source,
+                    path: dir.join("_delta_log"),
+                })?
+                .filter_map(|e| e.ok())
+                .any(|e| e.file_name().to_string_lossy().contains(".checkpoint"));
+            if checkpointed {
+                let (files, _) = self.rt.block_on(self.files(table, None))?;
+                logged.extend(
+                    files
+                        .into_iter()
+                        .filter_map(|f| f.strip_prefix(&dir).ok().map(Path::to_path_buf)),
+                );
+            }
+            let mut files = Vec::new();
+            data_files(&dir, Path::new(""), &mut files)?;
+            out.extend(
+                files
+                    .into_iter()
+                    .filter(|(rel, _)| !logged.contains(rel))
+                    .map(|(rel, bytes)| StrayFile {
+                        table,
+                        path: dir.join(rel),
+                        bytes,
+                    }),
+            );
+        }
+        out.sort_by(|a, b| a.path.cmp(&b.path));
+        Ok(out)
+    }
+
+    /// Deletes the stray files; returns them. They are found again under every writer lock
+    /// (sessions, labels, snapshots: each writer holds its lock from its first file to its
+    /// commit), so a writer in flight never loses a file it is about to commit.
+    pub fn remove_stray_files(&self) -> Result<Vec<StrayFile>> {
+        let _locks = [
+            self.writer_lock("sessions")?,
+            self.writer_lock("labels")?,
+            self.writer_lock("snapshots")?,
+        ];
+        let strays = self.stray_files()?;
+        for s in &strays {
+            std::fs::remove_file(&s.path).map_err(|source| Error::Io {
+                source,
+                path: s.path.clone(),
+            })?;
+        }
+        Ok(strays)
+    }
+
     /// The `frames` files no sessions row makes visible, as of the newest versions.
     pub fn orphan_frames(&self) -> Result<Vec<OrphanFile>> {
         let sessions = self.read_table(
@@ -211,6 +385,57 @@ mod tests {
         assert_eq!(
             cat.frame_records(&At::Latest, "kept", false).unwrap().len(),
             3
+        );
+        // The removed file stays on disk for the versions before the repair: not stray.
+        assert!(cat.stray_files().unwrap().is_empty());
+    }
+
+    /// Files a writer left without committing (a kill between its Parquet files and its
+    /// commit) are found in every table, partition folders included, and deleted; committed
+    /// files, removed ones included, and the log stay.
+    #[test]
+    fn stray_files_are_found_and_deleted_and_committed_ones_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let cat = Catalog::open(dir.path()).unwrap();
+        cat.append(&[session("kept", 3), session("other", 2)])
+            .unwrap();
+        cat.create_snapshot("v1").unwrap();
+        assert_eq!(cat.stray_files().unwrap(), vec![]);
+        let committed = cat.frames(&At::Latest, None, false).unwrap().height();
+        let stray = [
+            dir.path()
+                .join("frames/session_id=kept/part-00000-dead-c000.snappy.parquet"),
+            dir.path()
+                .join("frames/session_id=ghost/part-00000-dead-c000.snappy.parquet"),
+            dir.path()
+                .join("sessions/part-00000-dead-c000.snappy.parquet"),
+        ];
+        for (i, p) in stray.iter().enumerate() {
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(p, vec![0u8; 10 + i]).unwrap();
+        }
+        let found = cat.stray_files().unwrap();
+        let mut want: Vec<PathBuf> = stray.to_vec();
+        want.sort();
+        assert_eq!(
+            found.iter().map(|s| s.path.clone()).collect::<Vec<_>>(),
+            want
+        );
+        assert_eq!(found.iter().map(|s| s.bytes).sum::<u64>(), 10 + 11 + 12);
+        assert_eq!(found[0].table, "frames");
+        let removed = cat.remove_stray_files().unwrap();
+        assert_eq!(removed, found);
+        assert!(stray.iter().all(|p| !p.exists()));
+        assert!(cat.stray_files().unwrap().is_empty());
+        assert_eq!(
+            cat.frames(&At::Latest, None, false).unwrap().height(),
+            committed
+        );
+        assert_eq!(
+            cat.frames(&At::Snapshot("v1".into()), None, false)
+                .unwrap()
+                .height(),
+            committed
         );
     }
 }

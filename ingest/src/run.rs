@@ -31,6 +31,8 @@ pub struct IngestSummary {
     /// Sources that hold no session, and entries under them that could not be read, with
     /// the reason.
     pub not_sessions: Vec<SessionError>,
+    /// What a writer that died before left in the catalog, cleared before this ingest wrote.
+    pub recovered: mumi_catalog::Recovered,
 }
 
 fn stored(p: &Isometry3<f64>) -> [f64; 7] {
@@ -100,17 +102,23 @@ pub fn ingest_one(path: &Path, cfg: &IngestConfig) -> Processed {
     }
 }
 
-/// Ingests every session under `sources` into the catalog. `progress` counts sessions;
+/// Ingests every session under `sources` into the catalog, after clearing what a crashed
+/// writer left ([`Catalog::recover`]). `progress` counts sessions;
 /// `observe` sees each processed session (frames with their images) before it is written,
-/// e.g. to record it for the viewer.
+/// e.g. to record it for the viewer; `committed` sees each session once its batch has
+/// committed, as it lands (a verdict line per session while the rest are still processed).
 pub fn ingest(
     sources: &[PathBuf],
     cfg: &IngestConfig,
     catalog: &Catalog,
     progress: &ProgressBar,
     observe: &mut dyn FnMut(&Processed),
+    committed: &mut dyn FnMut(&Processed),
 ) -> std::result::Result<IngestSummary, mumi_catalog::Error> {
-    let mut summary = IngestSummary::default();
+    let mut summary = IngestSummary {
+        recovered: catalog.recover()?,
+        ..IngestSummary::default()
+    };
     let mut paths = Vec::new();
     for source in sources {
         match find_sessions(source) {
@@ -154,6 +162,14 @@ pub fn ingest(
         let outcome = catalog.append(&batches)?;
         for p in processed {
             if outcome.added.contains(&p.session_id) {
+                tracing::info!(
+                    session = %p.session_id,
+                    accepted = p.accepted(),
+                    frames = p.frames.len(),
+                    source = %p.source.display(),
+                    "ingested"
+                );
+                committed(&p);
                 summary.written.push(p);
             } else {
                 summary.skipped.push(p.source.clone());

@@ -19,7 +19,7 @@ fn truth_matrix(json: &serde_json::Value, key: &str) -> Matrix4<f64> {
 
 fn check(rec: &Recording, seconds: f64, truth_json: &Path) {
     assert!(rec.problems.is_empty(), "problems: {:?}", rec.problems);
-    assert!(rec.damage.is_none(), "damage: {:?}", rec.damage);
+    assert!(rec.damage.is_empty(), "damage: {:?}", rec.damage);
     let frames = (seconds * 30.0).round() as usize;
     let imu = (seconds * 200.0).round() as usize;
     for node in Node::ALL {

@@ -95,7 +95,7 @@ fn default_session_round_trips_with_its_truth() {
     let rec = read(&out);
     let truth = truth(&out);
     assert!(rec.problems.is_empty(), "{:?}", rec.problems);
-    assert!(rec.damage.is_none());
+    assert!(rec.damage.is_empty());
     let seconds = out.seconds;
     for node in Node::ALL {
         let n = rec.node(node);
@@ -289,8 +289,11 @@ fn truncated_is_cut_mid_chunk_and_keeps_what_came_before() {
         Some(10.0),
     );
     let rec = read(&out);
-    let damage = rec.damage.as_ref().expect("damage");
+    let [damage] = rec.damage.as_slice() else {
+        panic!("{:?}", rec.damage)
+    };
     assert_eq!(damage.file, out.mcap);
+    assert!(damage.stopped() && rec.truncated());
     let nominal = 10.0 * 30.0;
     let n = rec.chest.images.len() as f64;
     assert!(
@@ -300,6 +303,54 @@ fn truncated_is_cut_mid_chunk_and_keeps_what_came_before() {
     // The file really is cut: a clean reader of the summary fails.
     let bytes = std::fs::read(&out.mcap).unwrap();
     assert!(mcap::read::footer(&bytes).is_err() || mcap::read::Summary::read(&bytes).is_err());
+}
+
+#[test]
+fn a_damaged_chunk_is_skipped_by_its_index_and_the_rest_is_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = simulate(
+        dir.path(),
+        Task::TeaBagPlacement,
+        Some(Fault::DamagedChunk),
+        Some(10.0),
+    );
+    let bytes = std::fs::read(&out.mcap).unwrap();
+    // A reader that stops at the first bad chunk keeps a fifth of the file.
+    let linear = mcap::read::ChunkFlattener::new_with_options(
+        &bytes,
+        mcap::read::Options::ValidateChunkCrcs.into(),
+    )
+    .unwrap()
+    .take_while(|r| r.is_ok())
+    .count();
+    let rec = read(&out);
+    let [damage] = rec.damage.as_slice() else {
+        panic!("{:?}", rec.damage)
+    };
+    let chunk = damage.chunk.expect("a chunk skipped, reading went on");
+    assert!(!rec.truncated());
+    assert_eq!(damage.file, out.mcap);
+    assert!(chunk.index > 0 && chunk.index < chunk.chunks, "{chunk:?}");
+    let [from, to] = chunk.span_s;
+    assert!(
+        from > 0.5 && from < 4.0 && to >= from && to - from < 2.0,
+        "{chunk:?}"
+    );
+    // Every message outside the lost range is read: the chest camera's 30 Hz less at most
+    // the chunk's span.
+    let nominal = rec.chest.images.len() as f64 + 30.0 * (to - from);
+    assert!(
+        rec.chest.images.len() as f64 > 0.9 * nominal - 2.0,
+        "{} images",
+        rec.chest.images.len()
+    );
+    let messages: usize = rec.topic_counts.values().sum();
+    assert!(
+        messages > 2 * linear,
+        "{messages} messages, {linear} linearly"
+    );
+    // The metadata record and every channel survive the chunk that may have defined them.
+    assert!(rec.meta.is_some(), "{:?}", rec.problems);
 }
 
 #[test]

@@ -16,8 +16,9 @@
 //! they lie.
 //!
 //! ### Bad input
-//! Reading keeps what is good: a file cut short keeps every message before the damage
-//! ([`Recording::damage`]); a missing topic, a wrong type, a malformed message or a missing
+//! Reading keeps what is good: a file cut short keeps every message before the damage, and a
+//! damaged chunk of an indexed file is skipped by its index, reading going on with the next
+//! ([`Recording::damage`] names each, with the time range lost); a missing topic, a wrong type, a malformed message or a missing
 //! extrinsic each become an [`Error`] in [`Recording::problems`], naming file and topic.
 //!
 //! ### Modules
@@ -46,7 +47,9 @@ pub use crate::{
         Found, SESSION_ID_LEN, SourceKind, find_sessions, read_recording, resolve_static,
         session_id, session_id_of, source_kind,
     },
-    recording::{Damage, ImageFrame, ImuSample, Intrinsics, NodeRecording, OdomSample, Recording},
+    recording::{
+        Damage, ImageFrame, ImuSample, Intrinsics, LostChunk, NodeRecording, OdomSample, Recording,
+    },
     topics::{Node, Stream, TopicNames},
     write::{ChunkCompression, SessionWriter},
 };

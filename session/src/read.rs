@@ -6,6 +6,7 @@
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 
+use mcap::read::Summary;
 use mcap::records::Record;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
@@ -13,7 +14,7 @@ use serde::Deserialize;
 use crate::meta::{SESSION_RECORD, SessionMeta};
 use crate::msgs::{self, RosMessage};
 use crate::recording::{
-    Damage, ImageFrame, ImuSample, Intrinsics, NodeRecording, OdomSample, Recording,
+    Damage, ImageFrame, ImuSample, Intrinsics, LostChunk, NodeRecording, OdomSample, Recording,
 };
 use crate::topics::{Node, Stream, TopicNames};
 use crate::{Error, Result};
@@ -238,6 +239,16 @@ pub fn session_id_of(path: &Path) -> Result<String> {
     Ok(session_id(hasher.finalize().to_hex().as_str()))
 }
 
+/// The summary of an MCAP file when it indexes chunks and their channels: what reading
+/// chunk by chunk needs. `None` for a file cut short (no footer), an unindexed file, or a
+/// summary that does not parse (its data section is then read from the start).
+fn indexed(bytes: &[u8]) -> Option<Summary> {
+    Summary::read(bytes)
+        .ok()
+        .flatten()
+        .filter(|s| !s.chunk_indexes.is_empty() && !s.channels.is_empty())
+}
+
 /// Reads a session: a `.mcap` file or a rosbag2 folder. Fails only when nothing can be read
 /// (no such file, not MCAP, a broken `metadata.yaml`); everything else lands in
 /// [`Recording::problems`] or [`Recording::damage`].
@@ -256,7 +267,7 @@ pub fn read_recording(path: &Path, topics: &TopicNames) -> Result<Recording> {
             hand: NodeRecording::default(),
             topic_counts: BTreeMap::new(),
             ignored_topics: BTreeMap::new(),
-            damage: None,
+            damage: Vec::new(),
             problems: Vec::new(),
         },
         schemas: HashMap::new(),
@@ -275,7 +286,7 @@ pub fn read_recording(path: &Path, topics: &TopicNames) -> Result<Recording> {
         hasher.update(&bytes);
         builder.rec.bytes += bytes.len() as u64;
         builder.read_file(file, &bytes)?;
-        if builder.rec.damage.is_some() {
+        if builder.rec.truncated() {
             break;
         }
     }
@@ -284,6 +295,9 @@ pub fn read_recording(path: &Path, topics: &TopicNames) -> Result<Recording> {
 }
 
 impl Builder<'_> {
+    /// Reads one MCAP file: chunk by chunk through its chunk index when its summary has one
+    /// (a damaged chunk is skipped and named, the next read), else record by record from the
+    /// start (reading stops at the damage, keeping what came before).
     fn read_file(&mut self, file: &Path, bytes: &[u8]) -> Result<()> {
         if bytes.len() < mcap::MAGIC.len() || &bytes[..mcap::MAGIC.len()] != mcap::MAGIC {
             return Err(Error::NotMcap {
@@ -292,6 +306,14 @@ impl Builder<'_> {
         }
         self.schemas.clear();
         self.channels.clear();
+        match indexed(bytes) {
+            Some(summary) => self.read_indexed(file, bytes, &summary),
+            None => self.read_linear(file, bytes),
+        }
+    }
+
+    /// Record by record from the start, as a file without a usable summary must be read.
+    fn read_linear(&mut self, file: &Path, bytes: &[u8]) -> Result<()> {
         let options = mcap::read::Options::ValidateChunkCrcs.into();
         let records =
             mcap::read::ChunkFlattener::new_with_options(bytes, options).map_err(|source| {
@@ -300,61 +322,197 @@ impl Builder<'_> {
                     path: file.to_path_buf(),
                 }
             })?;
-        let mut data_end = false;
         for record in records {
-            let record = match record {
-                Ok(r) => r,
+            match record {
+                Ok(record) => {
+                    if self.record(file, record) {
+                        return Ok(());
+                    }
+                }
                 Err(e) => {
-                    self.rec.damage = Some(Damage {
-                        file: file.to_path_buf(),
-                        reason: e.to_string(),
-                    });
+                    self.stopped(file, e.to_string());
                     return Ok(());
                 }
-            };
-            match record {
-                Record::Schema { header, data } => {
-                    self.schemas.insert(header.id, header.name.clone());
-                    let _ = data;
-                }
-                Record::Channel(ch) => {
-                    let schema_name = self.schemas.get(&ch.schema_id).cloned().unwrap_or_default();
-                    self.channels.insert(
-                        ch.id,
-                        ChannelInfo {
-                            topic: ch.topic.clone(),
-                            schema_name,
-                            encoding: ch.message_encoding.clone(),
-                        },
-                    );
-                }
-                Record::Message { header, data } => {
-                    let Some(channel) = self.channels.get(&header.channel_id).cloned() else {
-                        self.rec.problems.push(Error::UnknownChannel {
-                            channel_id: header.channel_id,
-                            path: file.to_path_buf(),
-                        });
-                        continue;
-                    };
-                    self.message(file, &channel, header.log_time as i64, &data);
-                }
-                Record::Metadata(m) if m.name == SESSION_RECORD => {
-                    self.meta_record = Some(m.metadata.clone());
-                }
-                Record::DataEnd(_) => {
-                    data_end = true;
-                    break;
-                }
-                _ => {}
             }
         }
-        if !data_end {
-            self.rec.damage = Some(Damage {
+        self.stopped(file, "file ends before its data end record".into());
+        Ok(())
+    }
+
+    /// Chunk by chunk through the summary's chunk index, in file order: each chunk is parsed,
+    /// decompressed and CRC-checked on its own, so a damaged one costs only its own messages.
+    /// Channels and schemas come from the summary (a chunk that defined them may be the
+    /// damaged one), metadata records through the metadata index.
+    fn read_indexed(&mut self, file: &Path, bytes: &[u8], summary: &Summary) -> Result<()> {
+        for (id, channel) in &summary.channels {
+            let schema_name = channel
+                .schema
+                .as_ref()
+                .map(|s| s.name.clone())
+                .unwrap_or_default();
+            self.schemas
+                .extend(channel.schema.as_ref().map(|s| (s.id, s.name.clone())));
+            self.channels.insert(
+                *id,
+                ChannelInfo {
+                    topic: channel.topic.clone(),
+                    schema_name,
+                    encoding: channel.message_encoding.clone(),
+                },
+            );
+        }
+        // The top-level records (chunks passed over unopened): a broken one outside the
+        // chunks is damage to name even though the index still reaches every chunk, and
+        // metadata the summary does not index is read here.
+        let unindexed = summary.metadata_indexes.is_empty();
+        let broken = |reason: String| Damage {
+            file: file.to_path_buf(),
+            reason: format!("a record outside the chunks does not parse: {reason}"),
+            chunk: None,
+            stopped: false,
+        };
+        match mcap::read::LinearReader::new(bytes) {
+            Ok(records) => {
+                for record in records {
+                    match record {
+                        Ok(Record::Metadata(m)) if unindexed => {
+                            self.record(file, Record::Metadata(m));
+                        }
+                        Ok(Record::DataEnd(_)) => break,
+                        Ok(_) => {}
+                        Err(e) => {
+                            self.rec.damage.push(broken(e.to_string()));
+                            break;
+                        }
+                    }
+                }
+            }
+            Err(e) => self.rec.damage.push(broken(e.to_string())),
+        }
+        for index in &summary.metadata_indexes {
+            match mcap::read::metadata(bytes, index) {
+                Ok(m) => {
+                    self.record(file, Record::Metadata(m));
+                }
+                Err(e) => self.rec.problems.push(Error::Metadata {
+                    field: index.name.clone(),
+                    reason: format!("unreadable metadata record: {e}"),
+                    path: file.to_path_buf(),
+                }),
+            }
+        }
+        let mut chunks: Vec<&mcap::records::ChunkIndex> = summary.chunk_indexes.iter().collect();
+        chunks.sort_by_key(|c| c.chunk_start_offset);
+        // The file's first message (a chunk of only schemas and channels indexes 0..0).
+        let first_ns = summary
+            .stats
+            .as_ref()
+            .map(|s| s.message_start_time)
+            .or_else(|| {
+                chunks
+                    .iter()
+                    .filter(|c| c.message_end_time > 0)
+                    .map(|c| c.message_start_time)
+                    .min()
+            })
+            .unwrap_or(0);
+        let options = mcap::read::Options::ValidateChunkCrcs | mcap::read::Options::IgnoreEndMagic;
+        for (k, c) in chunks.iter().enumerate() {
+            let lost = |reason: String| Damage {
                 file: file.to_path_buf(),
-                reason: "file ends before its data end record".into(),
-            });
+                reason,
+                stopped: false,
+                chunk: Some(LostChunk {
+                    index: k,
+                    chunks: chunks.len(),
+                    offset: c.chunk_start_offset,
+                    log_time_ns: [c.message_start_time, c.message_end_time],
+                    span_s: [c.message_start_time, c.message_end_time]
+                        .map(|t| t.saturating_sub(first_ns) as f64 * 1e-9),
+                }),
+            };
+            let start = c.chunk_start_offset as usize;
+            let Some(record) = start
+                .checked_add(c.chunk_length as usize)
+                .and_then(|end| bytes.get(start..end))
+            else {
+                self.rec
+                    .damage
+                    .push(lost("the index points past the end of the file".into()));
+                continue;
+            };
+            // The chunk record alone, behind the magic, read as a file of one chunk.
+            let mut one = Vec::with_capacity(mcap::MAGIC.len() + record.len());
+            one.extend_from_slice(mcap::MAGIC);
+            one.extend_from_slice(record);
+            let records = match mcap::read::ChunkFlattener::new_with_options(&one, options) {
+                Ok(r) => r,
+                Err(e) => {
+                    self.rec.damage.push(lost(e.to_string()));
+                    continue;
+                }
+            };
+            for record in records {
+                match record {
+                    // A metadata record inside a chunk is not a chunk's; the index gave it.
+                    Ok(Record::Metadata(_)) => {}
+                    Ok(record) => {
+                        self.record(file, record);
+                    }
+                    Err(e) => {
+                        self.rec.damage.push(lost(e.to_string()));
+                        break;
+                    }
+                }
+            }
         }
         Ok(())
+    }
+
+    /// Reading stopped in `file` for `reason`.
+    fn stopped(&mut self, file: &Path, reason: String) {
+        self.rec.damage.push(Damage {
+            file: file.to_path_buf(),
+            reason,
+            chunk: None,
+            stopped: true,
+        });
+    }
+
+    /// One record; true at the data end record.
+    fn record(&mut self, file: &Path, record: Record<'_>) -> bool {
+        match record {
+            Record::Schema { header, .. } => {
+                self.schemas.insert(header.id, header.name.clone());
+            }
+            Record::Channel(ch) => {
+                let schema_name = self.schemas.get(&ch.schema_id).cloned().unwrap_or_default();
+                self.channels.insert(
+                    ch.id,
+                    ChannelInfo {
+                        topic: ch.topic.clone(),
+                        schema_name,
+                        encoding: ch.message_encoding.clone(),
+                    },
+                );
+            }
+            Record::Message { header, data } => {
+                let Some(channel) = self.channels.get(&header.channel_id).cloned() else {
+                    self.rec.problems.push(Error::UnknownChannel {
+                        channel_id: header.channel_id,
+                        path: file.to_path_buf(),
+                    });
+                    return false;
+                };
+                self.message(file, &channel, header.log_time as i64, &data);
+            }
+            Record::Metadata(m) if m.name == SESSION_RECORD => {
+                self.meta_record = Some(m.metadata.clone());
+            }
+            Record::DataEnd(_) => return true,
+            _ => {}
+        }
+        false
     }
 
     fn message(&mut self, file: &Path, channel: &ChannelInfo, log_time_ns: i64, data: &[u8]) {

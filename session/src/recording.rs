@@ -144,13 +144,46 @@ pub struct NodeRecording {
     pub imu_frame: Option<String>,
 }
 
-/// Where reading stopped early, and why: the data before this point was kept.
+/// A piece of a file that could not be read, and why: reading stopped there (the file cut
+/// short or broken where no chunk index reaches past: everything before it was kept), one
+/// indexed chunk was skipped and reading went on with the next ([`LostChunk`]), or a record
+/// outside the chunks of an indexed file is broken (its chunks all read through the index).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Damage {
     /// The damaged file.
     pub file: PathBuf,
     /// What the MCAP reader reported.
     pub reason: String,
+    /// The chunk skipped, if the damage is one.
+    pub chunk: Option<LostChunk>,
+    /// Whether reading stopped at this damage (nothing after it was read). False for a
+    /// skipped chunk, and for a broken record outside the chunks of an indexed file whose
+    /// chunks were all still read through the index.
+    pub stopped: bool,
+}
+
+impl Damage {
+    /// Whether reading stopped at this damage (nothing after it was read).
+    pub fn stopped(&self) -> bool {
+        self.stopped
+    }
+}
+
+/// An indexed chunk of an MCAP file that failed its CRC, its decompression or its parse, and
+/// was skipped: which one, and the messages' log-time range lost with it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LostChunk {
+    /// Its position in the file's chunk index, from 0 (in file order).
+    pub index: usize,
+    /// Chunks in the file.
+    pub chunks: usize,
+    /// Its byte offset in the file.
+    pub offset: u64,
+    /// Log time of its first and last message, ns (the index's `message_start_time`,
+    /// `message_end_time`).
+    pub log_time_ns: [u64; 2],
+    /// The same range in s from the file's first message.
+    pub span_s: [f64; 2],
 }
 
 /// A session file (or rosbag2 folder) decoded: metadata, both nodes' streams, and every
@@ -175,13 +208,19 @@ pub struct Recording {
     pub topic_counts: BTreeMap<String, usize>,
     /// Topics present that the session does not use, with their types.
     pub ignored_topics: BTreeMap<String, String>,
-    /// Set when a file ended or broke before its data end record.
-    pub damage: Option<Damage>,
+    /// The pieces that could not be read: a chunk skipped (reading went on), or where a file
+    /// ended or broke before its data end record (reading stopped). Empty for a sound session.
+    pub damage: Vec<Damage>,
     /// Every malformed or missing piece, as errors naming file and topic.
     pub problems: Vec<crate::Error>,
 }
 
 impl Recording {
+    /// Whether a file was cut short or broke where reading had to stop.
+    pub fn truncated(&self) -> bool {
+        self.damage.iter().any(Damage::stopped)
+    }
+
     /// One node's streams.
     pub fn node(&self, node: Node) -> &NodeRecording {
         match node {

@@ -47,16 +47,21 @@ pub enum Fault {
     TimeJump,
     /// Bursts of image frames are lost on both nodes (about a quarter of them).
     DroppedFrames,
+    /// One byte flipped in the middle of the chunk at 20 % of the file, as a bad sector or a
+    /// bit error in transfer leaves it: that chunk fails its CRC, the rest of the file and
+    /// its index are intact.
+    DamagedChunk,
 }
 
 impl Fault {
     /// Every fault.
-    pub const ALL: [Fault; 5] = [
+    pub const ALL: [Fault; 6] = [
         Fault::VioDiverged,
         Fault::NoBoard,
         Fault::Truncated,
         Fault::TimeJump,
         Fault::DroppedFrames,
+        Fault::DamagedChunk,
     ];
 
     /// The command-line name, e.g. `vio-diverged`.
@@ -67,6 +72,7 @@ impl Fault {
             Fault::Truncated => "truncated",
             Fault::TimeJump => "time-jump",
             Fault::DroppedFrames => "dropped-frames",
+            Fault::DamagedChunk => "damaged-chunk",
         }
     }
 }
@@ -689,8 +695,10 @@ pub fn simulate_session(
     let mcap = out_dir.join(format!("{}.mcap", spec.name));
     let meta = cfg.meta(&scene, duration);
     write_session(&mcap, cfg, &meta, &out, &frames, &jpegs, &clocks)?;
-    if spec.fault == Some(Fault::Truncated) {
-        truncate_mid_chunk(&mcap, 0.6)?;
+    match spec.fault {
+        Some(Fault::Truncated) => truncate_mid_chunk(&mcap, 0.6)?,
+        Some(Fault::DamagedChunk) => flip_mid_chunk(&mcap, 0.2)?,
+        _ => {}
     }
     let truth = Truth {
         scene: &scene,
@@ -1070,22 +1078,7 @@ fn write_truth_csv(path: &Path, scene: &Scene, t0_ns: i64, duration_s: f64) -> R
 
 /// Cuts an MCAP file in the middle of the chunk that holds `fraction` of its length.
 fn truncate_mid_chunk(path: &Path, fraction: f64) -> Result<()> {
-    let bytes = std::fs::read(path).map_err(|source| Error::Io {
-        source,
-        path: path.to_path_buf(),
-    })?;
-    let target = (bytes.len() as f64 * fraction) as u64;
-    let summary = mcap::read::Summary::read(&bytes).ok().flatten();
-    let cut = summary
-        .and_then(|s| {
-            s.chunk_indexes
-                .iter()
-                .find(|c| {
-                    c.chunk_start_offset <= target && target < c.chunk_start_offset + c.chunk_length
-                })
-                .map(|c| c.chunk_start_offset + c.chunk_length / 2)
-        })
-        .unwrap_or(target);
+    let (_, cut) = mid_chunk(path, fraction)?;
     let file = std::fs::OpenOptions::new()
         .write(true)
         .open(path)
@@ -1097,6 +1090,40 @@ fn truncate_mid_chunk(path: &Path, fraction: f64) -> Result<()> {
         source,
         path: path.to_path_buf(),
     })
+}
+
+/// Flips every bit of the byte in the middle of the chunk at `fraction` of the file.
+fn flip_mid_chunk(path: &Path, fraction: f64) -> Result<()> {
+    let (mut bytes, at) = mid_chunk(path, fraction)?;
+    if let Some(b) = bytes.get_mut(at as usize) {
+        *b = !*b;
+    }
+    std::fs::write(path, bytes).map_err(|source| Error::Io {
+        source,
+        path: path.to_path_buf(),
+    })
+}
+
+/// The file's bytes, and the offset of the middle of the chunk that holds `fraction` of the
+/// way into it (that offset itself if the file has no chunk index).
+fn mid_chunk(path: &Path, fraction: f64) -> Result<(Vec<u8>, u64)> {
+    let bytes = std::fs::read(path).map_err(|source| Error::Io {
+        source,
+        path: path.to_path_buf(),
+    })?;
+    let target = (bytes.len() as f64 * fraction) as u64;
+    let summary = mcap::read::Summary::read(&bytes).ok().flatten();
+    let at = summary
+        .and_then(|s| {
+            s.chunk_indexes
+                .iter()
+                .find(|c| {
+                    c.chunk_start_offset <= target && target < c.chunk_start_offset + c.chunk_length
+                })
+                .map(|c| c.chunk_start_offset + c.chunk_length / 2)
+        })
+        .unwrap_or(target);
+    Ok((bytes, at))
 }
 
 /// Simulates sessions in parallel into `out_dir`; one progress bar counts their frames.

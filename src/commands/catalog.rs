@@ -68,9 +68,13 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Check the tables for what a crashed ingest leaves: frames committed without their
-    /// sessions row (mumi never shows them; outside Delta readers do). With --repair, remove
-    /// them in one commit.
+    /// Check the tables for what a crashed writer leaves: frames committed without their
+    /// sessions row (mumi never shows them; outside Delta readers do), and stray files no
+    /// commit names (no reader sees them; they take space). Without --repair a dry run:
+    /// nothing changes.
+    ///
+    /// With --repair, remove the orphan frames in one commit and delete the stray files
+    /// (under the writer locks: a writer in flight keeps its files).
     Fsck {
         /// Remove what was found (otherwise only report it).
         #[arg(long)]
@@ -299,9 +303,19 @@ fn fsck(catalog: &Catalog, repair: bool) -> anyhow::Result<()> {
             o.path.display()
         );
     };
+    let say_stray = |s: &mumi_catalog::StrayFile| {
+        println!(
+            "stray file: table {}: {} bytes, {}",
+            s.table,
+            s.bytes,
+            s.path.display()
+        );
+    };
+    let bytes = |s: &[mumi_catalog::StrayFile]| s.iter().map(|s| s.bytes).sum::<u64>();
+    let root = catalog.root().display();
     if repair {
         match catalog.remove_orphan_frames()? {
-            None => println!("no orphan frames in {}", catalog.root().display()),
+            None => println!("no orphan frames in {root}"),
             Some((version, removed)) => {
                 removed.iter().for_each(say);
                 println!(
@@ -310,16 +324,33 @@ fn fsck(catalog: &Catalog, repair: bool) -> anyhow::Result<()> {
                 );
             }
         }
+        let strays = catalog.remove_stray_files()?;
+        strays.iter().for_each(say_stray);
+        match strays.len() {
+            0 => println!("no stray files in {root}"),
+            n => println!("deleted {n} stray file(s), {} bytes", bytes(&strays)),
+        }
         return Ok(());
     }
     let orphans = catalog.orphan_frames()?;
     orphans.iter().for_each(say);
+    let strays = catalog.stray_files()?;
+    strays.iter().for_each(say_stray);
     if orphans.is_empty() {
-        println!("no orphan frames in {}", catalog.root().display());
+        println!("no orphan frames in {root}");
     } else {
         println!(
             "{} orphan file(s): `mumi catalog fsck --repair` removes them",
             orphans.len()
+        );
+    }
+    if strays.is_empty() {
+        println!("no stray files in {root}");
+    } else {
+        println!(
+            "{} stray file(s), {} bytes: `mumi catalog fsck --repair` deletes them",
+            strays.len(),
+            bytes(&strays)
         );
     }
     Ok(())

@@ -40,7 +40,8 @@ pub struct Args {
     /// Where the network runs.
     #[arg(long, value_enum, default_value_t = DeviceChoice::Auto)]
     device: DeviceChoice,
-    /// Continue the checkpoint in OUT.
+    /// Continue the checkpoint in OUT (the one its run.json names; a run killed before its
+    /// first epoch committed starts afresh), so a retry after any crash is the same command.
     #[arg(long)]
     resume: bool,
     /// Stop after this many more epochs (the schedule stays the config's; --resume later).

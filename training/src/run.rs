@@ -38,21 +38,35 @@ pub fn state_file(steps: u64) -> String {
     format!("train_state-{steps:09}.safetensors")
 }
 
-/// The checkpoint files in `run` other than the one of `keep_steps` (older steps, the legacy
-/// name, temporaries of a killed write): what a committed epoch leaves behind.
-pub(crate) fn stale_states(run: &Path, keep_steps: u64) -> Vec<PathBuf> {
-    let keep = state_file(keep_steps);
+/// The files in `run` whose name `keep` picks (none if the folder cannot be read).
+fn files_named(run: &Path, keep: impl Fn(&str) -> bool) -> Vec<PathBuf> {
     let Ok(entries) = std::fs::read_dir(run) else {
         return Vec::new();
     };
     entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
-                n != keep && n.starts_with("train_state") && n.contains(".safetensors")
-            })
-        })
+        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(&keep))
         .collect()
+}
+
+/// The checkpoint files in `run` other than the one of `keep_steps` (older steps, the legacy
+/// name, temporaries of a killed write): what a committed epoch leaves behind.
+pub(crate) fn stale_states(run: &Path, keep_steps: u64) -> Vec<PathBuf> {
+    let keep = state_file(keep_steps);
+    files_named(run, |n| {
+        n != keep && n.starts_with("train_state") && n.contains(".safetensors")
+    })
+}
+
+/// Temporary files another process left in `run` (`NAME.tmpPID`, see [`tmp_path`]): a
+/// writer killed between writing and renaming. Never what `run.json` names.
+pub(crate) fn stale_temporaries(run: &Path) -> Vec<PathBuf> {
+    let mine = format!(".tmp{}", std::process::id());
+    files_named(run, |n| {
+        n.rsplit_once(".tmp")
+            .is_some_and(|(_, pid)| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+            && !n.ends_with(&mine)
+    })
 }
 
 /// How far a run got.
@@ -153,4 +167,42 @@ pub(crate) fn tmp_path(path: &Path) -> PathBuf {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(format!(".tmp{}", std::process::id()));
     path.with_file_name(name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Only other processes' `NAME.tmpPID` files are stale (the PIDs here exceed Linux's
+    /// `pid_max`, so never this process's): its own, committed files and names that merely
+    /// contain `.tmp` stay.
+    #[test]
+    fn stale_temporaries_are_other_processes_tmp_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let mine = tmp_path(&dir.path().join("run.json"));
+        let names = [
+            "model.safetensors.tmp4194305",
+            "train_state-000000012.safetensors.tmp4194306",
+            "model.safetensors",
+            "run.json",
+            "notes.tmp",
+            "a.tmpfile",
+        ];
+        for n in names {
+            std::fs::write(dir.path().join(n), b"x").unwrap();
+        }
+        std::fs::write(&mine, b"x").unwrap();
+        let mut stale: Vec<String> = stale_temporaries(dir.path())
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        stale.sort();
+        assert_eq!(
+            stale,
+            [
+                "model.safetensors.tmp4194305",
+                "train_state-000000012.safetensors.tmp4194306"
+            ]
+        );
+    }
 }

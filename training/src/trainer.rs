@@ -26,7 +26,7 @@ use crate::eval::{OfflineMetrics, evaluate};
 use crate::net::{Net, network};
 use crate::run::{
     EpochMetrics, MODEL_FILE, Progress, RunInfo, STATE_FILE, TRAINING_VERSION, stale_states,
-    state_file, tmp_path,
+    stale_temporaries, state_file, tmp_path,
 };
 
 /// How a run is driven (not part of its result).
@@ -327,7 +327,9 @@ fn chunk_event(
 
 /// Trains `cfg` on `data` into the run folder `run`, reporting through `observe`, and returns
 /// the run's `run.json`. Refuses a folder that holds a run unless resuming it, and a resume
-/// whose data or settings differ from the checkpoint's.
+/// whose data or settings differ from the checkpoint's; resuming a folder with no committed
+/// epoch (a run killed in its first) starts it. Temporary files of killed writers are
+/// removed first.
 pub fn train(
     data: &Dataset,
     cfg: &TrainConfig,
@@ -354,8 +356,16 @@ pub fn train(
         source,
         path: run.to_path_buf(),
     })?;
+    // What a killed writer left half-written: never committed, never read.
+    for stale in stale_temporaries(run) {
+        if let Err(e) = std::fs::remove_file(&stale) {
+            tracing::warn!("could not remove the temporary file {stale:?}: {e}");
+        }
+    }
     let mut learner = Learner::new(cfg, device)?;
-    let mut info = if opts.resume {
+    // A run killed before its first epoch committed has nothing to resume: it starts.
+    let committed = run.join(crate::run::RUN_JSON).exists();
+    let mut info = if opts.resume && committed {
         learner.resume(run, data, cfg, &split)?
     } else {
         let progress = Progress {
@@ -389,6 +399,13 @@ pub fn train(
             samples_per_s: seen as f64 / seconds.max(1e-9),
             seconds,
         };
+        tracing::info!(
+            epoch,
+            train_loss = metrics.train_loss,
+            val_loss = metrics.val_loss,
+            seconds = metrics.seconds,
+            "epoch"
+        );
         observe(&Event::Epoch(metrics.clone()));
         let shown = every_quarter(if val_rows.is_empty() {
             &train_rows

@@ -187,8 +187,21 @@ struct Header {
 
 fn header(rec: &Recording) -> Header {
     let mut reasons: Vec<String> = Vec::new();
-    if rec.damage.is_some() {
+    if rec.truncated() {
         reasons.push("truncated".into());
+    }
+    // A skipped chunk's messages are lost: named by file, chunk and time range; a broken
+    // record outside the chunks by file.
+    for d in &rec.damage {
+        let file = d.file.file_name().unwrap_or_default().to_string_lossy();
+        match &d.chunk {
+            Some(c) => reasons.push(format!(
+                "damaged_chunk:{file}#{}/{}@{:.2}-{:.2}s",
+                c.index, c.chunks, c.span_s[0], c.span_s[1]
+            )),
+            None if !d.stopped() => reasons.push(format!("damaged_record:{file}")),
+            None => {}
+        }
     }
     for p in &rec.problems {
         let r = problem_reason(p);
