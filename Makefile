@@ -20,7 +20,10 @@ PY_READERS = deltalake==1.7.0 polars==2.2.0
 TORCH_PY ?= $(HOME)/.cache/mumi/torch-py
 BENCH_ITERS ?= 20
 
-.PHONY: setup build demo test interop interop-check lint clean-demo bench-policy
+# lerobot 0.4.4 beside that PyTorch, for the LeRobot export check (outside the clone).
+LEROBOT_PY ?= $(HOME)/.cache/mumi/lerobot-py
+
+.PHONY: setup build demo test interop interop-check lint clean-demo bench-policy lerobot-check
 
 setup:
 	@bash scripts/setup.sh
@@ -37,7 +40,8 @@ test: setup
 	$(CARGO) test --workspace --no-fail-fast
 	$(MAKE) --no-print-directory interop-check
 
-# The Python deltalake package and Polars read a catalog `mumi ingest` wrote.
+# The Python deltalake package and Polars read a catalog `mumi ingest` wrote, also after an
+# ingest killed with -9 and retried (no orphan frames visible to them).
 interop: build
 	$(MAKE) --no-print-directory interop-check
 
@@ -46,6 +50,9 @@ interop-check:
 	@tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \
 	  "$(MUMI)" simulate --out "$$tmp/s" --sessions 2 --seconds 4 --width 320 --height 200 >/dev/null && \
 	  "$(MUMI)" ingest --catalog "$$tmp/c" "$$tmp/s" >/dev/null && \
+	  "$(MUMI)" simulate --out "$$tmp/s2" --sessions 6 --seed 2 --seconds 4 --width 320 --height 200 >/dev/null && \
+	  { "$(MUMI)" ingest --catalog "$$tmp/c" "$$tmp/s2" >/dev/null 2>&1 & pid=$$!; sleep 1; kill -9 $$pid 2>/dev/null; wait $$pid 2>/dev/null; echo "interop: an ingest killed with -9 after 1 s, then retried"; } && \
+	  "$(MUMI)" ingest --catalog "$$tmp/c" "$$tmp/s2" >/dev/null && \
 	  PYTHONPATH=.deps/py python3 scripts/interop_check.py "$$tmp/c"
 
 # mumi's policy inference beside PyTorch eager on the same network, weights, input and noise,
@@ -62,3 +69,18 @@ lint: setup
 
 clean-demo:
 	rm -rf "$(DEMO_DIR)"
+
+# LeRobot itself loads `mumi export lerobot` output offline: a small simulated catalog,
+# labelled and pinned, exported, then read by lerobot's LeRobotDataset and its video decoder
+# and compared with the catalog (scripts/lerobot_check.py). Needs PyTorch and lerobot
+# (scripts/lerobot_setup.sh installs them once, ~5 GB), so it is not part of `make test`.
+lerobot-check: build
+	@bash scripts/lerobot_setup.sh "$(TORCH_PY)" "$(LEROBOT_PY)"
+	@tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \
+	  "$(MUMI)" simulate --out "$$tmp/s" --sessions 4 --seconds 8 --width 320 --height 200 >/dev/null && \
+	  "$(MUMI)" ingest --catalog "$$tmp/c" "$$tmp/s" >/dev/null && \
+	  "$(MUMI)" catalog --catalog "$$tmp/c" snapshot create v1 >/dev/null && \
+	  "$(MUMI)" label --catalog "$$tmp/c" --snapshot v1 --name chest >/dev/null && \
+	  "$(MUMI)" catalog --catalog "$$tmp/c" snapshot create v1-labels >/dev/null && \
+	  "$(MUMI)" export lerobot --catalog "$$tmp/c" --snapshot v1-labels --labels chest --out "$$tmp/lerobot" && \
+	  PYTHONPATH="$(LEROBOT_PY):$(TORCH_PY)" python3 scripts/lerobot_check.py "$$tmp/lerobot" "$$tmp/c"

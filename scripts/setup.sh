@@ -14,18 +14,9 @@ LIBTORCH=.deps/libtorch
 
 log() { printf 'setup: %s\n' "$*" >&2; }
 
-apt_packages=(libopencv-dev clang libclang-dev pkg-config)
-missing=()
-for pkg in "${apt_packages[@]}"; do
-    dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
-done
-if ((${#missing[@]})); then
-    sudo=""
-    [ "$(id -u)" -eq 0 ] || sudo="sudo"
-    log "installing Debian packages: ${missing[*]}"
-    $sudo apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
-fi
+# shellcheck source=scripts/apt.sh
+source scripts/apt.sh
+apt_ensure setup libopencv-dev clang libclang-dev pkg-config
 
 if [ "$(cat "$LIBTORCH/build-version" 2>/dev/null)" != "$TORCH_VERSION+cpu" ]; then
     log "fetching libtorch $TORCH_VERSION (CPU) from the PyPI wheels"

@@ -18,6 +18,38 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 /// Dimensions of a state and of an action.
 pub const DIM: usize = 11;
 
+/// The name of each dimension of a state `s_t`, with its unit (base relative to the
+/// session's first frame; hand in its parent frame; gripper aperture in `[0, 1]`).
+pub const STATE_NAMES: [&str; DIM] = [
+    "base_x_m",
+    "base_y_m",
+    "base_yaw_rad",
+    "hand_x_m",
+    "hand_y_m",
+    "hand_z_m",
+    "hand_qw",
+    "hand_qx",
+    "hand_qy",
+    "hand_qz",
+    "gripper",
+];
+
+/// The name of each dimension of an action `a_t` (and of `Δs_{t-1}`), with its unit (base
+/// increment in the base frame at t; hand increments; the gripper target).
+pub const ACTION_NAMES: [&str; DIM] = [
+    "base_dx_m",
+    "base_dy_m",
+    "base_dyaw_rad",
+    "hand_dx_m",
+    "hand_dy_m",
+    "hand_dz_m",
+    "hand_dqw",
+    "hand_dqx",
+    "hand_dqy",
+    "hand_dqz",
+    "gripper_target",
+];
+
 /// A state `s_t`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct State {

@@ -30,7 +30,9 @@ mod labels;
 
 pub use crate::{
     build::{Error, LABELING_VERSION, LabelSetSummary, build_label_set, grid_period_s},
-    codec::{Action, DIM, State, decode, encode, encode_trajectory, step},
+    codec::{
+        ACTION_NAMES, Action, DIM, STATE_NAMES, State, decode, encode, encode_trajectory, step,
+    },
     labels::{
         ACTION_FLOOR, CONSTANT_RANGE, FrameInput, Normalizer, STATE_FLOOR, SessionLabels, Stats,
         Variant, chunk, delta_state, label_session, level_frame, level_from_base,

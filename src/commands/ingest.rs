@@ -86,7 +86,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             rrd_error = Some(e);
         }
     };
-    let summary = mumi_ingest::ingest(&args.sources, &cfg, &catalog, &bar, &mut observe)?;
+    // Each verdict as its session lands (above the bar on a terminal, line by line into a
+    // pipe or a log), not all at the end.
+    let mut accepted = 0;
+    let mut say = |p: &mumi_ingest::Processed| {
+        let line = if p.accepted() {
+            accepted += 1;
+            format!(
+                "accepted  {}  {:>4} frames  {}",
+                p.session_id,
+                p.frames.len(),
+                p.source.display()
+            )
+        } else {
+            format!(
+                "rejected  {}  {:>4} frames  {}  [{}]",
+                p.session_id,
+                p.frames.len(),
+                p.source.display(),
+                p.reject_reasons.join(", ")
+            )
+        };
+        bar.suspend(|| println!("{line}"));
+    };
+    let summary = mumi_ingest::ingest(&args.sources, &cfg, &catalog, &bar, &mut observe, &mut say)?;
     if let Some(e) = rrd_error {
         return Err(e.into());
     }
@@ -94,28 +117,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         rec.flush()?;
     }
     bar.finish_and_clear();
+    let r = &summary.recovered;
+    if !r.is_empty() {
+        println!(
+            "recovered: {} orphan frame file(s) and {} stray file(s) a crashed writer left, cleared",
+            r.orphans.len(),
+            r.strays.len()
+        );
+    }
     for e in &summary.not_sessions {
         eprintln!("warning: {e}");
-    }
-    let mut accepted = 0;
-    for p in &summary.written {
-        if p.accepted() {
-            accepted += 1;
-            println!(
-                "accepted  {}  {:>4} frames  {}",
-                p.session_id,
-                p.frames.len(),
-                p.source.display()
-            );
-        } else {
-            println!(
-                "rejected  {}  {:>4} frames  {}  [{}]",
-                p.session_id,
-                p.frames.len(),
-                p.source.display(),
-                p.reject_reasons.join(", ")
-            );
-        }
     }
     for s in &summary.skipped {
         println!("skipped   (already in the catalog)  {}", s.display());

@@ -10,6 +10,7 @@ mod bench;
 mod catalog;
 mod deploy;
 mod eval;
+mod export;
 mod ingest;
 mod label;
 mod progress;
@@ -36,6 +37,7 @@ enum Command {
     Bench(bench::Args),
     Deploy(deploy::Args),
     Study(study::Args),
+    Export(export::Args),
 }
 
 /// Runs the parsed command.
@@ -50,6 +52,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Deploy(args) => deploy::run(args),
         Command::Study(args) => study::run(args),
+        Command::Export(args) => export::run(args),
     }
 }
 
