@@ -364,9 +364,13 @@ impl Catalog {
         let frame_rows: Vec<Vec<Value>> = fresh
             .iter()
             .flat_map(|b| {
-                b.frames
-                    .iter()
-                    .map(|f| f.values(&b.session.session_id, &b.session.ingest_id))
+                b.frames.iter().map(|f| {
+                    f.values(
+                        &b.session.session_id,
+                        &b.session.ingest_id,
+                        b.session.accepted,
+                    )
+                })
             })
             .collect();
         let session_rows: Vec<Vec<Value>> = fresh
@@ -819,6 +823,7 @@ mod tests {
             task_segment_ns: None,
             scene: None,
             grid_period_ns: period,
+            quality_limits: None,
         }
     }
 

@@ -3,7 +3,10 @@
 //! column reads as NaN (NaN is what was written as null), in a nullable integer or string
 //! column as `None`; a null where the schema allows none is an error naming the table, the
 //! column and the row. Columns a table gained after a catalog was written (the sessions'
-//! task segment, scene and grid period) read as `None` from an older catalog.
+//! task segment, scene, grid period and quality limits) read as `None` from an older
+//! catalog.
+
+use std::collections::BTreeMap;
 
 use crate::catalog::{At, Catalog, Version};
 use crate::quality::Quality;
@@ -193,6 +196,20 @@ fn session_records(df: &DataFrame) -> Result<Vec<SessionRecord>> {
         c.opt_strs("scene")?,
         c.opt_i64s("grid_period_ns")?,
     );
+    let limits = c
+        .opt_strs("quality_limits")?
+        .into_iter()
+        .map(|json| {
+            json.map(|j| {
+                serde_json::from_str::<BTreeMap<String, f64>>(&j).map_err(|e| Error::Schema {
+                    table: "sessions",
+                    column: "quality_limits",
+                    reason: format!("not a JSON object of numbers: {e}"),
+                })
+            })
+            .transpose()
+        })
+        .collect::<Result<Vec<_>>>()?;
     Ok((0..df.height())
         .map(|i| SessionRecord {
             session_id: ids[i].clone(),
@@ -218,6 +235,7 @@ fn session_records(df: &DataFrame) -> Result<Vec<SessionRecord>> {
             task_segment_ns: start[i].zip(end[i]).map(|(a, b)| [a, b]),
             scene: scene[i].clone(),
             grid_period_ns: period[i],
+            quality_limits: limits[i].clone(),
         })
         .collect())
 }

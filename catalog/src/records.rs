@@ -1,6 +1,8 @@
 //! Typed rows of the tables: sessions and frames as ingest writes them, label sets as
 //! labeling writes them; `crate::read` reads them back.
 
+use std::collections::BTreeMap;
+
 use crate::quality::{Kind, Metric, Quality};
 use crate::schema::Value;
 
@@ -42,6 +44,11 @@ pub struct SessionRecord {
     /// 100 000 000). `None` in catalogs written before it was stored: the frames' stamps
     /// give it then.
     pub grid_period_ns: Option<i64>,
+    /// The limit of every checked quality metric this session was judged against, by its
+    /// `sessions` column (the rig's `[quality]` at ingest, else the built-in default; the
+    /// side that fails is the metric's [`crate::Check`]). Stored as a JSON object; `None` in
+    /// catalogs written before it was stored.
+    pub quality_limits: Option<BTreeMap<String, f64>>,
 }
 
 impl SessionRecord {
@@ -83,6 +90,10 @@ impl SessionRecord {
         }
         v.push(self.scene.clone().map_or(Value::Null, Value::Str));
         v.push(self.grid_period_ns.map_or(Value::Null, Value::I64));
+        v.push(self.quality_limits.as_ref().map_or(Value::Null, |l| {
+            // A map of finite floats always serialises.
+            Value::Str(serde_json::to_string(l).unwrap_or_default())
+        }));
         v
     }
 }
@@ -115,8 +126,9 @@ pub struct FrameRecord {
 }
 
 impl FrameRecord {
-    /// The row's values in `frames_spec` order.
-    pub fn values(&self, session_id: &str, ingest_id: &str) -> Vec<Value> {
+    /// The row's values in `frames_spec` order; `accepted` is its session's verdict, copied
+    /// onto every frame for readers that do not join `sessions`.
+    pub fn values(&self, session_id: &str, ingest_id: &str, accepted: bool) -> Vec<Value> {
         let mut v = vec![
             Value::Str(session_id.into()),
             Value::Str(ingest_id.into()),
@@ -133,6 +145,7 @@ impl FrameRecord {
             Value::Bin(self.hand_jpeg.clone()),
             Value::F64(self.chest_image_dt_ms),
             Value::F64(self.hand_image_dt_ms),
+            Value::Bool(accepted),
         ]);
         v
     }

@@ -340,6 +340,7 @@ mod tests {
                 task_segment_ns: None,
                 scene: None,
                 grid_period_ns: None,
+                quality_limits: None,
             },
             frames: (0..frames).map(frame).collect(),
         }
@@ -354,7 +355,7 @@ mod tests {
         let cat = Catalog::open(dir.path()).unwrap();
         cat.append(&[session("kept", 3)]).unwrap();
         let crashed: Vec<_> = (0..4)
-            .map(|i| frame(i).values("ghost", "crashed"))
+            .map(|i| frame(i).values("ghost", "crashed", true))
             .collect();
         cat.rt
             .block_on(cat.append_rows(&frames_spec(), &crashed, "test"))

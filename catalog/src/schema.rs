@@ -114,6 +114,7 @@ fn build_sessions_spec() -> TableSpec {
         ("task_end_ns", I64, true),
         ("scene", Str, true),
         ("grid_period_ns", I64, true),
+        ("quality_limits", Str, true),
     ]);
     TableSpec {
         name: "sessions",
@@ -164,6 +165,8 @@ fn build_frames_spec() -> TableSpec {
         ("hand_jpeg", Bin, false),
         ("chest_image_dt_ms", F64, false),
         ("hand_image_dt_ms", F64, false),
+        // The session's verdict on each of its frames (null in catalogs written before).
+        ("accepted", Bool, true),
     ]);
     TableSpec {
         name: "frames",

@@ -40,6 +40,7 @@ fn session(id: &str, ingest: &str, frames: usize) -> SessionBatch {
         task_segment_ns: Some([10, 20]),
         scene: None,
         grid_period_ns: Some(100_000_000),
+        quality_limits: None,
     };
     let frames = (0..frames)
         .map(|i| FrameRecord {
@@ -186,6 +187,14 @@ fn typed_reads_return_the_records_written() {
     let mut with_scene = session("ccc", "run1", 3);
     with_scene.session.scene = Some("{\"seed\":7}".into());
     with_scene.session.task_segment_ns = None;
+    with_scene.session.quality_limits = Some(
+        [
+            ("duration_s".to_string(), 6.0),
+            ("sync_max_ms".to_string(), 12.5),
+        ]
+        .into_iter()
+        .collect(),
+    );
     let written = [session("aaa", "run1", 4), with_scene];
     cat.append(&written).unwrap();
 
@@ -204,6 +213,7 @@ fn typed_reads_return_the_records_written() {
         }
         assert_eq!((r.task_segment_ns, &r.scene), (w.task_segment_ns, &w.scene));
         assert_eq!(r.grid_period_ns, w.grid_period_ns);
+        assert_eq!(r.quality_limits, w.quality_limits);
         assert_eq!(r.gripper_calibration_m, w.gripper_calibration_m);
     }
 

@@ -92,6 +92,12 @@ impl<'a> EpisodeRecorder<'a> {
                 .iter()
                 .map(|g| (g.label.as_str(), g.distance_m))
                 .collect(),
+            reached: w
+                .goals
+                .iter()
+                .filter(|g| g.reached())
+                .map(|g| g.label.as_str())
+                .collect(),
         });
         let command = CommandNow {
             v_mps: c.base.v_mps,

@@ -139,6 +139,15 @@ impl QualityConfig {
             .unwrap_or(f64::NAN)
     }
 
+    /// Each checked `sessions` column's limit, as the catalog stores it with each verdict
+    /// ([`mumi_catalog::SessionRecord::quality_limits`]).
+    pub fn limits_by_column(&self) -> std::collections::BTreeMap<String, f64> {
+        self.thresholds()
+            .into_iter()
+            .map(|t| (t.column, t.limit))
+            .collect()
+    }
+
     /// Each checked `sessions` column with its limit, for the quality report.
     pub fn thresholds(&self) -> Vec<mumi_catalog::Threshold> {
         mumi_catalog::quality_columns()

@@ -41,8 +41,9 @@ fn stored(p: &Isometry3<f64>) -> [f64; 7] {
     [t.x, t.y, t.z, q[0], q[1], q[2], q[3]]
 }
 
-/// A processed session as catalog rows (consumes the frames' JPEG bytes).
-pub fn to_batch(p: &mut Processed, ingest_id: &str) -> SessionBatch {
+/// A processed session as catalog rows (consumes the frames' JPEG bytes); `cfg`'s quality
+/// limits are stored with the verdict they gave.
+pub fn to_batch(p: &mut Processed, ingest_id: &str, cfg: &IngestConfig) -> SessionBatch {
     let session = SessionRecord {
         session_id: p.session_id.clone(),
         source: p.source.display().to_string(),
@@ -58,6 +59,7 @@ pub fn to_batch(p: &mut Processed, ingest_id: &str) -> SessionBatch {
         task_segment_ns: p.task_segment_ns,
         scene: p.scene.clone(),
         grid_period_ns: p.grid_period_ns,
+        quality_limits: Some(cfg.quality.limits_by_column()),
     };
     let frames = p
         .frames
@@ -157,7 +159,7 @@ pub fn ingest(
         }
         let batches: Vec<SessionBatch> = processed
             .iter_mut()
-            .map(|p| to_batch(p, &ingest_id))
+            .map(|p| to_batch(p, &ingest_id, cfg))
             .collect();
         let outcome = catalog.append(&batches)?;
         for p in processed {

@@ -51,7 +51,9 @@ enum Command {
         /// The HTML file to write.
         #[arg(long)]
         out: PathBuf,
-        /// Rig configuration whose thresholds the histograms show. Default: built-in defaults.
+        /// Rig configuration giving the limits of sessions ingested before the catalog stored
+        /// them (every session since is shown against the limits it was judged by). Default:
+        /// built-in defaults.
         #[arg(long)]
         rig: Option<PathBuf>,
         /// Report the catalog as a snapshot pinned it.

@@ -514,6 +514,7 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     print_aggregate(&report.aggregate, &tasks, matching);
     write_summary(a.summary.as_ref(), &report)?;
     if let Some(r) = &rec {
+        r.blueprint(&mumi_viz::deploy::deploy_blueprint(summaries.len()))?;
         r.flush()?;
     }
     match interrupted {

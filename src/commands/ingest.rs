@@ -25,8 +25,8 @@ pub struct Args {
     sources: Vec<PathBuf>,
 }
 
-/// What the viewer shows of a processed session.
-fn view(p: &mumi_ingest::Processed) -> mumi_viz::IngestView<'_> {
+/// What the viewer shows of a processed session, judged against `sync_limit_ms`.
+fn view(p: &mumi_ingest::Processed, sync_limit_ms: f64) -> mumi_viz::IngestView<'_> {
     let name = p
         .source
         .file_stem()
@@ -38,6 +38,29 @@ fn view(p: &mumi_ingest::Processed) -> mumi_viz::IngestView<'_> {
         hand_vio: &p.vio[1],
         chest_world_from_hand_world: p.chest_world_from_hand_world,
         detections: [p.tag_samples(0), p.tag_samples(1)],
+        board_in_camera: [0, 1].map(|n| {
+            p.detections[n]
+                .iter()
+                .map(|(t, o)| (*t, o.camera_from_board))
+                .collect()
+        }),
+        board_outline_m: p.board.as_ref().map(|b| {
+            let (w, h) = (
+                f64::from(b.squares_x) * b.square_m,
+                f64::from(b.squares_y) * b.square_m,
+            );
+            [[0.0, 0.0, 0.0], [w, 0.0, 0.0], [w, h, 0.0], [0.0, h, 0.0]]
+        }),
+        intrinsics: [0, 1].map(|n| {
+            p.intrinsics[n].as_ref().map(|k| mumi_viz::Pinhole {
+                fx: k.fx,
+                fy: k.fy,
+                cx: k.cx,
+                cy: k.cy,
+                width: k.width,
+                height: k.height,
+            })
+        }),
         anchors: [
             p.anchors[0].as_ref().map(|a| a.world_from_tag),
             p.anchors[1].as_ref().map(|a| a.world_from_tag),
@@ -54,9 +77,15 @@ fn view(p: &mumi_ingest::Processed) -> mumi_viz::IngestView<'_> {
                 gripper: f.gripper,
                 chest_jpeg: &f.chest_jpeg,
                 hand_jpeg: &f.hand_jpeg,
+                image_dt_ms: [f.chest_image_dt_ms, f.hand_image_dt_ms],
             })
             .collect(),
         image_every: 5,
+        verdict: mumi_viz::Verdict {
+            accepted: p.accepted(),
+            reasons: p.reject_reasons.clone(),
+        },
+        sync_limit_ms,
     }
 }
 
@@ -79,11 +108,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|p| mumi_viz::Recorder::to_file("mumi_ingest", p))
         .transpose()?;
     let mut rrd_error = None;
+    let mut recorded: Vec<String> = Vec::new();
+    let sync_limit_ms = cfg.quality.limit(mumi_catalog::Metric::SyncMax);
     let mut observe = |p: &mumi_ingest::Processed| {
-        if let (Some(rec), None) = (&recorder, &rrd_error)
-            && let Err(e) = mumi_viz::log_ingest(rec, &view(p))
-        {
-            rrd_error = Some(e);
+        if let (Some(rec), None) = (&recorder, &rrd_error) {
+            let v = view(p, sync_limit_ms);
+            match mumi_viz::log_ingest(rec, &v) {
+                Ok(()) => recorded.push(v.name),
+                Err(e) => rrd_error = Some(e),
+            }
         }
     };
     // Each verdict as its session lands (above the bar on a terminal, line by line into a
@@ -114,6 +147,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Err(e.into());
     }
     if let Some(rec) = &recorder {
+        rec.blueprint(&mumi_viz::ingest_blueprint(&recorded))?;
         rec.flush()?;
     }
     bar.finish_and_clear();

@@ -210,6 +210,7 @@ pub fn run_cell(
                                 &mut |e| logger.log(e),
                             )?;
                             logger.finish();
+                            rec.blueprint(&mumi_viz::deploy::deploy_blueprint(1))?;
                             rec.flush()?;
                             s
                         }

@@ -15,7 +15,9 @@
 //!   splice/…                    i*, dropped, backward (scalars)
 //!   latency_ms/…                input, network, dispatch, total, logged after dispatch
 //!   goals/<label>               each sub-goal's distance, m
+//!   log                         splices and sub-goals reached (text log)
 //! ```
+//! The layout the viewer opens with is [`deploy_blueprint`]: a tab per episode.
 //! Timelines: `sim_time` (episode seconds, [`SIM_TIME`]) and `tick` (control ticks over the
 //! whole run, [`TICK`]).
 
@@ -41,6 +43,8 @@ pub struct WorldNow<'a> {
     pub objects: &'a [(String, Isometry3<f64>)],
     /// Each sub-goal's label and current distance, m.
     pub goal_distances_m: Vec<(&'a str, f64)>,
+    /// The labels of the sub-goals reached so far.
+    pub reached: Vec<&'a str>,
 }
 
 /// The command sent at a tick.
@@ -82,6 +86,7 @@ pub struct DeployLog<'a> {
     prefix: String,
     base_path: Vec<[f32; 3]>,
     hand_path: Vec<[f32; 3]>,
+    reached: Vec<String>,
 }
 
 fn p3(v: &Vector3<f64>) -> [f32; 3] {
@@ -103,6 +108,7 @@ impl<'a> DeployLog<'a> {
             prefix: format!("deploy/ep{episode:03}"),
             base_path: Vec::new(),
             hand_path: Vec::new(),
+            reached: Vec::new(),
         }
     }
 
@@ -149,6 +155,16 @@ impl<'a> DeployLog<'a> {
             for (label, d) in &w.goal_distances_m {
                 r.scalar(&format!("{p}/goals/{}", label.replace(' ', "_")), *d)?;
             }
+            for label in &w.reached {
+                if !self.reached.iter().any(|l| l == label) {
+                    r.text(
+                        &format!("{p}/log"),
+                        &format!("reached {label} at {t_s:.1} s"),
+                        false,
+                    )?;
+                    self.reached.push((*label).to_owned());
+                }
+            }
             self.base_path
                 .push([w.base.x_m as f32, w.base.y_m as f32, 0.0]);
             self.hand_path
@@ -188,6 +204,17 @@ impl<'a> DeployLog<'a> {
             r.scalar(&format!("{p}/splice/{name}"), v)?;
         }
         let [input, network, dispatch] = s.latency_ms;
+        r.text(
+            &format!("{p}/log"),
+            &format!(
+                "splice at {t_s:.2} s: i* = {}, {} dropped{}, latency {:.0} ms",
+                s.i_star,
+                s.dropped,
+                if s.backward { ", backward" } else { "" },
+                input + network + dispatch
+            ),
+            false,
+        )?;
         for (name, v) in [
             ("input", input),
             ("network", network),
@@ -222,4 +249,53 @@ impl<'a> DeployLog<'a> {
             [150, 60, 200],
         )
     }
+}
+
+/// The deploy recording's layout: one tab per episode (`episodes` of them), each with the
+/// world (base, hand and grip point, objects, goals, the current chunk, the executed paths),
+/// both cameras, the splice's i* and drops, the latency split, the commands, the goals'
+/// distances, and the text log of splices and sub-goals, on the `sim_time` timeline.
+pub fn deploy_blueprint(episodes: usize) -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{
+        ContainerLike, Horizontal, Spatial2DView, Spatial3DView, Tabs, TextLogView, TimePanel,
+        TimeSeriesView, Vertical,
+    };
+    let tabs: Vec<ContainerLike> = (0..episodes)
+        .map(|i| {
+            let p = format!("deploy/ep{i:03}");
+            let plot = |name: &str, what: &str| {
+                TimeSeriesView::new(name.to_owned()).with_origin(format!("{p}/{what}"))
+            };
+            Horizontal::new([
+                Spatial3DView::new(format!("episode {i}: world"))
+                    .with_origin(format!("{p}/world"))
+                    .into(),
+                Vertical::new([
+                    Spatial2DView::new("chest camera")
+                        .with_origin(format!("{p}/camera/chest"))
+                        .into(),
+                    Spatial2DView::new("hand camera")
+                        .with_origin(format!("{p}/camera/hand"))
+                        .into(),
+                ])
+                .into(),
+                Vertical::new([
+                    plot("splice: i*, dropped, backward", "splice").into(),
+                    plot("latency (ms)", "latency_ms").into(),
+                    plot("command", "command").into(),
+                    plot("distance to each sub-goal (m)", "goals").into(),
+                    TextLogView::new("splices and sub-goals")
+                        .with_origin(format!("{p}/log"))
+                        .into(),
+                ])
+                .into(),
+            ])
+            .with_column_shares([2.0, 1.0, 1.2])
+            .with_name(format!("episode {i}"))
+            .into()
+        })
+        .collect();
+    rerun::blueprint::Blueprint::new(Tabs::new(tabs))
+        .with_auto_views(false)
+        .with_time_panel(TimePanel::new().with_timeline(SIM_TIME))
 }

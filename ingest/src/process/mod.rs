@@ -16,7 +16,7 @@ use nalgebra::Isometry3;
 
 use mumi_catalog::{Metric, Quality};
 use mumi_kinematics::{Se2, Trajectory};
-use mumi_session::{Recording, SessionMeta};
+use mumi_session::{BoardSpec, Intrinsics, Recording, SessionMeta};
 
 use crate::anchor::Anchor;
 use crate::config::IngestConfig;
@@ -88,6 +88,10 @@ pub struct Processed {
     pub scene: Option<String>,
     /// The frame grid's period, ns (`None` for a session that could not be read).
     pub grid_period_ns: Option<i64>,
+    /// Per node: the camera's intrinsics (its first `CameraInfo`), for the viewer's pinholes.
+    pub intrinsics: [Option<Intrinsics>; 2],
+    /// The ChArUco board from the metadata, when it was readable.
+    pub board: Option<BoardSpec>,
 }
 
 impl Processed {
@@ -132,6 +136,8 @@ impl Processed {
             task_segment_ns: None,
             scene: None,
             grid_period_ns: None,
+            intrinsics: [None, None],
+            board: None,
         }
     }
 }
@@ -268,5 +274,7 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
         task_segment_ns: head.task_segment_ns,
         scene: head.scene,
         grid_period_ns: Some(period_ns),
+        intrinsics: [rec.chest.intrinsics.clone(), rec.hand.intrinsics.clone()],
+        board: rec.meta.as_ref().map(|m| m.board.clone()),
     }
 }
