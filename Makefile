@@ -23,7 +23,7 @@ BENCH_ITERS ?= 20
 # lerobot 0.4.4 beside that PyTorch, for the LeRobot export check (outside the clone).
 LEROBOT_PY ?= $(HOME)/.cache/mumi/lerobot-py
 
-.PHONY: setup build demo test interop interop-check lint clean-demo bench-policy lerobot-check
+.PHONY: setup build demo test interop interop-check lint clean-demo bench-policy lerobot-check rerun-screenshots
 
 setup:
 	@bash scripts/setup.sh
@@ -84,3 +84,8 @@ lerobot-check: build
 	  "$(MUMI)" catalog --catalog "$$tmp/c" snapshot create v1-labels >/dev/null && \
 	  "$(MUMI)" export lerobot --catalog "$$tmp/c" --snapshot v1-labels --labels chest --out "$$tmp/lerobot" && \
 	  PYTHONPATH="$(LEROBOT_PY):$(TORCH_PY)" python3 scripts/lerobot_check.py "$$tmp/lerobot" "$$tmp/c"
+
+# What a person sees: the demo's three recordings in the Rerun 0.36.3 web viewer (headless
+# Chromium), with their blueprints, as PNGs in docs/rerun/ (run `make demo` first).
+rerun-screenshots:
+	@bash scripts/rerun_screenshots.sh docs/rerun $(DEMO_DIR)/ingest.rrd $(DEMO_DIR)/train.rrd $(DEMO_DIR)/deploy.rrd

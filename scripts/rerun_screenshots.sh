@@ -18,12 +18,13 @@ if [ ! -f "$py/.ready" ]; then
   touch "$py/.ready"
 fi
 mkdir -p "$out"
+logs=$(mktemp -d)
 port=9877
 web=9091
 for rrd in "$@"; do
   name=$(basename "$rrd" .rrd)
-  PYTHONPATH="$py/rerun_sdk:$py" python3 -m rerun_cli --serve-web --port "$port" --web-viewer-port "$web" --hide-welcome-screen "$rrd" \
-    >"$out/$name.viewer.log" 2>&1 &
+  "$py/rerun_sdk/rerun_cli/rerun" --serve-web --port "$port" --web-viewer-port "$web" --hide-welcome-screen "$rrd" \
+    >"$logs/$name.viewer.log" 2>&1 &
   pid=$!
   # The viewer is up once its page answers.
   for _ in $(seq 1 60); do

@@ -111,8 +111,17 @@ fn transform(p: &Isometry3<f64>) -> rerun::Transform3D {
 
 impl Recorder {
     /// A recording of application `app` saved to `path`.
+    ///
+    /// Rows are batched into chunks for up to 5 s (or 2 MiB) before they are written, not
+    /// the SDK's 200 ms: a training logs a few steps a second, and one chunk per step made
+    /// a recording 35× larger than its compacted form and slow for the viewer to load
+    /// (BENCHMARKS.md).
     pub fn to_file(app: &'static str, path: &Path) -> Result<Self> {
         let rec = rerun::RecordingStreamBuilder::new(app)
+            .batcher_config(rerun::log::ChunkBatcherConfig {
+                flush_tick: std::time::Duration::from_secs(5),
+                ..rerun::log::ChunkBatcherConfig::DEFAULT
+            })
             .save(path)
             .map_err(|e| Error::Rerun {
                 reason: e.to_string(),
