@@ -53,6 +53,8 @@ interop-check:
 	  "$(MUMI)" simulate --out "$$tmp/s2" --sessions 6 --seed 2 --seconds 4 --width 320 --height 200 >/dev/null && \
 	  { "$(MUMI)" ingest --catalog "$$tmp/c" "$$tmp/s2" >/dev/null 2>&1 & pid=$$!; sleep 1; kill -9 $$pid 2>/dev/null; wait $$pid 2>/dev/null; echo "interop: an ingest killed with -9 after 1 s, then retried"; } && \
 	  "$(MUMI)" ingest --catalog "$$tmp/c" "$$tmp/s2" >/dev/null && \
+	  "$(MUMI)" catalog --catalog "$$tmp/c" snapshot create v1 >/dev/null && \
+	  "$(MUMI)" label --catalog "$$tmp/c" --snapshot v1 --name chest-v1 --frame chest >/dev/null && \
 	  PYTHONPATH=.deps/py python3 scripts/interop_check.py "$$tmp/c"
 
 # mumi's policy inference beside PyTorch eager on the same network, weights, input and noise,

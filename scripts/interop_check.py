@@ -4,8 +4,10 @@
 
 The Python `deltalake` package and Polars open every table and agree with the sessions'
 own frame counts, and every frame they see belongs to a committed session (no orphan of a
-killed ingest: `make interop-check` kills one and retries before this runs). Exits non-zero
-with the reason on any mismatch.
+killed ingest: `make interop-check` kills one and retries before this runs). The label set
+`chest-v1` reads as the README shows: its one `label_sets` row, its `labels` rows through
+the `build_id` join, its vectors as the columns `label_sets` names. Exits non-zero with the
+reason on any mismatch.
 """
 import sys
 
@@ -13,8 +15,31 @@ import deltalake
 import polars as pl
 
 
+def check_labels(root: str, sessions: pl.DataFrame) -> None:
+    """The label set `chest-v1`: one header row, every row joined to it, named vectors."""
+    sets = pl.read_delta(f"{root}/label_sets")
+    if sets.filter(pl.col("label_set") == "chest-v1").height != 1:
+        sys.exit(f"interop: label_sets has {sets.height} rows, not one for chest-v1")
+    labels = pl.read_delta(f"{root}/labels", columns=["label_set", "build_id", "session_id", "frame_index", "action", "stats"])
+    # The README's query, as printed there.
+    one = sets.filter(pl.col("label_set") == "chest-v1").row(0, named=True)
+    actions = (labels.join(sets.select("label_set", "build_id"), on=["label_set", "build_id"])
+               .filter(pl.col("label_set") == "chest-v1")
+               .with_columns(pl.col("action").list.to_struct(fields=one["action_names"]))
+               .unnest("action"))
+    if actions.height != labels.height or actions.height != one["frames"]:
+        sys.exit(f"interop: {actions.height} of {labels.height} label rows join their set, label_sets says {one['frames']}")
+    if labels["stats"].null_count() != labels.height:
+        sys.exit("interop: labels rows repeat the set's stats")
+    if one["action_names"][0] != "base_dx_m" or "gripper_target" not in actions.columns:
+        sys.exit(f"interop: action names {one['action_names']}")
+    accepted = sessions.filter(pl.col("accepted")).height
+    if actions["session_id"].n_unique() != one["sessions"] or one["sessions"] != accepted:
+        sys.exit(f"interop: label_sets says {one['sessions']} sessions, {accepted} are accepted")
+
+
 def main(root: str) -> None:
-    versions = {t: deltalake.DeltaTable(f"{root}/{t}").version() for t in ("sessions", "frames", "snapshots")}
+    versions = {t: deltalake.DeltaTable(f"{root}/{t}").version() for t in ("sessions", "frames", "labels", "label_sets", "snapshots")}
     sessions = pl.read_delta(f"{root}/sessions")
     frames = pl.read_delta(f"{root}/frames", columns=["session_id", "ingest_id", "frame_index", "rel_x", "gripper", "accepted"])
     if sessions.height == 0:
@@ -35,6 +60,7 @@ def main(root: str) -> None:
               .collect())
     if readme.height != verdicts.filter(pl.col("session_accepted")).height:
         sys.exit(f"interop: the README's query finds {readme.height} accepted frames")
+    check_labels(root, sessions)
     counts = dict(visible.group_by("session_id").len().iter_rows())
     for sid, n in sessions.select(["session_id", "n_frames"]).iter_rows():
         if counts.get(sid, 0) != n:

@@ -155,15 +155,21 @@ fn label_sets_from_snapshots() {
         }
         start = end;
     }
-    let stats: mumi_labeling::Stats = serde_json::from_str(
-        labels
-            .column("stats")
-            .unwrap()
-            .str()
-            .unwrap()
-            .get(0)
-            .unwrap(),
-    )
-    .unwrap();
+    // The statistics and the vectors' names are the set's one `label_sets` row, not its rows'.
+    assert_eq!(
+        labels.column("stats").unwrap().null_count(),
+        labels.height()
+    );
+    let set = cat.label_set(&train, "chest-v1").unwrap();
+    let stats: mumi_labeling::Stats = serde_json::from_str(&set.header.stats_json).unwrap();
     assert_eq!(stats.action.min.len(), 11);
+    assert_eq!(set.header.state_names, mumi_labeling::STATE_NAMES);
+    assert_eq!(set.header.action_names, mumi_labeling::ACTION_NAMES);
+    let infos = cat.label_set_infos(&train).unwrap();
+    assert_eq!(infos[0].frames, labels.height());
+    assert_eq!(infos[0].sessions, sessions_labelled(&labels));
+}
+
+fn sessions_labelled(labels: &mumi_catalog::DataFrame) -> usize {
+    labels.column("session_id").unwrap().n_unique().unwrap()
 }

@@ -12,7 +12,8 @@ use tokio::runtime::Runtime;
 use crate::names::{check_name, partition_value};
 use crate::records::SessionBatch;
 use crate::schema::{
-    ColumnType, TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec,
+    ColumnType, TableSpec, Value, frames_spec, label_sets_spec, labels_spec, sessions_spec,
+    snapshots_spec,
 };
 use crate::{Error, Result};
 
@@ -28,6 +29,9 @@ pub struct TableVersions {
     pub frames: Version,
     /// `labels`, once it exists.
     pub labels: Option<Version>,
+    /// `label_sets`, once it exists (`None` in snapshots taken before).
+    #[serde(default)]
+    pub label_sets: Option<Version>,
 }
 
 /// A snapshot: a name bound to table versions.
@@ -162,6 +166,7 @@ impl Catalog {
             frames_spec(),
             snapshots_spec(),
             labels_spec(),
+            label_sets_spec(),
         ] {
             catalog.ensure(&spec)?;
         }
@@ -259,6 +264,14 @@ impl Catalog {
         }
     }
 
+    /// Whether `column` of `table` may not be null in the table as stored (`false` for a
+    /// column the table does not have yet).
+    pub(crate) async fn column_required(&self, table: &'static str, column: &str) -> Result<bool> {
+        let t = self.load(table, None).await?;
+        let schema = t.snapshot().map_err(delta(table, &self.root))?.schema();
+        Ok(schema.field(column).is_some_and(|f| !f.is_nullable()))
+    }
+
     pub(crate) async fn load(
         &self,
         spec_name: &'static str,
@@ -274,16 +287,20 @@ impl Catalog {
         }
     }
 
-    /// The newest versions of every table.
+    /// The newest versions of every table. Each commit point is read before the table it
+    /// makes visible (`sessions` before `frames`, `label_sets` before `labels`), so the
+    /// versions never pin a session or label set without its rows.
     pub fn versions(&self) -> Result<TableVersions> {
         self.rt.block_on(async {
             let s = self.load("sessions", None).await?.version().unwrap_or(0);
             let f = self.load("frames", None).await?.version().unwrap_or(0);
+            let ls = self.load("label_sets", None).await?.version().unwrap_or(0);
             let l = self.load("labels", None).await?.version().unwrap_or(0);
             Ok(TableVersions {
                 sessions: s,
                 frames: f,
                 labels: Some(l),
+                label_sets: Some(ls),
             })
         })
     }
@@ -396,6 +413,7 @@ impl Catalog {
                 sessions: sv,
                 frames: fv,
                 labels: None,
+                label_sets: None,
             },
         })
     }
@@ -426,73 +444,28 @@ impl Catalog {
 
     /// Resolves what to read into per-table versions (`None`: newest).
     pub fn resolve(&self, at: &At) -> Result<(Option<Version>, Option<Version>)> {
-        let (s, f, _) = self.resolve_all(at)?;
-        Ok((s, f))
-    }
-
-    /// Like [`resolve`](Self::resolve), with the `labels` version too. A snapshot made
-    /// before the labels table existed pins its empty first version.
-    fn resolve_all(&self, at: &At) -> Result<(Option<Version>, Option<Version>, Option<Version>)> {
         match at {
-            At::Latest => Ok((None, None, None)),
+            At::Latest => Ok((None, None)),
             At::Snapshot(name) => {
                 let s = self.snapshot(name)?;
-                Ok((
-                    Some(s.versions.sessions),
-                    Some(s.versions.frames),
-                    Some(s.versions.labels.unwrap_or(0)),
-                ))
+                Ok((Some(s.versions.sessions), Some(s.versions.frames)))
             }
         }
     }
 
-    /// Appends one label set in one commit; refuses a name that exists.
-    pub(crate) fn append_labels(&self, label_set: &str, rows: &[Vec<Value>]) -> Result<Version> {
-        check_name("label set", label_set)?;
-        let _lock = self.writer_lock("labels")?;
-        if self.label_sets(&At::Latest)?.iter().any(|s| s == label_set) {
-            return Err(Error::LabelSetExists {
-                name: label_set.into(),
-            });
+    /// The `(labels, label_sets)` versions to read (`None`: newest). A snapshot made before
+    /// a table existed pins its empty first version.
+    pub(crate) fn resolve_labels(&self, at: &At) -> Result<(Option<Version>, Option<Version>)> {
+        match at {
+            At::Latest => Ok((None, None)),
+            At::Snapshot(name) => {
+                let s = self.snapshot(name)?;
+                Ok((
+                    Some(s.versions.labels.unwrap_or(0)),
+                    Some(s.versions.label_sets.unwrap_or(0)),
+                ))
+            }
         }
-        self.rt
-            .block_on(self.append_rows(&labels_spec(), rows, "label"))
-    }
-
-    /// The label sets as of `at`, sorted.
-    pub fn label_sets(&self, at: &At) -> Result<Vec<String>> {
-        let (_, _, lv) = self.resolve_all(at)?;
-        let df = self.read_table("labels", &labels_spec(), lv, Some(&["label_set"]))?;
-        let mut names: Vec<String> = match df.column("label_set").and_then(|c| c.str().cloned()) {
-            Ok(ca) if df.height() > 0 => ca.iter().flatten().map(str::to_owned).collect(),
-            _ => Vec::new(),
-        };
-        names.sort();
-        names.dedup();
-        Ok(names)
-    }
-
-    /// One label set's rows as of `at`, ordered by session and frame; an error naming the set
-    /// when it does not resolve there.
-    pub fn labels(&self, at: &At, label_set: &str) -> Result<DataFrame> {
-        let (_, _, lv) = self.resolve_all(at)?;
-        if !self.label_sets(at)?.iter().any(|s| s == label_set) {
-            return Err(Error::NoLabelSet {
-                name: label_set.into(),
-                path: self.root.join("labels"),
-            });
-        }
-        let only = Some(("label_set", label_set));
-        let df = self.read_partition("labels", &labels_spec(), lv, None, only)?;
-        let pe = |source| Error::Polars {
-            source,
-            path: self.root.join("labels"),
-        };
-        df.lazy()
-            .filter(col("label_set").eq(lit(label_set.to_owned())))
-            .sort(["session_id", "frame_index"], Default::default())
-            .collect()
-            .map_err(pe)
     }
 
     /// Reads a table's files into one frame, with Hive partition columns added back.
@@ -508,7 +481,7 @@ impl Catalog {
 
     /// [`read_table`](Self::read_table) of the files of one partition, `(column, value)`,
     /// alone (when given): the others are not opened.
-    fn read_partition(
+    pub(crate) fn read_partition(
         &self,
         table: &'static str,
         spec: &TableSpec,
@@ -701,6 +674,9 @@ impl Catalog {
             versions
                 .labels
                 .map_or(Value::Null, |v| Value::I64(v as i64)),
+            versions
+                .label_sets
+                .map_or(Value::Null, |v| Value::I64(v as i64)),
         ];
         self.rt
             .block_on(self.append_rows(&snapshots_spec(), &[row], "snapshot"))?;
@@ -732,6 +708,7 @@ impl Catalog {
             i64col("frames_version")?,
             i64col("labels_version")?,
         );
+        let lsv = crate::read::Columns::new(&df, "snapshots").opt_i64s("label_sets_version")?;
         let mut out: Vec<Snapshot> = (0..df.height())
             .map(|i| Snapshot {
                 name: names.get(i).unwrap_or_default().to_owned(),
@@ -740,6 +717,7 @@ impl Catalog {
                     sessions: sv.get(i).unwrap_or(0).max(0) as Version,
                     frames: fv.get(i).unwrap_or(0).max(0) as Version,
                     labels: lv.get(i).map(|v| v.max(0) as Version),
+                    label_sets: lsv[i].map(|v| v.max(0) as Version),
                 },
             })
             .collect();
@@ -952,7 +930,7 @@ mod tests {
         assert_eq!(cat.stray_files().unwrap(), vec![]);
 
         let e = cat
-            .append_labels("x/../y", &[row(0)])
+            .append_label_set(&label_set("x/../y", 1))
             .unwrap_err()
             .to_string();
         assert!(e.contains("label set") && e.contains("x/../y"), "{e}");
@@ -963,5 +941,148 @@ mod tests {
         assert!(cat.create_snapshot("../../z").is_err());
         assert!(cat.snapshots().unwrap().is_empty());
         assert!(!outside.exists());
+    }
+
+    /// A label set of `n` rows of one session named `name`.
+    fn label_set(name: &str, n: i32) -> crate::LabelSet {
+        crate::LabelSet {
+            header: crate::LabelSetHeader {
+                name: name.into(),
+                variant: "chest".into(),
+                snapshot: "v1".into(),
+                snapshot_sessions_version: 1,
+                snapshot_frames_version: 1,
+                stats_json: format!("{{\"of\":\"{name}\"}}"),
+                labeling_version: "test".into(),
+                state_names: vec!["base_x_m".into(); 11],
+                action_names: vec!["base_dx_m".into(); 11],
+            },
+            rows: (0..n)
+                .map(|i| crate::LabelRecord {
+                    session_id: "s".into(),
+                    frame_index: i,
+                    t_ns: i64::from(i),
+                    state: vec![f64::from(i); 11],
+                    delta_state: vec![0.0; 11],
+                    action: vec![1.0; 11],
+                    valid: i + 1 < n,
+                })
+                .collect(),
+        }
+    }
+
+    /// A catalog whose `labels` table predates `label_sets` (its `stats` on every row, not
+    /// nullable, no `build_id`) keeps its set readable; a set built into it now writes its
+    /// header to `label_sets` (and, as that table requires, its stats on its rows too). A
+    /// build killed between its two commits shows nothing, and the name stays free. A fresh
+    /// catalog's rows carry no stats. Snapshots pin `label_sets`: one taken before a set was
+    /// built does not list it.
+    #[test]
+    fn a_label_set_is_one_label_sets_row_and_older_sets_still_read() {
+        use crate::records::LabelRecord;
+        let dir = tempfile::tempdir().unwrap();
+        let mut old = labels_spec();
+        old.columns.retain(|c| c.0 != "build_id");
+        for c in &mut old.columns {
+            if c.0 == "stats" {
+                c.2 = false;
+            }
+        }
+        let legacy = label_set("old", 2);
+        {
+            let cat = Catalog {
+                root: std::fs::canonicalize(dir.path()).unwrap(),
+                rt: tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .unwrap(),
+            };
+            for spec in [
+                sessions_spec(),
+                frames_spec(),
+                snapshots_spec(),
+                old.clone(),
+            ] {
+                cat.ensure(&spec).unwrap();
+            }
+            let rows: Vec<_> = legacy
+                .rows
+                .iter()
+                .map(|r: &LabelRecord| {
+                    let mut v = r.values(&legacy.header, "", true);
+                    v.pop();
+                    v
+                })
+                .collect();
+            cat.rt
+                .block_on(cat.append_rows(&old, &rows, "test"))
+                .unwrap();
+        }
+        let cat = Catalog::open(dir.path()).unwrap();
+        let before = cat.create_snapshot("before").unwrap();
+        assert_eq!(before.versions.label_sets, Some(0));
+        let read = cat.label_set(&At::Latest, "old").unwrap();
+        let mut want = legacy.clone();
+        want.header.state_names.clear();
+        want.header.action_names.clear();
+        assert_eq!(read, want);
+
+        let new = label_set("new", 3);
+        cat.append_label_set(&new).unwrap();
+        assert_eq!(cat.label_set(&At::Latest, "new").unwrap(), new);
+        let infos = cat.label_set_infos(&At::Latest).unwrap();
+        let counts: Vec<_> = infos
+            .iter()
+            .map(|i| {
+                (
+                    i.header.name.as_str(),
+                    i.sessions,
+                    i.frames,
+                    i.valid_frames,
+                    i.build_id.is_some(),
+                    i.created_at_ms.is_some(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            counts,
+            [("new", 1, 3, 2, true, true), ("old", 1, 2, 1, false, false)]
+        );
+        assert_eq!(
+            cat.label_sets(&At::Snapshot("before".into())).unwrap(),
+            ["old"]
+        );
+        assert!(
+            cat.label_set(&At::Snapshot("before".into()), "new")
+                .is_err()
+        );
+
+        // A build killed after its rows committed: invisible, and the name is still free.
+        let killed = label_set("half", 4);
+        let rows: Vec<_> = killed
+            .rows
+            .iter()
+            .map(|r| r.values(&killed.header, "dead-build", true))
+            .collect();
+        cat.rt
+            .block_on(cat.append_rows(&labels_spec(), &rows, "test"))
+            .unwrap();
+        assert!(
+            !cat.label_sets(&At::Latest)
+                .unwrap()
+                .contains(&"half".into())
+        );
+        let retried = label_set("half", 2);
+        cat.append_label_set(&retried).unwrap();
+        assert_eq!(cat.label_set(&At::Latest, "half").unwrap(), retried);
+        assert_eq!(cat.labels(&At::Latest, "half").unwrap().height(), 2);
+
+        // A fresh catalog stores the statistics once, in `label_sets`.
+        let fresh_dir = tempfile::tempdir().unwrap();
+        let fresh = Catalog::open(fresh_dir.path()).unwrap();
+        fresh.append_label_set(&new).unwrap();
+        let rows = fresh.labels(&At::Latest, "new").unwrap();
+        assert_eq!(rows.column("stats").unwrap().null_count(), 3);
+        assert_eq!(fresh.label_set(&At::Latest, "new").unwrap(), new);
     }
 }

@@ -8,6 +8,7 @@
 //! ROOT/sessions/   one row per session: identity, metrics, verdict     (sessions_spec)
 //! ROOT/frames/     one row per 10 Hz step, partitioned by session_id   (frames_spec)
 //! ROOT/labels/     one row per frame and label set, partitioned by set (labels_spec)
+//! ROOT/label_sets/ one row per label set: its build, statistics, names (label_sets_spec)
 //! ROOT/snapshots/  name → versions of the other tables                 (snapshots_spec)
 //! ```
 //! Plain Delta tables (deltalake-core, no DataFusion): DuckDB, Spark, Polars and the Python
@@ -17,10 +18,12 @@
 //! Each table write is one Delta commit. An append commits the frames first, then the
 //! sessions; readers only see frames whose `(session_id, ingest_id)` has a session row, so a
 //! crash between the two commits leaves nothing visible, and every table stays readable at
-//! its previous version. Concurrent appends are retried by the Delta commit protocol; a
-//! writer that checks a name before it appends (a session id, a label set, a snapshot) holds
-//! an advisory lock (`ROOT/_locks/*.lock`, released by the system when its process ends) over
-//! the check and the commit, so two processes at once write it once.
+//! its previous version. A label set commits its rows, then its `label_sets` row, the same
+//! way: its rows are visible only with that row (same `label_set` and `build_id`).
+//! Concurrent appends are retried by the Delta commit protocol; a writer that checks a name
+//! before it appends (a session id, a label set, a snapshot) holds an advisory lock
+//! (`ROOT/_locks/*.lock`, released by the system when its process ends) over the check and
+//! the commit, so two processes at once write it once.
 //!
 //! ### Typed reads
 //! Rows come back as the records that were written ([`Catalog::session_records`],
@@ -55,12 +58,14 @@ pub use crate::{
     names::{NAME_MAX_LEN, NAME_RULE, check_name, partition_value},
     quality::{Check, Kind, METRICS, Metric, MetricSpec, NODES, Quality, Scope, quality_columns},
     records::{
-        FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionBatch, SessionRecord, StoredPose,
+        FrameRecord, LabelRecord, LabelSet, LabelSetHeader, LabelSetInfo, SessionBatch,
+        SessionRecord, StoredPose,
     },
     repair::{OrphanFile, Recovered, StrayFile},
     report::{Threshold, report},
     schema::{
-        ColumnType, TableSpec, Value, frames_spec, labels_spec, sessions_spec, snapshots_spec,
+        ColumnType, TableSpec, Value, frames_spec, label_sets_spec, labels_spec, sessions_spec,
+        snapshots_spec,
     },
 };
 pub use polars::prelude::{Column, DataFrame, PolarsError};

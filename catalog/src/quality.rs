@@ -74,6 +74,12 @@ impl Check {
     }
 }
 
+/// The gate's one comparison: `value` fails `limit` when above it for an upper bound, below
+/// it for a lower one (a NaN, a value that could not be computed, fails neither).
+pub(crate) fn fails(upper: bool, value: f64, limit: f64) -> bool {
+    if upper { value > limit } else { value < limit }
+}
+
 /// One entry of the quality table.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MetricSpec {
@@ -206,12 +212,8 @@ impl Metric {
     /// it (board detections, frames) name the cause.
     pub fn reason(self, node: Option<usize>, value: f64, limit: f64) -> Option<String> {
         let s = self.spec();
-        let (fails, op) = if s.check.upper() {
-            (value > limit, '>')
-        } else {
-            (value < limit, '<')
-        };
-        if !fails || matches!(s.check, Check::None) {
+        let op = if s.check.upper() { '>' } else { '<' };
+        if !fails(s.check.upper(), value, limit) || matches!(s.check, Check::None) {
             return None;
         }
         let column = self.column(node);

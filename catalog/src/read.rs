@@ -10,8 +10,12 @@ use std::collections::BTreeMap;
 
 use crate::catalog::{At, Catalog, Version};
 use crate::quality::Quality;
-use crate::records::{FrameRecord, LabelRecord, LabelSet, LabelSetHeader, SessionRecord};
+use crate::records::{
+    FrameRecord, LabelRecord, LabelSet, LabelSetHeader, LabelSetInfo, SessionRecord,
+};
+use crate::schema::{label_sets_spec, labels_spec};
 use crate::{DataFrame, Error, Result};
+use polars::prelude::{IntoLazy, col, lit};
 
 /// A frame's columns, read with the table's name for errors.
 pub(crate) struct Columns<'a> {
@@ -53,7 +57,7 @@ impl<'a> Columns<'a> {
     }
 
     /// Optional strings; a column the table does not have reads as all `None`.
-    fn opt_strs(&self, name: &str) -> Result<Vec<Option<String>>> {
+    pub(crate) fn opt_strs(&self, name: &str) -> Result<Vec<Option<String>>> {
         let Ok(c) = self.df.column(name) else {
             return Ok(vec![None; self.df.height()]);
         };
@@ -68,7 +72,7 @@ impl<'a> Columns<'a> {
     }
 
     /// Optional integers; a column the table does not have reads as all `None`.
-    fn opt_i64s(&self, name: &str) -> Result<Vec<Option<i64>>> {
+    pub(crate) fn opt_i64s(&self, name: &str) -> Result<Vec<Option<i64>>> {
         let Ok(c) = self.df.column(name) else {
             return Ok(vec![None; self.df.height()]);
         };
@@ -278,8 +282,68 @@ fn frame_records(df: &DataFrame) -> Result<Vec<FrameRecord>> {
         .collect())
 }
 
-/// One label set's rows of a frame (already filtered to the set and sorted).
-fn label_set(df: &DataFrame, name: &str) -> Result<LabelSet> {
+/// The rows of `label_sets`, one per set name (the first committed wins: a name is checked
+/// under the labels writer lock, so a second row of one name is never written).
+fn label_set_infos(df: &DataFrame) -> Result<Vec<LabelSetInfo>> {
+    if df.height() == 0 {
+        return Ok(Vec::new());
+    }
+    let c = Columns::new(df, "label_sets");
+    let (names, builds, variants, snapshots) = (
+        c.strs("label_set")?,
+        c.strs("build_id")?,
+        c.strs("variant")?,
+        c.strs("snapshot")?,
+    );
+    let (sv, fv) = (
+        c.i64s("snapshot_sessions_version")?,
+        c.i64s("snapshot_frames_version")?,
+    );
+    let (labeling, stats) = (c.strs("labeling_version")?, c.strs("stats")?);
+    let (state_names, action_names) = (c.str_lists("state_names")?, c.str_lists("action_names")?);
+    let (sessions, frames, valid, created) = (
+        c.i64s("sessions")?,
+        c.i64s("frames")?,
+        c.i64s("valid_frames")?,
+        c.i64s("created_at_ms")?,
+    );
+    let mut out: Vec<LabelSetInfo> = Vec::with_capacity(df.height());
+    let mut state_names = state_names.into_iter();
+    let mut action_names = action_names.into_iter();
+    for i in 0..df.height() {
+        let (sn, an) = (
+            state_names.next().unwrap_or_default(),
+            action_names.next().unwrap_or_default(),
+        );
+        if out.iter().any(|o| o.header.name == names[i]) {
+            continue;
+        }
+        out.push(LabelSetInfo {
+            header: LabelSetHeader {
+                name: names[i].clone(),
+                variant: variants[i].clone(),
+                snapshot: snapshots[i].clone(),
+                snapshot_sessions_version: sv[i],
+                snapshot_frames_version: fv[i],
+                stats_json: stats[i].clone(),
+                labeling_version: labeling[i].clone(),
+                state_names: sn,
+                action_names: an,
+            },
+            build_id: Some(builds[i].clone()),
+            sessions: sessions[i].max(0) as usize,
+            frames: frames[i].max(0) as usize,
+            valid_frames: valid[i].max(0) as usize,
+            created_at_ms: Some(created[i]),
+        });
+    }
+    Ok(out)
+}
+
+/// One label set's rows of a frame (already filtered to the set and sorted), with `header`
+/// (its `label_sets` row), or else the header its first row carries (a set written before
+/// `label_sets` existed).
+fn label_set(df: &DataFrame, name: &str, header: Option<LabelSetHeader>) -> Result<LabelSet> {
     let c = Columns::new(df, "labels");
     let (ids, index, t) = (
         c.strs("session_id")?,
@@ -292,30 +356,37 @@ fn label_set(df: &DataFrame, name: &str) -> Result<LabelSet> {
         c.f64_lists("action")?,
         c.bools("valid")?,
     );
-    // The set-level columns repeat on every row: the first row's value is the set's.
-    let no_rows = |column: &str| c.err(column, format!("label set {name:?} has no rows"));
-    let first = |column: &str| -> Result<String> {
-        let ca = c
-            .column(column)?
-            .str()
-            .map_err(|e| c.err(column, e.to_string()))?;
-        ca.get(0).map(str::to_owned).ok_or_else(|| no_rows(column))
-    };
-    let first_i64 = |column: &str| -> Result<i64> {
-        let ca = c
-            .column(column)?
-            .i64()
-            .map_err(|e| c.err(column, e.to_string()))?;
-        ca.get(0).ok_or_else(|| no_rows(column))
-    };
-    let header = LabelSetHeader {
-        name: name.to_owned(),
-        variant: first("variant")?,
-        snapshot: first("snapshot")?,
-        snapshot_sessions_version: first_i64("snapshot_sessions_version")?,
-        snapshot_frames_version: first_i64("snapshot_frames_version")?,
-        stats_json: first("stats")?,
-        labeling_version: first("labeling_version")?,
+    let header = match header {
+        Some(h) => h,
+        None => {
+            // The set-level columns repeat on every row: the first row's value is the set's.
+            let no_rows = |column: &str| c.err(column, format!("label set {name:?} has no rows"));
+            let first = |column: &str| -> Result<String> {
+                let ca = c
+                    .column(column)?
+                    .str()
+                    .map_err(|e| c.err(column, e.to_string()))?;
+                ca.get(0).map(str::to_owned).ok_or_else(|| no_rows(column))
+            };
+            let first_i64 = |column: &str| -> Result<i64> {
+                let ca = c
+                    .column(column)?
+                    .i64()
+                    .map_err(|e| c.err(column, e.to_string()))?;
+                ca.get(0).ok_or_else(|| no_rows(column))
+            };
+            LabelSetHeader {
+                name: name.to_owned(),
+                variant: first("variant")?,
+                snapshot: first("snapshot")?,
+                snapshot_sessions_version: first_i64("snapshot_sessions_version")?,
+                snapshot_frames_version: first_i64("snapshot_frames_version")?,
+                stats_json: first("stats")?,
+                labeling_version: first("labeling_version")?,
+                state_names: Vec::new(),
+                action_names: Vec::new(),
+            }
+        }
     };
     let mut states = states.into_iter();
     let mut deltas = deltas.into_iter();
@@ -334,7 +405,113 @@ fn label_set(df: &DataFrame, name: &str) -> Result<LabelSet> {
     Ok(LabelSet { header, rows })
 }
 
+/// Where a label set's rows are: its build, or the rows written before `label_sets` existed.
+enum Rows {
+    Build(Box<LabelSetInfo>),
+    Legacy,
+}
+
 impl Catalog {
+    /// The sets `label_sets` lists at `lsv`, and the names of those whose rows in `labels`
+    /// at `lv` predate it (a null `build_id`), each sorted.
+    fn label_set_index(
+        &self,
+        lv: Option<Version>,
+        lsv: Option<Version>,
+    ) -> Result<(Vec<LabelSetInfo>, Vec<String>)> {
+        let built =
+            label_set_infos(&self.read_table("label_sets", &label_sets_spec(), lsv, None)?)?;
+        let df = self.read_table(
+            "labels",
+            &labels_spec(),
+            lv,
+            Some(&["label_set", "build_id"]),
+        )?;
+        let mut legacy = Vec::new();
+        if df.height() > 0 {
+            let c = Columns::new(&df, "labels");
+            for (name, build) in c
+                .strs("label_set")?
+                .into_iter()
+                .zip(c.opt_strs("build_id")?)
+            {
+                if build.is_none() && !built.iter().any(|b| b.header.name == name) {
+                    legacy.push(name);
+                }
+            }
+        }
+        legacy.sort();
+        legacy.dedup();
+        let mut built = built;
+        built.sort_by(|a, b| a.header.name.cmp(&b.header.name));
+        Ok((built, legacy))
+    }
+
+    /// Where label set `name`'s rows are as of `at`; an error naming it when it does not
+    /// resolve there.
+    fn label_set_rows(&self, at: &At, name: &str) -> Result<(Option<Version>, Rows)> {
+        let (lv, lsv) = self.resolve_labels(at)?;
+        let (built, legacy) = self.label_set_index(lv, lsv)?;
+        if let Some(info) = built.into_iter().find(|b| b.header.name == name) {
+            return Ok((lv, Rows::Build(Box::new(info))));
+        }
+        if legacy.iter().any(|l| l == name) {
+            return Ok((lv, Rows::Legacy));
+        }
+        Err(Error::NoLabelSet {
+            name: name.into(),
+            path: self.root().join("labels"),
+        })
+    }
+
+    /// The label sets as of `at`, sorted.
+    pub fn label_sets(&self, at: &At) -> Result<Vec<String>> {
+        let (lv, lsv) = self.resolve_labels(at)?;
+        let (built, legacy) = self.label_set_index(lv, lsv)?;
+        let mut names: Vec<String> = built.into_iter().map(|b| b.header.name).collect();
+        names.extend(legacy);
+        names.sort();
+        Ok(names)
+    }
+
+    /// Every label set as of `at`, sorted by name, without reading the rows of those
+    /// `label_sets` lists (a set written before it existed is counted from its rows).
+    pub fn label_set_infos(&self, at: &At) -> Result<Vec<LabelSetInfo>> {
+        let (lv, lsv) = self.resolve_labels(at)?;
+        let (mut out, legacy) = self.label_set_index(lv, lsv)?;
+        for name in legacy {
+            out.push(self.label_set(at, &name)?.info());
+        }
+        out.sort_by(|a, b| a.header.name.cmp(&b.header.name));
+        Ok(out)
+    }
+
+    /// One label set's rows as of `at`, ordered by session and frame; an error naming the
+    /// set when it does not resolve there. Rows of a build that never committed its
+    /// `label_sets` row are not among them.
+    pub fn labels(&self, at: &At, label_set: &str) -> Result<DataFrame> {
+        let (lv, rows) = self.label_set_rows(at, label_set)?;
+        self.label_rows(lv, label_set, &rows)
+    }
+
+    fn label_rows(&self, lv: Option<Version>, name: &str, rows: &Rows) -> Result<DataFrame> {
+        let only = Some(("label_set", name));
+        let df = self.read_partition("labels", &labels_spec(), lv, None, only)?;
+        let pe = |source| Error::Polars {
+            source,
+            path: self.root().join("labels"),
+        };
+        let build = match rows {
+            Rows::Build(info) => col("build_id").eq(lit(info.build_id.clone().unwrap_or_default())),
+            Rows::Legacy => col("build_id").is_null(),
+        };
+        df.lazy()
+            .filter(col("label_set").eq(lit(name.to_owned())).and(build))
+            .sort(["session_id", "frame_index"], Default::default())
+            .collect()
+            .map_err(pe)
+    }
+
     /// The `sessions` rows as of `at`, one per session id (the first written wins), in the
     /// table's order.
     pub fn session_records(&self, at: &At) -> Result<Vec<SessionRecord>> {
@@ -355,13 +532,41 @@ impl Catalog {
     /// Label set `name` as of `at`: its header and its rows ordered by session and frame; an
     /// error naming the set when it does not resolve there.
     pub fn label_set(&self, at: &At, name: &str) -> Result<LabelSet> {
-        label_set(&self.labels(at, name)?, name)
+        let (lv, rows) = self.label_set_rows(at, name)?;
+        let df = self.label_rows(lv, name, &rows)?;
+        let header = match rows {
+            Rows::Build(info) => Some(info.header),
+            Rows::Legacy => None,
+        };
+        label_set(&df, name, header)
     }
 
-    /// Appends label set `set` in one commit; refuses a name that exists.
+    /// Appends label set `set`: its rows in one commit, then its `label_sets` row in another,
+    /// the commit point (a build killed between leaves rows no reader shows); refuses a name
+    /// that exists. Returns the `labels` version holding the rows.
     pub fn append_label_set(&self, set: &LabelSet) -> Result<Version> {
-        let rows: Vec<_> = set.rows.iter().map(|r| r.values(&set.header)).collect();
-        self.append_labels(&set.header.name, &rows)
+        let name = &set.header.name;
+        crate::names::check_name("label set", name)?;
+        let _lock = self.writer_lock("labels")?;
+        if self.label_sets(&At::Latest)?.iter().any(|s| s == name) {
+            return Err(Error::LabelSetExists { name: name.clone() });
+        }
+        // Unique among builds: one process builds one set at a time, under the lock.
+        let build_id = format!("{:x}-{}", crate::catalog::now_ms(), std::process::id());
+        self.rt.block_on(async {
+            // A table written before `label_sets` existed may not take a null `stats`.
+            let stats_on_rows = self.column_required("labels", "stats").await?;
+            let rows: Vec<_> = set
+                .rows
+                .iter()
+                .map(|r| r.values(&set.header, &build_id, stats_on_rows))
+                .collect();
+            let lv = self.append_rows(&labels_spec(), &rows, "label").await?;
+            let head = set.info().values(&build_id, crate::catalog::now_ms());
+            self.append_rows(&label_sets_spec(), &[head], "label set")
+                .await?;
+            Ok(lv)
+        })
     }
 }
 

@@ -160,7 +160,8 @@ pub struct SessionBatch {
     pub frames: Vec<FrameRecord>,
 }
 
-/// What every row of one label set shares: its name, how and from what it was built.
+/// What every row of one label set shares: its name, how and from what it was built. Stored
+/// once, as the set's row of `label_sets`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LabelSetHeader {
     /// The set's name.
@@ -177,6 +178,29 @@ pub struct LabelSetHeader {
     pub stats_json: String,
     /// Version of the labeling.
     pub labeling_version: String,
+    /// The name (with its unit) of each position of a row's `state`; empty for a set written
+    /// before `label_sets` existed.
+    pub state_names: Vec<String>,
+    /// The same for `action` and `delta_state`.
+    pub action_names: Vec<String>,
+}
+
+/// A label set as `label_sets` lists it, without reading its rows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelSetInfo {
+    /// What its rows share.
+    pub header: LabelSetHeader,
+    /// Its build (`None` for a set written before `label_sets` existed, whose rows carry
+    /// the header themselves).
+    pub build_id: Option<String>,
+    /// Sessions labelled.
+    pub sessions: usize,
+    /// Rows.
+    pub frames: usize,
+    /// Rows whose action is a real step.
+    pub valid_frames: usize,
+    /// When it was committed, ms since the epoch (`None` for an older set).
+    pub created_at_ms: Option<i64>,
 }
 
 /// One row of `labels`: a frame's 11-D state, history and action (labeling's codec).
@@ -199,8 +223,15 @@ pub struct LabelRecord {
 }
 
 impl LabelRecord {
-    /// The row's values in `labels_spec` order, with its set's `header`.
-    pub fn values(&self, header: &LabelSetHeader) -> Vec<Value> {
+    /// The row's values in `labels_spec` order, for build `build_id` of its set `header`;
+    /// `stats_on_row` for a table written before `label_sets` existed, whose `stats` column
+    /// may not be null.
+    pub(crate) fn values(
+        &self,
+        header: &LabelSetHeader,
+        build_id: &str,
+        stats_on_row: bool,
+    ) -> Vec<Value> {
         vec![
             Value::Str(header.name.clone()),
             Value::Str(header.variant.clone()),
@@ -214,8 +245,37 @@ impl LabelRecord {
             Value::F64List(self.delta_state.clone()),
             Value::F64List(self.action.clone()),
             Value::Bool(self.valid),
-            Value::Str(header.stats_json.clone()),
+            if stats_on_row {
+                Value::Str(header.stats_json.clone())
+            } else {
+                Value::Null
+            },
             Value::Str(header.labeling_version.clone()),
+            Value::Str(build_id.to_owned()),
+        ]
+    }
+}
+
+impl LabelSetInfo {
+    /// The set's `label_sets` row in `label_sets_spec` order.
+    pub(crate) fn values(&self, build_id: &str, created_at_ms: i64) -> Vec<Value> {
+        let h = &self.header;
+        let n = |x: usize| Value::I64(x as i64);
+        vec![
+            Value::Str(h.name.clone()),
+            Value::Str(build_id.to_owned()),
+            Value::Str(h.variant.clone()),
+            Value::Str(h.snapshot.clone()),
+            Value::I64(h.snapshot_sessions_version),
+            Value::I64(h.snapshot_frames_version),
+            Value::Str(h.labeling_version.clone()),
+            Value::Str(h.stats_json.clone()),
+            Value::StrList(h.state_names.clone()),
+            Value::StrList(h.action_names.clone()),
+            n(self.sessions),
+            n(self.frames),
+            n(self.valid_frames),
+            Value::I64(created_at_ms),
         ]
     }
 }
@@ -227,4 +287,21 @@ pub struct LabelSet {
     pub header: LabelSetHeader,
     /// The rows.
     pub rows: Vec<LabelRecord>,
+}
+
+impl LabelSet {
+    /// What `label_sets` will list of it (no build yet).
+    pub(crate) fn info(&self) -> LabelSetInfo {
+        let mut sessions: Vec<&str> = self.rows.iter().map(|r| r.session_id.as_str()).collect();
+        sessions.sort_unstable();
+        sessions.dedup();
+        LabelSetInfo {
+            header: self.header.clone(),
+            build_id: None,
+            sessions: sessions.len(),
+            frames: self.rows.len(),
+            valid_frames: self.rows.iter().filter(|r| r.valid).count(),
+            created_at_ms: None,
+        }
+    }
 }

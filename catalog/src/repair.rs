@@ -44,7 +44,7 @@ pub struct OrphanFile {
 /// A file in a table's folder that no commit of the table's Delta log names.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StrayFile {
-    /// The table (`sessions`, `frames`, `labels`, `snapshots`).
+    /// The table (`sessions`, `frames`, `labels`, `label_sets`, `snapshots`).
     pub table: &'static str,
     /// The file.
     pub path: PathBuf,
@@ -53,7 +53,7 @@ pub struct StrayFile {
 }
 
 /// The catalog's Delta tables.
-const TABLES: [&str; 4] = ["sessions", "frames", "labels", "snapshots"];
+const TABLES: [&str; 5] = ["sessions", "frames", "labels", "label_sets", "snapshots"];
 
 /// Every data file any commit of a table's log adds, removes or names as change data: the
 /// paths relative to the table folder, percent-decoded as the log encodes them. A commit file

@@ -54,11 +54,7 @@ impl Threshold {
     /// Whether `value` fails against `limit`, as the gate decides (a value that could not
     /// be computed fails nothing).
     fn fails(&self, value: f64, limit: f64) -> bool {
-        if self.upper {
-            value > limit
-        } else {
-            value < limit
-        }
+        crate::quality::fails(self.upper, value, limit)
     }
 
     fn unit_suffix(&self) -> String {
@@ -412,6 +408,7 @@ fn head(catalog: &Catalog, at: &At, sessions: &[SessionRecord]) -> Result<String
         sessions: sv,
         frames: fv,
         labels: lv,
+        label_sets: lsv,
     } = versions;
     let mut ingest_versions: Vec<&str> =
         sessions.iter().map(|s| s.ingest_version.as_str()).collect();
@@ -428,11 +425,12 @@ fn head(catalog: &Catalog, at: &At, sessions: &[SessionRecord]) -> Result<String
          details{{border-top:1px solid #ddd;padding:6px 0}} summary{{cursor:pointer;font-size:15px}} \
          .thumb img{{height:120px;margin-right:6px;border:1px solid #ccc}} .meta{{color:#555;font-size:13px}}</style></head><body>\
          <h1>Mobile UMI — data quality</h1>\
-         <p class=\"meta\">Catalog <code>{}</code>, {what}: tables <code>sessions</code> v{sv}, <code>frames</code> v{fv}, <code>labels</code> {}. \
+         <p class=\"meta\">Catalog <code>{}</code>, {what}: tables <code>sessions</code> v{sv}, <code>frames</code> v{fv}, <code>labels</code> {}, <code>label_sets</code> {}. \
          Written {} by mumi {}; sessions ingested by ingest {}.</p>\
          <p><b>{}</b> sessions, <b class=\"ok\">{accepted}</b> accepted, <b class=\"bad\">{}</b> rejected; <b>{:.1} %</b> of {:.1} s of recorded time passed.</p>",
         esc(&catalog.root().display().to_string()),
         lv.map_or("(none)".to_owned(), |v| format!("v{v}")),
+        lsv.map_or("(none)".to_owned(), |v| format!("v{v}")),
         utc(now_ms()),
         env!("CARGO_PKG_VERSION"),
         esc(&ingest_versions.join(", ")),
@@ -498,34 +496,33 @@ fn gate_table(sessions: &[SessionRecord], gates: &[Gate]) -> String {
     html
 }
 
-/// Each label set as of `at`: its frame, snapshot, sessions, frames and valid frames.
+/// Each label set as of `at`: its frame, snapshot, sessions, frames and valid frames, as
+/// `label_sets` lists them.
 fn label_sets(catalog: &Catalog, at: &At) -> Result<String> {
-    let names = catalog.label_sets(at)?;
+    let sets = catalog.label_set_infos(at)?;
     let mut html = String::from("<h2>Label sets</h2>");
-    if names.is_empty() {
+    if sets.is_empty() {
         html.push_str("<p class=\"meta\">none</p>");
         return Ok(html);
     }
     html.push_str(
-        "<table><tr><th>label set</th><th>variant</th><th>built from</th><th>sessions</th><th>frames</th><th>valid</th><th>labeling</th></tr>",
+        "<table><tr><th>label set</th><th>variant</th><th>built from</th><th>sessions</th><th>frames</th><th>valid</th><th>labeling</th><th>built</th></tr>",
     );
-    for name in names {
-        let set = catalog.label_set(at, &name)?;
-        let mut ids: Vec<&str> = set.rows.iter().map(|r| r.session_id.as_str()).collect();
-        ids.dedup();
-        let valid = set.rows.iter().filter(|r| r.valid).count();
+    for set in sets {
         let h = &set.header;
         let _ = write!(
             html,
-            "<tr><td><code>{}</code></td><td>{}</td><td>snapshot <code>{}</code> (sessions v{}, frames v{})</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{valid}</td><td>{}</td></tr>",
+            "<tr><td><code>{}</code></td><td>{}</td><td>snapshot <code>{}</code> (sessions v{}, frames v{})</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td>{}</td><td>{}</td></tr>",
             esc(&h.name),
             esc(&h.variant),
             esc(&h.snapshot),
             h.snapshot_sessions_version,
             h.snapshot_frames_version,
-            ids.len(),
-            set.rows.len(),
-            esc(&h.labeling_version)
+            set.sessions,
+            set.frames,
+            set.valid_frames,
+            esc(&h.labeling_version),
+            set.created_at_ms.map_or("—".to_owned(), utc),
         );
     }
     html.push_str("</table>");

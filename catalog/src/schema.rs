@@ -175,9 +175,12 @@ fn build_frames_spec() -> TableSpec {
     }
 }
 
-/// The `labels` table: one row per frame and label set, partitioned by label set. Each row
-/// carries its set's variant, normalisation statistics (JSON) and the snapshot (with its
-/// table versions) the set was built from.
+/// The `labels` table: one row per frame and label set, partitioned by label set. A row is
+/// visible only with its set's row in `label_sets` (same `label_set` and `build_id`): a build
+/// commits its rows first and its `label_sets` row last, so a build killed between the two
+/// leaves nothing visible. Rows written before `label_sets` existed have a null `build_id`
+/// and carry the set's columns themselves (variant, snapshot, `stats` on every row): they
+/// read as they always did.
 pub fn labels_spec() -> TableSpec {
     use ColumnType::*;
     TableSpec {
@@ -195,10 +198,40 @@ pub fn labels_spec() -> TableSpec {
             ("delta_state", F64List, false),
             ("action", F64List, false),
             ("valid", Bool, false),
-            ("stats", Str, false),
+            // Null from `label_sets` on: the set's statistics are its row there.
+            ("stats", Str, true),
             ("labeling_version", Str, false),
+            ("build_id", Str, true),
         ],
         partition_by: vec!["label_set"],
+    }
+}
+
+/// The `label_sets` table: one row per label set, the commit point of its build. What every
+/// row of the set shares: how and from what it was built, its normalisation statistics (JSON
+/// `mumi_labeling::Stats`), the name of each position of the `state`, `delta_state` and
+/// `action` lists (`state_names`; `action_names`, which `delta_state` shares) and its counts.
+pub fn label_sets_spec() -> TableSpec {
+    use ColumnType::*;
+    TableSpec {
+        name: "label_sets",
+        columns: vec![
+            ("label_set", Str, false),
+            ("build_id", Str, false),
+            ("variant", Str, false),
+            ("snapshot", Str, false),
+            ("snapshot_sessions_version", I64, false),
+            ("snapshot_frames_version", I64, false),
+            ("labeling_version", Str, false),
+            ("stats", Str, false),
+            ("state_names", StrList, false),
+            ("action_names", StrList, false),
+            ("sessions", I64, false),
+            ("frames", I64, false),
+            ("valid_frames", I64, false),
+            ("created_at_ms", I64, false),
+        ],
+        partition_by: vec![],
     }
 }
 
@@ -213,6 +246,8 @@ pub fn snapshots_spec() -> TableSpec {
             ("sessions_version", I64, false),
             ("frames_version", I64, false),
             ("labels_version", I64, true),
+            // Null in snapshots taken before `label_sets` existed.
+            ("label_sets_version", I64, true),
         ],
         partition_by: vec![],
     }

@@ -247,6 +247,8 @@ fn typed_reads_return_the_records_written() {
             snapshot_frames_version: 2,
             stats_json: "{}".into(),
             labeling_version: "test".into(),
+            state_names: vec!["x".into(); 11],
+            action_names: vec!["dx".into(); 11],
         },
         rows: (0..3)
             .map(|i| LabelRecord {

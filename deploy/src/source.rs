@@ -133,6 +133,8 @@ pub struct ReplayPolicy {
     delay_s: f64,
     stall_after_s: Option<f64>,
     name: String,
+    /// Whether requests carry the cameras (for a recording; the replay does not use them).
+    images: bool,
 }
 
 /// One session of a label set, as a replay reads it.
@@ -257,6 +259,7 @@ impl ReplayPolicy {
             delay_s,
             stall_after_s: None,
             name: name.into(),
+            images: false,
         }
     }
 
@@ -270,7 +273,15 @@ impl ReplayPolicy {
             delay_s,
             stall_after_s: None,
             name: name.into(),
+            images: false,
         }
+    }
+
+    /// Asks for the cameras at every request, which it does not use, so that a recording of
+    /// the replay shows what the robot saw.
+    pub fn observing_images(mut self, on: bool) -> Self {
+        self.images = on;
+        self
     }
 
     /// Never answers after `t_s` (a stalled policy).
@@ -297,7 +308,7 @@ impl ReplayPolicy {
 
 impl ChunkSource for ReplayPolicy {
     fn needs_images(&self) -> bool {
-        false
+        self.images
     }
 
     fn variant(&self) -> Variant {

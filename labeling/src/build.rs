@@ -6,6 +6,7 @@ use mumi_catalog::{
 use mumi_kinematics::{Isometry3, Se2, Translation3, UnitQuaternion};
 use nalgebra::Quaternion;
 
+use crate::codec::{ACTION_NAMES, STATE_NAMES};
 use crate::labels::{FrameInput, SessionLabels, Stats, Variant, label_session};
 
 /// Version of the labeling, stored with every label.
@@ -227,6 +228,8 @@ pub fn build_label_set(
         snapshot_frames_version: pinned.versions.frames as i64,
         stats_json: serde_json::to_string(&stats).unwrap_or_default(),
         labeling_version: LABELING_VERSION.into(),
+        state_names: STATE_NAMES.iter().map(|n| n.to_string()).collect(),
+        action_names: ACTION_NAMES.iter().map(|n| n.to_string()).collect(),
     };
     let rows: Vec<LabelRecord> = per_session
         .iter()

@@ -257,22 +257,25 @@ struct LabelSetRow {
     snapshot: String,
     sessions: usize,
     frames: usize,
+    valid_frames: usize,
+    /// When it was built (UTC), where the catalog knows it.
+    built_at: Option<String>,
 }
 
 fn labels(catalog: &Catalog, at: &At, json: bool) -> anyhow::Result<()> {
-    let mut rows = Vec::new();
-    for name in catalog.label_sets(at)? {
-        let set = catalog.label_set(at, &name)?;
-        let mut sessions: Vec<&str> = set.rows.iter().map(|r| r.session_id.as_str()).collect();
-        sessions.dedup();
-        rows.push(LabelSetRow {
-            sessions: sessions.len(),
-            frames: set.rows.len(),
-            name,
-            variant: set.header.variant,
-            snapshot: set.header.snapshot,
-        });
-    }
+    let rows: Vec<LabelSetRow> = catalog
+        .label_set_infos(at)?
+        .into_iter()
+        .map(|i| LabelSetRow {
+            name: i.header.name,
+            variant: i.header.variant,
+            snapshot: i.header.snapshot,
+            sessions: i.sessions,
+            frames: i.frames,
+            valid_frames: i.valid_frames,
+            built_at: i.created_at_ms.map(utc),
+        })
+        .collect();
     if json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
@@ -290,6 +293,10 @@ fn labels(catalog: &Catalog, at: &At, json: bool) -> anyhow::Result<()> {
         column("built_from", &|r| r.snapshot.clone()),
         column("sessions", &|r| r.sessions.to_string()),
         column("frames", &|r| r.frames.to_string()),
+        column("valid", &|r| r.valid_frames.to_string()),
+        column("built_at", &|r| {
+            r.built_at.clone().unwrap_or_else(|| "-".into())
+        }),
     ])?;
     print_table(&table);
     Ok(())
@@ -363,11 +370,12 @@ fn snapshot(catalog: &Catalog, command: SnapshotCommand) -> anyhow::Result<()> {
         SnapshotCommand::Create { name } => {
             let s = catalog.create_snapshot(&name)?;
             println!(
-                "snapshot {} = sessions v{}, frames v{}, labels v{}",
+                "snapshot {} = sessions v{}, frames v{}, labels v{}, label_sets v{}",
                 s.name,
                 s.versions.sessions,
                 s.versions.frames,
-                s.versions.labels.unwrap_or(0)
+                s.versions.labels.unwrap_or(0),
+                s.versions.label_sets.unwrap_or(0)
             );
         }
         SnapshotCommand::Ls { json } => {
@@ -381,6 +389,7 @@ fn snapshot(catalog: &Catalog, command: SnapshotCommand) -> anyhow::Result<()> {
                             "sessions_version": s.versions.sessions,
                             "frames_version": s.versions.frames,
                             "labels_version": s.versions.labels,
+                            "label_sets_version": s.versions.label_sets,
                             "created_at_ms": s.created_at_ms,
                             "created_utc": utc(s.created_at_ms),
                         })
@@ -415,6 +424,17 @@ fn snapshot(catalog: &Catalog, command: SnapshotCommand) -> anyhow::Result<()> {
                     snaps
                         .iter()
                         .map(|s| s.versions.labels.map_or("-".into(), |v| format!("v{v}")))
+                        .collect(),
+                ),
+                col(
+                    "label_sets",
+                    snaps
+                        .iter()
+                        .map(|s| {
+                            s.versions
+                                .label_sets
+                                .map_or("-".into(), |v| format!("v{v}"))
+                        })
                         .collect(),
                 ),
                 col(

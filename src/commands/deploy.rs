@@ -382,7 +382,9 @@ fn run_episode(
             let labels = ReplayLabels::from_catalog(root, label_set, None, id)?;
             cfg.check_grid_period(labels.grid_period_s)
                 .with_context(|| format!("replaying session {id}"))?;
-            Some(ReplayPolicy::of_labels(id, labels, cfg.latency.network_s))
+            // With a recording, the cameras are rendered as for a learned policy.
+            let replay = ReplayPolicy::of_labels(id, labels, cfg.latency.network_s);
+            Some(replay.observing_images(a.rrd.is_some()))
         }
         _ => None,
     };
