@@ -106,6 +106,37 @@ fn a_pinned_label_set_exports_as_a_lerobot_v3_dataset() {
         .into_no_null_iter()
         .collect();
     assert_eq!(from, [0, length[0]]);
+    // Per-episode image stats, (3, 1, 1) per channel as LeRobot writes them; their
+    // frame-weighted means are stats.json's.
+    let means = episodes
+        .column("stats/observation.images.chest/mean")
+        .unwrap()
+        .as_materialized_series()
+        .clone();
+    let episode_mean = |e: usize, ch: usize| -> f64 {
+        let per_channel = means.list().unwrap().get_as_series(e).unwrap();
+        let row = per_channel.list().unwrap().get_as_series(ch).unwrap();
+        let v = row.list().unwrap().get_as_series(0).unwrap();
+        v.f64().unwrap().get(0).unwrap()
+    };
+    let counts = episodes
+        .column("stats/observation.images.chest/count")
+        .unwrap()
+        .as_materialized_series()
+        .clone();
+    let count = |e: usize| -> f64 {
+        let c = counts.list().unwrap().get_as_series(e).unwrap();
+        c.f64().unwrap().get(0).unwrap()
+    };
+    assert_eq!([count(0), count(1)], [length[0] as f64, length[1] as f64]);
+    for ch in 0..3 {
+        let m = (episode_mean(0, ch) * count(0) + episode_mean(1, ch) * count(1))
+            / (count(0) + count(1));
+        let want = stats["observation.images.chest"]["mean"][ch][0][0]
+            .as_f64()
+            .unwrap();
+        assert!((0.0..=1.0).contains(&m) && (m - want).abs() < 1e-9, "{m} vs {want}");
+    }
     assert_eq!(
         (length[0] + length[1]) as usize,
         set.rows.len(),

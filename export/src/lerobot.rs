@@ -186,6 +186,8 @@ struct EpisodeMeta {
     from: usize,
     data_file: (usize, usize),
     stats: BTreeMap<&'static str, Moments>,
+    /// Per camera, the episode's per-channel pixel moments (in [0, 1]).
+    image_stats: BTreeMap<&'static str, Moments>,
 }
 
 /// The numeric features: key, dimension names (`None`: a scalar).
@@ -527,6 +529,7 @@ pub fn export_lerobot(
                 ))
             })?);
         }
+        let mut image_stats: BTreeMap<&'static str, Moments> = BTreeMap::new();
         for (key, camera) in CAMERAS {
             let jpegs: Vec<&[u8]> = picked
                 .iter()
@@ -551,6 +554,7 @@ pub fn export_lerobot(
                 .entry(key)
                 .or_insert_with(|| Moments::new(3))
                 .merge(&m);
+            image_stats.insert(key, m);
         }
 
         // The numeric columns and their per-episode stats.
@@ -604,6 +608,7 @@ pub fn export_lerobot(
             from: frames_total,
             data_file: chunk_file(data_file),
             stats,
+            image_stats,
         });
         frames_total += rows.len();
         data.append(c);
@@ -870,6 +875,48 @@ fn write_episodes(out: &Path, metas: &[EpisodeMeta], fps: u32) -> Result<()> {
                 Arc::new(a),
             );
         }
+    }
+    // Per-episode image stats, shaped `(3, 1, 1)` per channel as LeRobot writes them (and as
+    // `stats.json` holds the dataset's); `count` is the episode's frames, as there.
+    for (key, _) in CAMERAS {
+        type Stat = fn(&Moments) -> Vec<f64>;
+        let stats: [(&str, Stat); 4] = [
+            ("min", |m| m.min.clone()),
+            ("max", |m| m.max.clone()),
+            ("mean", Moments::mean),
+            ("std", Moments::std),
+        ];
+        for (stat, f) in stats {
+            let mut b = ListBuilder::new(ListBuilder::new(ListBuilder::new(
+                deltalake_core::arrow::array::Float64Builder::new(),
+            )));
+            for m in metas {
+                for v in m.image_stats.get(key).map(f).unwrap_or_default() {
+                    b.values().values().values().append_value(v);
+                    b.values().values().append(true);
+                    b.values().append(true);
+                }
+                b.append(true);
+            }
+            let a = b.finish();
+            push(
+                format!("stats/{key}/{stat}"),
+                a.data_type().clone(),
+                Arc::new(a),
+            );
+        }
+        let mut b = ListBuilder::new(deltalake_core::arrow::array::Float64Builder::new());
+        for m in metas {
+            let n = m.image_stats.get(key).map_or(0, |m| m.count);
+            b.values().append_value(n as f64);
+            b.append(true);
+        }
+        let a = b.finish();
+        push(
+            format!("stats/{key}/count"),
+            a.data_type().clone(),
+            Arc::new(a),
+        );
     }
     push(
         "mumi/session_id".into(),
