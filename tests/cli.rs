@@ -120,6 +120,42 @@ fn listings_errors_and_pipes_behave() {
     assert_eq!(e.matches("No such file or directory").count(), 1, "{e}");
     assert!(e.contains("/nonexistent/run"), "{e}");
 
+    // A label set asked of a snapshot taken before it was built: named as such, with the
+    // snapshots that do pin it.
+    let run = d.join("run").display().to_string();
+    let e = fails(&[
+        "train",
+        "--catalog",
+        &c,
+        "--snapshot",
+        "raw",
+        "--labels",
+        "chest",
+        "--out",
+        &run,
+    ]);
+    assert!(
+        e.contains("built after snapshot \"raw\"") && e.contains("pinned"),
+        "{e}"
+    );
+    // A negative number is a value, refused for what it is.
+    let e = fails(&[
+        "deploy",
+        "sim",
+        "--catalog",
+        &c,
+        "--labels",
+        "chest",
+        "--policy",
+        "replay:all",
+        "--latency-ms",
+        "-50",
+    ]);
+    assert!(
+        e.contains("--latency-ms") && e.contains("-0.05") && !e.contains("unexpected argument"),
+        "{e}"
+    );
+
     // A missing source is refused before the catalog folder is created.
     let fresh = d.join("fresh");
     let e = fails(&[

@@ -135,7 +135,10 @@ fn a_pinned_label_set_exports_as_a_lerobot_v3_dataset() {
         let want = stats["observation.images.chest"]["mean"][ch][0][0]
             .as_f64()
             .unwrap();
-        assert!((0.0..=1.0).contains(&m) && (m - want).abs() < 1e-9, "{m} vs {want}");
+        assert!(
+            (0.0..=1.0).contains(&m) && (m - want).abs() < 1e-9,
+            "{m} vs {want}"
+        );
     }
     assert_eq!(
         (length[0] + length[1]) as usize,

@@ -95,6 +95,19 @@ pub enum Error {
         /// The name.
         name: String,
     },
+    /// A label set that exists, but was built after the snapshot it was asked of.
+    #[error(
+        "label set {name:?} was built after snapshot {snapshot:?}, which does not pin it; pin it with a new snapshot (`mumi catalog snapshot create NAME`){}",
+        if pinned_by.is_empty() { String::new() } else { format!(" or read it as of {}", pinned_by.join(", ")) }
+    )]
+    LabelSetAfterSnapshot {
+        /// The name.
+        name: String,
+        /// The snapshot asked of.
+        snapshot: String,
+        /// The snapshots that pin it.
+        pinned_by: Vec<String>,
+    },
     /// A label set that does not resolve.
     #[error("no label set {name:?} at {path:?} (see `mumi label` to build one)")]
     NoLabelSet {

@@ -458,6 +458,22 @@ impl Catalog {
         if legacy.iter().any(|l| l == name) {
             return Ok((lv, Rows::Legacy));
         }
+        if let At::Snapshot(snapshot) = at
+            && self.label_sets(&At::Latest)?.iter().any(|s| s == name)
+        {
+            let mut pinned_by = Vec::new();
+            for s in self.snapshots()? {
+                let at = At::Snapshot(s.name.clone());
+                if self.label_sets(&at)?.iter().any(|n| n == name) {
+                    pinned_by.push(s.name);
+                }
+            }
+            return Err(Error::LabelSetAfterSnapshot {
+                name: name.into(),
+                snapshot: snapshot.clone(),
+                pinned_by,
+            });
+        }
         Err(Error::NoLabelSet {
             name: name.into(),
             path: self.root().join("labels"),
