@@ -13,12 +13,24 @@ use crate::task::Task;
 use crate::world::layout;
 use crate::{Error, Result};
 
+/// Where the hand is carried, in the body frame, m.
+const CARRY_POS_M: [f64; 3] = [0.32, -0.18, -0.28];
+
 /// The hand held in front of the body, camera pitched down: walking with it.
 pub const CARRY: HandTarget = HandTarget::Body {
-    pos_m: [0.32, -0.18, -0.28],
+    pos_m: CARRY_POS_M,
     yaw_rad: 0.0,
     pitch_rad: 0.55,
 };
+
+/// The hand carried where [`CARRY`] holds it, its camera turned to look at `target_m` (`G`,
+/// m): an object sighted on the way to it.
+pub fn sight(target_m: [f64; 3]) -> HandTarget {
+    HandTarget::LookAt {
+        pos_m: CARRY_POS_M,
+        target_m,
+    }
+}
 
 /// The hand camera shown to the board from in front of the body.
 pub fn show_board() -> HandTarget {
@@ -186,7 +198,10 @@ pub fn script(scene: &SceneSpec, rng: &mut impl Rng) -> Result<TaskScript> {
             let bag = object("tea_bag")?;
             let cup = place_target("tea_bag")?;
             let turn = -0.45;
-            steps.extend(walk_to(start, stand_a).map(|s| s.with_hand(CARRY)));
+            // Walking to the table, the operator keeps the tea bag in the gripper camera's
+            // view, as a UMI operator sights the object before reaching for it: the bag is
+            // the size of a few pixels to the chest camera, and only this view resolves it.
+            steps.extend(walk_to(start, stand_a).map(|s| s.with_hand(sight(bag))));
             steps.extend([
                 Step::hand(2.0, grip([bag[0] - 0.02, bag[1], bag[2] + 0.08], 0.0, 0.9)),
                 Step::hand(1.2, grip([bag[0], bag[1], bag[2] + 0.005], 0.0, 0.9)),
