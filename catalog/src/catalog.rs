@@ -702,13 +702,14 @@ impl Catalog {
             .and_then(|c| c.str().cloned())
             .map_err(pe)?;
         let i64col = |n: &str| df.column(n).and_then(|c| c.i64().cloned()).map_err(pe);
-        let (created, sv, fv, lv) = (
+        // A column the table gained later reads as nulls of its type (`read_table`).
+        let (created, sv, fv, lv, lsv) = (
             i64col("created_at_ms")?,
             i64col("sessions_version")?,
             i64col("frames_version")?,
             i64col("labels_version")?,
+            i64col("label_sets_version")?,
         );
-        let lsv = crate::read::Columns::new(&df, "snapshots").opt_i64s("label_sets_version")?;
         let mut out: Vec<Snapshot> = (0..df.height())
             .map(|i| Snapshot {
                 name: names.get(i).unwrap_or_default().to_owned(),
@@ -717,7 +718,7 @@ impl Catalog {
                     sessions: sv.get(i).unwrap_or(0).max(0) as Version,
                     frames: fv.get(i).unwrap_or(0).max(0) as Version,
                     labels: lv.get(i).map(|v| v.max(0) as Version),
-                    label_sets: lsv[i].map(|v| v.max(0) as Version),
+                    label_sets: lsv.get(i).map(|v| v.max(0) as Version),
                 },
             })
             .collect();

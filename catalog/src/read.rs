@@ -57,7 +57,7 @@ impl<'a> Columns<'a> {
     }
 
     /// Optional strings; a column the table does not have reads as all `None`.
-    pub(crate) fn opt_strs(&self, name: &str) -> Result<Vec<Option<String>>> {
+    fn opt_strs(&self, name: &str) -> Result<Vec<Option<String>>> {
         let Ok(c) = self.df.column(name) else {
             return Ok(vec![None; self.df.height()]);
         };
@@ -72,7 +72,7 @@ impl<'a> Columns<'a> {
     }
 
     /// Optional integers; a column the table does not have reads as all `None`.
-    pub(crate) fn opt_i64s(&self, name: &str) -> Result<Vec<Option<i64>>> {
+    fn opt_i64s(&self, name: &str) -> Result<Vec<Option<i64>>> {
         let Ok(c) = self.df.column(name) else {
             return Ok(vec![None; self.df.height()]);
         };
