@@ -827,13 +827,7 @@ mod tests {
         let duration = old.columns.remove(d);
         old.columns.insert(4, duration);
         {
-            let cat = Catalog {
-                root: std::fs::canonicalize(dir.path()).unwrap(),
-                rt: tokio::runtime::Builder::new_current_thread()
-                    .enable_all()
-                    .build()
-                    .unwrap(),
-            };
+            let cat = bare_catalog(dir.path());
             for spec in [old.clone(), frames_spec(), snapshots_spec(), labels_spec()] {
                 cat.ensure(&spec).unwrap();
             }
@@ -944,6 +938,17 @@ mod tests {
         assert!(!outside.exists());
     }
 
+    /// A catalog at `root` with none of its tables created (a test lays them out itself).
+    fn bare_catalog(root: &Path) -> Catalog {
+        Catalog {
+            root: std::fs::canonicalize(root).unwrap(),
+            rt: tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .unwrap(),
+        }
+    }
+
     /// A label set of `n` rows of one session named `name`.
     fn label_set(name: &str, n: i32) -> crate::LabelSet {
         crate::LabelSet {
@@ -991,13 +996,7 @@ mod tests {
         }
         let legacy = label_set("old", 2);
         {
-            let cat = Catalog {
-                root: std::fs::canonicalize(dir.path()).unwrap(),
-                rt: tokio::runtime::Builder::new_current_thread()
-                    .enable_all()
-                    .build()
-                    .unwrap(),
-            };
+            let cat = bare_catalog(dir.path());
             for spec in [
                 sessions_spec(),
                 frames_spec(),

@@ -496,7 +496,8 @@ impl Catalog {
         let (lv, lsv) = self.resolve_labels(at)?;
         let (mut out, legacy) = self.label_set_index(lv, lsv)?;
         for name in legacy {
-            out.push(self.label_set(at, &name)?.info());
+            let df = self.label_rows(lv, &name, &Rows::Legacy)?;
+            out.push(label_set(&df, &name, None)?.info());
         }
         out.sort_by(|a, b| a.header.name.cmp(&b.header.name));
         Ok(out)

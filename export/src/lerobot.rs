@@ -851,72 +851,54 @@ fn write_episodes(out: &Path, metas: &[EpisodeMeta], fps: u32) -> Result<()> {
         DataType::Int64,
         int(&|_| 0),
     );
-    // Flattened per-episode stats of the numeric features.
-    for (key, _, _) in numeric_features() {
-        type Stat = fn(&Moments) -> Vec<f64>;
-        let stats: [(&str, Stat); 5] = [
-            ("min", |m| m.min.clone()),
-            ("max", |m| m.max.clone()),
-            ("mean", Moments::mean),
-            ("std", Moments::std),
-            ("count", |m| vec![m.count as f64]),
-        ];
+    // Flattened per-episode stats: a numeric feature's as lists, an image's shaped `(3, 1, 1)`
+    // per channel as LeRobot writes them (and as `stats.json` holds the dataset's); `count` is
+    // the episode's frames either way.
+    type Stat = fn(&Moments) -> Vec<f64>;
+    let stats: [(&str, Stat); 5] = [
+        ("min", |m| m.min.clone()),
+        ("max", |m| m.max.clone()),
+        ("mean", Moments::mean),
+        ("std", Moments::std),
+        ("count", |m| vec![m.count as f64]),
+    ];
+    let numeric = numeric_features()
+        .into_iter()
+        .map(|(key, _, _)| (key, false));
+    let images = CAMERAS.iter().map(|(key, _)| (*key, true));
+    for (key, image) in numeric.chain(images) {
         for (stat, f) in stats {
-            let mut b = ListBuilder::new(deltalake_core::arrow::array::Float64Builder::new());
-            for m in metas {
-                let v = m.stats.get(key).map(f).unwrap_or_default();
-                b.values().append_slice(&v);
-                b.append(true);
-            }
-            let a = b.finish();
-            push(
-                format!("stats/{key}/{stat}"),
-                a.data_type().clone(),
-                Arc::new(a),
-            );
-        }
-    }
-    // Per-episode image stats, shaped `(3, 1, 1)` per channel as LeRobot writes them (and as
-    // `stats.json` holds the dataset's); `count` is the episode's frames, as there.
-    for (key, _) in CAMERAS {
-        type Stat = fn(&Moments) -> Vec<f64>;
-        let stats: [(&str, Stat); 4] = [
-            ("min", |m| m.min.clone()),
-            ("max", |m| m.max.clone()),
-            ("mean", Moments::mean),
-            ("std", Moments::std),
-        ];
-        for (stat, f) in stats {
-            let mut b = ListBuilder::new(ListBuilder::new(ListBuilder::new(
-                deltalake_core::arrow::array::Float64Builder::new(),
-            )));
-            for m in metas {
-                for v in m.image_stats.get(key).map(f).unwrap_or_default() {
-                    b.values().values().values().append_value(v);
-                    b.values().values().append(true);
-                    b.values().append(true);
+            let per_episode = metas.iter().map(|m| {
+                let moments = if image {
+                    m.image_stats.get(key)
+                } else {
+                    m.stats.get(key)
+                };
+                moments.map(f).unwrap_or_default()
+            });
+            let a: ArrayRef = if image && stat != "count" {
+                let mut b = ListBuilder::new(ListBuilder::new(ListBuilder::new(
+                    deltalake_core::arrow::array::Float64Builder::new(),
+                )));
+                for v in per_episode {
+                    for x in v {
+                        b.values().values().values().append_value(x);
+                        b.values().values().append(true);
+                        b.values().append(true);
+                    }
+                    b.append(true);
                 }
-                b.append(true);
-            }
-            let a = b.finish();
-            push(
-                format!("stats/{key}/{stat}"),
-                a.data_type().clone(),
-                Arc::new(a),
-            );
+                Arc::new(b.finish())
+            } else {
+                let mut b = ListBuilder::new(deltalake_core::arrow::array::Float64Builder::new());
+                for v in per_episode {
+                    b.values().append_slice(&v);
+                    b.append(true);
+                }
+                Arc::new(b.finish())
+            };
+            push(format!("stats/{key}/{stat}"), a.data_type().clone(), a);
         }
-        let mut b = ListBuilder::new(deltalake_core::arrow::array::Float64Builder::new());
-        for m in metas {
-            let n = m.image_stats.get(key).map_or(0, |m| m.count);
-            b.values().append_value(n as f64);
-            b.append(true);
-        }
-        let a = b.finish();
-        push(
-            format!("stats/{key}/count"),
-            a.data_type().clone(),
-            Arc::new(a),
-        );
     }
     push(
         "mumi/session_id".into(),
