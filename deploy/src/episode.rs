@@ -149,8 +149,16 @@ pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
                 (mumi_sim::Goal::Grasp { .. }, None) => "; never closed".to_owned(),
                 _ => String::new(),
             };
+            let offset = g.closest_offset_m.map_or(String::new(), |[x, y, z]| {
+                format!(
+                    " (target {:+.1} cm ahead, {:+.1} left, {:+.1} up)",
+                    100.0 * x,
+                    100.0 * y,
+                    100.0 * z
+                )
+            });
             format!(
-                "{how} before {}: closest {:.1} cm, final {:.1} cm{closed}",
+                "{how} before {}: closest {:.1} cm{offset}, final {:.1} cm{closed}",
                 g.label,
                 100.0 * g.closest_m,
                 100.0 * g.distance_m
@@ -192,6 +200,36 @@ pub struct Aggregate {
     /// Failed episodes by the first sub-goal they missed (`timed out before press switch`
     /// counts under `press switch`), most frequent first.
     pub failure_modes: Vec<(String, usize)>,
+    /// For each failure mode, in [`failure_modes`](Self::failure_modes)' order: where its
+    /// target lay at the closest approach (the missed sub-goal's
+    /// [`closest_offset_m`](GoalStatus::closest_offset_m), body frame). A mean far from
+    /// zero against its spread is a systematic miss (a reach that stops short, or passes
+    /// to one side), not scatter.
+    #[serde(default)]
+    pub miss_offsets: Vec<MissOffset>,
+}
+
+/// Where a failure mode's target lay from the relevant point at the closest approach, over
+/// the episodes that failed there: body frame (x forward, y left, z up), m.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MissOffset {
+    /// The failure mode (the missed sub-goal's label).
+    pub mode: String,
+    /// Episodes with an offset.
+    pub episodes: usize,
+    /// Per axis: ahead, left, up, m.
+    pub offset_m: [MeanStd; 3],
+}
+
+impl MissOffset {
+    /// `+3.1 ± 4.0 cm ahead, +9.2 ± 3.0 left, -5.2 ± 1.5 up`.
+    pub fn describe(&self) -> String {
+        let [x, y, z] = self.offset_m.map(|a| (100.0 * a.mean, 100.0 * a.std));
+        format!(
+            "{:+.1} ± {:.1} cm ahead, {:+.1} ± {:.1} left, {:+.1} ± {:.1} up",
+            x.0, x.1, y.0, y.1, z.0, z.1
+        )
+    }
 }
 
 /// The 95 % Wilson score interval of `k` successes in `n` trials.
@@ -238,8 +276,30 @@ impl Aggregate {
                 episodes.len(),
             ),
             failure_modes: failure_modes(episodes),
+            miss_offsets: miss_offsets(episodes),
         }
     }
+}
+
+/// [`Aggregate::miss_offsets`] of `episodes`.
+fn miss_offsets(episodes: &[EpisodeSummary]) -> Vec<MissOffset> {
+    failure_modes(episodes)
+        .into_iter()
+        .filter_map(|(mode, _)| {
+            let offsets: Vec<[f64; 3]> = episodes
+                .iter()
+                .filter(|e| !e.success)
+                .filter_map(|e| e.goals.iter().find(|g| !g.reached()))
+                .filter(|g| g.label == mode)
+                .filter_map(|g| g.closest_offset_m)
+                .collect();
+            (!offsets.is_empty()).then(|| MissOffset {
+                episodes: offsets.len(),
+                offset_m: [0, 1, 2].map(|k| MeanStd::of(offsets.iter().map(|o| o[k]))),
+                mode,
+            })
+        })
+        .collect()
 }
 
 fn failure_modes(episodes: &[EpisodeSummary]) -> Vec<(String, usize)> {
@@ -703,6 +763,7 @@ mod tests {
             closest_m: 0.05,
             distance_m: 0.4,
             closest_closed_m: closed,
+            closest_offset_m: None,
         };
         let grasp = || mumi_sim::Goal::Grasp {
             object: "tea_bag".into(),
@@ -718,7 +779,71 @@ mod tests {
             at_m: [0.0; 3],
             tolerance_m: 0.025,
         };
-        assert!(f(status(press, None)).ends_with("final 40.0 cm"));
+        assert!(f(status(press.clone(), None)).ends_with("final 40.0 cm"));
+        let short = GoalStatus {
+            closest_offset_m: Some([0.12, -0.03, 0.0]),
+            ..status(press, None)
+        };
+        assert!(f(short).contains("closest 5.0 cm (target +12.0 cm ahead, -3.0 left, +0.0 up)"),);
+    }
+
+    /// The failures' offsets are averaged per failure mode; successes and other modes do
+    /// not count.
+    #[test]
+    fn the_aggregate_says_where_each_failure_modes_target_lay() {
+        let goal = |label: &str, reached: bool, offset: [f64; 3]| GoalStatus {
+            goal: mumi_sim::Goal::Grasp {
+                object: label.into(),
+            },
+            label: label.into(),
+            reached_at_s: reached.then_some(1.0),
+            closest_m: 0.1,
+            distance_m: 0.2,
+            closest_closed_m: None,
+            closest_offset_m: Some(offset),
+        };
+        let episode = |goals: Vec<GoalStatus>| {
+            let success = goals.iter().all(GoalStatus::reached);
+            EpisodeSummary {
+                success,
+                duration_s: 10.0,
+                splices: 1,
+                i_star_mean: 1.0,
+                i_star_std: 0.0,
+                dropped_per_splice: 0.0,
+                backward_corrections: 0,
+                max_jerk: 0.0,
+                tracking_rmse_m: 0.0,
+                latency_ms: LatencyMs::default(),
+                deadline_misses: 0,
+                period_jitter_p99_ms: 0.0,
+                splice_overhead_ms: 0.0,
+                stop_ticks: 0,
+                outcome: if success { "success" } else { "timed_out" }.into(),
+                goals,
+                failure: None,
+            }
+        };
+        let episodes = [
+            episode(vec![goal("a", false, [0.02, 0.10, -0.04])]),
+            episode(vec![goal("a", false, [0.04, 0.06, -0.06])]),
+            episode(vec![goal("a", true, [0.0; 3]), goal("b", false, [0.5; 3])]),
+            episode(vec![goal("a", true, [0.9; 3])]),
+        ];
+        let g = Aggregate::of(&episodes);
+        assert_eq!(g.failure_modes, [("a".into(), 2), ("b".into(), 1)]);
+        let a = &g.miss_offsets[0];
+        assert_eq!((a.mode.as_str(), a.episodes), ("a", 2));
+        let mean = a.offset_m.map(|m| m.mean);
+        for (m, want) in mean.iter().zip([0.03, 0.08, -0.05]) {
+            assert!((m - want).abs() < 1e-12, "{mean:?}");
+        }
+        assert!((a.offset_m[1].std - 0.02).abs() < 1e-12);
+        assert_eq!(
+            a.describe(),
+            "+3.0 ± 1.0 cm ahead, +8.0 ± 2.0 left, -5.0 ± 1.0 up"
+        );
+        assert_eq!(g.miss_offsets[1].mode, "b");
     }
 
     #[test]

@@ -154,6 +154,13 @@ pub struct GoalStatus {
     /// grasp that closed too far from one that never closed.
     #[serde(default)]
     pub closest_closed_m: Option<f64>,
+    /// Where the target lay from the relevant point at the closest approach, in the body
+    /// frame then (x forward, y left, z up; a placement's is horizontal: z 0), m: the
+    /// object from the grip point (grasp), the target from the object (place), the switch
+    /// from the grip point (press). `None` before the first measurement. Tells a reach
+    /// that stops short from one that passes aside or above.
+    #[serde(default)]
+    pub closest_offset_m: Option<[f64; 3]>,
 }
 
 impl GoalStatus {
@@ -165,6 +172,7 @@ impl GoalStatus {
             closest_m: f64::INFINITY,
             distance_m: f64::INFINITY,
             closest_closed_m: None,
+            closest_offset_m: None,
         }
     }
 
@@ -534,25 +542,29 @@ impl SimRobot {
     /// Updates every goal's distance and closest approach.
     fn measure_goals(&mut self) {
         let grip = self.grip_point_m();
+        let body_from_world = self.world_from_body().rotation.inverse();
+        let closed = self.aperture < GRASP_APERTURE;
         for k in 0..self.goals.len() {
-            let d = match &self.goals[k].goal {
+            // The target from the relevant point, G (zero once a grasp holds its object).
+            let offset = match &self.goals[k].goal {
                 Goal::Grasp { object } => match self.object_index(object) {
-                    Some(i) if self.attached.is_some_and(|(a, _)| a == i) => 0.0,
-                    Some(i) => (self.objects[i].translation.vector - grip).norm(),
-                    None => f64::INFINITY,
+                    Some(i) if self.attached.is_some_and(|(a, _)| a == i) => Some(Vector3::zeros()),
+                    Some(i) => Some(self.objects[i].translation.vector - grip),
+                    None => None,
                 },
-                Goal::Place { object, at_m, .. } => match self.object_index(object) {
-                    Some(i) => {
-                        (self.objects[i].translation.vector.xy() - Vector3::from(*at_m).xy()).norm()
-                    }
-                    None => f64::INFINITY,
-                },
-                Goal::Press { at_m, .. } => (grip - Vector3::from(*at_m)).norm(),
+                Goal::Place { object, at_m, .. } => self.object_index(object).map(|i| {
+                    let d = Vector3::from(*at_m) - self.objects[i].translation.vector;
+                    Vector3::new(d.x, d.y, 0.0)
+                }),
+                Goal::Press { at_m, .. } => Some(Vector3::from(*at_m) - grip),
             };
-            let closed = self.aperture < GRASP_APERTURE;
+            let d = offset.map_or(f64::INFINITY, |o| o.norm());
             let g = &mut self.goals[k];
             g.distance_m = d;
-            g.closest_m = g.closest_m.min(d);
+            if d < g.closest_m {
+                g.closest_m = d;
+                g.closest_offset_m = offset.map(|o| (body_from_world * o).into());
+            }
             if closed && matches!(g.goal, Goal::Grasp { .. }) && g.reached_at_s.is_none() {
                 g.closest_closed_m = Some(g.closest_closed_m.map_or(d, |c| c.min(d)));
             }
@@ -801,6 +813,12 @@ mod tests {
         assert!(!g.reached());
         let closed = g.closest_closed_m.expect("it closed");
         assert!((closed - 0.10).abs() < 0.03, "{g:?}");
+        // At the closest approach the book lay below the fingertips, not ahead or aside.
+        let [ahead, left, up] = g.closest_offset_m.expect("measured");
+        assert!(
+            (up + 0.10).abs() < 0.03 && ahead.abs() < 0.02 && left.abs() < 0.02,
+            "{g:?}"
+        );
         let h = reach(&r, book);
         hold(&mut r, h, 1.0, 2.0);
         let h = reach(&r, book);

@@ -433,7 +433,13 @@ fn print_aggregate(g: &Aggregate, tasks: &str, matching: Matching) {
         g.latency_ms.total.mean
     );
     for (mode, n) in &g.failure_modes {
-        println!("  failed at {mode}: {n}");
+        match g.miss_offsets.iter().find(|o| &o.mode == mode) {
+            Some(o) => println!(
+                "  failed at {mode}: {n}; the target at the closest approach: {}",
+                o.describe()
+            ),
+            None => println!("  failed at {mode}: {n}"),
+        }
     }
 }
 
