@@ -51,14 +51,19 @@ fn listings_errors_and_pipes_behave() {
         "{listed}"
     );
 
-    // A healthy catalog has no orphan frames and no stray files to repair.
+    // A healthy catalog has no orphan frames or label rows and no stray files to repair.
     let fsck = ok(&["catalog", "--catalog", &c, "fsck"]);
     assert!(
-        fsck.contains("no orphan frames") && fsck.contains("no stray files"),
+        fsck.contains("no orphan frames")
+            && fsck.contains("no orphan label rows")
+            && fsck.contains("no stray files"),
         "{fsck}"
     );
     let fsck = ok(&["catalog", "--catalog", &c, "fsck", "--repair"]);
-    assert!(fsck.contains("no orphan frames"), "{fsck}");
+    assert!(
+        fsck.contains("no orphan frames") && fsck.contains("no orphan label rows"),
+        "{fsck}"
+    );
     // A file a killed writer left before its commit: reported by the dry run, which keeps
     // it, deleted by the repair, the catalog reading the same before and after.
     let stray = Path::new(&c).join("frames/part-00000-killed-c000.snappy.parquet");

@@ -1072,10 +1072,47 @@ mod tests {
                 .unwrap()
                 .contains(&"half".into())
         );
+        // Outside readers see its rows until they are removed; fsck finds exactly them
+        // (the legacy set's rows, without a `build_id`, are visible as they are).
+        let raw = |cat: &Catalog| {
+            let df = cat
+                .read_table("labels", &labels_spec(), None, Some(&["label_set"]))
+                .unwrap();
+            let sets = crate::read::Columns::new(&df, "labels")
+                .strs("label_set")
+                .unwrap();
+            sets.iter().filter(|s| *s == "half").count()
+        };
+        assert_eq!(raw(&cat), 4);
+        let orphans = cat.orphan_labels().unwrap();
+        let found: Vec<_> = orphans
+            .iter()
+            .map(|o| (o.label_set.as_str(), o.build_id.as_str(), o.rows))
+            .collect();
+        assert_eq!(found, [("half", "dead-build", 4)]);
+        // The retry removes the dead build's rows before writing its own.
         let retried = label_set("half", 2);
         cat.append_label_set(&retried).unwrap();
         assert_eq!(cat.label_set(&At::Latest, "half").unwrap(), retried);
         assert_eq!(cat.labels(&At::Latest, "half").unwrap().height(), 2);
+        assert_eq!(raw(&cat), 2, "an outside reader sees the set once");
+        assert!(cat.orphan_labels().unwrap().is_empty());
+        assert!(cat.remove_orphan_labels().unwrap().is_none());
+        // fsck's repair removes another dead build's rows in one commit; the sets stay whole.
+        let rows: Vec<_> = killed
+            .rows
+            .iter()
+            .map(|r| r.values(&killed.header, "dead-again", true))
+            .collect();
+        cat.rt
+            .block_on(cat.append_rows(&labels_spec(), &rows, "test"))
+            .unwrap();
+        let before = cat.versions().unwrap().labels.unwrap();
+        let (v, removed) = cat.remove_orphan_labels().unwrap().unwrap();
+        assert_eq!((v, removed.len()), (before + 1, 1));
+        assert_eq!(raw(&cat), 2);
+        assert_eq!(cat.label_set(&At::Latest, "old").unwrap(), want);
+        assert!(cat.stray_files().unwrap().is_empty());
 
         // A fresh catalog stores the statistics once, in `label_sets`.
         let fresh_dir = tempfile::tempdir().unwrap();

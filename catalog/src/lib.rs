@@ -43,6 +43,7 @@
 mod browse;
 mod catalog;
 mod error;
+mod label_build;
 mod names;
 mod quality;
 mod read;
@@ -61,7 +62,7 @@ pub use crate::{
         FrameRecord, LabelRecord, LabelSet, LabelSetHeader, LabelSetInfo, SessionBatch,
         SessionRecord, StoredPose,
     },
-    repair::{OrphanFile, Recovered, StrayFile},
+    repair::{OrphanFile, OrphanLabelFile, Recovered, StrayFile},
     report::{Threshold, report},
     schema::{
         ColumnType, TableSpec, Value, frames_spec, label_sets_spec, labels_spec, sessions_spec,

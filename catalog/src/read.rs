@@ -57,7 +57,7 @@ impl<'a> Columns<'a> {
     }
 
     /// Optional strings; a column the table does not have reads as all `None`.
-    fn opt_strs(&self, name: &str) -> Result<Vec<Option<String>>> {
+    pub(crate) fn opt_strs(&self, name: &str) -> Result<Vec<Option<String>>> {
         let Ok(c) = self.df.column(name) else {
             return Ok(vec![None; self.df.height()]);
         };
@@ -556,34 +556,6 @@ impl Catalog {
             Rows::Legacy => None,
         };
         label_set(&df, name, header)
-    }
-
-    /// Appends label set `set`: its rows in one commit, then its `label_sets` row in another,
-    /// the commit point (a build killed between leaves rows no reader shows); refuses a name
-    /// that exists. Returns the `labels` version holding the rows.
-    pub fn append_label_set(&self, set: &LabelSet) -> Result<Version> {
-        let name = &set.header.name;
-        crate::names::check_name("label set", name)?;
-        let _lock = self.writer_lock("labels")?;
-        if self.label_sets(&At::Latest)?.iter().any(|s| s == name) {
-            return Err(Error::LabelSetExists { name: name.clone() });
-        }
-        // Unique among builds: one process builds one set at a time, under the lock.
-        let build_id = format!("{:x}-{}", crate::catalog::now_ms(), std::process::id());
-        self.rt.block_on(async {
-            // A table written before `label_sets` existed may not take a null `stats`.
-            let stats_on_rows = self.column_required("labels", "stats").await?;
-            let rows: Vec<_> = set
-                .rows
-                .iter()
-                .map(|r| r.values(&set.header, &build_id, stats_on_rows))
-                .collect();
-            let lv = self.append_rows(&labels_spec(), &rows, "label").await?;
-            let head = set.info().values(&build_id, crate::catalog::now_ms());
-            self.append_rows(&label_sets_spec(), &[head], "label set")
-                .await?;
-            Ok(lv)
-        })
     }
 }
 

@@ -7,6 +7,11 @@
 //!   [`Catalog::remove_orphan_frames`] removes their files from the table in one Delta commit
 //!   (the files stay on disk: the versions before the repair, which snapshots may pin, still
 //!   read them).
+//! - **Orphan label rows**: `labels` rows committed without their set's `label_sets` row (a
+//!   `mumi label` killed between its two commits). mumi shows a set only with that row, but
+//!   outside readers that skip the join see the rows. [`Catalog::orphan_labels`] finds them;
+//!   [`Catalog::remove_orphan_labels`] removes their files in one commit, as for frames; the
+//!   next build of any set does so first.
 //! - **Stray files**: data files in a table's folder that no commit of its log names (a writer
 //!   killed after writing its Parquet files and before its commit, or one whose commit
 //!   failed). No reader ever sees them; they take space. [`Catalog::stray_files`] finds them;
@@ -24,7 +29,7 @@ use polars::prelude::*;
 
 use crate::catalog::{Catalog, Version, delta, partition_of};
 use crate::read::Columns;
-use crate::schema::sessions_spec;
+use crate::schema::{label_sets_spec, sessions_spec};
 use crate::{Error, Result};
 
 /// A data file of `frames` whose every row belongs to an ingest that never committed its
@@ -38,6 +43,20 @@ pub struct OrphanFile {
     /// The ingest that wrote it.
     pub ingest_id: String,
     /// Its frames.
+    pub rows: usize,
+}
+
+/// A data file of `labels` whose rows belong to a label-set build that never committed its
+/// `label_sets` row.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OrphanLabelFile {
+    /// The file.
+    pub path: PathBuf,
+    /// Its label set.
+    pub label_set: String,
+    /// The build that wrote it.
+    pub build_id: String,
+    /// Its rows.
     pub rows: usize,
 }
 
@@ -121,6 +140,8 @@ fn data_files(dir: &Path, rel: &Path, out: &mut Vec<(PathBuf, u64)>) -> Result<(
 pub struct Recovered {
     /// Orphan frame files removed from the `frames` table (in one commit).
     pub orphans: Vec<OrphanFile>,
+    /// Orphan label files removed from the `labels` table (in one commit).
+    pub orphan_labels: Vec<OrphanLabelFile>,
     /// Stray files deleted.
     pub strays: Vec<StrayFile>,
 }
@@ -128,12 +149,12 @@ pub struct Recovered {
 impl Recovered {
     /// Whether anything was cleared.
     pub fn is_empty(&self) -> bool {
-        self.orphans.is_empty() && self.strays.is_empty()
+        self.orphans.is_empty() && self.orphan_labels.is_empty() && self.strays.is_empty()
     }
 }
 
 impl Catalog {
-    /// Clears what writers that died left (orphan frames, stray files), as a database
+    /// Clears what writers that died left (orphan frames and labels, stray files), as a database
     /// recovers on open; every ingest begins with it, so a retry after a crash lands once
     /// and leaves nothing an outside reader could see twice. Each part runs under the writer
     /// locks, so only dead writers' leftovers are touched.
@@ -142,8 +163,16 @@ impl Catalog {
             .remove_orphan_frames()?
             .map(|(_, o)| o)
             .unwrap_or_default();
+        let orphan_labels = self
+            .remove_orphan_labels()?
+            .map(|(_, o)| o)
+            .unwrap_or_default();
         let strays = self.remove_stray_files()?;
-        Ok(Recovered { orphans, strays })
+        Ok(Recovered {
+            orphans,
+            orphan_labels,
+            strays,
+        })
     }
 
     /// The data files of every table that no commit of its log names, sorted by path. A
@@ -268,11 +297,110 @@ impl Catalog {
             return Ok(None);
         }
         let wanted: HashSet<&PathBuf> = orphans.iter().map(|o| &o.path).collect();
-        let table_dir = self.root().join("frames");
+        let version = self.remove_files(
+            "frames",
+            &wanted,
+            "frames without their sessions row (mumi catalog fsck --repair)",
+        )?;
+        Ok(Some((version, orphans)))
+    }
+
+    /// The `labels` files of builds that never committed their `label_sets` row, as of the
+    /// newest versions. Rows written before `label_sets` existed (a null `build_id`) are
+    /// visible as they are: never orphans.
+    pub fn orphan_labels(&self) -> Result<Vec<OrphanLabelFile>> {
+        let sets = self.read_table(
+            "label_sets",
+            &label_sets_spec(),
+            None,
+            Some(&["label_set", "build_id"]),
+        )?;
+        let mut committed: HashSet<(String, String)> = HashSet::new();
+        if sets.height() > 0 {
+            let cols = Columns::new(&sets, "label_sets");
+            committed.extend(
+                cols.strs("label_set")?
+                    .into_iter()
+                    .zip(cols.strs("build_id")?),
+            );
+        }
+        let (files, _) = self.rt.block_on(self.files("labels", None))?;
+        let mut out = Vec::new();
+        for path in files {
+            let label_set = partition_of(&path, "label_set").unwrap_or_default();
+            let file = std::fs::File::open(&path).map_err(|source| Error::Io {
+                source,
+                path: path.clone(),
+            })?;
+            let pe = |source| Error::Polars {
+                source,
+                path: path.clone(),
+            };
+            let mut reader = ParquetReader::new(file);
+            // A file written before `build_id` existed is a legacy set's: visible.
+            if !reader.schema().map_err(pe)?.contains("build_id") {
+                continue;
+            }
+            let df = reader
+                .with_columns(Some(vec!["build_id".into()]))
+                .finish()
+                .map_err(pe)?;
+            let builds = Columns::new(&df, "labels").opt_strs("build_id")?;
+            let visible = builds.iter().any(|b| match b {
+                None => true,
+                Some(b) => committed.contains(&(label_set.clone(), b.clone())),
+            });
+            if let (false, Some(Some(build_id))) = (visible, builds.first()) {
+                out.push(OrphanLabelFile {
+                    path,
+                    label_set,
+                    build_id: build_id.clone(),
+                    rows: builds.len(),
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    /// Removes the orphan label files from the `labels` table in one commit; returns its
+    /// version (`None`: nothing to remove). Under the labels writer lock, which a build holds
+    /// from its rows commit to its `label_sets` commit, so a build in flight loses nothing.
+    pub fn remove_orphan_labels(&self) -> Result<Option<(Version, Vec<OrphanLabelFile>)>> {
+        let _lock = self.writer_lock("labels")?;
+        self.remove_orphan_labels_locked()
+    }
+
+    /// [`remove_orphan_labels`](Self::remove_orphan_labels) for a caller holding the labels
+    /// writer lock.
+    pub(crate) fn remove_orphan_labels_locked(
+        &self,
+    ) -> Result<Option<(Version, Vec<OrphanLabelFile>)>> {
+        let orphans = self.orphan_labels()?;
+        if orphans.is_empty() {
+            return Ok(None);
+        }
+        let wanted: HashSet<&PathBuf> = orphans.iter().map(|o| &o.path).collect();
+        let version = self.remove_files(
+            "labels",
+            &wanted,
+            "label rows without their label_sets row (mumi catalog fsck --repair)",
+        )?;
+        Ok(Some((version, orphans)))
+    }
+
+    /// Removes `wanted` (absolute paths of data files) from `table` in one Delta commit
+    /// saying `why`; returns its version. The files stay on disk: older versions read them.
+    fn remove_files(
+        &self,
+        table: &'static str,
+        wanted: &HashSet<&PathBuf>,
+        why: &str,
+    ) -> Result<Version> {
+        let table_dir = self.root().join(table);
         let version = self.rt.block_on(async {
-            let err = delta("frames", self.root());
-            let table = self.load("frames", None).await?;
-            let snapshot = table.snapshot().map_err(&err)?;
+            let err = delta(table, self.root());
+            let t = self.load(table, None).await?;
+            let snapshot = t.snapshot().map_err(&err)?;
             let removes: Vec<Action> = snapshot
                 .log_data()
                 .into_iter()
@@ -283,18 +411,16 @@ impl Catalog {
                 .with_actions(removes)
                 .build(
                     Some(snapshot),
-                    table.log_store(),
+                    t.log_store(),
                     DeltaOperation::Delete {
-                        predicate: Some(
-                            "frames without their sessions row (mumi catalog fsck --repair)".into(),
-                        ),
+                        predicate: Some(why.into()),
                     },
                 )
                 .await
                 .map_err(&err)?;
             Ok::<_, Error>(commit.version())
         })?;
-        Ok(Some((version as Version, orphans)))
+        Ok(version as Version)
     }
 }
 

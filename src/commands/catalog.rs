@@ -71,12 +71,12 @@ enum Command {
         json: bool,
     },
     /// Check the tables for what a crashed writer leaves: frames committed without their
-    /// sessions row (mumi never shows them; outside Delta readers do), and stray files no
-    /// commit names (no reader sees them; they take space). Without --repair a dry run:
-    /// nothing changes.
+    /// sessions row and label rows committed without their `label_sets` row (mumi never
+    /// shows them; outside Delta readers do), and stray files no commit names (no reader
+    /// sees them; they take space). Without --repair a dry run: nothing changes.
     ///
-    /// With --repair, remove the orphan frames in one commit and delete the stray files
-    /// (under the writer locks: a writer in flight keeps its files).
+    /// With --repair, remove the orphan frames and label rows (one commit per table) and
+    /// delete the stray files (under the writer locks: a writer in flight keeps its files).
     Fsck {
         /// Remove what was found (otherwise only report it).
         #[arg(long)]
@@ -312,6 +312,15 @@ fn fsck(catalog: &Catalog, repair: bool) -> anyhow::Result<()> {
             o.path.display()
         );
     };
+    let say_labels = |o: &mumi_catalog::OrphanLabelFile| {
+        println!(
+            "orphan label rows: label set {} build {}: {} rows in {}",
+            o.label_set,
+            o.build_id,
+            o.rows,
+            o.path.display()
+        );
+    };
     let say_stray = |s: &mumi_catalog::StrayFile| {
         println!(
             "stray file: table {}: {} bytes, {}",
@@ -333,6 +342,16 @@ fn fsck(catalog: &Catalog, repair: bool) -> anyhow::Result<()> {
                 );
             }
         }
+        match catalog.remove_orphan_labels()? {
+            None => println!("no orphan label rows in {root}"),
+            Some((version, removed)) => {
+                removed.iter().for_each(say_labels);
+                println!(
+                    "removed {} orphan file(s) from labels (version {version})",
+                    removed.len()
+                );
+            }
+        }
         let strays = catalog.remove_stray_files()?;
         strays.iter().for_each(say_stray);
         match strays.len() {
@@ -343,16 +362,16 @@ fn fsck(catalog: &Catalog, repair: bool) -> anyhow::Result<()> {
     }
     let orphans = catalog.orphan_frames()?;
     orphans.iter().for_each(say);
+    let orphan_labels = catalog.orphan_labels()?;
+    orphan_labels.iter().for_each(say_labels);
     let strays = catalog.stray_files()?;
     strays.iter().for_each(say_stray);
-    if orphans.is_empty() {
-        println!("no orphan frames in {root}");
-    } else {
-        println!(
-            "{} orphan file(s): `mumi catalog fsck --repair` removes them",
-            orphans.len()
-        );
-    }
+    let found = |n: usize, what: &str, fix: &str| match n {
+        0 => println!("no {what} in {root}"),
+        n => println!("{n} {what} file(s): `mumi catalog fsck --repair` {fix}"),
+    };
+    found(orphans.len(), "orphan frames", "removes them");
+    found(orphan_labels.len(), "orphan label rows", "removes them");
     if strays.is_empty() {
         println!("no stray files in {root}");
     } else {

@@ -154,8 +154,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let r = &summary.recovered;
     if !r.is_empty() {
         println!(
-            "recovered: {} orphan frame file(s) and {} stray file(s) a crashed writer left, cleared",
+            "recovered: {} orphan frame file(s), {} orphan label file(s) and {} stray file(s) a crashed writer left, cleared",
             r.orphans.len(),
+            r.orphan_labels.len(),
             r.strays.len()
         );
     }
