@@ -284,3 +284,79 @@ fn one_label_set_built_by_three_processes_at_once_is_built_once() {
     );
     assert_eq!(cat.versions().unwrap().labels, Some(1));
 }
+
+/// `mumi label` on `root`'s snapshot `v1` as set `name`; its stdout.
+fn label(root: &Path, name: &str) -> String {
+    let out = mumi()
+        .args(["label", "--catalog"])
+        .arg(root)
+        .args(["--snapshot", "v1", "--frame", "chest", "--name", name])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// `kill -9` at ten instants of a label build: the set is either whole or absent, and a
+/// retry builds it once, leaving no rows an outside reader sees beyond mumi's view (no
+/// orphan label rows, no stray files).
+#[test]
+fn kill_9_at_ten_instants_of_a_label_build_then_a_retry_lands_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let sessions = dir.path().join("sessions");
+    simulate(&sessions, 3, 23);
+    let base = dir.path().join("base");
+    ingest(&base, &sessions);
+    Catalog::open(&base).unwrap().create_snapshot("v1").unwrap();
+    let copy = |to: &Path| {
+        let st = Command::new("cp")
+            .arg("-r")
+            .arg(&base)
+            .arg(to)
+            .status()
+            .unwrap();
+        assert!(st.success());
+    };
+    let alone = dir.path().join("alone");
+    copy(&alone);
+    let started = Instant::now();
+    label(&alone, "chest");
+    let whole = started.elapsed();
+    let rows = |root: &Path| {
+        let cat = Catalog::open(root).unwrap();
+        cat.label_sets(&At::Latest)
+            .unwrap()
+            .contains(&"chest".to_string())
+            .then(|| cat.labels(&At::Latest, "chest").unwrap().height())
+    };
+    let expected = rows(&alone).expect("built");
+    for k in 1..=10u32 {
+        let root = dir.path().join(format!("killed-{k}"));
+        copy(&root);
+        let mut child = mumi()
+            .args(["label", "--catalog"])
+            .arg(&root)
+            .args(["--snapshot", "v1", "--frame", "chest", "--name", "chest"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(whole * k / 11);
+        let _ = child.kill(); // SIGKILL
+        let _ = child.wait();
+        match rows(&root) {
+            Some(n) => assert_eq!(n, expected, "instant {k}: a set shows whole"),
+            None => {
+                label(&root, "chest");
+            }
+        }
+        assert_eq!(rows(&root), Some(expected), "instant {k}");
+        let cat = Catalog::open(&root).unwrap();
+        assert_eq!(cat.orphan_labels().unwrap(), vec![], "instant {k}");
+        assert_eq!(cat.stray_files().unwrap(), vec![], "instant {k}");
+    }
+}

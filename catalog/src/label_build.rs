@@ -1,6 +1,7 @@
 //! Building a label set into the catalog: its `labels` rows in one commit, then its
-//! `label_sets` row, the commit point, under the labels writer lock; a build that died
-//! between the two left rows that this one removes first (see `repair`).
+//! `label_sets` row, the commit point, under the labels writer lock; what a build that died
+//! left (rows without their `label_sets` row, uncommitted files) this one clears first
+//! (`Catalog::recover`, see `repair`).
 
 use crate::catalog::{At, Catalog, Version, now_ms};
 use crate::names::check_name;
@@ -15,12 +16,13 @@ impl Catalog {
     pub fn append_label_set(&self, set: &LabelSet) -> Result<Version> {
         let name = &set.header.name;
         check_name("label set", name)?;
+        // What dead writers left goes first (a killed build's rows and files), so outside
+        // readers never see a retried set twice.
+        self.recover()?;
         let _lock = self.writer_lock("labels")?;
         if self.label_sets(&At::Latest)?.iter().any(|s| s == name) {
             return Err(Error::LabelSetExists { name: name.clone() });
         }
-        // A dead build's rows go first, so outside readers never see a retried set twice.
-        self.remove_orphan_labels_locked()?;
         // Unique among builds: one process builds one set at a time, under the lock.
         let build_id = format!("{:x}-{}", now_ms(), std::process::id());
         self.rt.block_on(async {

@@ -11,7 +11,7 @@
 //!   `mumi label` killed between its two commits). mumi shows a set only with that row, but
 //!   outside readers that skip the join see the rows. [`Catalog::orphan_labels`] finds them;
 //!   [`Catalog::remove_orphan_labels`] removes their files in one commit, as for frames; the
-//!   next build of any set does so first.
+//!   next build of any set recovers first.
 //! - **Stray files**: data files in a table's folder that no commit of its log names (a writer
 //!   killed after writing its Parquet files and before its commit, or one whose commit
 //!   failed). No reader ever sees them; they take space. [`Catalog::stray_files`] finds them;
@@ -367,14 +367,6 @@ impl Catalog {
     /// from its rows commit to its `label_sets` commit, so a build in flight loses nothing.
     pub fn remove_orphan_labels(&self) -> Result<Option<(Version, Vec<OrphanLabelFile>)>> {
         let _lock = self.writer_lock("labels")?;
-        self.remove_orphan_labels_locked()
-    }
-
-    /// [`remove_orphan_labels`](Self::remove_orphan_labels) for a caller holding the labels
-    /// writer lock.
-    pub(crate) fn remove_orphan_labels_locked(
-        &self,
-    ) -> Result<Option<(Version, Vec<OrphanLabelFile>)>> {
         let orphans = self.orphan_labels()?;
         if orphans.is_empty() {
             return Ok(None);
