@@ -11,8 +11,9 @@ use crate::{Error, Result};
 
 impl Catalog {
     /// Appends label set `set`: its rows in one commit, then its `label_sets` row in another,
-    /// the commit point (a build killed between leaves rows no mumi reader shows, and the next
-    /// build removes them); refuses a name that exists. Returns the `labels` version holding the rows.
+    /// the commit point (a build killed between leaves rows no mumi reader shows, and the
+    /// next build removes them); refuses a name that exists. Returns the `labels` version
+    /// holding the rows.
     pub fn append_label_set(&self, set: &LabelSet) -> Result<Version> {
         let name = &set.header.name;
         check_name("label set", name)?;
