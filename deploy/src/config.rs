@@ -150,6 +150,10 @@ pub struct Tracking {
     pub k_yaw: f64,
     /// Heading error gain at standstill, 1/s. Default 1.5.
     pub k_turn: f64,
+    /// The arm's lag behind its target (a first-order time constant), s: the hand command
+    /// leads the waypoint by this much of its velocity (feedforward), so a lagging arm is
+    /// where the waypoints are rather than behind them. Default 0: no lead.
+    pub arm_lag_s: f64,
 }
 
 impl Default for Tracking {
@@ -159,6 +163,7 @@ impl Default for Tracking {
             k_y: 8.0,
             k_yaw: 3.0,
             k_turn: 1.5,
+            arm_lag_s: 0.0,
         }
     }
 }
@@ -235,6 +240,25 @@ pub struct RobotConfig {
     pub mount: Mount,
     /// The latency split. Default [`Latency::PAPER`].
     pub latency: Latency,
+    /// Where a chunk's hand waypoints start from. Default measured.
+    pub hand_anchor: HandAnchor,
+}
+
+/// Where a chunk's hand waypoints are rolled out from (its actions are increments).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HandAnchor {
+    /// The measured hand pose at the observation (the policy's input state): the policy's
+    /// increments move the hand from where it is.
+    #[default]
+    Measured,
+    /// The hand target the arm was commanded when the chunk's observation was taken. An arm
+    /// lags its target (the simulated one by a 0.15 s time constant), and increments added
+    /// to the lagging measured pose fall short at every splice; from the target the hand
+    /// trajectory stays continuous across splices, but a policy that servos on the measured
+    /// pose overshoots (BENCHMARKS.md: the tea network's systematic miss goes, the light
+    /// network falls from 6 to 1 of 10).
+    Commanded,
 }
 
 impl Default for RobotConfig {
@@ -249,6 +273,7 @@ impl Default for RobotConfig {
             limits: Limits::default(),
             mount: Mount::default(),
             latency: Latency::PAPER,
+            hand_anchor: HandAnchor::default(),
         }
     }
 }

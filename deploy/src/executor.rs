@@ -14,8 +14,8 @@ use mumi_kinematics::{Isometry3, Translation3, wrap_angle};
 use mumi_labeling::{Action, State, Variant, decode};
 use serde::{Deserialize, Serialize};
 
-use crate::config::RobotConfig;
-use crate::frames::chest_hand;
+use crate::config::{HandAnchor, RobotConfig};
+use crate::frames::{chest_hand, policy_hand};
 use crate::matching::match_index;
 use crate::safety::{BaseCommand, SafetyFilter};
 
@@ -99,6 +99,13 @@ pub struct Executor {
     tracking_sq: Vec<f64>,
     commanded_v: Vec<f64>,
     stops: usize,
+    /// The hand target last sent to the arm (`chest_from_hand`, after the safety filter).
+    commanded_hand: Option<Isometry3<f64>>,
+    /// [`commanded_hand`](Self::commanded_hand) when the chunk in flight was requested.
+    request_anchor: Option<Isometry3<f64>>,
+    /// The hand waypoint of the last tick (`chest_from_hand`, before the lead), for the
+    /// arm-lag feedforward.
+    last_want: Option<Isometry3<f64>>,
 }
 
 impl Executor {
@@ -120,6 +127,9 @@ impl Executor {
             tracking_sq: Vec::new(),
             commanded_v: Vec::new(),
             stops: 0,
+            commanded_hand: None,
+            request_anchor: None,
+            last_want: None,
         }
     }
 
@@ -142,9 +152,47 @@ impl Executor {
         self.executed + lead >= self.cfg.executed
     }
 
-    /// Marks an inference as requested.
+    /// Marks an inference as requested, for an observation taken now: its chunk's hand
+    /// waypoints will start from the hand target of now (see [`HandAnchor`]).
     pub fn requested(&mut self) {
         self.in_flight = true;
+        self.request_anchor = self.commanded_hand;
+    }
+
+    /// The hand target of waypoint `want` led by the arm's lag (`tracking.arm_lag_s`): the
+    /// waypoint's velocity over the last tick times the lag, added in translation and
+    /// rotation, so a first-order arm with that time constant tracks the waypoints.
+    fn lead(&mut self, want: Isometry3<f64>) -> Isometry3<f64> {
+        let k = self.cfg.tracking.arm_lag_s / self.cfg.dt_s();
+        let prev = self.last_want.replace(want);
+        match prev {
+            Some(prev) if k > 0.0 => {
+                let dp = want.translation.vector - prev.translation.vector;
+                let dq = want.rotation * prev.rotation.inverse();
+                let turn = dq.powf(k);
+                Isometry3::from_parts(
+                    Translation3::from(want.translation.vector + dp * k),
+                    turn * want.rotation,
+                )
+            }
+            _ => want,
+        }
+    }
+
+    /// `state` with its hand replaced by `commanded` (a `chest_from_hand` target) in the
+    /// policy's frame, when the config anchors chunks at the commanded hand.
+    fn anchored(&self, state: &State, commanded: Option<Isometry3<f64>>) -> State {
+        match (self.cfg.hand_anchor, commanded) {
+            (HandAnchor::Commanded, Some(hand)) => {
+                let p = policy_hand(self.variant, &state.base, &hand, &self.cfg.mount);
+                State {
+                    hand_p_m: p.translation.vector,
+                    hand_q: p.rotation,
+                    ..*state
+                }
+            }
+            _ => *state,
+        }
     }
 
     /// Waypoints left.
@@ -157,13 +205,17 @@ impl Executor {
         self.in_flight = false;
         let elapsed = (now_s - chunk.obs_time_s).max(0.0);
         self.latency_estimate_s = 0.7 * self.latency_estimate_s + 0.3 * elapsed;
-        let rolled: Vec<State> = std::iter::once(chunk.obs_state)
-            .chain(decode(&chunk.obs_state, &chunk.actions))
+        // Rolled out and matched where the arm was told to be, not where its lag left it.
+        let anchor = self.request_anchor.take();
+        let start = self.anchored(&chunk.obs_state, anchor);
+        let now = self.anchored(current, self.commanded_hand);
+        let rolled: Vec<State> = std::iter::once(start)
+            .chain(decode(&start, &chunk.actions))
             .collect();
         let i_star = match_index(
             self.cfg.matching,
             &rolled,
-            current,
+            &now,
             elapsed,
             self.cfg.dt_s(),
             &self.cfg.weights,
@@ -226,7 +278,9 @@ impl Executor {
                     &Isometry3::from_parts(Translation3::from(target.hand_p_m), target.hand_q),
                     &self.cfg.mount,
                 );
+                let want = self.lead(want);
                 let hand = self.filter.hand(&want, &self.cfg.mount);
+                self.commanded_hand = Some(hand);
                 self.last_target = Some(target);
                 Command {
                     base,
@@ -240,6 +294,8 @@ impl Executor {
                 self.last_target = None;
                 self.reference = None;
                 self.filter.hold_hand(chest_from_hand);
+                self.commanded_hand = Some(*chest_from_hand);
+                self.last_want = None;
                 Command {
                     base: self.filter.stop(),
                     chest_from_hand: *chest_from_hand,
@@ -335,6 +391,55 @@ mod tests {
             let s = ex.splice(&forward_chunk(0.0, 0.0), 0.142, &state(0.0426));
             assert_eq!((s.i_star, s.backward), (i_star, backward), "{mode:?}");
             assert_eq!(ex.remaining(), 16 - i_star);
+        }
+    }
+
+    /// A chunk moving the hand 1 cm per step along x, from `state(0.0)`.
+    fn reach_chunk(t: f64) -> Chunk {
+        Chunk {
+            actions: vec![
+                Action {
+                    dp_m: Vector3::new(0.01, 0.0, 0.0),
+                    ..Action::hold(1.0)
+                };
+                16
+            ],
+            ..forward_chunk(0.0, t)
+        }
+    }
+
+    /// The arm-lag feedforward leads the hand command by the lag times the waypoints'
+    /// velocity; the commanded anchor rolls a new chunk from where the arm was told to be,
+    /// the measured one from where the (lagging) arm is.
+    #[test]
+    fn a_lagging_arm_is_led_and_chunks_can_start_from_its_target() {
+        let x = |c: &Command| c.chest_from_hand.translation.vector.x;
+        let arm = Isometry3::identity();
+        let mut lag = RobotConfig::default();
+        lag.tracking.arm_lag_s = 0.15;
+        for (cfg, second) in [(RobotConfig::default(), 0.02), (lag, 0.02 + 1.5 * 0.01)] {
+            let mut ex = Executor::new(&cfg, Variant::Chest);
+            ex.splice(&reach_chunk(0.0), 0.0, &state(0.0));
+            assert!((x(&ex.tick(&state(0.0), &arm)) - 0.01).abs() < 1e-12);
+            let c = ex.tick(&state(0.0), &arm);
+            assert!((x(&c) - second).abs() < 1e-12, "{}", x(&c));
+        }
+        // Two ticks in, the arm has not moved (its measured hand is still at 0): a new chunk
+        // from the measurement starts over at 1 cm, from the command it goes on to 3 cm.
+        for (anchor, next) in [(HandAnchor::Measured, 0.01), (HandAnchor::Commanded, 0.03)] {
+            let cfg = RobotConfig {
+                hand_anchor: anchor,
+                matching: Matching::None,
+                ..RobotConfig::default()
+            };
+            let mut ex = Executor::new(&cfg, Variant::Chest);
+            ex.splice(&reach_chunk(0.0), 0.0, &state(0.0));
+            ex.tick(&state(0.0), &arm);
+            ex.tick(&state(0.0), &arm);
+            ex.requested();
+            ex.splice(&reach_chunk(0.2), 0.2, &state(0.0));
+            let c = ex.tick(&state(0.0), &arm);
+            assert!((x(&c) - next).abs() < 1e-12, "{anchor:?}: {}", x(&c));
         }
     }
 

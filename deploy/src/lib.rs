@@ -47,7 +47,7 @@ mod trials;
 
 pub use crate::{
     camera::Cameras,
-    config::{Latency, Limits, Mount, Pose, RobotConfig, Tracking},
+    config::{HandAnchor, Latency, Limits, Mount, Pose, RobotConfig, Tracking},
     episode::{
         Aggregate, DeployEvent, EpisodeSummary, LatencyMs, MeanStd, failure_of, hand_pose,
         run_realtime, run_simulated, wilson95,
