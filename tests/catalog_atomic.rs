@@ -59,19 +59,19 @@ fn assert_consistent(root: &Path) -> usize {
     sessions.height()
 }
 
-fn ingest(root: &Path, src: &Path) -> String {
-    let out = mumi()
-        .args(["ingest", "--catalog"])
-        .arg(root)
-        .arg(src)
-        .output()
-        .unwrap();
+/// Runs `cmd`, which must succeed; its stdout.
+fn ok(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
     String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn ingest(root: &Path, src: &Path) -> String {
+    ok(mumi().args(["ingest", "--catalog"]).arg(root).arg(src))
 }
 
 /// `kill -9` at ten evenly spaced instants of an ingest (from before the first commit to
@@ -287,18 +287,21 @@ fn one_label_set_built_by_three_processes_at_once_is_built_once() {
 
 /// `mumi label` on `root`'s snapshot `v1` as set `name`; its stdout.
 fn label(root: &Path, name: &str) -> String {
-    let out = mumi()
-        .args(["label", "--catalog"])
-        .arg(root)
-        .args(["--snapshot", "v1", "--frame", "chest", "--name", name])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
+    ok(&mut label_command(root, name))
+}
+
+/// The `mumi label` command of [`label`], not yet run.
+fn label_command(root: &Path, name: &str) -> Command {
+    let mut cmd = mumi();
+    cmd.args(["label", "--catalog"]).arg(root).args([
+        "--snapshot",
+        "v1",
+        "--frame",
+        "chest",
+        "--name",
+        name,
+    ]);
+    cmd
 }
 
 /// `kill -9` at ten instants of a label build: the set is either whole or absent, and a
@@ -337,10 +340,7 @@ fn kill_9_at_ten_instants_of_a_label_build_then_a_retry_lands_once() {
     for k in 1..=10u32 {
         let root = dir.path().join(format!("killed-{k}"));
         copy(&root);
-        let mut child = mumi()
-            .args(["label", "--catalog"])
-            .arg(&root)
-            .args(["--snapshot", "v1", "--frame", "chest", "--name", "chest"])
+        let mut child = label_command(&root, "chest")
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()

@@ -29,7 +29,7 @@ use polars::prelude::*;
 
 use crate::catalog::{Catalog, Version, delta, partition_of};
 use crate::read::Columns;
-use crate::schema::{label_sets_spec, sessions_spec};
+use crate::schema::{TableSpec, label_sets_spec, sessions_spec};
 use crate::{Error, Result};
 
 /// A data file of `frames` whose every row belongs to an ingest that never committed its
@@ -110,6 +110,28 @@ fn logged_files(table_dir: &Path) -> Result<HashSet<PathBuf>> {
         }
     }
     Ok(out)
+}
+
+/// Column `name` of the Parquet data file at `path`; `None` when the file has no such
+/// column (written before the table gained it).
+fn file_column(path: &Path, name: &str) -> Result<Option<DataFrame>> {
+    let pe = |source| Error::Polars {
+        source,
+        path: path.to_path_buf(),
+    };
+    let file = std::fs::File::open(path).map_err(|source| Error::Io {
+        source,
+        path: path.to_path_buf(),
+    })?;
+    let mut reader = ParquetReader::new(file);
+    if !reader.schema().map_err(pe)?.contains(name) {
+        return Ok(None);
+    }
+    let df = reader
+        .with_columns(Some(vec![name.into()]))
+        .finish()
+        .map_err(pe)?;
+    Ok(Some(df))
 }
 
 /// Every file below `dir` but its `_delta_log`, as paths relative to `dir`.
@@ -238,38 +260,14 @@ impl Catalog {
 
     /// The `frames` files no sessions row makes visible, as of the newest versions.
     pub fn orphan_frames(&self) -> Result<Vec<OrphanFile>> {
-        let sessions = self.read_table(
-            "sessions",
-            &sessions_spec(),
-            None,
-            Some(&["session_id", "ingest_id"]),
-        )?;
-        // An empty table reads with untyped columns: nothing is committed then.
-        let mut committed: HashSet<(String, String)> = HashSet::new();
-        if sessions.height() > 0 {
-            let cols = Columns::new(&sessions, "sessions");
-            committed.extend(
-                cols.strs("session_id")?
-                    .into_iter()
-                    .zip(cols.strs("ingest_id")?),
-            );
-        }
+        let committed = self.pairs("sessions", &sessions_spec(), ["session_id", "ingest_id"])?;
         let (files, _) = self.rt.block_on(self.files("frames", None))?;
         let mut out = Vec::new();
         for path in files {
             let session_id = partition_of(&path, "session_id").unwrap_or_default();
-            let pe = |source| Error::Polars {
-                source,
-                path: path.clone(),
+            let Some(df) = file_column(&path, "ingest_id")? else {
+                continue;
             };
-            let file = std::fs::File::open(&path).map_err(|source| Error::Io {
-                source,
-                path: path.clone(),
-            })?;
-            let df = ParquetReader::new(file)
-                .with_columns(Some(vec!["ingest_id".into()]))
-                .finish()
-                .map_err(pe)?;
             let ids = Columns::new(&df, "frames").strs("ingest_id")?;
             let visible = ids
                 .iter()
@@ -284,6 +282,22 @@ impl Catalog {
             }
         }
         Ok(out)
+    }
+
+    /// The `(a, b)` values of two string columns of `table` at its newest version (none for
+    /// an empty table, which reads with untyped columns).
+    fn pairs(
+        &self,
+        table: &'static str,
+        spec: &TableSpec,
+        [a, b]: [&str; 2],
+    ) -> Result<HashSet<(String, String)>> {
+        let df = self.read_table(table, spec, None, Some(&[a, b]))?;
+        if df.height() == 0 {
+            return Ok(HashSet::new());
+        }
+        let cols = Columns::new(&df, table);
+        Ok(cols.strs(a)?.into_iter().zip(cols.strs(b)?).collect())
     }
 
     /// Removes the orphan frame files from the `frames` table in one commit; returns its
@@ -309,42 +323,15 @@ impl Catalog {
     /// newest versions. Rows written before `label_sets` existed (a null `build_id`) are
     /// visible as they are: never orphans.
     pub fn orphan_labels(&self) -> Result<Vec<OrphanLabelFile>> {
-        let sets = self.read_table(
-            "label_sets",
-            &label_sets_spec(),
-            None,
-            Some(&["label_set", "build_id"]),
-        )?;
-        let mut committed: HashSet<(String, String)> = HashSet::new();
-        if sets.height() > 0 {
-            let cols = Columns::new(&sets, "label_sets");
-            committed.extend(
-                cols.strs("label_set")?
-                    .into_iter()
-                    .zip(cols.strs("build_id")?),
-            );
-        }
+        let committed = self.pairs("label_sets", &label_sets_spec(), ["label_set", "build_id"])?;
         let (files, _) = self.rt.block_on(self.files("labels", None))?;
         let mut out = Vec::new();
         for path in files {
             let label_set = partition_of(&path, "label_set").unwrap_or_default();
-            let file = std::fs::File::open(&path).map_err(|source| Error::Io {
-                source,
-                path: path.clone(),
-            })?;
-            let pe = |source| Error::Polars {
-                source,
-                path: path.clone(),
-            };
-            let mut reader = ParquetReader::new(file);
             // A file written before `build_id` existed is a legacy set's: visible.
-            if !reader.schema().map_err(pe)?.contains("build_id") {
+            let Some(df) = file_column(&path, "build_id")? else {
                 continue;
-            }
-            let df = reader
-                .with_columns(Some(vec!["build_id".into()]))
-                .finish()
-                .map_err(pe)?;
+            };
             let builds = Columns::new(&df, "labels").opt_strs("build_id")?;
             let visible = builds.iter().any(|b| match b {
                 None => true,
