@@ -215,11 +215,11 @@ fn one_source_ingested_by_three_processes_at_once_lands_once() {
         .status()
         .unwrap();
     assert!(st.success());
-    // (The labels table is left out: three processes creating the tables at once may add a
-    // commit to it; no rows either way.)
+    // Every table, the labels' too: three processes creating the tables at once create
+    // each once.
     let versions = |r: &Path| {
         let v = Catalog::open(r).unwrap().versions().unwrap();
-        (v.sessions, v.frames)
+        (v.sessions, v.frames, v.labels, v.label_sets)
     };
     assert_eq!(versions(&root), versions(&alone));
 }

@@ -161,16 +161,29 @@ impl Catalog {
                 path: root.clone(),
             })?;
         let catalog = Self { root, rt };
-        for spec in [
+        let specs = [
             sessions_spec(),
             frames_spec(),
             snapshots_spec(),
             labels_spec(),
             label_sets_spec(),
-        ] {
-            catalog.ensure(&spec)?;
+        ];
+        if specs.iter().all(|spec| catalog.exists(spec)) {
+            return Ok(catalog);
+        }
+        // Creation is serialised: two processes creating one table at once would both
+        // commit a create, delta-rs retrying the second as version 1 (a table with two
+        // metadata commits, whose versions no longer match a lone creator's).
+        let _lock = catalog.writer_lock("create")?;
+        for spec in &specs {
+            catalog.ensure(spec)?;
         }
         Ok(catalog)
+    }
+
+    /// Whether the table of `spec` has a Delta log.
+    fn exists(&self, spec: &TableSpec) -> bool {
+        self.root.join(spec.name).join("_delta_log").is_dir()
     }
 
     /// The root folder.
@@ -186,9 +199,10 @@ impl Catalog {
         })
     }
 
+    /// Creates the table of `spec` when it has no log; the caller holds the `create` lock.
     fn ensure(&self, spec: &TableSpec) -> Result<()> {
         let path = self.root.join(spec.name);
-        if path.join("_delta_log").is_dir() {
+        if self.exists(spec) {
             return Ok(());
         }
         std::fs::create_dir_all(&path).map_err(|source| Error::Io {
@@ -780,6 +794,35 @@ mod tests {
         }
         let other = delta("frames", root)(DeltaTableError::Generic("boom".into()));
         assert!(matches!(other, Error::Delta { .. }), "{other:?}");
+    }
+
+    /// Eight openers of one fresh root at once create each table once: every table is at
+    /// version 0 (a raced create would leave a second metadata commit, version 1).
+    #[test]
+    fn concurrent_openers_create_each_table_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("cat");
+        let barrier = std::sync::Barrier::new(8);
+        std::thread::scope(|s| {
+            for _ in 0..8 {
+                s.spawn(|| {
+                    barrier.wait();
+                    Catalog::open(&root).unwrap();
+                });
+            }
+        });
+        let v = Catalog::open(&root).unwrap().versions().unwrap();
+        assert_eq!(
+            (v.sessions, v.frames, v.labels, v.label_sets),
+            (0, 0, Some(0), Some(0))
+        );
+        let snapshots = Catalog::open(&root).unwrap();
+        let version = snapshots
+            .rt
+            .block_on(snapshots.load("snapshots", None))
+            .unwrap()
+            .version();
+        assert_eq!(version, Some(0));
     }
 
     fn record(id: &str, period: Option<i64>) -> SessionRecord {
