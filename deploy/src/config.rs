@@ -259,6 +259,12 @@ pub enum HandAnchor {
     /// pose overshoots (BENCHMARKS.md: the tea network's systematic miss goes, the light
     /// network falls from 6 to 1 of 10).
     Commanded,
+    /// The hand target, for the policy too: the state the policy observes carries the hand
+    /// target last commanded (a position-controlled arm reporting its setpoint), and chunks
+    /// are rolled out from it, so the policy's input and the increments' origin are one
+    /// pose, continuous across splices, as in the demonstrations. The images still show
+    /// the arm where it is.
+    Target,
 }
 
 impl Default for RobotConfig {

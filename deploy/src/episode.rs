@@ -13,7 +13,7 @@ use mumi_labeling::{Action, State, Variant, delta_state};
 use mumi_sim::GoalStatus;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Mount, RobotConfig};
+use crate::config::{HandAnchor, Mount, RobotConfig};
 use crate::error::Error;
 use crate::executor::{Chunk, Command, Executor, Splice};
 use crate::frames::policy_hand;
@@ -460,7 +460,17 @@ impl<'a> Loop<'a> {
     /// The robot's state, as the robot and as the policy sees it, with `Δs_{t-1}`.
     fn sense(&mut self, robot: &mut dyn Robot) -> Result<(RobotState, State, Action), Error> {
         let rs = robot.state()?;
-        let s = policy_state(&self.start, &rs, self.variant, &self.mount);
+        let s = match (self.ex.config().hand_anchor, self.ex.commanded_hand()) {
+            // The policy observes the arm's setpoint (see `HandAnchor::Target`).
+            (HandAnchor::Target, Some(target)) => {
+                let seen = RobotState {
+                    chest_from_hand: target,
+                    ..rs.clone()
+                };
+                policy_state(&self.start, &seen, self.variant, &self.mount)
+            }
+            _ => policy_state(&self.start, &rs, self.variant, &self.mount),
+        };
         let delta = match &self.prev {
             Some(p) => delta_state(p, &s, self.ex.config().dt_s()),
             None => Action::hold(s.gripper),

@@ -103,9 +103,6 @@ pub struct Executor {
     commanded_hand: Option<Isometry3<f64>>,
     /// [`commanded_hand`](Self::commanded_hand) when the chunk in flight was requested.
     request_anchor: Option<Isometry3<f64>>,
-    /// The hand waypoint of the last tick (`chest_from_hand`, before the lead), for the
-    /// arm-lag feedforward.
-    last_want: Option<Isometry3<f64>>,
 }
 
 impl Executor {
@@ -129,7 +126,6 @@ impl Executor {
             stops: 0,
             commanded_hand: None,
             request_anchor: None,
-            last_want: None,
         }
     }
 
@@ -159,31 +155,30 @@ impl Executor {
         self.request_anchor = self.commanded_hand;
     }
 
-    /// The hand target of waypoint `want` led by the arm's lag (`tracking.arm_lag_s`): the
-    /// waypoint's velocity over the last tick times the lag, added in translation and
-    /// rotation, so a first-order arm with that time constant tracks the waypoints.
-    fn lead(&mut self, want: Isometry3<f64>) -> Isometry3<f64> {
+    /// The hand target `want` led by the arm's lag (`tracking.arm_lag_s`): the plan's hand
+    /// velocity — from `from`, the hand of the waypoint the robot should be at now, to
+    /// `want`, the next, both of one chunk — times the lag, added in translation and
+    /// rotation, so a first-order arm with that time constant tracks the waypoints. The
+    /// velocity is the chunk's own, never a difference across a splice (a new chunk's jump
+    /// is not a velocity to lead).
+    fn lead(&self, from: Isometry3<f64>, want: Isometry3<f64>) -> Isometry3<f64> {
         let k = self.cfg.tracking.arm_lag_s / self.cfg.dt_s();
-        let prev = self.last_want.replace(want);
-        match prev {
-            Some(prev) if k > 0.0 => {
-                let dp = want.translation.vector - prev.translation.vector;
-                let dq = want.rotation * prev.rotation.inverse();
-                let turn = dq.powf(k);
-                Isometry3::from_parts(
-                    Translation3::from(want.translation.vector + dp * k),
-                    turn * want.rotation,
-                )
-            }
-            _ => want,
+        if k <= 0.0 {
+            return want;
         }
+        let dp = want.translation.vector - from.translation.vector;
+        let turn = (want.rotation * from.rotation.inverse()).powf(k);
+        Isometry3::from_parts(
+            Translation3::from(want.translation.vector + dp * k),
+            turn * want.rotation,
+        )
     }
 
     /// `state` with its hand replaced by `commanded` (a `chest_from_hand` target) in the
     /// policy's frame, when the config anchors chunks at the commanded hand.
     fn anchored(&self, state: &State, commanded: Option<Isometry3<f64>>) -> State {
         match (self.cfg.hand_anchor, commanded) {
-            (HandAnchor::Commanded, Some(hand)) => {
+            (HandAnchor::Commanded | HandAnchor::Target, Some(hand)) => {
                 let p = policy_hand(self.variant, &state.base, &hand, &self.cfg.mount);
                 State {
                     hand_p_m: p.translation.vector,
@@ -193,6 +188,12 @@ impl Executor {
             }
             _ => *state,
         }
+    }
+
+    /// The hand target last sent to the arm (`chest_from_hand`, after the safety filter);
+    /// `None` before the first tick.
+    pub fn commanded_hand(&self) -> Option<Isometry3<f64>> {
+        self.commanded_hand
     }
 
     /// Waypoints left.
@@ -278,7 +279,16 @@ impl Executor {
                     &Isometry3::from_parts(Translation3::from(target.hand_p_m), target.hand_q),
                     &self.cfg.mount,
                 );
-                let want = self.lead(want);
+                let from = chest_hand(
+                    self.variant,
+                    &current.base,
+                    &Isometry3::from_parts(
+                        Translation3::from(reference.hand_p_m),
+                        reference.hand_q,
+                    ),
+                    &self.cfg.mount,
+                );
+                let want = self.lead(from, want);
                 let hand = self.filter.hand(&want, &self.cfg.mount);
                 self.commanded_hand = Some(hand);
                 self.last_target = Some(target);
@@ -295,7 +305,6 @@ impl Executor {
                 self.reference = None;
                 self.filter.hold_hand(chest_from_hand);
                 self.commanded_hand = Some(*chest_from_hand);
-                self.last_want = None;
                 Command {
                     base: self.filter.stop(),
                     chest_from_hand: *chest_from_hand,
@@ -408,21 +417,34 @@ mod tests {
         }
     }
 
-    /// The arm-lag feedforward leads the hand command by the lag times the waypoints'
-    /// velocity; the commanded anchor rolls a new chunk from where the arm was told to be,
-    /// the measured one from where the (lagging) arm is.
+    /// The arm-lag feedforward leads the hand command by the lag times the chunk's own
+    /// hand velocity, never by a splice's jump; the commanded anchor rolls a new chunk from
+    /// where the arm was told to be, the measured one from where the (lagging) arm is.
     #[test]
     fn a_lagging_arm_is_led_and_chunks_can_start_from_its_target() {
         let x = |c: &Command| c.chest_from_hand.translation.vector.x;
         let arm = Isometry3::identity();
         let mut lag = RobotConfig::default();
         lag.tracking.arm_lag_s = 0.15;
-        for (cfg, second) in [(RobotConfig::default(), 0.02), (lag, 0.02 + 1.5 * 0.01)] {
+        lag.matching = Matching::None;
+        let unled = RobotConfig {
+            matching: Matching::None,
+            ..RobotConfig::default()
+        };
+        // 1 cm per 0.1 s is 0.1 m/s; led by 0.15 s, 1.5 cm ahead.
+        for (cfg, lead) in [(unled, 0.0), (lag, 1.5 * 0.01)] {
             let mut ex = Executor::new(&cfg, Variant::Chest);
             ex.splice(&reach_chunk(0.0), 0.0, &state(0.0));
-            assert!((x(&ex.tick(&state(0.0), &arm)) - 0.01).abs() < 1e-12);
+            for want in [0.01, 0.02] {
+                let c = ex.tick(&state(0.0), &arm);
+                assert!((x(&c) - want - lead).abs() < 1e-12, "{}", x(&c));
+            }
+            // A new chunk from the measured hand (still at 0) jumps the waypoints back by
+            // 1 cm: the lead stays the chunk's +1.5 cm, not 1.5 × the jump backwards.
+            ex.requested();
+            ex.splice(&reach_chunk(0.2), 0.2, &state(0.0));
             let c = ex.tick(&state(0.0), &arm);
-            assert!((x(&c) - second).abs() < 1e-12, "{}", x(&c));
+            assert!((x(&c) - 0.01 - lead).abs() < 1e-12, "{}", x(&c));
         }
         // Two ticks in, the arm has not moved (its measured hand is still at 0): a new chunk
         // from the measurement starts over at 1 cm, from the command it goes on to 3 cm.

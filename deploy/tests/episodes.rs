@@ -160,3 +160,78 @@ fn the_same_seed_gives_the_same_episode_twice() {
     assert_eq!(a, b);
     assert_ne!(a, c);
 }
+
+/// Moves the hand 1 cm forward per step whatever it observes (a policy that follows the
+/// task's phases rather than servoing); records the hand it was shown.
+struct Reach {
+    seen_x_m: Vec<f64>,
+}
+
+impl ChunkSource for Reach {
+    fn needs_images(&self) -> bool {
+        false
+    }
+    fn variant(&self) -> Variant {
+        Variant::Chest
+    }
+    fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error> {
+        self.seen_x_m.push(obs.state.hand_p_m.x);
+        let a = Action {
+            dp_m: mumi_kinematics::Vector3::new(0.01, 0.0, 0.0),
+            ..Action::hold(1.0)
+        };
+        Ok((vec![a; 16], 0.087))
+    }
+}
+
+/// How far the measured hand moved along the chest camera's x in 1.5 s of [`Reach`] on the
+/// simulated arm (first-order lag, 0.15 s), at `T_a` 2 and Δ 142 ms; and the hand the policy
+/// was last shown, relative to the first.
+fn reach(anchor: mumi_deploy::HandAnchor) -> (f64, f64) {
+    let rig = RigConfig::default();
+    let mut robot = SimBackend::trial(Task::TurnOffTheLight, 1, &rig, &still(), 0.033).unwrap();
+    let mut source = Reach {
+        seen_x_m: Vec::new(),
+    };
+    let cfg = RobotConfig {
+        executed: 2,
+        hand_anchor: anchor,
+        ..RobotConfig::default()
+    };
+    let mut hand_x = Vec::new();
+    run_simulated(&mut robot, &mut source, &cfg, 1.5, &mut |e| {
+        if let DeployEvent::Tick { world: Some(w), .. } = e {
+            hand_x.push(
+                (w.world_from_chest.inverse() * w.world_from_hand)
+                    .translation
+                    .x,
+            );
+        }
+    })
+    .unwrap();
+    let seen = &source.seen_x_m;
+    (
+        hand_x[hand_x.len() - 1] - hand_x[0],
+        seen[seen.len() - 1] - seen[0],
+    )
+}
+
+/// Chunks rolled from the lagging measured hand restart it short at every splice: the
+/// hand covers a fraction of the increments. From the target (observed and rolled from),
+/// the hand moves as the increments say, and the policy is shown the target's progress.
+#[test]
+fn a_target_anchored_policy_moves_a_lagging_arm_by_its_increments() {
+    use mumi_deploy::HandAnchor;
+    let (measured, _) = reach(HandAnchor::Measured);
+    let (target, seen) = reach(HandAnchor::Target);
+    // 1 cm per 0.1 s from the first chunk's arrival (~0.14 s) on: ~13 cm of increments.
+    assert!(target > 0.09, "target: {target}");
+    assert!(
+        measured < 0.7 * target,
+        "measured {measured} vs target {target}"
+    );
+    assert!(
+        seen > target,
+        "shown {seen}, moved {target}: the target leads the arm"
+    );
+}

@@ -141,10 +141,15 @@ fn print_report(report: &LatencyReport, json: bool) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
-            "{} [{:?}, {}, {} threads, {} parameters, 2 x {}²]: predict p50 {:.1} ms, p95 {:.1} ms over {} (preprocess {:.1}, encoder {:.1}, denoiser {:.1} ms)",
+            "{} [{:?}, {}{}, {} threads, {} parameters, 2 x {}²]: predict p50 {:.1} ms, p95 {:.1} ms over {} (preprocess {:.1}, encoder {:.1}, denoiser {:.1} ms)",
             report.network,
             report.precision,
             report.device,
+            match report.native_bf16 {
+                Some(true) => " (native bf16)",
+                Some(false) => " (no native bf16: bf16 emulated)",
+                None => "",
+            },
             report.threads,
             report.parameters,
             report.image_px,

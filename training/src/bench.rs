@@ -27,6 +27,9 @@ pub struct LatencyReport {
     pub film_cache: bool,
     /// The device, lower case.
     pub device: String,
+    /// Whether the machine computes bfloat16 natively ([`Policy::native_bf16`]; `None`:
+    /// unknown). Without it, `mixed` and `int8` are slower than f32.
+    pub native_bf16: Option<bool>,
     /// libtorch's intra-op threads.
     pub threads: i32,
     /// Parameters.
@@ -75,6 +78,7 @@ pub fn bench_predict(
         precision: policy.precision(),
         film_cache: policy.film_cache(),
         device: format!("{device:?}").to_lowercase(),
+        native_bf16: Policy::native_bf16(device),
         threads: tch::get_num_threads(),
         parameters: policy
             .var_store()

@@ -172,6 +172,25 @@ impl Policy {
         ))
     }
 
+    /// Whether this machine computes bfloat16 natively: `Some(true)` with AVX512-BF16 (AMX
+    /// CPUs have it too) or a CUDA device, `Some(false)` on an x86-64 CPU without it (there
+    /// libtorch converts every bf16 operand, and [`Precision::Mixed`] and
+    /// [`Precision::Int8`] run many times slower than f32: on a 2-core AVX2 EPYC the fast
+    /// preset's encoder took 2.8 s in bf16 against 0.1 s in f32), `None` where unknown.
+    pub fn native_bf16(device: Device) -> Option<bool> {
+        if device.is_cuda() {
+            return Some(true);
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            Some(std::arch::is_x86_feature_detected!("avx512bf16"))
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            None
+        }
+    }
+
     fn ready(
         mut vs: nn::VarStore,
         mut net: Net,
@@ -181,6 +200,14 @@ impl Policy {
         precision: Precision,
     ) -> Self {
         vs.freeze();
+        if precision != Precision::F32 && Self::native_bf16(device) == Some(false) {
+            tracing::warn!(
+                ?precision,
+                "this CPU has no native bfloat16 (no AVX512-BF16): bf16 kernels are emulated \
+                 here and run slower than f32; use --precision f32, or --budget-ms to choose \
+                 by measurement"
+            );
+        }
         match precision {
             Precision::F32 => {}
             Precision::Bf16 => vs.bfloat16(),
