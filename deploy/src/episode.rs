@@ -465,7 +465,7 @@ impl<'a> Loop<'a> {
             (HandAnchor::Target, Some(target)) => {
                 let seen = RobotState {
                     chest_from_hand: target,
-                    ..rs.clone()
+                    ..rs
                 };
                 policy_state(&self.start, &seen, self.variant, &self.mount)
             }

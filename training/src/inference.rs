@@ -2,7 +2,7 @@
 //! [`Policy::predict`] from one observation (two JPEGs, the state and its one-step history)
 //! to a chunk of `T_p` denormalised actions.
 //!
-//! Per call: both images decoded, resized and centre-cropped exactly as in training; the
+//! Per call: both images decoded (on two threads), resized and centre-cropped exactly as in training; the
 //! shared encoder runs once on both; the global condition's part of every FiLM projection is
 //! computed once; then 10 DDIM steps whose FiLM step parts were computed at load time.
 //! [`Precision::Bf16`] keeps the weights in bfloat16 (half the bytes every step reads; the
@@ -386,13 +386,23 @@ impl Policy {
         }
     }
 
-    fn image(&self, jpeg: &[u8], camera: &str) -> Result<Tensor, Error> {
+    /// Both cameras' images as `[1, 3, crop, crop]` tensors, decoded and resized on two
+    /// threads at once (the JPEG decode is the larger part of the preprocessing, and the
+    /// network's threads are idle while it runs).
+    fn images(&self, obs: &Observation) -> Result<(Tensor, Tensor), Error> {
         let size = self.cfg.image_resize;
-        let chw = decode_chw(jpeg, size).map_err(|reason| Error::Observation {
-            reason: format!("{camera} image: {reason}"),
-        })?;
-        let t = Tensor::from_slice(&chw).view([1, 3, size, size]);
-        Ok(crop(&t, self.cfg.image_crop, None).to_device(self.device))
+        let (chest, hand) = rayon::join(
+            || decode_chw(obs.chest_jpeg, size),
+            || decode_chw(obs.hand_jpeg, size),
+        );
+        let tensor = |chw: Result<Vec<u8>, String>, camera: &str| -> Result<Tensor, Error> {
+            let chw = chw.map_err(|reason| Error::Observation {
+                reason: format!("{camera} image: {reason}"),
+            })?;
+            let t = Tensor::from_slice(&chw).view([1, 3, size, size]);
+            Ok(crop(&t, self.cfg.image_crop, None).to_device(self.device))
+        };
+        Ok((tensor(chest, "chest")?, tensor(hand, "hand")?))
     }
 
     fn row(&self, v: &[f64; DIM]) -> Tensor {
@@ -406,8 +416,7 @@ impl Policy {
     /// statistics.
     pub fn predict(&self, obs: &Observation) -> Result<Prediction, Error> {
         let t0 = Instant::now();
-        let chest = self.image(obs.chest_jpeg, "chest")?;
-        let hand = self.image(obs.hand_jpeg, "hand")?;
+        let (chest, hand) = self.images(obs)?;
         let state = self.row(&self.stats.state.normalize(&obs.state.to_vec()));
         let delta = self.row(&self.stats.delta_state.normalize(&obs.delta_state.to_vec()));
         let t1 = Instant::now();
