@@ -1,7 +1,7 @@
 //! Catalog writes with real processes: `kill -9` at any instant of an ingest leaves every
 //! table readable at a consistent version and a retry lands once, leaving nothing behind, two ingests into one root at once both land, and
 //! the same sessions ingested (or one label set built) by several processes at once land
-//! once.
+//! once, and shard workers (`--shard I/N`) split one set of sources between them.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -191,14 +191,7 @@ fn one_source_ingested_by_three_processes_at_once_lands_once() {
     let mut written = 0;
     for o in &outs {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let text = String::from_utf8_lossy(&o.stdout);
-        let n: usize = text
-            .split(" written")
-            .next()
-            .and_then(|h| h.rsplit(' ').next())
-            .and_then(|n| n.parse().ok())
-            .unwrap_or_else(|| panic!("no written count in {text}"));
-        written += n;
+        written += count_before(&String::from_utf8_lossy(&o.stdout), " written");
     }
     assert_eq!(
         written, 3,
@@ -222,6 +215,84 @@ fn one_source_ingested_by_three_processes_at_once_lands_once() {
         (v.sessions, v.frames, v.labels, v.label_sets)
     };
     assert_eq!(versions(&root), versions(&alone));
+}
+
+/// `ingest --shard I/4` by four workers at once on the same sources: between them every
+/// session once (the same sessions as one unsharded ingest), each worker reporting the rest
+/// as other shards'; a worker rerun writes nothing; a spec outside 0 ≤ I < N is refused.
+#[test]
+fn four_shard_workers_at_once_ingest_every_session_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("s");
+    simulate(&src, 6, 35);
+    let root = dir.path().join("catalog");
+    let spawn = |i: usize| {
+        mumi()
+            .args(["ingest", "--catalog"])
+            .arg(&root)
+            .args(["--shard", &format!("{i}/4")])
+            .arg(&src)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let outs = wait_all((0..4).map(spawn).collect());
+    let (mut written, mut others) = (0, 0);
+    for o in &outs {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8_lossy(&o.stdout);
+        written += count_before(&text, " written");
+        others += if text.contains("left to the other shards") {
+            count_before(&text, " session(s) left")
+        } else {
+            0
+        };
+    }
+    assert_eq!(
+        written, 6,
+        "the four workers together wrote each session once"
+    );
+    assert_eq!(others, 3 * 6, "each worker left the others' sessions");
+    assert_eq!(assert_consistent(&root), 6);
+    let alone = dir.path().join("alone");
+    ingest(&alone, &src);
+    let ids = |r: &Path| {
+        let mut v: Vec<String> = Catalog::open(r)
+            .unwrap()
+            .session_ids(&At::Latest)
+            .unwrap()
+            .into_iter()
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(ids(&root), ids(&alone));
+    let again = ok(mumi()
+        .args(["ingest", "--catalog"])
+        .arg(&root)
+        .args(["--shard", "0/4"])
+        .arg(&src));
+    assert!(again.contains("0 written"), "{again}");
+    let bad = mumi()
+        .args(["ingest", "--catalog"])
+        .arg(&root)
+        .args(["--shard", "4/4"])
+        .arg(&src)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(e.contains("\"4/4\"") && e.contains("0 <= I < N"), "{e}");
+}
+
+/// The number just before `marker` in `text` (e.g. `6 written`).
+fn count_before(text: &str, marker: &str) -> usize {
+    text.split(marker)
+        .next()
+        .and_then(|h| h.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count before {marker:?} in {text}"))
 }
 
 #[test]

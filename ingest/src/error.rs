@@ -37,6 +37,14 @@ pub enum Error {
         /// The TOML file.
         path: PathBuf,
     },
+    /// A `--shard` spec that is not `I/N` with 0 ≤ I < N.
+    #[error("shard {spec:?}: {reason}")]
+    Shard {
+        /// The spec as given.
+        spec: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// A session that cannot be read or is broken.
     #[error(transparent)]
     Session(#[from] mumi_session::Error),

@@ -9,7 +9,8 @@
 //! made chest-relative, the base projected to SE(2), the gripper read from the fingertip
 //! markers, and the quality metrics the gate checks (the table of them is
 //! [`mumi_catalog::METRICS`]; the rig sets their limits in [`QualityConfig`]). [`ingest`] does that for every session
-//! under a path, in parallel, and commits the rows to the catalog in batches.
+//! under a path, in parallel, and commits the rows to the catalog in batches; a [`Shard`] of
+//! the sessions (by content hash) lets many workers split one set of sources between them.
 //!
 //! ### Bad input
 //! A session that cannot be read, or fails the quality gate, is stored rejected with its
@@ -22,6 +23,7 @@ mod detect;
 mod error;
 mod process;
 mod run;
+mod shard;
 
 pub use crate::{
     anchor::{Anchor, AnchorConfig, mean_pose, robust_anchor},
@@ -33,4 +35,5 @@ pub use crate::{
     error::{Error, Result},
     process::{FrameRow, INGEST_VERSION, Processed, process},
     run::{BATCH_SESSIONS, IngestSummary, ingest, ingest_one, to_batch},
+    shard::Shard,
 };

@@ -12,6 +12,7 @@ use rayon::prelude::*;
 
 use crate::config::IngestConfig;
 use crate::process::{INGEST_VERSION, Processed, process};
+use crate::shard::Shard;
 use mumi_session::{
     Error as SessionError, find_sessions, read_recording, session_id, session_id_of,
 };
@@ -26,6 +27,8 @@ pub struct IngestSummary {
     pub found: usize,
     /// Sessions already in the catalog (same content hash), skipped.
     pub skipped: Vec<PathBuf>,
+    /// Sessions found that belong to other shards (`--shard`), left to their workers.
+    pub other_shards: usize,
     /// Sessions written, with their verdicts.
     pub written: Vec<Processed>,
     /// Sources that hold no session, and entries under them that could not be read, with
@@ -81,19 +84,24 @@ pub fn to_batch(p: &mut Processed, ingest_id: &str, cfg: &IngestConfig) -> Sessi
     SessionBatch { session, frames }
 }
 
+/// The id a session is stored under: its content hash, or for a path whose files cannot be
+/// read, a hash of the path, so its rejection lands too.
+fn stored_id(path: &Path) -> String {
+    session_id_of(path).unwrap_or_else(|_| {
+        session_id(
+            blake3::hash(path.display().to_string().as_bytes())
+                .to_hex()
+                .as_str(),
+        )
+    })
+}
+
 /// Reads and processes one session; a session that cannot be read becomes a rejected one.
 pub fn ingest_one(path: &Path, cfg: &IngestConfig) -> Processed {
     match read_recording(path, &cfg.topics) {
         Ok(rec) => process(rec, cfg),
         Err(e) => {
-            // An unreadable path still gets an id, from its name, so its rejection lands.
-            let id = session_id_of(path).unwrap_or_else(|_| {
-                session_id(
-                    blake3::hash(path.display().to_string().as_bytes())
-                        .to_hex()
-                        .as_str(),
-                )
-            });
+            let id = stored_id(path);
             let reason = match &e {
                 SessionError::NotMcap { .. } => "not_mcap".to_string(),
                 SessionError::Rosbag2 { .. } => "bad_rosbag2_metadata".to_string(),
@@ -104,13 +112,14 @@ pub fn ingest_one(path: &Path, cfg: &IngestConfig) -> Processed {
     }
 }
 
-/// Ingests every session under `sources` into the catalog, after clearing what a crashed
-/// writer left ([`Catalog::recover`]). `progress` counts sessions;
+/// Ingests every session under `sources` that `shard` owns into the catalog, after clearing
+/// what a crashed writer left ([`Catalog::recover`]). `progress` counts sessions;
 /// `observe` sees each processed session (frames with their images) before it is written,
 /// e.g. to record it for the viewer; `committed` sees each session once its batch has
 /// committed, as it lands (a verdict line per session while the rest are still processed).
 pub fn ingest(
     sources: &[PathBuf],
+    shard: Shard,
     cfg: &IngestConfig,
     catalog: &Catalog,
     progress: &ProgressBar,
@@ -135,12 +144,15 @@ pub fn ingest(
     paths.dedup();
     summary.found = paths.len();
     let known = catalog.session_ids(&At::Latest)?;
-    let ids: Vec<Option<String>> = paths.par_iter().map(|p| session_id_of(p).ok()).collect();
+    let ids: Vec<String> = paths.par_iter().map(|p| stored_id(p)).collect();
     let mut todo = Vec::new();
     for (path, id) in paths.into_iter().zip(ids) {
-        match id {
-            Some(id) if known.contains(&id) => summary.skipped.push(path),
-            _ => todo.push(path),
+        if !shard.owns(&id) {
+            summary.other_shards += 1;
+        } else if known.contains(&id) {
+            summary.skipped.push(path);
+        } else {
+            todo.push(path);
         }
     }
     progress.set_length(todo.len() as u64);

@@ -20,6 +20,12 @@ pub struct Args {
     /// detections and anchors, the decoupled trajectories, gripper and images.
     #[arg(long)]
     rrd: Option<PathBuf>,
+    /// Ingest only shard I of N (`I/N`, 0 ≤ I < N) of the sessions found: a split by
+    /// content hash, the same on every machine, so N workers given the same sources (a Slurm
+    /// array, a Kubernetes indexed Job; docs/ has both) ingest every session once between
+    /// them. Default: all.
+    #[arg(long, default_value = "0/1")]
+    shard: mumi_ingest::Shard,
     /// Sessions or folders of sessions.
     #[arg(required = true)]
     sources: Vec<PathBuf>,
@@ -142,7 +148,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         };
         bar.suspend(|| println!("{line}"));
     };
-    let summary = mumi_ingest::ingest(&args.sources, &cfg, &catalog, &bar, &mut observe, &mut say)?;
+    let summary = mumi_ingest::ingest(
+        &args.sources,
+        args.shard,
+        &cfg,
+        &catalog,
+        &bar,
+        &mut observe,
+        &mut say,
+    )?;
     if let Some(e) = rrd_error {
         return Err(e.into());
     }
@@ -165,6 +179,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     for s in &summary.skipped {
         println!("skipped   (already in the catalog)  {}", s.display());
+    }
+    if summary.other_shards > 0 {
+        println!(
+            "shard {}: {} session(s) left to the other shards",
+            args.shard, summary.other_shards
+        );
     }
     let versions = catalog.versions()?;
     println!(
