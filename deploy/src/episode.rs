@@ -460,17 +460,15 @@ impl<'a> Loop<'a> {
     /// The robot's state, as the robot and as the policy sees it, with `Δs_{t-1}`.
     fn sense(&mut self, robot: &mut dyn Robot) -> Result<(RobotState, State, Action), Error> {
         let rs = robot.state()?;
-        let s = match (self.ex.config().hand_anchor, self.ex.commanded_hand()) {
-            // The policy observes the arm's setpoint (see `HandAnchor::Target`).
-            (HandAnchor::Target, Some(target)) => {
-                let seen = RobotState {
-                    chest_from_hand: target,
-                    ..rs
-                };
-                policy_state(&self.start, &seen, self.variant, &self.mount)
-            }
-            _ => policy_state(&self.start, &rs, self.variant, &self.mount),
+        // With `HandAnchor::Target` the policy observes the arm's setpoint.
+        let seen = match (self.ex.config().hand_anchor, self.ex.commanded_hand()) {
+            (HandAnchor::Target, Some(target)) => RobotState {
+                chest_from_hand: target,
+                ..rs
+            },
+            _ => rs,
         };
+        let s = policy_state(&self.start, &seen, self.variant, &self.mount);
         let delta = match &self.prev {
             Some(p) => delta_state(p, &s, self.ex.config().dt_s()),
             None => Action::hold(s.gripper),

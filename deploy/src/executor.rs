@@ -273,22 +273,12 @@ impl Executor {
                 // A hand held in the start's frame (global labels) goes to the arm through
                 // the base one planned step on, where it is when the command has taken
                 // effect; through the base of now, the arm would trail the body's motion.
-                let want = chest_hand(
-                    self.variant,
-                    &(current.base * step),
-                    &Isometry3::from_parts(Translation3::from(target.hand_p_m), target.hand_q),
-                    &self.cfg.mount,
-                );
-                let from = chest_hand(
-                    self.variant,
-                    &current.base,
-                    &Isometry3::from_parts(
-                        Translation3::from(reference.hand_p_m),
-                        reference.hand_q,
-                    ),
-                    &self.cfg.mount,
-                );
-                let want = self.lead(from, want);
+                let hand_of = |w: &State, base: &mumi_kinematics::Se2| {
+                    let hand = Isometry3::from_parts(Translation3::from(w.hand_p_m), w.hand_q);
+                    chest_hand(self.variant, base, &hand, &self.cfg.mount)
+                };
+                let want = hand_of(&target, &(current.base * step));
+                let want = self.lead(hand_of(&reference, &current.base), want);
                 let hand = self.filter.hand(&want, &self.cfg.mount);
                 self.commanded_hand = Some(hand);
                 self.last_target = Some(target);

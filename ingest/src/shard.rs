@@ -9,6 +9,9 @@ use std::str::FromStr;
 
 use crate::error::Error;
 
+/// What a spec outside the range is told.
+const RANGE: &str = "needs 0 <= I < N (shards are numbered from 0)";
+
 /// Shard `index` of `count` (0 ≤ index < count); [`Shard::ALL`] is the whole set.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Shard {
@@ -27,7 +30,7 @@ impl Shard {
         if count == 0 || index >= count {
             return Err(Error::Shard {
                 spec: format!("{index}/{count}"),
-                reason: "needs 0 <= I < N (shards are numbered from 0)".into(),
+                reason: RANGE.into(),
             });
         }
         Ok(Shard { index, count })
@@ -80,7 +83,7 @@ impl FromStr for Shard {
             .trim()
             .parse()
             .map_err(|_| bad("N is not a whole number"))?;
-        Shard::new(index, count).map_err(|_| bad("needs 0 <= I < N (shards are numbered from 0)"))
+        Shard::new(index, count).map_err(|_| bad(RANGE))
     }
 }
 
