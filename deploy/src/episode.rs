@@ -149,6 +149,18 @@ pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
                 (mumi_sim::Goal::Grasp { .. }, None) => "; never closed".to_owned(),
                 _ => String::new(),
             };
+            let released = match (&g.goal, g.released_offset_m) {
+                (mumi_sim::Goal::Place { .. }, Some([x, y, z])) => format!(
+                    "; released with the target {:.1} cm off horizontally ({:+.1} ahead, \
+                     {:+.1} left), {:+.1} up",
+                    100.0 * x.hypot(y),
+                    100.0 * x,
+                    100.0 * y,
+                    100.0 * z
+                ),
+                (mumi_sim::Goal::Place { .. }, None) => "; never released".to_owned(),
+                _ => String::new(),
+            };
             let offset = g.closest_offset_m.map_or(String::new(), |[x, y, z]| {
                 format!(
                     " (target {:+.1} cm ahead, {:+.1} left, {:+.1} up)",
@@ -158,7 +170,7 @@ pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
                 )
             });
             format!(
-                "{how} before {}: closest {:.1} cm{offset}, final {:.1} cm{closed}",
+                "{how} before {}: closest {:.1} cm{offset}, final {:.1} cm{closed}{released}",
                 g.label,
                 100.0 * g.closest_m,
                 100.0 * g.distance_m
@@ -772,6 +784,7 @@ mod tests {
             distance_m: 0.4,
             closest_closed_m: closed,
             closest_offset_m: None,
+            released_offset_m: None,
         };
         let grasp = || mumi_sim::Goal::Grasp {
             object: "tea_bag".into(),
@@ -793,6 +806,21 @@ mod tests {
             ..status(press, None)
         };
         assert!(f(short).contains("closest 5.0 cm (target +12.0 cm ahead, -3.0 left, +0.0 up)"),);
+        let place = mumi_sim::Goal::Place {
+            object: "tea_bag".into(),
+            onto: "cup".into(),
+            at_m: [0.0; 3],
+            tolerance_m: 0.035,
+            height_tolerance_m: 0.08,
+        };
+        assert!(f(status(place.clone(), None)).ends_with("; never released"));
+        let high = GoalStatus {
+            released_offset_m: Some([0.03, -0.04, -0.12]),
+            ..status(place, None)
+        };
+        assert!(f(high).ends_with(
+            "; released with the target 5.0 cm off horizontally (+3.0 ahead, -4.0 left), -12.0 up"
+        ));
     }
 
     /// The failures' offsets are averaged per failure mode; successes and other modes do
@@ -809,6 +837,7 @@ mod tests {
             distance_m: 0.2,
             closest_closed_m: None,
             closest_offset_m: Some(offset),
+            released_offset_m: None,
         };
         let episode = |goals: Vec<GoalStatus>| {
             let success = goals.iter().all(GoalStatus::reached);

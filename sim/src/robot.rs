@@ -161,6 +161,13 @@ pub struct GoalStatus {
     /// that stops short from one that passes aside or above.
     #[serde(default)]
     pub closest_offset_m: Option<[f64; 3]>,
+    /// For a placement not yet reached: where its target lay from the object when the
+    /// gripper last let the object go, in the body frame then (x forward, y left, z up; z
+    /// is the height error: negative when released above the target), m; `None` if the
+    /// object was never released. Tells a release beside the target from one above it,
+    /// and both from a bag that is never let go.
+    #[serde(default)]
+    pub released_offset_m: Option<[f64; 3]>,
 }
 
 impl GoalStatus {
@@ -173,6 +180,7 @@ impl GoalStatus {
             distance_m: f64::INFINITY,
             closest_closed_m: None,
             closest_offset_m: None,
+            released_offset_m: None,
         }
     }
 
@@ -485,6 +493,7 @@ impl SimRobot {
                     self.attached = None;
                     let name = self.stage.world.objects[i].name.clone();
                     let at = self.objects[i].translation.vector;
+                    let body_from_world = self.world_from_body().rotation.inverse();
                     for g in &mut self.goals {
                         if let Goal::Place {
                             object,
@@ -495,10 +504,14 @@ impl SimRobot {
                         } = &g.goal
                             && *object == name
                             && g.reached_at_s.is_none()
-                            && (at.xy() - Vector3::from(*at_m).xy()).norm() < *tolerance_m
-                            && (at.z - at_m[2]).abs() < *height_tolerance_m
                         {
-                            g.reached_at_s = Some(t);
+                            let offset = Vector3::from(*at_m) - at;
+                            g.released_offset_m = Some((body_from_world * offset).into());
+                            if offset.xy().norm() < *tolerance_m
+                                && offset.z.abs() < *height_tolerance_m
+                            {
+                                g.reached_at_s = Some(t);
+                            }
                         }
                     }
                     self.objects[i] = self.settle(i);
@@ -837,6 +850,14 @@ mod tests {
         hold(&mut r2, h, 1.0, 1.0);
         assert!(!r2.success());
         assert_eq!(r2.first_missed().unwrap().label, "place book on mat");
+        // The release is recorded: the target 8 cm off horizontally, about level.
+        let [x, y, z] = r2.goals()[1].released_offset_m.expect("released");
+        assert!(
+            (x.hypot(y) - 0.08).abs() < 0.02 && z.abs() < 0.03,
+            "{:?}",
+            r2.goals()
+        );
+        assert_eq!(r.goals()[1].released_offset_m, None, "not released yet");
         assert!(
             (r2.goals()[1].distance_m - 0.08).abs() < 0.02,
             "{:?}",

@@ -41,7 +41,7 @@ struct OfflineArgs {
 /// Prints offline metrics as text.
 pub fn print_offline(m: &OfflineMetrics) {
     println!(
-        "offline evaluation ({} chunks): normalised L1 {:.4}; base {:.1} mm {:.2}°; hand {:.1} mm {:.2}° (endpoint {:.1} mm); gripper {:.3}",
+        "offline evaluation ({} chunks): normalised L1 {:.4}; base {:.1} mm {:.2}°; hand {:.1} mm {:.2}° (endpoint {:.1} mm, mean offset {:+.1} / {:+.1} / {:+.1} mm); gripper {:.3}",
         m.samples,
         m.normalised_l1,
         m.base_mm,
@@ -49,6 +49,9 @@ pub fn print_offline(m: &OfflineMetrics) {
         m.hand_mm,
         m.hand_deg,
         m.hand_endpoint_mm,
+        m.hand_endpoint_bias_mm[0],
+        m.hand_endpoint_bias_mm[1],
+        m.hand_endpoint_bias_mm[2],
         m.gripper
     );
 }

@@ -30,6 +30,13 @@ pub struct OfflineMetrics {
     pub gripper: f64,
     /// Hand position at each chunk's last valid step, mm.
     pub hand_endpoint_mm: f64,
+    /// The mean signed hand error (sampled − label) at each chunk's last valid step, in
+    /// the state's hand frame (the chest camera's optical frame: x right, y down, z
+    /// forward; `W_c` for the global variant), mm. Far from zero against
+    /// [`hand_endpoint_mm`](Self::hand_endpoint_mm), the network reaches with a systematic
+    /// offset (e.g. stops above its targets), not with scatter.
+    #[serde(default)]
+    pub hand_endpoint_bias_mm: [f64; 3],
 }
 
 const EVAL_SAMPLING: u64 = 5;
@@ -62,6 +69,7 @@ pub fn evaluate(
 ) -> OfflineMetrics {
     tch::manual_seed(seed_of(cfg.seed, EVAL_SAMPLING, 0) as i64);
     let mut acc = [0.0f64; 7];
+    let mut bias = [0.0f64; 3];
     let (mut steps, mut chunks) = (0usize, 0usize);
     for part in eval_rows.chunks(cfg.batch_size.max(1)) {
         let b = BatchTensors::gather(data, part, cfg.image_crop, None, device);
@@ -93,7 +101,11 @@ pub fn evaluate(
                 acc[4] += a.hand_q.angle_to(&b.hand_q).to_degrees();
                 acc[5] += (a.gripper - b.gripper).abs();
             }
-            acc[6] += 1e3 * (ss[n - 1].hand_p_m - ls[n - 1].hand_p_m).norm();
+            let end = ss[n - 1].hand_p_m - ls[n - 1].hand_p_m;
+            acc[6] += 1e3 * end.norm();
+            for (b, e) in bias.iter_mut().zip(end.iter()) {
+                *b += 1e3 * e;
+            }
             steps += n;
             chunks += 1;
         }
@@ -105,6 +117,13 @@ pub fn evaluate(
             x / steps as f64
         }
     };
+    let per_chunk = |x: f64| {
+        if chunks == 0 {
+            f64::NAN
+        } else {
+            x / chunks as f64
+        }
+    };
     OfflineMetrics {
         samples: chunks,
         normalised_l1: per_step(acc[0]),
@@ -113,10 +132,7 @@ pub fn evaluate(
         hand_mm: per_step(acc[3]),
         hand_deg: per_step(acc[4]),
         gripper: per_step(acc[5]),
-        hand_endpoint_mm: if chunks == 0 {
-            f64::NAN
-        } else {
-            acc[6] / chunks as f64
-        },
+        hand_endpoint_mm: per_chunk(acc[6]),
+        hand_endpoint_bias_mm: bias.map(per_chunk),
     }
 }
