@@ -23,7 +23,7 @@ BENCH_ITERS ?= 20
 # lerobot 0.4.4 beside that PyTorch, for the LeRobot export check (outside the clone).
 LEROBOT_PY ?= $(HOME)/.cache/mumi/lerobot-py
 
-.PHONY: setup build demo test interop interop-check lint clean-demo bench-policy lerobot-check rerun-screenshots
+.PHONY: setup build demo test py-readers interop interop-check lint clean-demo bench-policy lerobot-check rerun-screenshots
 
 setup:
 	@bash scripts/setup.sh
@@ -36,7 +36,7 @@ demo: build
 
 # `cargo test` builds the `mumi` binary the end-to-end tests run; the interop check uses that
 # one (a plain `cargo build` would resolve dev-dependency features apart and build again).
-test: setup
+test: setup py-readers
 	$(CARGO) test --workspace --no-fail-fast
 	$(MAKE) --no-print-directory interop-check
 
@@ -45,8 +45,12 @@ test: setup
 interop: build
 	$(MAKE) --no-print-directory interop-check
 
-interop-check:
+# The Python readers (into .deps/py): the interop check, and tests/object_store.rs's read of
+# the S3 catalog.
+py-readers:
 	@[ -f .deps/py/.ready ] || { python3 -m pip install --quiet --target .deps/py $(PY_READERS) && touch .deps/py/.ready; }
+
+interop-check: py-readers
 	@tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \
 	  "$(MUMI)" simulate --out "$$tmp/s" --sessions 2 --seconds 4 --width 320 --height 200 >/dev/null && \
 	  "$(MUMI)" ingest --catalog "$$tmp/c" "$$tmp/s" >/dev/null && \

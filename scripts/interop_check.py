@@ -2,6 +2,10 @@
 
     python3 scripts/interop_check.py CATALOG_ROOT
 
+CATALOG_ROOT is a folder, or an `s3://bucket/prefix` URL read with the standard `AWS_*`
+variables (`AWS_ENDPOINT_URL`, `AWS_ACCESS_KEY_ID`, `AWS_SECRET_ACCESS_KEY`, `AWS_REGION`,
+`AWS_ALLOW_HTTP`), as `mumi` reads it.
+
 The Python `deltalake` package and Polars open every table and agree with the sessions'
 own frame counts, and every frame they see belongs to a committed session (no orphan of a
 killed ingest: `make interop-check` kills one and retries before this runs). The label set
@@ -9,18 +13,26 @@ killed ingest: `make interop-check` kills one and retries before this runs). The
 the `build_id` join, its vectors as the columns `label_sets` names. Exits non-zero with the
 reason on any mismatch.
 """
+import os
 import sys
 
 import deltalake
 import polars as pl
 
+# Storage options for an object-store root: the AWS_* variables, as delta-rs names them.
+OPTIONS: dict = {}
+
+
+def read_delta(path: str, **kw) -> pl.DataFrame:
+    return pl.read_delta(path, storage_options=OPTIONS or None, **kw)
+
 
 def check_labels(root: str, sessions: pl.DataFrame) -> None:
     """The label set `chest-v1`: one header row, every row joined to it, named vectors."""
-    sets = pl.read_delta(f"{root}/label_sets")
+    sets = read_delta(f"{root}/label_sets")
     if sets.filter(pl.col("label_set") == "chest-v1").height != 1:
         sys.exit(f"interop: label_sets has {sets.height} rows, not one for chest-v1")
-    labels = pl.read_delta(f"{root}/labels", columns=["label_set", "build_id", "session_id", "frame_index", "action", "stats"])
+    labels = read_delta(f"{root}/labels", columns=["label_set", "build_id", "session_id", "frame_index", "action", "stats"])
     # The README's query, as printed there.
     one = sets.filter(pl.col("label_set") == "chest-v1").row(0, named=True)
     actions = (labels.join(sets.select("label_set", "build_id"), on=["label_set", "build_id"])
@@ -39,9 +51,9 @@ def check_labels(root: str, sessions: pl.DataFrame) -> None:
 
 
 def main(root: str) -> None:
-    versions = {t: deltalake.DeltaTable(f"{root}/{t}").version() for t in ("sessions", "frames", "labels", "label_sets", "snapshots")}
-    sessions = pl.read_delta(f"{root}/sessions")
-    frames = pl.read_delta(f"{root}/frames", columns=["session_id", "ingest_id", "frame_index", "rel_x", "gripper", "accepted"])
+    versions = {t: deltalake.DeltaTable(f"{root}/{t}", storage_options=OPTIONS or None).version() for t in ("sessions", "frames", "labels", "label_sets", "snapshots")}
+    sessions = read_delta(f"{root}/sessions")
+    frames = read_delta(f"{root}/frames", columns=["session_id", "ingest_id", "frame_index", "rel_x", "gripper", "accepted"])
     if sessions.height == 0:
         sys.exit("interop: no sessions")
     visible = frames.join(sessions.select(["session_id", "ingest_id"]), on=["session_id", "ingest_id"])
@@ -53,7 +65,7 @@ def main(root: str) -> None:
     if wrong or verdicts["accepted"].null_count():
         sys.exit(f"interop: {wrong} frames' accepted differs from their session's")
     # The README's query, as printed there.
-    readme = (pl.scan_delta(f"{root}/frames")
+    readme = (pl.scan_delta(f"{root}/frames", storage_options=OPTIONS or None)
               .join(sessions.select("session_id", "ingest_id").lazy(), on=["session_id", "ingest_id"])
               .filter(pl.col("accepted"))
               .drop("chest_jpeg", "hand_jpeg")
@@ -74,4 +86,6 @@ def main(root: str) -> None:
 
 
 if __name__ == "__main__":
+    if sys.argv[1].startswith("s3://"):
+        OPTIONS.update({k: v for k, v in os.environ.items() if k.startswith("AWS_")})
     main(sys.argv[1])

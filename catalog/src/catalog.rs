@@ -15,6 +15,7 @@ use crate::schema::{
     ColumnType, TableSpec, Value, frames_spec, label_sets_spec, labels_spec, sessions_spec,
     snapshots_spec,
 };
+use crate::store::{Held, Location, WriterLock, lock_body};
 use crate::{Error, Result};
 
 /// A table's version.
@@ -66,9 +67,12 @@ pub struct AppendOutcome {
     pub versions: TableVersions,
 }
 
-/// A catalog root holding the `sessions`, `frames` and `snapshots` Delta tables.
+/// A catalog root holding the `sessions`, `frames` and `snapshots` Delta tables: a local
+/// folder or an object-store prefix (`s3://bucket/prefix`).
 pub struct Catalog {
+    /// The root as shown (a local folder made absolute, or the URL).
     root: PathBuf,
+    pub(crate) location: Location,
     pub(crate) rt: Runtime,
 }
 
@@ -135,32 +139,46 @@ impl Catalog {
     /// Opens an existing catalog; an error naming `root` when there is none (a mistyped
     /// path should not silently become an empty catalog).
     pub fn open_existing(root: &Path) -> Result<Self> {
-        if !root.join("sessions").join("_delta_log").is_dir() {
+        let catalog = Self::at(root, false).map_err(|e| match e {
+            Error::Io { .. } if !crate::store::is_remote(root) => Error::NoCatalog {
+                path: root.to_path_buf(),
+            },
+            e => e,
+        })?;
+        if !catalog.exists(&sessions_spec())? {
             return Err(Error::NoCatalog {
                 path: root.to_path_buf(),
             });
         }
-        Self::open(root)
+        catalog.create_tables()
     }
 
     /// Opens the catalog at `root`, creating it and its tables when missing.
     pub fn open(root: &Path) -> Result<Self> {
-        std::fs::create_dir_all(root).map_err(|source| Error::Io {
-            source,
-            path: root.to_path_buf(),
-        })?;
-        let root = std::fs::canonicalize(root).map_err(|source| Error::Io {
-            source,
-            path: root.to_path_buf(),
-        })?;
+        Self::at(root, true)?.create_tables()
+    }
+
+    /// The catalog at `root` (a folder, created when `create`; or an `s3://` URL), tables
+    /// not checked.
+    fn at(root: &Path, create: bool) -> Result<Self> {
+        let (location, shown) = Location::parse(root, create)?;
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
             .map_err(|source| Error::Io {
                 source,
-                path: root.clone(),
+                path: shown.clone(),
             })?;
-        let catalog = Self { root, rt };
+        Ok(Self {
+            root: shown,
+            location,
+            rt,
+        })
+    }
+
+    /// Creates the tables that are missing.
+    fn create_tables(self) -> Result<Self> {
+        let catalog = self;
         let specs = [
             sessions_spec(),
             frames_spec(),
@@ -168,47 +186,89 @@ impl Catalog {
             labels_spec(),
             label_sets_spec(),
         ];
-        if specs.iter().all(|spec| catalog.exists(spec)) {
+        let mut all = true;
+        for spec in &specs {
+            all &= catalog.exists(spec)?;
+        }
+        if all {
             return Ok(catalog);
         }
         // Creation is serialised: two processes creating one table at once would both
         // commit a create, delta-rs retrying the second as version 1 (a table with two
         // metadata commits, whose versions no longer match a lone creator's).
-        let _lock = catalog.writer_lock("create")?;
-        for spec in &specs {
-            catalog.ensure(spec)?;
+        {
+            let _lock = catalog.writer_lock("create")?;
+            for spec in &specs {
+                catalog.ensure(spec)?;
+            }
         }
         Ok(catalog)
     }
 
-    /// Whether the table of `spec` has a Delta log.
-    fn exists(&self, spec: &TableSpec) -> bool {
-        self.root.join(spec.name).join("_delta_log").is_dir()
+    /// Whether the table of `spec` has a Delta log (its first commit).
+    fn exists(&self, spec: &TableSpec) -> Result<bool> {
+        self.rt
+            .block_on(self.location.exists(&first_commit(spec.name)))
     }
 
-    /// The root folder.
+    /// The root: a local folder (absolute), or the object-store URL.
     pub fn root(&self) -> &Path {
         &self.root
     }
 
+    /// Whether the catalog is on object storage.
+    pub fn is_remote(&self) -> bool {
+        matches!(self.location, Location::S3 { .. })
+    }
+
+    /// The local folder for what is derived from this catalog and kept beside it (decoded
+    /// images, keyed by table version): `ROOT/_cache` for a local catalog; for one on object
+    /// storage, `$MUMI_CACHE_DIR` (default `$XDG_CACHE_HOME/mumi`, else `~/.cache/mumi`)
+    /// `/catalogs/BUCKET/PREFIX/_cache`.
+    pub fn local_cache_dir(&self) -> PathBuf {
+        match &self.location {
+            Location::Local(root) => root.join("_cache"),
+            Location::S3 { url, .. } => {
+                let base = std::env::var_os("MUMI_CACHE_DIR")
+                    .map(PathBuf::from)
+                    .or_else(|| {
+                        std::env::var_os("XDG_CACHE_HOME").map(|d| PathBuf::from(d).join("mumi"))
+                    })
+                    .or_else(|| {
+                        std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/mumi"))
+                    })
+                    .unwrap_or_else(|| std::env::temp_dir().join("mumi"));
+                let mut dir = base
+                    .join("catalogs")
+                    .join(url.host_str().unwrap_or("bucket"));
+                for part in url
+                    .path()
+                    .split('/')
+                    .filter(|p| !p.is_empty() && *p != "..")
+                {
+                    dir.push(part);
+                }
+                dir.join("_cache")
+            }
+        }
+    }
+
     fn url(&self, table: &str) -> Result<url::Url> {
-        let path = self.root.join(table);
-        url::Url::from_directory_path(&path).map_err(|()| Error::Io {
-            source: std::io::Error::other("not an absolute path"),
-            path,
-        })
+        self.location.table_url(table)
     }
 
     /// Creates the table of `spec` when it has no log; the caller holds the `create` lock.
     fn ensure(&self, spec: &TableSpec) -> Result<()> {
         let path = self.root.join(spec.name);
-        if self.exists(spec) {
+        if self.exists(spec)? {
             return Ok(());
         }
-        std::fs::create_dir_all(&path).map_err(|source| Error::Io {
-            source,
-            path: path.clone(),
-        })?;
+        if let Location::Local(_) = self.location {
+            std::fs::create_dir_all(&path).map_err(|source| Error::Io {
+                source,
+                path: path.clone(),
+            })?;
+        }
         let url = self.url(spec.name)?;
         let err = delta(spec.name, &self.root);
         self.rt.block_on(async {
@@ -222,14 +282,7 @@ impl Catalog {
             match result {
                 Ok(_) => Ok(()),
                 // Another process created it first.
-                Err(_)
-                    if path
-                        .join("_delta_log")
-                        .join("00000000000000000000.json")
-                        .is_file() =>
-                {
-                    Ok(())
-                }
+                Err(_) if self.location.exists(&first_commit(spec.name)).await? => Ok(()),
                 Err(e) => Err(err(e)),
             }
         })
@@ -353,7 +406,15 @@ impl Catalog {
     /// before they append (is this session, label set or snapshot name new?) hold it across
     /// the check and the commit, so two processes cannot both find a name free and both
     /// write it.
-    pub(crate) fn writer_lock(&self, what: &str) -> Result<std::fs::File> {
+    ///
+    /// On object storage the lock is the object `ROOT/_locks/WHAT.lock`, created by a
+    /// conditional put (one creator wins) and deleted when the guard drops; a holder that died
+    /// leaves it until its lease ([`REMOTE_LOCK_LEASE_S`](crate::REMOTE_LOCK_LEASE_S)) runs
+    /// out, when one waiter takes it over by a conditional overwrite.
+    pub(crate) fn writer_lock(&self, what: &str) -> Result<WriterLock<'_>> {
+        if let Location::S3 { .. } = self.location {
+            return self.remote_lock(what);
+        }
         let dir = self.root.join("_locks");
         let path = dir.join(format!("{what}.lock"));
         let io = |source| Error::Io {
@@ -368,7 +429,33 @@ impl Catalog {
             .open(&path)
             .map_err(io)?;
         file.lock().map_err(io)?;
-        Ok(file)
+        Ok(WriterLock::Local(file))
+    }
+
+    /// [`writer_lock`](Self::writer_lock) on object storage.
+    fn remote_lock(&self, what: &str) -> Result<WriterLock<'_>> {
+        let rel = format!("_locks/{what}.lock");
+        let mut wait_ms = 20u64;
+        self.rt.block_on(async {
+            loop {
+                if self.location.create(&rel, lock_body(what)).await? {
+                    return Ok(());
+                }
+                let held: Option<Held> = self.location.held(&rel).await?;
+                if let Some(h) = held
+                    && h.expired()
+                    && self.location.replace(&rel, &h, lock_body(what)).await?
+                {
+                    tracing::warn!(lock = %rel, "took over a writer lock past its lease");
+                    return Ok(());
+                }
+                // Jittered back-off, up to a second.
+                let jitter = u64::from(std::process::id()) % 17 + (now_ms() as u64 % 13);
+                tokio::time::sleep(std::time::Duration::from_millis(wait_ms + jitter)).await;
+                wait_ms = (wait_ms * 2).min(1000);
+            }
+        })?;
+        Ok(WriterLock::Remote { catalog: self, rel })
     }
 
     /// Appends sessions with their frames. Sessions whose id is already in the catalog are
@@ -517,15 +604,24 @@ impl Catalog {
             .collect();
         let mut out: Option<DataFrame> = None;
         for path in files {
-            let file = std::fs::File::open(&path).map_err(|source| Error::Io {
-                source,
-                path: path.clone(),
-            })?;
             let pe = |source| Error::Polars {
                 source,
                 path: path.clone(),
             };
-            let mut reader = ParquetReader::new(file);
+            let mut reader = match &self.location {
+                Location::Local(_) => {
+                    let file = std::fs::File::open(&path).map_err(|source| Error::Io {
+                        source,
+                        path: path.clone(),
+                    })?;
+                    ParquetReader::new(Box::new(file) as Box<dyn polars::io::mmap::MmapBytesReader>)
+                }
+                Location::S3 { .. } => {
+                    let bytes = self.rt.block_on(self.location.read(&path))?;
+                    ParquetReader::new(Box::new(std::io::Cursor::new(bytes))
+                        as Box<dyn polars::io::mmap::MmapBytesReader>)
+                }
+            };
             let stored = reader.schema().map_err(pe)?;
             // A file written before a column was added lacks it: read what it has, then
             // fill the rest with nulls of the column's type.
@@ -753,6 +849,11 @@ impl Catalog {
                 path: self.root.clone(),
             })
     }
+}
+
+/// The object of a table's first commit, under the root.
+fn first_commit(table: &str) -> String {
+    format!("{table}/_delta_log/00000000000000000000.json")
 }
 
 /// Milliseconds since the epoch.
@@ -983,13 +1084,7 @@ mod tests {
 
     /// A catalog at `root` with none of its tables created (a test lays them out itself).
     fn bare_catalog(root: &Path) -> Catalog {
-        Catalog {
-            root: std::fs::canonicalize(root).unwrap(),
-            rt: tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-                .unwrap(),
-        }
+        Catalog::at(root, true).unwrap()
     }
 
     /// A label set of `n` rows of one session named `name`.

@@ -51,6 +51,7 @@ mod records;
 mod repair;
 mod report;
 mod schema;
+mod store;
 
 pub use crate::{
     browse::{SessionFilter, SessionOverview},
@@ -68,5 +69,6 @@ pub use crate::{
         ColumnType, TableSpec, Value, frames_spec, label_sets_spec, labels_spec, sessions_spec,
         snapshots_spec,
     },
+    store::{REMOTE_LOCK_LEASE_S, is_remote},
 };
 pub use polars::prelude::{Column, DataFrame, PolarsError};

@@ -30,6 +30,7 @@ use polars::prelude::*;
 use crate::catalog::{Catalog, Version, delta, partition_of};
 use crate::read::Columns;
 use crate::schema::{TableSpec, label_sets_spec, sessions_spec};
+use crate::store::Location;
 use crate::{Error, Result};
 
 /// A data file of `frames` whose every row belongs to an ingest that never committed its
@@ -78,19 +79,22 @@ const TABLES: [&str; 5] = ["sessions", "frames", "labels", "label_sets", "snapsh
 /// paths relative to the table folder, percent-decoded as the log encodes them. A commit file
 /// that cannot be read or parsed is an error naming it (deciding what is stray without it
 /// could delete committed data).
-fn logged_files(table_dir: &Path) -> Result<HashSet<PathBuf>> {
-    let log = table_dir.join("_delta_log");
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| Error::Io { source, path }
-    };
+fn logged_files(
+    location: &Location,
+    rt: &tokio::runtime::Runtime,
+    table: &str,
+    log_files: &[(PathBuf, u64)],
+    table_dir: &Path,
+) -> Result<HashSet<PathBuf>> {
     let mut out = HashSet::new();
-    for entry in std::fs::read_dir(&log).map_err(io(&log))? {
-        let path = entry.map_err(io(&log))?.path();
-        if path.extension().is_none_or(|e| e != "json") {
+    for (name, _) in log_files {
+        if name.extension().is_none_or(|e| e != "json") {
             continue;
         }
-        let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+        let path = table_dir.join("_delta_log").join(name);
+        let rel = format!("{table}/_delta_log/{}", name.to_string_lossy());
+        let bytes = rt.block_on(location.read_rel(&rel))?;
+        let text = String::from_utf8_lossy(&bytes);
         for line in text.lines().filter(|l| !l.trim().is_empty()) {
             let action: serde_json::Value =
                 serde_json::from_str(line).map_err(|e| Error::DeltaLog {
@@ -114,16 +118,13 @@ fn logged_files(table_dir: &Path) -> Result<HashSet<PathBuf>> {
 
 /// Column `name` of the Parquet data file at `path`; `None` when the file has no such
 /// column (written before the table gained it).
-fn file_column(path: &Path, name: &str) -> Result<Option<DataFrame>> {
+fn file_column(catalog: &Catalog, path: &Path, name: &str) -> Result<Option<DataFrame>> {
     let pe = |source| Error::Polars {
         source,
         path: path.to_path_buf(),
     };
-    let file = std::fs::File::open(path).map_err(|source| Error::Io {
-        source,
-        path: path.to_path_buf(),
-    })?;
-    let mut reader = ParquetReader::new(file);
+    let bytes = catalog.rt.block_on(catalog.location.read(path))?;
+    let mut reader = ParquetReader::new(std::io::Cursor::new(bytes));
     if !reader.schema().map_err(pe)?.contains(name) {
         return Ok(None);
     }
@@ -132,29 +133,6 @@ fn file_column(path: &Path, name: &str) -> Result<Option<DataFrame>> {
         .finish()
         .map_err(pe)?;
     Ok(Some(df))
-}
-
-/// Every file below `dir` but its `_delta_log`, as paths relative to `dir`.
-fn data_files(dir: &Path, rel: &Path, out: &mut Vec<(PathBuf, u64)>) -> Result<()> {
-    let here = dir.join(rel);
-    let io = |source| Error::Io {
-        source,
-        path: here.clone(),
-    };
-    for entry in std::fs::read_dir(&here).map_err(io)? {
-        let entry = entry.map_err(io)?;
-        let name = entry.file_name();
-        let meta = entry.metadata().map_err(io)?;
-        if meta.is_dir() {
-            if rel.as_os_str().is_empty() && name == "_delta_log" {
-                continue;
-            }
-            data_files(dir, &rel.join(&name), out)?;
-        } else if meta.is_file() {
-            out.push((rel.join(&name), meta.len()));
-        }
-    }
-    Ok(())
 }
 
 /// What [`Catalog::recover`] cleared.
@@ -203,17 +181,30 @@ impl Catalog {
         let mut out = Vec::new();
         for table in TABLES {
             let dir = self.root().join(table);
-            if !dir.join("_delta_log").is_dir() {
+            let all = match self.rt.block_on(self.location.list(table)) {
+                Ok(all) => all,
+                // No folder: no table.
+                Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            let (log, files): (Vec<_>, Vec<_>) = all
+                .into_iter()
+                .partition(|(rel, _)| rel.starts_with("_delta_log"));
+            let log: Vec<(PathBuf, u64)> = log
+                .into_iter()
+                .filter_map(|(rel, n)| {
+                    Some((rel.strip_prefix("_delta_log").ok()?.to_path_buf(), n))
+                })
+                .collect();
+            if log.is_empty() {
                 continue;
             }
-            let mut logged = logged_files(&dir)?;
-            let checkpointed = std::fs::read_dir(dir.join("_delta_log"))
-                .map_err(|source| Error::Io {
-                    source,
-                    path: dir.join("_delta_log"),
-                })?
-                .filter_map(|e| e.ok())
-                .any(|e| e.file_name().to_string_lossy().contains(".checkpoint"));
+            let mut logged = logged_files(&self.location, &self.rt, table, &log, &dir)?;
+            let checkpointed = log
+                .iter()
+                .any(|(name, _)| name.to_string_lossy().contains(".checkpoint"));
             if checkpointed {
                 let (files, _) = self.rt.block_on(self.files(table, None))?;
                 logged.extend(
@@ -222,8 +213,6 @@ impl Catalog {
                         .filter_map(|f| f.strip_prefix(&dir).ok().map(Path::to_path_buf)),
                 );
             }
-            let mut files = Vec::new();
-            data_files(&dir, Path::new(""), &mut files)?;
             out.extend(
                 files
                     .into_iter()
@@ -250,10 +239,7 @@ impl Catalog {
         ];
         let strays = self.stray_files()?;
         for s in &strays {
-            std::fs::remove_file(&s.path).map_err(|source| Error::Io {
-                source,
-                path: s.path.clone(),
-            })?;
+            self.rt.block_on(self.location.remove(&s.path))?;
         }
         Ok(strays)
     }
@@ -265,7 +251,7 @@ impl Catalog {
         let mut out = Vec::new();
         for path in files {
             let session_id = partition_of(&path, "session_id").unwrap_or_default();
-            let Some(df) = file_column(&path, "ingest_id")? else {
+            let Some(df) = file_column(self, &path, "ingest_id")? else {
                 continue;
             };
             let ids = Columns::new(&df, "frames").strs("ingest_id")?;
@@ -329,7 +315,7 @@ impl Catalog {
         for path in files {
             let label_set = partition_of(&path, "label_set").unwrap_or_default();
             // A file written before `build_id` existed is a legacy set's: visible.
-            let Some(df) = file_column(&path, "build_id")? else {
+            let Some(df) = file_column(self, &path, "build_id")? else {
                 continue;
             };
             let builds = Columns::new(&df, "labels").opt_strs("build_id")?;

@@ -72,7 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &info.data.label_set,
         info.config.image_resize,
         info.config.policy.horizon as usize,
-        &root.join("_cache").join("images"),
+        &catalog.local_cache_dir().join("images"),
         &|_, _| {},
     )?;
     if data.source != info.data {

@@ -47,7 +47,8 @@ pub struct Args {
     /// Stop after this many more epochs (the schedule stays the config's; --resume later).
     #[arg(long)]
     stop_after_epochs: Option<usize>,
-    /// Image cache folder. Default: CATALOG/_cache/images.
+    /// Image cache folder. Default: CATALOG/_cache/images (a catalog on object storage:
+    /// ~/.cache/mumi/catalogs/BUCKET/PREFIX/_cache/images).
     #[arg(long)]
     cache: Option<PathBuf>,
     /// Write a Rerun recording of the losses, learning rate and sampled chunks.
@@ -102,7 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let cache = args
         .cache
         .clone()
-        .unwrap_or_else(|| args.catalog.join("_cache").join("images"));
+        .unwrap_or_else(|| catalog.local_cache_dir().join("images"));
     let bar = super::progress::bar("decoding images", "frames");
     let data = mumi_training::Dataset::load(
         &catalog,

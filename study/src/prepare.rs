@@ -149,7 +149,7 @@ pub fn ensure_trained(
     if state == RunState::Finished {
         return Ok((RunInfo::read(&t.run)?, false));
     }
-    let cache = catalog.root().join("_cache").join("images");
+    let cache = catalog.local_cache_dir().join("images");
     let data = Dataset::load(
         catalog,
         &t.labels.snapshot,

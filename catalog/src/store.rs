@@ -1,0 +1,379 @@
+//! Where a catalog lives: a local folder, or a prefix of an S3-compatible bucket
+//! (`s3://bucket/prefix`), and the few object operations the catalog needs beyond what the
+//! Delta log does itself (reading a data file, a conditional create, a delete).
+//!
+//! On S3 the tables are delta-rs's own (`deltalake-aws`): its commits are conditional puts
+//! (`If-None-Match: *`), so two writers never both write one log version. Credentials,
+//! region and endpoint come from the standard `AWS_*` variables (`AWS_ACCESS_KEY_ID`,
+//! `AWS_SECRET_ACCESS_KEY`, `AWS_REGION`, `AWS_ENDPOINT_URL`, `AWS_ALLOW_HTTP` for a
+//! loopback server) or the profile `AWS_PROFILE` names.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Once};
+use std::time::Duration;
+
+use object_store::path::Path as ObjectPath;
+use object_store::{ObjectStore, ObjectStoreExt, PutMode, PutOptions, UpdateVersion};
+
+use crate::{Error, Result};
+
+/// Where the catalog's tables are.
+#[derive(Clone)]
+pub(crate) enum Location {
+    /// A local folder (absolute).
+    Local(PathBuf),
+    /// A prefix of a bucket.
+    S3 {
+        /// `s3://bucket/prefix/` (a trailing slash).
+        url: url::Url,
+        /// The bucket's store (from the `AWS_*` environment).
+        store: Arc<dyn ObjectStore>,
+        /// The prefix inside the bucket (may be empty).
+        prefix: ObjectPath,
+    },
+}
+
+/// Whether `root` names object storage (`s3://`, `s3a://`) rather than a folder.
+pub fn is_remote(root: &Path) -> bool {
+    root.to_str()
+        .is_some_and(|s| s.starts_with("s3://") || s.starts_with("s3a://"))
+}
+
+/// Registers delta-rs's S3 handlers once per process.
+fn register_s3() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| deltalake_aws::register_handlers(None));
+}
+
+/// A stored object's state, for a conditional overwrite.
+pub(crate) struct Held {
+    /// Its entity tag.
+    e_tag: Option<String>,
+    /// How long since it was written.
+    age: Duration,
+}
+
+impl Location {
+    /// The location `root` names: `s3://bucket/prefix` (or `s3a://`), `file:///abs/path`, or
+    /// a folder path (created when `create`, then made absolute).
+    pub(crate) fn parse(root: &Path, create: bool) -> Result<(Self, PathBuf)> {
+        let text = root.to_string_lossy();
+        if is_remote(root) {
+            register_s3();
+            let bad = |reason: String| Error::Io {
+                source: std::io::Error::other(reason),
+                path: root.to_path_buf(),
+            };
+            let mut url = url::Url::parse(text.trim_end_matches('/'))
+                .map_err(|e| bad(format!("not an object-store URL: {e}")))?;
+            let bucket = url
+                .host_str()
+                .filter(|b| !b.is_empty())
+                .ok_or_else(|| bad("no bucket in the URL".into()))?
+                .to_owned();
+            let prefix = ObjectPath::from_url_path(url.path())
+                .map_err(|e| bad(format!("the prefix: {e}")))?;
+            url.set_path(&format!("{}/", url.path().trim_end_matches('/')));
+            let store = object_store::aws::AmazonS3Builder::from_env()
+                .with_bucket_name(bucket)
+                .build()
+                .map_err(|e| bad(format!("S3 configuration (the AWS_* variables): {e}")))?;
+            let shown = PathBuf::from(text.trim_end_matches('/'));
+            return Ok((
+                Location::S3 {
+                    url,
+                    store: Arc::new(store),
+                    prefix,
+                },
+                shown,
+            ));
+        }
+        let path = match text.strip_prefix("file://") {
+            Some(rest) => PathBuf::from(rest),
+            None => root.to_path_buf(),
+        };
+        let io = |source| Error::Io {
+            source,
+            path: path.clone(),
+        };
+        if create {
+            std::fs::create_dir_all(&path).map_err(io)?;
+        }
+        let path = std::fs::canonicalize(&path).map_err(io)?;
+        Ok((Location::Local(path.clone()), path))
+    }
+
+    /// The Delta table `table`'s URL.
+    pub(crate) fn table_url(&self, table: &str) -> Result<url::Url> {
+        match self {
+            Location::Local(root) => {
+                let path = root.join(table);
+                url::Url::from_directory_path(&path).map_err(|()| Error::Io {
+                    source: std::io::Error::other("not an absolute path"),
+                    path,
+                })
+            }
+            Location::S3 { url, .. } => url.join(&format!("{table}/")).map_err(|e| Error::Io {
+                source: std::io::Error::other(e.to_string()),
+                path: PathBuf::from(url.as_str()).join(table),
+            }),
+        }
+    }
+
+    /// The object key of `rel` (a `/`-separated path under the root).
+    fn key(prefix: &ObjectPath, rel: &str) -> ObjectPath {
+        rel.split('/')
+            .filter(|p| !p.is_empty())
+            .fold(prefix.clone(), |k, part| k.clone().join(part))
+    }
+
+    /// Whether the object or file `rel` (under the root) exists.
+    pub(crate) async fn exists(&self, rel: &str) -> Result<bool> {
+        match self {
+            Location::Local(root) => Ok(root.join(rel).is_file()),
+            Location::S3 { store, prefix, url } => {
+                match store.head(&Self::key(prefix, rel)).await {
+                    Ok(_) => Ok(true),
+                    Err(object_store::Error::NotFound { .. }) => Ok(false),
+                    Err(e) => Err(object_error(url, rel, e)),
+                }
+            }
+        }
+    }
+
+    /// The bytes of a data file as the Delta log names it (a local path, or an `s3://` URI).
+    pub(crate) async fn read(&self, file: &Path) -> Result<bytes::Bytes> {
+        match self {
+            Location::Local(_) => std::fs::read(file)
+                .map(bytes::Bytes::from)
+                .map_err(|source| Error::Io {
+                    source,
+                    path: file.to_path_buf(),
+                }),
+            Location::S3 { store, .. } => {
+                let io = |reason: String| Error::Io {
+                    source: std::io::Error::other(reason),
+                    path: file.to_path_buf(),
+                };
+                let uri = url::Url::parse(&file.to_string_lossy())
+                    .map_err(|e| io(format!("not a URL: {e}")))?;
+                let key = ObjectPath::from_url_path(uri.path()).map_err(|e| io(e.to_string()))?;
+                let got = store.get(&key).await.map_err(|e| io(e.to_string()))?;
+                got.bytes().await.map_err(|e| io(e.to_string()))
+            }
+        }
+    }
+
+    /// Every file below `rel_dir` (recursively), as paths relative to it with their sizes,
+    /// bytes.
+    pub(crate) async fn list(&self, rel_dir: &str) -> Result<Vec<(PathBuf, u64)>> {
+        match self {
+            Location::Local(root) => {
+                let mut out = Vec::new();
+                walk(&root.join(rel_dir), Path::new(""), &mut out)?;
+                Ok(out)
+            }
+            Location::S3 { store, prefix, url } => {
+                use futures::TryStreamExt;
+                let dir = Self::key(prefix, rel_dir);
+                let metas: Vec<object_store::ObjectMeta> = store
+                    .list(Some(&dir))
+                    .try_collect()
+                    .await
+                    .map_err(|e| object_error(url, rel_dir, e))?;
+                Ok(metas
+                    .into_iter()
+                    .filter_map(|m| {
+                        let rel: Vec<_> = m.location.prefix_match(&dir)?.collect();
+                        let rel: PathBuf = rel.iter().map(|p| p.as_ref()).collect();
+                        Some((rel, m.size))
+                    })
+                    .collect())
+            }
+        }
+    }
+
+    /// The bytes of `rel` (a `/`-separated path under the root).
+    pub(crate) async fn read_rel(&self, rel: &str) -> Result<bytes::Bytes> {
+        match self {
+            Location::Local(root) => self.read(&root.join(rel)).await,
+            Location::S3 { store, prefix, url } => {
+                let got = store
+                    .get(&Self::key(prefix, rel))
+                    .await
+                    .map_err(|e| object_error(url, rel, e))?;
+                got.bytes().await.map_err(|e| object_error(url, rel, e))
+            }
+        }
+    }
+
+    /// Deletes a data file as [`read`](Self::read) names it.
+    pub(crate) async fn remove(&self, file: &Path) -> Result<()> {
+        match self {
+            Location::Local(_) => std::fs::remove_file(file).map_err(|source| Error::Io {
+                source,
+                path: file.to_path_buf(),
+            }),
+            Location::S3 { store, .. } => {
+                let io = |reason: String| Error::Io {
+                    source: std::io::Error::other(reason),
+                    path: file.to_path_buf(),
+                };
+                let uri = url::Url::parse(&file.to_string_lossy())
+                    .map_err(|e| io(format!("not a URL: {e}")))?;
+                let key = ObjectPath::from_url_path(uri.path()).map_err(|e| io(e.to_string()))?;
+                store.delete(&key).await.map_err(|e| io(e.to_string()))
+            }
+        }
+    }
+
+    /// Creates the object `rel` holding `body` unless it exists (one atomic conditional
+    /// put); `false` when it existed. S3 only.
+    pub(crate) async fn create(&self, rel: &str, body: Vec<u8>) -> Result<bool> {
+        let Location::S3 { store, prefix, url } = self else {
+            return Ok(false);
+        };
+        let opts = PutOptions {
+            mode: PutMode::Create,
+            ..Default::default()
+        };
+        match store
+            .put_opts(&Self::key(prefix, rel), body.into(), opts)
+            .await
+        {
+            Ok(_) => Ok(true),
+            Err(object_store::Error::AlreadyExists { .. }) => Ok(false),
+            Err(e) => Err(object_error(url, rel, e)),
+        }
+    }
+
+    /// The object `rel`'s entity tag and age; `None` when it does not exist. S3 only.
+    pub(crate) async fn held(&self, rel: &str) -> Result<Option<Held>> {
+        let Location::S3 { store, prefix, url } = self else {
+            return Ok(None);
+        };
+        match store.head(&Self::key(prefix, rel)).await {
+            Ok(meta) => Ok(Some(Held {
+                e_tag: meta.e_tag,
+                age: Duration::from_millis(
+                    (crate::now_ms() - meta.last_modified.timestamp_millis()).max(0) as u64,
+                ),
+            })),
+            Err(object_store::Error::NotFound { .. }) => Ok(None),
+            Err(e) => Err(object_error(url, rel, e)),
+        }
+    }
+
+    /// Overwrites `rel` with `body` only if it is still the object `held` saw (`If-Match`);
+    /// `false` when another writer changed it first. S3 only.
+    pub(crate) async fn replace(&self, rel: &str, held: &Held, body: Vec<u8>) -> Result<bool> {
+        let Location::S3 { store, prefix, url } = self else {
+            return Ok(false);
+        };
+        let opts = PutOptions {
+            mode: PutMode::Update(UpdateVersion {
+                e_tag: held.e_tag.clone(),
+                version: None,
+            }),
+            ..Default::default()
+        };
+        match store
+            .put_opts(&Self::key(prefix, rel), body.into(), opts)
+            .await
+        {
+            Ok(_) => Ok(true),
+            Err(
+                object_store::Error::Precondition { .. }
+                | object_store::Error::AlreadyExists { .. }
+                | object_store::Error::NotFound { .. },
+            ) => Ok(false),
+            Err(e) => Err(object_error(url, rel, e)),
+        }
+    }
+
+    /// Deletes the object `rel` (nothing if it is gone). S3 only.
+    pub(crate) async fn delete(&self, rel: &str) -> Result<()> {
+        let Location::S3 { store, prefix, url } = self else {
+            return Ok(());
+        };
+        match store.delete(&Self::key(prefix, rel)).await {
+            Ok(()) | Err(object_store::Error::NotFound { .. }) => Ok(()),
+            Err(e) => Err(object_error(url, rel, e)),
+        }
+    }
+}
+
+/// Every file below `dir/rel`, as paths relative to `dir`.
+fn walk(dir: &Path, rel: &Path, out: &mut Vec<(PathBuf, u64)>) -> Result<()> {
+    let here = dir.join(rel);
+    let io = |source| Error::Io {
+        source,
+        path: here.clone(),
+    };
+    for entry in std::fs::read_dir(&here).map_err(io)? {
+        let entry = entry.map_err(io)?;
+        let meta = entry.metadata().map_err(io)?;
+        let name = rel.join(entry.file_name());
+        if meta.is_dir() {
+            walk(dir, &name, out)?;
+        } else if meta.is_file() {
+            out.push((name, meta.len()));
+        }
+    }
+    Ok(())
+}
+
+fn object_error(url: &url::Url, rel: &str, e: object_store::Error) -> Error {
+    Error::Io {
+        source: std::io::Error::other(e.to_string()),
+        path: PathBuf::from(url.as_str()).join(rel),
+    }
+}
+
+/// How long a remote writer lock may be held before a waiter takes it over (its holder is
+/// taken to have died), s. A catalog commit takes seconds.
+pub const REMOTE_LOCK_LEASE_S: u64 = 120;
+
+/// A writer lock, held until dropped: an advisory file lock on a local catalog, a lock
+/// object created by a conditional put on object storage (deleted on drop; taken over by a
+/// conditional overwrite once older than [`REMOTE_LOCK_LEASE_S`]).
+pub(crate) enum WriterLock<'a> {
+    /// `ROOT/_locks/WHAT.lock`, locked.
+    Local(#[allow(dead_code)] std::fs::File),
+    /// The lock object's key under the root, and the catalog that deletes it.
+    Remote {
+        /// The catalog's location and runtime.
+        catalog: &'a crate::Catalog,
+        /// `_locks/WHAT.lock`.
+        rel: String,
+    },
+}
+
+impl Drop for WriterLock<'_> {
+    fn drop(&mut self) {
+        if let WriterLock::Remote { catalog, rel } = self
+            && let Err(e) = catalog.rt.block_on(catalog.location.delete(rel))
+        {
+            tracing::warn!(lock = %rel, error = %e, "could not release the catalog writer lock (it expires by its lease)");
+        }
+    }
+}
+
+/// What a remote lock object says: who holds it, since when.
+pub(crate) fn lock_body(what: &str) -> Vec<u8> {
+    let host = std::env::var("HOSTNAME").unwrap_or_default();
+    serde_json::json!({
+        "lock": what,
+        "holder": format!("{host}:{}", std::process::id()),
+        "at_ms": crate::now_ms(),
+    })
+    .to_string()
+    .into_bytes()
+}
+
+impl Held {
+    /// Whether its holder has outlived the lease.
+    pub(crate) fn expired(&self) -> bool {
+        self.age > Duration::from_secs(REMOTE_LOCK_LEASE_S)
+    }
+}
