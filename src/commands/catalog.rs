@@ -8,7 +8,7 @@ use polars::prelude::*;
 /// Browse the catalog and manage snapshots.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Catalog root folder.
+    /// Catalog root: a folder or `s3://BUCKET/PREFIX`.
     #[arg(long, global = true, default_value = "catalog")]
     catalog: PathBuf,
     #[command(subcommand)]

@@ -18,7 +18,7 @@ enum Format {
     /// motion histories and actions as named float32 features at the grid rate. Load it with
     /// `LeRobotDataset(repo_id, root=OUT)`.
     Lerobot {
-        /// Catalog root folder.
+        /// Catalog root: a folder or `s3://BUCKET/PREFIX`.
         #[arg(long)]
         catalog: PathBuf,
         /// The snapshot that pins the label set.

@@ -10,7 +10,8 @@ use mumi_ingest::IngestConfig;
 /// with every reason. A source already in the catalog (same content) adds nothing.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Catalog root folder (created if missing).
+    /// Catalog root: a folder (created if missing) or `s3://BUCKET/PREFIX` (the `AWS_*`
+    /// variables configure it; README "A catalog on object storage").
     #[arg(long)]
     catalog: PathBuf,
     /// Rig configuration TOML (topics, detection, thresholds). Default: built-in defaults.

@@ -10,7 +10,7 @@ use mumi_labeling::Variant;
 /// (`mumi catalog snapshot create`) to pin the labels for training.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Catalog root folder.
+    /// Catalog root: a folder or `s3://BUCKET/PREFIX`.
     #[arg(long)]
     catalog: PathBuf,
     /// The snapshot to label.

@@ -11,7 +11,7 @@ use mumi_training::{DeviceChoice, Event};
 /// figures beside ours.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Catalog root folder.
+    /// Catalog root: a folder or `s3://BUCKET/PREFIX`.
     #[arg(long)]
     catalog: PathBuf,
     /// The snapshot whose accepted sessions are the demonstrations.

@@ -10,7 +10,7 @@ use mumi_viz::TrainView;
 /// checkpoint for --resume; one snapshot and seed on one CPU give bit-identical weights.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Catalog root folder.
+    /// Catalog root: a folder or `s3://BUCKET/PREFIX`.
     #[arg(long)]
     catalog: PathBuf,
     /// The snapshot that pins the frames and the label set.
