@@ -617,7 +617,12 @@ impl Catalog {
                     ParquetReader::new(Box::new(file) as Box<dyn polars::io::mmap::MmapBytesReader>)
                 }
                 Location::S3 { .. } => {
-                    let bytes = self.rt.block_on(self.location.read(&path))?;
+                    // Only the wanted columns (and the partition columns' absence is fine:
+                    // they are in the path).
+                    let names: Vec<&str> = wanted.iter().map(|(n, _)| *n).collect();
+                    let bytes = self
+                        .rt
+                        .block_on(self.location.read_columns(&path, Some(&names)))?;
                     ParquetReader::new(Box::new(std::io::Cursor::new(bytes))
                         as Box<dyn polars::io::mmap::MmapBytesReader>)
                 }

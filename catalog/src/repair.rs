@@ -123,7 +123,9 @@ fn file_column(catalog: &Catalog, path: &Path, name: &str) -> Result<Option<Data
         source,
         path: path.to_path_buf(),
     };
-    let bytes = catalog.rt.block_on(catalog.location.read(path))?;
+    let bytes = catalog
+        .rt
+        .block_on(catalog.location.read_columns(path, Some(&[name])))?;
     let mut reader = ParquetReader::new(std::io::Cursor::new(bytes));
     if !reader.schema().map_err(pe)?.contains(name) {
         return Ok(None);

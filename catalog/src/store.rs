@@ -164,6 +164,68 @@ impl Location {
         }
     }
 
+    /// The columns `names` of a Parquet data file (every column for `None`; names the file
+    /// lacks are left out), as a Parquet file of their own. On object storage only their
+    /// column chunks travel: the footer is read first, then ranged GETs fetch the projected
+    /// chunks, so a read without the image columns never downloads the JPEGs. A local file
+    /// is read as it is (the Parquet reader seeks in it).
+    pub(crate) async fn read_columns(
+        &self,
+        file: &Path,
+        names: Option<&[&str]>,
+    ) -> Result<bytes::Bytes> {
+        use deltalake_core::parquet::arrow::ProjectionMask;
+        use deltalake_core::parquet::arrow::arrow_writer::ArrowWriter;
+        use deltalake_core::parquet::arrow::async_reader::ParquetRecordBatchStreamBuilder;
+        use futures::TryStreamExt;
+        let Location::S3 { store, .. } = self else {
+            return self.read(file).await;
+        };
+        let io = |reason: String| Error::Io {
+            source: std::io::Error::other(reason),
+            path: file.to_path_buf(),
+        };
+        let uri =
+            url::Url::parse(&file.to_string_lossy()).map_err(|e| io(format!("not a URL: {e}")))?;
+        let key = ObjectPath::from_url_path(uri.path()).map_err(|e| io(e.to_string()))?;
+        let reader = RangedObject {
+            store: store.clone(),
+            key,
+        };
+        let builder = ParquetRecordBatchStreamBuilder::new(reader)
+            .await
+            .map_err(|e| io(e.to_string()))?;
+        let mask = match names {
+            None => ProjectionMask::all(),
+            Some(names) => {
+                let schema = builder.parquet_schema();
+                let roots: Vec<usize> = schema
+                    .root_schema()
+                    .get_fields()
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, f)| names.contains(&f.name()))
+                    .map(|(i, _)| i)
+                    .collect();
+                ProjectionMask::roots(schema, roots)
+            }
+        };
+        let stream = builder
+            .with_projection(mask)
+            .build()
+            .map_err(|e| io(e.to_string()))?;
+        let schema = stream.schema().clone();
+        let batches: Vec<_> = stream.try_collect().await.map_err(|e| io(e.to_string()))?;
+        let mut out = Vec::new();
+        let mut writer =
+            ArrowWriter::try_new(&mut out, schema, None).map_err(|e| io(e.to_string()))?;
+        for b in &batches {
+            writer.write(b).map_err(|e| io(e.to_string()))?;
+        }
+        writer.close().map_err(|e| io(e.to_string()))?;
+        Ok(out.into())
+    }
+
     /// Every file below `rel_dir` (recursively), as paths relative to it with their sizes,
     /// bytes.
     pub(crate) async fn list(&self, rel_dir: &str) -> Result<Vec<(PathBuf, u64)>> {
@@ -300,6 +362,90 @@ impl Location {
             Ok(()) | Err(object_store::Error::NotFound { .. }) => Ok(()),
             Err(e) => Err(object_error(url, rel, e)),
         }
+    }
+}
+
+/// A Parquet file on object storage read by byte ranges: the footer by a suffix GET, then
+/// the projected column chunks.
+struct RangedObject {
+    store: Arc<dyn ObjectStore>,
+    key: ObjectPath,
+}
+
+fn parquet_error(e: object_store::Error) -> deltalake_core::parquet::errors::ParquetError {
+    deltalake_core::parquet::errors::ParquetError::External(Box::new(e))
+}
+
+impl deltalake_core::parquet::arrow::async_reader::AsyncFileReader for RangedObject {
+    fn get_bytes(
+        &mut self,
+        range: std::ops::Range<u64>,
+    ) -> futures::future::BoxFuture<'_, deltalake_core::parquet::errors::Result<bytes::Bytes>> {
+        use futures::FutureExt;
+        async move {
+            self.store
+                .get_range(&self.key, range)
+                .await
+                .map_err(parquet_error)
+        }
+        .boxed()
+    }
+
+    fn get_byte_ranges(
+        &mut self,
+        ranges: Vec<std::ops::Range<u64>>,
+    ) -> futures::future::BoxFuture<'_, deltalake_core::parquet::errors::Result<Vec<bytes::Bytes>>>
+    {
+        use futures::FutureExt;
+        async move {
+            self.store
+                .get_ranges(&self.key, &ranges)
+                .await
+                .map_err(parquet_error)
+        }
+        .boxed()
+    }
+
+    fn get_metadata<'a>(
+        &'a mut self,
+        options: Option<&'a deltalake_core::parquet::arrow::arrow_reader::ArrowReaderOptions>,
+    ) -> futures::future::BoxFuture<
+        'a,
+        deltalake_core::parquet::errors::Result<
+            Arc<deltalake_core::parquet::file::metadata::ParquetMetaData>,
+        >,
+    > {
+        use futures::FutureExt;
+        async move {
+            let metadata = deltalake_core::parquet::file::metadata::ParquetMetaDataReader::new()
+                .with_arrow_reader_options(options)
+                .load_via_suffix_and_finish(self)
+                .await?;
+            Ok(Arc::new(metadata))
+        }
+        .boxed()
+    }
+}
+
+impl deltalake_core::parquet::arrow::async_reader::MetadataSuffixFetch for &mut RangedObject {
+    fn fetch_suffix(
+        &mut self,
+        suffix: usize,
+    ) -> futures::future::BoxFuture<'_, deltalake_core::parquet::errors::Result<bytes::Bytes>> {
+        use futures::FutureExt;
+        let options = object_store::GetOptions {
+            range: Some(object_store::GetRange::Suffix(suffix as u64)),
+            ..Default::default()
+        };
+        async move {
+            let got = self
+                .store
+                .get_opts(&self.key, options)
+                .await
+                .map_err(parquet_error)?;
+            got.bytes().await.map_err(parquet_error)
+        }
+        .boxed()
     }
 }
 
