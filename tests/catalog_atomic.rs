@@ -9,6 +9,10 @@ use std::time::Instant;
 
 use mumi_catalog::{At, Catalog};
 
+mod common;
+
+use common::count_before;
+
 fn mumi() -> Command {
     Command::new(env!("CARGO_BIN_EXE_mumi"))
 }
@@ -284,15 +288,6 @@ fn four_shard_workers_at_once_ingest_every_session_once() {
     assert!(!bad.status.success());
     let e = String::from_utf8_lossy(&bad.stderr);
     assert!(e.contains("\"4/4\"") && e.contains("0 <= I < N"), "{e}");
-}
-
-/// The number just before `marker` in `text` (e.g. `6 written`).
-fn count_before(text: &str, marker: &str) -> usize {
-    text.split(marker)
-        .next()
-        .and_then(|h| h.rsplit(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no count before {marker:?} in {text}"))
 }
 
 #[test]

@@ -11,6 +11,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+
+use common::{count_before, ok as local};
+
 const ACCESS_KEY: &str = "mumi-test";
 const SECRET_KEY: &str = "mumi-test-secret";
 const BUCKET: &str = "mumi";
@@ -141,14 +145,7 @@ impl S3Server {
     }
 
     fn ok(&self, args: &[&str]) -> String {
-        let out = self.mumi(args);
-        assert!(
-            out.status.success(),
-            "mumi {args:?}:\n{}\n{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        String::from_utf8_lossy(&out.stdout).into_owned()
+        common::succeeded(args, self.mumi(args))
     }
 }
 
@@ -157,29 +154,6 @@ impl Drop for S3Server {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
-}
-
-/// `mumi` on a local catalog (no S3 environment).
-fn local(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_mumi"))
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "mumi {args:?}:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-/// The number before `what` in `text` (`"3 written"` → 3).
-fn count_before(text: &str, what: &str) -> usize {
-    text.split(what)
-        .next()
-        .and_then(|head| head.split_whitespace().last())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or(0)
 }
 
 /// `mumi catalog ls`'s session lines, sorted.

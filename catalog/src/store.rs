@@ -151,15 +151,9 @@ impl Location {
                     path: file.to_path_buf(),
                 }),
             Location::S3 { store, .. } => {
-                let io = |reason: String| Error::Io {
-                    source: std::io::Error::other(reason),
-                    path: file.to_path_buf(),
-                };
-                let uri = url::Url::parse(&file.to_string_lossy())
-                    .map_err(|e| io(format!("not a URL: {e}")))?;
-                let key = ObjectPath::from_url_path(uri.path()).map_err(|e| io(e.to_string()))?;
-                let got = store.get(&key).await.map_err(|e| io(e.to_string()))?;
-                got.bytes().await.map_err(|e| io(e.to_string()))
+                let key = file_key(file)?;
+                let got = store.get(&key).await.map_err(|e| file_error(file, e))?;
+                got.bytes().await.map_err(|e| file_error(file, e))
             }
         }
     }
@@ -181,13 +175,8 @@ impl Location {
         let Location::S3 { store, .. } = self else {
             return self.read(file).await;
         };
-        let io = |reason: String| Error::Io {
-            source: std::io::Error::other(reason),
-            path: file.to_path_buf(),
-        };
-        let uri =
-            url::Url::parse(&file.to_string_lossy()).map_err(|e| io(format!("not a URL: {e}")))?;
-        let key = ObjectPath::from_url_path(uri.path()).map_err(|e| io(e.to_string()))?;
+        let io = |e: String| file_error(file, e);
+        let key = file_key(file)?;
         let reader = RangedObject {
             store: store.clone(),
             key,
@@ -276,16 +265,10 @@ impl Location {
                 source,
                 path: file.to_path_buf(),
             }),
-            Location::S3 { store, .. } => {
-                let io = |reason: String| Error::Io {
-                    source: std::io::Error::other(reason),
-                    path: file.to_path_buf(),
-                };
-                let uri = url::Url::parse(&file.to_string_lossy())
-                    .map_err(|e| io(format!("not a URL: {e}")))?;
-                let key = ObjectPath::from_url_path(uri.path()).map_err(|e| io(e.to_string()))?;
-                store.delete(&key).await.map_err(|e| io(e.to_string()))
-            }
+            Location::S3 { store, .. } => store
+                .delete(&file_key(file)?)
+                .await
+                .map_err(|e| file_error(file, e)),
         }
     }
 
@@ -467,6 +450,20 @@ fn walk(dir: &Path, rel: &Path, out: &mut Vec<(PathBuf, u64)>) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The object key of a data file named by its `s3://` URI.
+fn file_key(file: &Path) -> Result<ObjectPath> {
+    let uri = url::Url::parse(&file.to_string_lossy())
+        .map_err(|e| file_error(file, format!("not a URL: {e}")))?;
+    ObjectPath::from_url_path(uri.path()).map_err(|e| file_error(file, e))
+}
+
+fn file_error(file: &Path, reason: impl std::fmt::Display) -> Error {
+    Error::Io {
+        source: std::io::Error::other(reason.to_string()),
+        path: file.to_path_buf(),
+    }
 }
 
 fn object_error(url: &url::Url, rel: &str, e: object_store::Error) -> Error {

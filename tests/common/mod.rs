@@ -15,7 +15,20 @@ pub fn run(args: &[&str]) -> Output {
 
 /// Runs `mumi`, asserts success, returns stdout.
 pub fn ok(args: &[&str]) -> String {
-    let out = run(args);
+    succeeded(args, run(args))
+}
+
+/// The number before `marker` in `text` (`"3 written"` → 3).
+pub fn count_before(text: &str, marker: &str) -> usize {
+    text.split(marker)
+        .next()
+        .and_then(|h| h.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count before {marker:?} in {text}"))
+}
+
+/// Asserts that `mumi args` ended in `out` successfully; returns its stdout.
+pub fn succeeded(args: &[&str], out: Output) -> String {
     assert!(
         out.status.success(),
         "mumi {args:?}:\n{}\n{}",
