@@ -23,7 +23,7 @@ BENCH_ITERS ?= 20
 # lerobot 0.4.4 beside that PyTorch, for the LeRobot export check (outside the clone).
 LEROBOT_PY ?= $(HOME)/.cache/mumi/lerobot-py
 
-.PHONY: setup build demo test py-readers interop interop-check lint clean-demo bench-policy lerobot-check rerun-screenshots
+.PHONY: setup build demo test py-readers interop interop-check lint clean-demo bench-policy bench-ingest lerobot-check rerun-screenshots
 
 setup:
 	@bash scripts/setup.sh
@@ -95,3 +95,9 @@ lerobot-check: build
 # Chromium), with their blueprints, as PNGs in docs/rerun/ (run `make demo` first).
 rerun-screenshots:
 	@bash scripts/rerun_screenshots.sh docs/rerun $(DEMO_DIR)/ingest.rrd $(DEMO_DIR)/train.rrd $(DEMO_DIR)/deploy.rrd
+
+# Ingest throughput with 1, 2 and 4 concurrent shard workers, a local folder against SeaweedFS
+# on loopback, the same sessions, one run (BENCHMARKS.md "Ingest throughput").
+BENCH_INGEST_DIR ?= out/bench-ingest
+bench-ingest: build
+	bash scripts/bench_ingest.sh "$(MUMI)" "$(BENCH_INGEST_DIR)" 16 8 1,2,4

@@ -3,7 +3,7 @@
 //! the same sessions ingested (or one label set built) by several processes at once land
 //! once, and shard workers (`--shard I/N`) split one set of sources between them.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
@@ -425,4 +425,45 @@ fn kill_9_at_ten_instants_of_a_label_build_then_a_retry_lands_once() {
         assert_eq!(cat.orphan_labels().unwrap(), vec![], "instant {k}");
         assert_eq!(cat.stray_files().unwrap(), vec![], "instant {k}");
     }
+}
+
+/// `mumi bench ingest` with 1 and then 3 workers: each worker count a fresh catalog holding
+/// every session once, the counts summed from the workers' `--summary-json`, no commit
+/// retried (the sessions writer lock serializes them).
+#[test]
+fn bench_ingest_measures_each_worker_count_on_a_fresh_catalog() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("s");
+    simulate(&src, 4, 36);
+    let base = dir.path().join("bench");
+    let out = ok(mumi()
+        .args(["bench", "ingest", "--json", "--workers", "1,3", "--catalog"])
+        .arg(&base)
+        .arg(&src));
+    let rows: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{out}");
+    for (row, workers) in rows.iter().zip([1, 3]) {
+        assert_eq!(row["workers"], workers, "{row}");
+        assert_eq!(row["sessions"], 4, "{row}");
+        assert_eq!(row["commits"]["retries"], 0, "{row}");
+        // Each worker that wrote made a frames and a sessions commit per batch.
+        let commits = row["commits"]["commits"].as_u64().unwrap();
+        assert!((2..=2 * workers).contains(&commits), "{row}");
+        assert!(row["wall_s"].as_f64().unwrap() > 0.0, "{row}");
+        let root = PathBuf::from(row["catalog"].as_str().unwrap());
+        assert!(root.starts_with(&base), "{row}");
+        assert_eq!(assert_consistent(&root), 4);
+    }
+    let e = String::from_utf8_lossy(
+        &mumi()
+            .args(["bench", "ingest", "--workers", "0", "--catalog"])
+            .arg(&base)
+            .arg(&src)
+            .output()
+            .unwrap()
+            .stderr,
+    )
+    .into_owned();
+    assert!(e.contains("--workers must list positive counts"), "{e}");
 }

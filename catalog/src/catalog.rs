@@ -3,7 +3,11 @@
 
 use std::path::{Path, PathBuf};
 
-use deltalake_core::kernel::transaction::CommitProperties;
+use deltalake_core::kernel::Action;
+use deltalake_core::kernel::transaction::{CommitBuilder, CommitProperties};
+use deltalake_core::parquet::basic::Compression;
+use deltalake_core::parquet::file::properties::WriterProperties;
+use deltalake_core::protocol::{DeltaOperation, SaveMode};
 use deltalake_core::writer::{DeltaWriter, RecordBatchWriter};
 use deltalake_core::{DeltaTable, DeltaTableError};
 use polars::prelude::*;
@@ -56,8 +60,49 @@ pub enum At {
     Snapshot(String),
 }
 
+/// Rows per Parquet row group (and per record batch built) when a table is written: 64, so
+/// a `frames` group with its two JPEG columns is about a megabyte at training resolution and
+/// a write never holds more than one group's rows beyond what it was given.
+pub const ROWS_PER_GROUP: usize = 64;
+
+/// The most bytes a Parquet row group holds before it is closed, whatever its row count:
+/// 16 MiB, so full-resolution images (hundreds of kilobytes a frame) still give bounded
+/// groups.
+pub const ROW_GROUP_BYTES: usize = 16 << 20;
+
+/// One Delta commit: the version it made and how many times its put was retried because
+/// another writer had taken that version first (a commit that starts behind reads the newer
+/// versions and checks them for conflicts first; only a lost race counts).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Commit {
+    pub version: Version,
+    pub retries: u64,
+}
+
+/// What the commits of a writer cost, summed over its appends.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct CommitStats {
+    /// Delta commits made.
+    pub commits: u64,
+    /// Commit puts retried because another writer had committed that version first, as
+    /// delta-rs counts them (it retries against the new log); the catalog's writer locks
+    /// serialize its own writers, so this counts races with other tools' writers.
+    pub retries: u64,
+    /// Time spent waiting for the catalog's writer lock, s.
+    pub lock_wait_s: f64,
+}
+
+impl CommitStats {
+    /// Adds another writer's or append's counts.
+    pub fn add(&mut self, other: &CommitStats) {
+        self.commits += other.commits;
+        self.retries += other.retries;
+        self.lock_wait_s += other.lock_wait_s;
+    }
+}
+
 /// What one append did.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct AppendOutcome {
     /// Sessions written.
     pub added: Vec<String>,
@@ -65,6 +110,8 @@ pub struct AppendOutcome {
     pub skipped: Vec<String>,
     /// Versions after the write.
     pub versions: TableVersions,
+    /// The commits it made and the lock wait before them.
+    pub stats: CommitStats,
 }
 
 /// A catalog root holding the `sessions`, `frames` and `snapshots` Delta tables: a local
@@ -378,26 +425,91 @@ impl Catalog {
         rows: &[Vec<Value>],
         what: &str,
     ) -> Result<Version> {
-        let mut table = self.table_for_write(spec).await?;
+        let groups = rows.chunks(ROWS_PER_GROUP).map(<[Vec<Value>]>::to_vec);
+        Ok(self.append_groups(spec, groups, what).await?.version)
+    }
+
+    /// Appends `groups` of rows to `spec`'s table in one commit. Each group becomes one
+    /// record batch, streamed into the open data file (a row group of at most
+    /// [`ROWS_PER_GROUP`] rows) and dropped before the next is built, so a write holds one
+    /// group's values at a time, however many rows it commits.
+    pub(crate) async fn append_groups(
+        &self,
+        spec: &TableSpec,
+        groups: impl Iterator<Item = Vec<Vec<Value>>>,
+        what: &str,
+    ) -> Result<Commit> {
+        let table = self.table_for_write(spec).await?;
+        self.commit_groups(table, spec, groups, what).await
+    }
+
+    /// [`append_groups`](Self::append_groups) onto `table` as loaded: a newer version that
+    /// another writer committed since is not lost, the commit is retried above it.
+    async fn commit_groups(
+        &self,
+        mut table: DeltaTable,
+        spec: &TableSpec,
+        groups: impl Iterator<Item = Vec<Vec<Value>>>,
+        what: &str,
+    ) -> Result<Commit> {
         let err = delta(spec.name, &self.root);
+        let props = WriterProperties::builder()
+            .set_created_by(format!("mumi {}", env!("CARGO_PKG_VERSION")))
+            .set_compression(Compression::SNAPPY)
+            .set_max_row_group_row_count(Some(ROWS_PER_GROUP))
+            .set_max_row_group_bytes(Some(ROW_GROUP_BYTES))
+            .build();
         let mut writer = RecordBatchWriter::for_table(&table)
             .map_err(&err)?
-            .with_commit_properties(
-                CommitProperties::default()
-                    .with_metadata([("mumi".to_string(), serde_json::json!(what))]),
-            );
-        let batch = spec.batch(rows, writer.arrow_schema())?;
-        writer.write(batch).await.map_err(&err)?;
-        // Conflicting appends are retried inside the commit (blind appends never conflict).
-        let version = writer.flush_and_commit(&mut table).await.map_err(err)?;
+            .with_writer_properties(props);
+        let mut rows = 0;
+        for group in groups {
+            rows += group.len();
+            let batch = spec.batch(&group, writer.arrow_schema())?;
+            writer.write(batch).await.map_err(&err)?;
+        }
+        let adds: Vec<Action> = writer
+            .flush()
+            .await
+            .map_err(&err)?
+            .into_iter()
+            .map(Action::Add)
+            .collect();
+        let snapshot = table.snapshot().map_err(&err)?;
+        let partition_by = (!spec.partition_by.is_empty())
+            .then(|| spec.partition_by.iter().map(|s| s.to_string()).collect());
+        // A conflicting commit (another writer took the version) is retried inside, with the
+        // count in the finalized commit's metrics; blind appends never conflict logically.
+        let finalized = CommitBuilder::from(
+            CommitProperties::default()
+                .with_metadata([("mumi".to_string(), serde_json::json!(what))]),
+        )
+        .with_actions(adds)
+        .build(
+            Some(snapshot),
+            table.log_store(),
+            DeltaOperation::Write {
+                mode: SaveMode::Append,
+                partition_by,
+                predicate: None,
+            },
+        )
+        .await
+        .map_err(&err)?;
+        table.state = Some(finalized.snapshot());
+        let commit = Commit {
+            version: finalized.version(),
+            retries: finalized.metrics.num_retries,
+        };
         tracing::info!(
             table = spec.name,
-            version,
-            rows = rows.len(),
+            version = commit.version,
+            retries = commit.retries,
+            rows,
             what,
             "committed"
         );
-        Ok(version)
+        Ok(commit)
     }
 
     /// Holds the catalog's writer lock for `what` (`sessions`, `labels`, `snapshots`) until
@@ -464,7 +576,12 @@ impl Catalog {
     /// and frames of a session whose row never committed (a crash between) are ignored by
     /// readers, which join on `(session_id, ingest_id)`.
     pub fn append(&self, batches: &[SessionBatch]) -> Result<AppendOutcome> {
+        let waited = std::time::Instant::now();
         let _lock = self.writer_lock("sessions")?;
+        let mut stats = CommitStats {
+            lock_wait_s: waited.elapsed().as_secs_f64(),
+            ..CommitStats::default()
+        };
         let known = self.session_ids(&At::Latest)?;
         let mut seen = std::collections::HashSet::new();
         let (fresh, stale): (Vec<&SessionBatch>, Vec<&SessionBatch>) =
@@ -477,35 +594,47 @@ impl Catalog {
                 added: vec![],
                 skipped,
                 versions: self.versions()?,
+                stats,
             });
         }
-        let frame_rows: Vec<Vec<Value>> = fresh
-            .iter()
-            .flat_map(|b| {
-                b.frames.iter().map(|f| {
-                    f.values(
-                        &b.session.session_id,
-                        &b.session.ingest_id,
-                        b.session.accepted,
-                    )
-                })
+        // Frames go in row groups built one at a time from the sessions' records.
+        let frame_groups = fresh.iter().flat_map(|b| {
+            b.frames.chunks(ROWS_PER_GROUP).map(|group| {
+                group
+                    .iter()
+                    .map(|f| {
+                        f.values(
+                            &b.session.session_id,
+                            &b.session.ingest_id,
+                            b.session.accepted,
+                        )
+                    })
+                    .collect::<Vec<_>>()
             })
-            .collect();
+        });
+        let any_frames = fresh.iter().any(|b| !b.frames.is_empty());
         let session_rows: Vec<Vec<Value>> = fresh
             .iter()
             .map(|b| b.session.values(b.frames.len()))
             .collect();
         let (fv, sv) = self.rt.block_on(async {
-            let fv = if frame_rows.is_empty() {
-                self.load("frames", None).await?.version().unwrap_or(0)
+            let fv = if any_frames {
+                let c = self
+                    .append_groups(&frames_spec(), frame_groups, "ingest frames")
+                    .await?;
+                stats.commits += 1;
+                stats.retries += c.retries;
+                c.version
             } else {
-                self.append_rows(&frames_spec(), &frame_rows, "ingest frames")
-                    .await?
+                self.load("frames", None).await?.version().unwrap_or(0)
             };
-            let sv = self
-                .append_rows(&sessions_spec(), &session_rows, "ingest sessions")
+            let groups = std::iter::once(session_rows);
+            let c = self
+                .append_groups(&sessions_spec(), groups, "ingest sessions")
                 .await?;
-            Ok::<_, Error>((fv, sv))
+            stats.commits += 1;
+            stats.retries += c.retries;
+            Ok::<_, Error>((fv, c.version))
         })?;
         Ok(AppendOutcome {
             added: fresh.iter().map(|b| b.session.session_id.clone()).collect(),
@@ -516,6 +645,7 @@ impl Catalog {
                 labels: None,
                 label_sets: None,
             },
+            stats,
         })
     }
 
@@ -929,6 +1059,82 @@ mod tests {
             .unwrap()
             .version();
         assert_eq!(version, Some(0));
+    }
+
+    /// A session of 150 frames lands as one data file of row groups of 64, 64 and 22 rows,
+    /// in two commits (frames, then sessions) that no other writer made retry, and reads back
+    /// whole and in order.
+    #[test]
+    fn frames_are_written_in_bounded_row_groups() {
+        use deltalake_core::parquet::file::reader::{FileReader, SerializedFileReader};
+        let dir = tempfile::tempdir().unwrap();
+        let cat = Catalog::open(dir.path()).unwrap();
+        let frames: Vec<_> = (0..150)
+            .map(|i| crate::FrameRecord {
+                frame_index: i,
+                t_ns: i64::from(i) * 100_000_000,
+                chest: [0.0, 0.0, 1.3, 1.0, 0.0, 0.0, 0.0],
+                hand: [0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0],
+                rel: [0.1, 0.2, 0.4, 1.0, 0.0, 0.0, 0.0],
+                base: [0.0, 0.0, 0.0],
+                gripper: 0.5,
+                chest_jpeg: vec![0xff, 0xd8, i as u8],
+                hand_jpeg: vec![0xff, 0xd8],
+                chest_image_dt_ms: 1.0,
+                hand_image_dt_ms: 1.0,
+            })
+            .collect();
+        let out = cat
+            .append(&[SessionBatch {
+                session: record("long", Some(100_000_000)),
+                frames,
+            }])
+            .unwrap();
+        assert_eq!((out.stats.commits, out.stats.retries), (2, 0));
+        let (files, _) = cat.rt.block_on(cat.files("frames", None)).unwrap();
+        assert_eq!(files.len(), 1, "{files:?}");
+        let reader = SerializedFileReader::new(std::fs::File::open(&files[0]).unwrap()).unwrap();
+        let groups: Vec<i64> = reader
+            .metadata()
+            .row_groups()
+            .iter()
+            .map(|g| g.num_rows())
+            .collect();
+        assert_eq!(groups, [64, 64, 22]);
+        let df = cat.frames(&At::Latest, Some("long"), true).unwrap();
+        let index: Vec<i32> = df
+            .column("frame_index")
+            .unwrap()
+            .i32()
+            .unwrap()
+            .into_no_null_iter()
+            .collect();
+        assert_eq!(index, (0..150).collect::<Vec<_>>());
+    }
+
+    /// A writer whose table is one version behind (another writer committed after it
+    /// loaded) lands its rows above the other's, losing neither: delta-rs reads the newer
+    /// commit and checks it for conflicts before its put, so that is not a retry (a retry is
+    /// a put that lost a race for the same version).
+    #[test]
+    fn a_commit_behind_another_writer_lands_above_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let cat = Catalog::open(dir.path()).unwrap();
+        let spec = sessions_spec();
+        let stale = cat.rt.block_on(cat.table_for_write(&spec)).unwrap();
+        let other = cat
+            .rt
+            .block_on(cat.append_rows(&spec, &[record("first", None).values(0)], "test"))
+            .unwrap();
+        let rows = vec![vec![record("second", None).values(0)]];
+        let commit = cat
+            .rt
+            .block_on(cat.commit_groups(stale, &spec, rows.into_iter(), "test"))
+            .unwrap();
+        assert_eq!((other, commit.version, commit.retries), (1, 2, 0));
+        let mut ids: Vec<_> = cat.session_ids(&At::Latest).unwrap().into_iter().collect();
+        ids.sort();
+        assert_eq!(ids, ["first", "second"]);
     }
 
     fn record(id: &str, period: Option<i64>) -> SessionRecord {

@@ -55,7 +55,10 @@ mod store;
 
 pub use crate::{
     browse::{SessionFilter, SessionOverview},
-    catalog::{AppendOutcome, At, Catalog, Snapshot, TableVersions, Version, now_ms},
+    catalog::{
+        AppendOutcome, At, Catalog, CommitStats, ROWS_PER_GROUP, Snapshot, TableVersions, Version,
+        now_ms,
+    },
     error::{Error, Result},
     names::{NAME_MAX_LEN, NAME_RULE, check_name, partition_value},
     quality::{Check, Kind, METRICS, Metric, MetricSpec, NODES, Quality, Scope, quality_columns},

@@ -36,6 +36,8 @@ pub struct IngestSummary {
     pub not_sessions: Vec<SessionError>,
     /// What a writer that died before left in the catalog, cleared before this ingest wrote.
     pub recovered: mumi_catalog::Recovered,
+    /// The catalog commits this run made, their retries and its writer-lock waits.
+    pub commits: mumi_catalog::CommitStats,
 }
 
 fn stored(p: &Isometry3<f64>) -> [f64; 7] {
@@ -174,6 +176,7 @@ pub fn ingest(
             .map(|p| to_batch(p, &ingest_id, cfg))
             .collect();
         let outcome = catalog.append(&batches)?;
+        summary.commits.add(&outcome.stats);
         for p in processed {
             if outcome.added.contains(&p.session_id) {
                 tracing::info!(

@@ -26,6 +26,11 @@ enum What {
     /// feedback on the simulated robot, each time with its own actuation errors; the
     /// end-effector landing scatter along (X) and across (Y) the path, RMS about the mean.
     OpenLoop(OpenLoopArgs),
+    /// Ingest throughput: the same sources ingested by 1, 2, 4 … concurrent `mumi ingest
+    /// --shard i/N` workers into a fresh catalog each (a folder or `s3://`), every session
+    /// once between them (checked); sessions and frames per second, commits, retries and
+    /// writer-lock waits. `make bench-ingest` runs it against a local folder and SeaweedFS.
+    Ingest(super::bench_ingest::IngestBenchArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -174,6 +179,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let a = match args.what {
         What::Policy(a) => a,
         What::OpenLoop(a) => return open_loop(a),
+        What::Ingest(a) => return super::bench_ingest::run(a),
     };
     let precision = a.network.precision;
     if a.iters == 0 {

@@ -27,9 +27,35 @@ pub struct Args {
     /// them. Default: all.
     #[arg(long, default_value = "0/1")]
     shard: mumi_ingest::Shard,
+    /// Also write the run's counts, its wall time and its commits (made, retried after a
+    /// concurrent writer took the version, writer-lock wait) as JSON to this file, for
+    /// scripts and `mumi bench ingest`.
+    #[arg(long)]
+    summary_json: Option<PathBuf>,
     /// Sessions or folders of sessions.
     #[arg(required = true)]
     sources: Vec<PathBuf>,
+}
+
+/// What `--summary-json` writes.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+pub struct IngestSummaryJson {
+    /// Sessions found under the sources (all shards).
+    pub found: usize,
+    /// Sessions this run wrote.
+    pub written: usize,
+    /// Of those, accepted.
+    pub accepted: usize,
+    /// Already in the catalog.
+    pub skipped: usize,
+    /// Left to the other shards.
+    pub other_shards: usize,
+    /// 10 Hz frames written.
+    pub frames: usize,
+    /// Wall time of the run, s.
+    pub seconds: f64,
+    /// Its commits.
+    pub commits: mumi_catalog::CommitStats,
 }
 
 /// What the viewer shows of a processed session, judged against `sync_limit_ms`.
@@ -188,18 +214,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let versions = catalog.versions()?;
+    let seconds = started.elapsed().as_secs_f64();
+    let c = &summary.commits;
     println!(
-        "{} session(s) found, {} written ({} accepted, {} rejected), {} skipped in {:.1} s; catalog {} at sessions v{}, frames v{}",
+        "{} session(s) found, {} written ({} accepted, {} rejected), {} skipped in {:.1} s; catalog {} at sessions v{}, frames v{}; {} commit(s), {} retried, {:.1} s waiting for the writer lock",
         summary.found,
         summary.written.len(),
         accepted,
         summary.written.len() - accepted,
         summary.skipped.len(),
-        started.elapsed().as_secs_f64(),
+        seconds,
         catalog.root().display(),
         versions.sessions,
-        versions.frames
+        versions.frames,
+        c.commits,
+        c.retries,
+        c.lock_wait_s,
     );
+    if let Some(path) = &args.summary_json {
+        let json = IngestSummaryJson {
+            found: summary.found,
+            written: summary.written.len(),
+            accepted,
+            skipped: summary.skipped.len(),
+            other_shards: summary.other_shards,
+            frames: summary.written.iter().map(|p| p.frames.len()).sum(),
+            seconds,
+            commits: summary.commits,
+        };
+        std::fs::write(path, serde_json::to_string_pretty(&json)?)
+            .with_context(|| format!("writing {path:?}"))?;
+    }
     if summary.found == 0 {
         anyhow::bail!("no sessions under {:?}", args.sources);
     }

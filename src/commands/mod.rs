@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use mumi_training::{DeviceChoice, Policy, Precision};
 
 mod bench;
+mod bench_ingest;
 mod catalog;
 mod deploy;
 mod eval;
