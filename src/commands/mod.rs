@@ -4,7 +4,7 @@ use std::path::Path;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use mumi_training::{DeviceChoice, Policy, Precision};
+use mumi_training::{Consensus, DeviceChoice, Policy, Precision};
 
 mod bench;
 mod bench_ingest;
@@ -76,6 +76,13 @@ pub struct NetworkArgs {
     /// --precision and --inference-steps.
     #[arg(long, conflicts_with_all = ["precision", "inference_steps"])]
     pub budget_ms: Option<f64>,
+    /// Chunks drawn per observation, in one denoiser batch, reduced to one by --consensus
+    /// (diffusion policy; 1, the default, is the plain draw). A budget is measured with them.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub samples: u16,
+    /// How the --samples draws become one chunk.
+    #[arg(long, value_enum, default_value_t = Consensus::Medoid)]
+    pub consensus: Consensus,
 }
 
 impl NetworkArgs {
@@ -93,7 +100,8 @@ impl NetworkArgs {
 
     /// `policy` (loaded in f32 when a budget is given) at the setting these arguments ask:
     /// the budget's choice, printed on stderr, or `--inference-steps`.
-    pub fn fit(&self, policy: Policy) -> anyhow::Result<Policy> {
+    pub fn fit(&self, mut policy: Policy) -> anyhow::Result<Policy> {
+        policy.set_samples(usize::from(self.samples), self.consensus);
         let Some(budget_ms) = self.budget_ms else {
             return self.steps(policy);
         };

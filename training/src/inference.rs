@@ -48,6 +48,21 @@ pub enum Precision {
     Int8,
 }
 
+/// How a chunk is chosen when [`Policy::set_samples`] draws more than one per observation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Consensus {
+    /// The medoid: the sample with the least summed distance to the others (normalised
+    /// actions, every step of the chunk). A drawn chunk, so it never averages two modes
+    /// (reach left, reach right) into a path neither takes. Default.
+    #[default]
+    Medoid,
+    /// The mean of the samples, step by step: the least spread, but across two modes a
+    /// chunk between them.
+    Mean,
+}
+
 /// One observation, as the robot produces it.
 #[derive(Debug, Clone)]
 pub struct Observation<'a> {
@@ -92,6 +107,9 @@ pub struct Policy {
     precision: Precision,
     film_cache: bool,
     rng: Mutex<ChaCha8Rng>,
+    /// Chunks drawn per observation and how one is chosen (1: the draw itself).
+    samples: usize,
+    consensus: Consensus,
 }
 
 impl Policy {
@@ -162,14 +180,9 @@ impl Policy {
         vs.copy(&self.vs)
             .map_err(Error::torch("copying the weights"))?;
         vs.set_kind(Kind::Float);
-        Ok(Self::ready(
-            vs,
-            net,
-            self.stats.clone(),
-            cfg,
-            self.device,
-            precision,
-        ))
+        let mut policy = Self::ready(vs, net, self.stats.clone(), cfg, self.device, precision);
+        policy.set_samples(self.samples, self.consensus);
+        Ok(policy)
     }
 
     /// Whether this machine computes bfloat16 natively: `Some(true)` with AVX512-BF16 (AMX
@@ -237,6 +250,8 @@ impl Policy {
             precision,
             film_cache: true,
             rng: Mutex::new(ChaCha8Rng::seed_from_u64(0)),
+            samples: 1,
+            consensus: Consensus::Medoid,
         };
         policy.warm_up();
         policy
@@ -283,6 +298,23 @@ impl Policy {
     /// The var store (parameter counts, dtype checks).
     pub fn var_store(&self) -> &nn::VarStore {
         &self.vs
+    }
+
+    /// Draws `samples` chunks per observation (one batch through the denoiser, from
+    /// independent noise; the condition computed once) and returns the one `consensus` picks.
+    /// A diffusion policy's chunk is one draw from what it learned; several drawn together
+    /// and reduced trade denoiser work (a batch: at batch 1 the denoiser is bound by its
+    /// weight bytes, so a few samples cost little more than one) for less spread between
+    /// chunks. `samples` 1 (the default) is the plain draw. An ACT policy, deterministic,
+    /// ignores it.
+    pub fn set_samples(&mut self, samples: usize, consensus: Consensus) {
+        self.samples = samples.max(1);
+        self.consensus = consensus;
+    }
+
+    /// Chunks drawn per observation ([`Self::set_samples`]).
+    pub fn samples(&self) -> usize {
+        self.samples
     }
 
     /// Seeds the sampler's noise.
@@ -370,13 +402,21 @@ impl Policy {
                 // Finish the encoder before timing the denoiser.
                 let _ = cond.sum(Kind::Float).double_value(&[]);
                 let t = Instant::now();
-                let noise = self.noise(cond.size()[0]);
+                let batch = cond.size()[0];
+                let n = self.samples as i64;
+                // Sample j of observation b is row b·n + j.
+                let cond = if n > 1 {
+                    cond.repeat_interleave_self_int(n, 0, None)
+                } else {
+                    cond
+                };
+                let noise = self.noise(batch * n);
                 let x = if self.film_cache {
                     d.sample_prepared(&cond, &self.step_films, &noise)
                 } else {
                     d.sample_given_condition(&cond, &noise)
                 };
-                (x, t)
+                (reduce_samples(&x, batch, n, self.consensus), t)
             }
             // One pass: encoder and decoder are timed together, as the denoising part.
             Net::Act(a) => {
@@ -451,11 +491,80 @@ impl Policy {
     }
 }
 
+/// `x` `(batch · n, horizon, dim)`, `n` samples per observation in a row, reduced to
+/// `(batch, horizon, dim)` by `consensus`.
+fn reduce_samples(x: &Tensor, batch: i64, n: i64, consensus: Consensus) -> Tensor {
+    if n == 1 {
+        return x.shallow_clone();
+    }
+    let shape = x.size();
+    let (h, d) = (shape[1], shape[2]);
+    let x = x.view([batch, n, h, d]);
+    match consensus {
+        Consensus::Mean => x.mean_dim(1, false, Kind::Float),
+        Consensus::Medoid => {
+            let flat = x.view([batch, n, h * d]);
+            // (batch, n, n) distances; the row with the least sum.
+            let dist = (flat.unsqueeze(2) - flat.unsqueeze(1))
+                .square()
+                .sum_dim_intlist(-1, false, Kind::Float)
+                .sqrt();
+            let pick = dist.sum_dim_intlist(2, false, Kind::Float).argmin(1, false);
+            let index = pick.view([batch, 1, 1, 1]).expand([batch, 1, h, d], false);
+            x.gather(1, &index, false).view([batch, h, d])
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::bench::unit_stats;
     use crate::config::Preset;
+
+    /// Three samples drawn together are the three a plain policy draws one after the other
+    /// from the same seed (the noise comes from one stream in order); the medoid is one of
+    /// them, the one nearest the other two, and the mean their mean.
+    #[test]
+    fn several_samples_reduce_to_their_medoid_or_mean() {
+        let _rng = crate::torch_rng_lock();
+        let cfg = Preset::Tiny.config();
+        let mut p = Policy::untrained(&cfg, unit_stats(), Device::Cpu, Precision::F32);
+        let c = cfg.image_crop;
+        tch::manual_seed(3);
+        let img = Tensor::rand([1, 3, c, c], (Kind::Float, Device::Cpu));
+        let s = Tensor::rand([1, DIM as i64], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        p.seed(11);
+        let draws: Vec<Tensor> = (0..3)
+            .map(|_| p.sample_normalised(&img, &img, &s, &s))
+            .collect();
+        let dist =
+            |a: &Tensor, b: &Tensor| (a - b).square().sum(Kind::Float).sqrt().double_value(&[]);
+        let sums: Vec<f64> = (0..3)
+            .map(|i| (0..3).map(|j| dist(&draws[i], &draws[j])).sum())
+            .collect();
+        let medoid = (0..3).min_by(|&i, &j| sums[i].total_cmp(&sums[j])).unwrap();
+        assert!(dist(&draws[0], &draws[1]) > 1e-3, "the draws differ");
+        let max_diff = |a: &Tensor, b: &Tensor| (a - b).abs().max().double_value(&[]);
+        p.set_samples(3, Consensus::Medoid);
+        p.seed(11);
+        let m = p.sample_normalised(&img, &img, &s, &s);
+        assert_eq!(m.size(), draws[0].size());
+        assert!(max_diff(&m, &draws[medoid]) < 1e-4, "medoid {medoid}");
+        p.set_samples(3, Consensus::Mean);
+        p.seed(11);
+        let mean = p.sample_normalised(&img, &img, &s, &s);
+        let want = (&draws[0] + &draws[1] + &draws[2]) / 3.0;
+        assert!(max_diff(&mean, &want) < 1e-4);
+        // Two observations at once reduce each its own three.
+        let img2 = Tensor::cat(&[&img, &img.flip([3])], 0);
+        let s2 = Tensor::cat(&[&s, &s], 0);
+        p.set_samples(3, Consensus::Medoid);
+        assert_eq!(
+            p.sample_normalised(&img2, &img2, &s2, &s2).size(),
+            [2, cfg.policy.horizon, DIM as i64]
+        );
+    }
 
     /// Another DDIM step count keeps the weights: the run's own count gives the same chunk,
     /// another count another one; a count outside 1..=K, or an ACT policy, is refused.

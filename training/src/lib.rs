@@ -45,7 +45,7 @@ pub use crate::{
     ema::Ema,
     error::Error,
     eval::{OfflineMetrics, evaluate},
-    inference::{Observation, Policy, Precision, PredictTiming, Prediction},
+    inference::{Consensus, Observation, Policy, Precision, PredictTiming, Prediction},
     net::Net,
     policy::DiffusionPolicy,
     resnet::{BasicBlock, EncoderShape, FEATURES, Pooling, ResNet18Gn, spatial_softmax},
