@@ -79,6 +79,15 @@ pub struct StudyConfig {
     pub executed: usize,
     /// Episode time limit, s. Default 120.
     pub max_s: f64,
+    /// Chunks a diffusion policy draws per observation, executing their medoid
+    /// (`Policy::set_samples`); ACT, deterministic, draws one. Default 1 (absent from
+    /// plans written before it: 1).
+    #[serde(default = "one")]
+    pub samples: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Default for StudyConfig {
@@ -93,6 +102,7 @@ impl Default for StudyConfig {
             latency_ms: Some(142.0),
             executed: 2,
             max_s: 120.0,
+            samples: 1,
         }
     }
 }
@@ -113,6 +123,9 @@ impl StudyConfig {
         }
         if self.executed == 0 {
             return bad("executed (T_a) must be at least 1");
+        }
+        if self.samples == 0 {
+            return bad("samples must be at least 1");
         }
         if !(self.max_s.is_finite() && self.max_s > 0.0) {
             return bad("max_s must be a positive number of seconds");
@@ -141,6 +154,7 @@ impl StudyConfig {
                 c.latency_ms.map(f64::to_bits),
                 c.executed,
                 c.max_s.to_bits(),
+                c.samples,
             )
         };
         key(self) == key(other)
@@ -194,6 +208,10 @@ mod tests {
                 executed: 0,
                 ..Default::default()
             },
+            StudyConfig {
+                samples: 0,
+                ..Default::default()
+            },
         ] {
             assert!(bad.check().is_err(), "{bad:?}");
         }
@@ -208,5 +226,15 @@ mod tests {
             ..Default::default()
         };
         assert!(!other.same_study(&StudyConfig::default()));
+        let sampled = StudyConfig {
+            samples: 8,
+            ..Default::default()
+        };
+        assert!(!sampled.same_study(&StudyConfig::default()));
+        // A plan written before `samples` reads as one draw.
+        let mut json = serde_json::to_value(StudyConfig::default()).unwrap();
+        json.as_object_mut().unwrap().remove("samples");
+        let old: StudyConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(old.samples, 1);
     }
 }

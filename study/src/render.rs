@@ -65,7 +65,7 @@ fn provenance(r: &StudyReport) -> String {
         .map_or("measured".into(), |ms| format!("{ms:.0} ms fixed"));
     format!(
         "Catalog `{}`, snapshot `{}`; {} trials per cell from seed {} (the same seeds in every \
-         row); recipe `{}`{}; Δ = {latency}; T_a = {}; episodes of at most {:.0} s from \
+         row); recipe `{}`{}; Δ = {latency}; T_a = {}; {}; episodes of at most {:.0} s from \
          randomised starts (10 cm, ±15°) with object jitter (±2 cm, ±5°). Code {}.",
         r.catalog.display(),
         r.snapshot,
@@ -76,6 +76,10 @@ fn provenance(r: &StudyReport) -> String {
             .map(|n| format!(", {n} steps a network"))
             .unwrap_or_default(),
         s.executed,
+        match s.samples {
+            1 => "one chunk drawn per observation".to_string(),
+            n => format!("the medoid of {n} chunks drawn per observation (diffusion rows)"),
+        },
         s.max_s,
         r.code_version
     )

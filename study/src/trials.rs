@@ -11,7 +11,7 @@ use mumi_deploy::{
     plan_trials, rig_of_run,
 };
 use mumi_sim::Task;
-use mumi_training::{Policy, Precision, RunInfo};
+use mumi_training::{Consensus, Policy, Precision, RunInfo};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -123,6 +123,8 @@ pub struct TrialSettings {
     pub device: tch::Device,
     /// Trials at once.
     pub jobs: usize,
+    /// Chunks drawn per observation, reduced to their medoid.
+    pub samples: usize,
 }
 
 /// Runs the trials of `cell` not in its log yet, appending each to the log as it finishes
@@ -154,7 +156,8 @@ pub fn run_cell(
     let info = RunInfo::read(&cell.run)?;
     let rig = rig_of_run(&info);
     let load = || -> Result<LearnedPolicy> {
-        let policy = Policy::load(&cell.run, s.device, Precision::F32)?;
+        let mut policy = Policy::load(&cell.run, s.device, Precision::F32)?;
+        policy.set_samples(s.samples, Consensus::Medoid);
         Ok(LearnedPolicy::of_run(
             &cell.run,
             policy,
