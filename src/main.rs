@@ -104,4 +104,13 @@ mod tests {
             log_filter(Some(" ")).to_string()
         );
     }
+
+    /// Every subcommand's arguments are consistent (unique names, valid defaults and
+    /// relations): clap checks a subcommand only when it is parsed, so a clash would
+    /// otherwise surface as a panic the first time a user runs that one.
+    #[test]
+    fn every_subcommand_is_well_formed() {
+        use clap::CommandFactory;
+        commands::Cli::command().debug_assert();
+    }
 }

@@ -212,7 +212,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => reference.converted(precision)?,
     };
     policy.set_film_cache(!a.no_film_cache);
-    policy.set_samples(usize::from(a.network.samples), a.network.consensus);
+    policy.set_draws(usize::from(a.network.draws), a.network.consensus);
     let [chest, hand] = test_frames()?;
     let obs = Observation {
         chest_jpeg: &chest,

@@ -79,8 +79,8 @@ pub struct NetworkArgs {
     /// Chunks drawn per observation, in one denoiser batch, reduced to one by --consensus
     /// (diffusion policy; 1, the default, is the plain draw). A budget is measured with them.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
-    pub samples: u16,
-    /// How the --samples draws become one chunk.
+    pub draws: u16,
+    /// How the --draws chunks become one.
     #[arg(long, value_enum, default_value_t = Consensus::Medoid)]
     pub consensus: Consensus,
 }
@@ -101,7 +101,7 @@ impl NetworkArgs {
     /// `policy` (loaded in f32 when a budget is given) at the setting these arguments ask:
     /// the budget's choice, printed on stderr, or `--inference-steps`.
     pub fn fit(&self, mut policy: Policy) -> anyhow::Result<Policy> {
-        policy.set_samples(usize::from(self.samples), self.consensus);
+        policy.set_draws(usize::from(self.draws), self.consensus);
         let Some(budget_ms) = self.budget_ms else {
             return self.steps(policy);
         };

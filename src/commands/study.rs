@@ -51,9 +51,9 @@ pub struct Args {
     #[arg(long, default_value_t = 120.0)]
     max_s: f64,
     /// Chunks a diffusion row draws per observation, executing their medoid (deploy's
-    /// `--samples`; ACT rows draw one).
+    /// `--draws`; ACT rows draw one).
     #[arg(long, default_value_t = 1)]
-    samples: usize,
+    draws: usize,
     /// Trials at once (default: one per core).
     #[arg(long, default_value_t = 0)]
     jobs: usize,
@@ -87,7 +87,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         latency_ms: (!a.measured_latency).then_some(a.latency_ms),
         executed: a.executed,
         max_s: a.max_s,
-        samples: a.samples,
+        draws: a.draws,
     };
     let opts = StudyOptions {
         resume: a.resume,

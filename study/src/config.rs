@@ -80,10 +80,10 @@ pub struct StudyConfig {
     /// Episode time limit, s. Default 120.
     pub max_s: f64,
     /// Chunks a diffusion policy draws per observation, executing their medoid
-    /// (`Policy::set_samples`); ACT, deterministic, draws one. Default 1 (absent from
+    /// (`Policy::set_draws`); ACT, deterministic, draws one. Default 1 (absent from
     /// plans written before it: 1).
     #[serde(default = "one")]
-    pub samples: usize,
+    pub draws: usize,
 }
 
 fn one() -> usize {
@@ -102,7 +102,7 @@ impl Default for StudyConfig {
             latency_ms: Some(142.0),
             executed: 2,
             max_s: 120.0,
-            samples: 1,
+            draws: 1,
         }
     }
 }
@@ -124,8 +124,8 @@ impl StudyConfig {
         if self.executed == 0 {
             return bad("executed (T_a) must be at least 1");
         }
-        if self.samples == 0 {
-            return bad("samples must be at least 1");
+        if self.draws == 0 {
+            return bad("draws must be at least 1");
         }
         if !(self.max_s.is_finite() && self.max_s > 0.0) {
             return bad("max_s must be a positive number of seconds");
@@ -154,7 +154,7 @@ impl StudyConfig {
                 c.latency_ms.map(f64::to_bits),
                 c.executed,
                 c.max_s.to_bits(),
-                c.samples,
+                c.draws,
             )
         };
         key(self) == key(other)
@@ -209,7 +209,7 @@ mod tests {
                 ..Default::default()
             },
             StudyConfig {
-                samples: 0,
+                draws: 0,
                 ..Default::default()
             },
         ] {
@@ -227,14 +227,14 @@ mod tests {
         };
         assert!(!other.same_study(&StudyConfig::default()));
         let sampled = StudyConfig {
-            samples: 8,
+            draws: 8,
             ..Default::default()
         };
         assert!(!sampled.same_study(&StudyConfig::default()));
-        // A plan written before `samples` reads as one draw.
+        // A plan written before `draws` reads as one draw.
         let mut json = serde_json::to_value(StudyConfig::default()).unwrap();
-        json.as_object_mut().unwrap().remove("samples");
+        json.as_object_mut().unwrap().remove("draws");
         let old: StudyConfig = serde_json::from_value(json).unwrap();
-        assert_eq!(old.samples, 1);
+        assert_eq!(old.draws, 1);
     }
 }

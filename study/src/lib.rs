@@ -277,7 +277,7 @@ fn trial_settings(cfg: &StudyConfig, opts: &StudyOptions) -> Result<TrialSetting
         },
         device: opts.device,
         jobs,
-        samples: cfg.samples,
+        draws: cfg.draws,
     })
 }
 

@@ -76,7 +76,7 @@ fn provenance(r: &StudyReport) -> String {
             .map(|n| format!(", {n} steps a network"))
             .unwrap_or_default(),
         s.executed,
-        match s.samples {
+        match s.draws {
             1 => "one chunk drawn per observation".to_string(),
             n => format!("the medoid of {n} chunks drawn per observation (diffusion rows)"),
         },

@@ -124,7 +124,7 @@ pub struct TrialSettings {
     /// Trials at once.
     pub jobs: usize,
     /// Chunks drawn per observation, reduced to their medoid.
-    pub samples: usize,
+    pub draws: usize,
 }
 
 /// Runs the trials of `cell` not in its log yet, appending each to the log as it finishes
@@ -157,7 +157,7 @@ pub fn run_cell(
     let rig = rig_of_run(&info);
     let load = || -> Result<LearnedPolicy> {
         let mut policy = Policy::load(&cell.run, s.device, Precision::F32)?;
-        policy.set_samples(s.samples, Consensus::Medoid);
+        policy.set_draws(s.draws, Consensus::Medoid);
         Ok(LearnedPolicy::of_run(
             &cell.run,
             policy,

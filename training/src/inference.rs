@@ -48,7 +48,7 @@ pub enum Precision {
     Int8,
 }
 
-/// How a chunk is chosen when [`Policy::set_samples`] draws more than one per observation.
+/// How a chunk is chosen when [`Policy::set_draws`] draws more than one per observation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
@@ -108,7 +108,7 @@ pub struct Policy {
     film_cache: bool,
     rng: Mutex<ChaCha8Rng>,
     /// Chunks drawn per observation and how one is chosen (1: the draw itself).
-    samples: usize,
+    draws: usize,
     consensus: Consensus,
 }
 
@@ -181,7 +181,7 @@ impl Policy {
             .map_err(Error::torch("copying the weights"))?;
         vs.set_kind(Kind::Float);
         let mut policy = Self::ready(vs, net, self.stats.clone(), cfg, self.device, precision);
-        policy.set_samples(self.samples, self.consensus);
+        policy.set_draws(self.draws, self.consensus);
         Ok(policy)
     }
 
@@ -250,7 +250,7 @@ impl Policy {
             precision,
             film_cache: true,
             rng: Mutex::new(ChaCha8Rng::seed_from_u64(0)),
-            samples: 1,
+            draws: 1,
             consensus: Consensus::Medoid,
         };
         policy.warm_up();
@@ -300,21 +300,21 @@ impl Policy {
         &self.vs
     }
 
-    /// Draws `samples` chunks per observation (one batch through the denoiser, from
+    /// Draws `draws` chunks per observation (one batch through the denoiser, from
     /// independent noise; the condition computed once) and returns the one `consensus` picks.
     /// A diffusion policy's chunk is one draw from what it learned; several drawn together
     /// and reduced trade denoiser work (a batch: at batch 1 the denoiser is bound by its
     /// weight bytes, so a few samples cost little more than one) for less spread between
-    /// chunks. `samples` 1 (the default) is the plain draw. An ACT policy, deterministic,
+    /// chunks. `draws` 1 (the default) is the plain draw. An ACT policy, deterministic,
     /// ignores it.
-    pub fn set_samples(&mut self, samples: usize, consensus: Consensus) {
-        self.samples = samples.max(1);
+    pub fn set_draws(&mut self, draws: usize, consensus: Consensus) {
+        self.draws = draws.max(1);
         self.consensus = consensus;
     }
 
-    /// Chunks drawn per observation ([`Self::set_samples`]).
-    pub fn samples(&self) -> usize {
-        self.samples
+    /// Chunks drawn per observation ([`Self::set_draws`]).
+    pub fn draws(&self) -> usize {
+        self.draws
     }
 
     /// Seeds the sampler's noise.
@@ -403,7 +403,7 @@ impl Policy {
                 let _ = cond.sum(Kind::Float).double_value(&[]);
                 let t = Instant::now();
                 let batch = cond.size()[0];
-                let n = self.samples as i64;
+                let n = self.draws as i64;
                 // Sample j of observation b is row b·n + j.
                 let cond = if n > 1 {
                     cond.repeat_interleave_self_int(n, 0, None)
@@ -526,7 +526,7 @@ mod tests {
     /// from the same seed (the noise comes from one stream in order); the medoid is one of
     /// them, the one nearest the other two, and the mean their mean.
     #[test]
-    fn several_samples_reduce_to_their_medoid_or_mean() {
+    fn several_draws_reduce_to_their_medoid_or_mean() {
         let _rng = crate::torch_rng_lock();
         let cfg = Preset::Tiny.config();
         let mut p = Policy::untrained(&cfg, unit_stats(), Device::Cpu, Precision::F32);
@@ -546,12 +546,12 @@ mod tests {
         let medoid = (0..3).min_by(|&i, &j| sums[i].total_cmp(&sums[j])).unwrap();
         assert!(dist(&draws[0], &draws[1]) > 1e-3, "the draws differ");
         let max_diff = |a: &Tensor, b: &Tensor| (a - b).abs().max().double_value(&[]);
-        p.set_samples(3, Consensus::Medoid);
+        p.set_draws(3, Consensus::Medoid);
         p.seed(11);
         let m = p.sample_normalised(&img, &img, &s, &s);
         assert_eq!(m.size(), draws[0].size());
         assert!(max_diff(&m, &draws[medoid]) < 1e-4, "medoid {medoid}");
-        p.set_samples(3, Consensus::Mean);
+        p.set_draws(3, Consensus::Mean);
         p.seed(11);
         let mean = p.sample_normalised(&img, &img, &s, &s);
         let want = (&draws[0] + &draws[1] + &draws[2]) / 3.0;
@@ -559,7 +559,7 @@ mod tests {
         // Two observations at once reduce each its own three.
         let img2 = Tensor::cat(&[&img, &img.flip([3])], 0);
         let s2 = Tensor::cat(&[&s, &s], 0);
-        p.set_samples(3, Consensus::Medoid);
+        p.set_draws(3, Consensus::Medoid);
         assert_eq!(
             p.sample_normalised(&img2, &img2, &s2, &s2).size(),
             [2, cfg.policy.horizon, DIM as i64]
