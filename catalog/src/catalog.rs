@@ -1,6 +1,7 @@
 //! The catalog root: opening and creating its Delta tables, appending sessions, snapshots,
 //! reading any table at any version (time travel) into Polars.
 
+use std::borrow::Borrow;
 use std::path::{Path, PathBuf};
 
 use deltalake_core::kernel::Action;
@@ -93,6 +94,12 @@ pub struct CommitStats {
 }
 
 impl CommitStats {
+    /// Counts one commit.
+    fn record(&mut self, commit: &Commit) {
+        self.commits += 1;
+        self.retries += commit.retries;
+    }
+
     /// Adds another writer's or append's counts.
     pub fn add(&mut self, other: &CommitStats) {
         self.commits += other.commits;
@@ -425,7 +432,7 @@ impl Catalog {
         rows: &[Vec<Value>],
         what: &str,
     ) -> Result<Version> {
-        let groups = rows.chunks(ROWS_PER_GROUP).map(<[Vec<Value>]>::to_vec);
+        let groups = rows.chunks(ROWS_PER_GROUP);
         Ok(self.append_groups(spec, groups, what).await?.version)
     }
 
@@ -433,10 +440,10 @@ impl Catalog {
     /// record batch, streamed into the open data file (a row group of at most
     /// [`ROWS_PER_GROUP`] rows) and dropped before the next is built, so a write holds one
     /// group's values at a time, however many rows it commits.
-    pub(crate) async fn append_groups(
+    pub(crate) async fn append_groups<G: Borrow<[Vec<Value>]>>(
         &self,
         spec: &TableSpec,
-        groups: impl Iterator<Item = Vec<Vec<Value>>>,
+        groups: impl Iterator<Item = G>,
         what: &str,
     ) -> Result<Commit> {
         let table = self.table_for_write(spec).await?;
@@ -444,12 +451,12 @@ impl Catalog {
     }
 
     /// [`append_groups`](Self::append_groups) onto `table` as loaded: a newer version that
-    /// another writer committed since is not lost, the commit is retried above it.
-    async fn commit_groups(
+    /// another writer committed since is not lost, the commit lands above it.
+    async fn commit_groups<G: Borrow<[Vec<Value>]>>(
         &self,
         mut table: DeltaTable,
         spec: &TableSpec,
-        groups: impl Iterator<Item = Vec<Vec<Value>>>,
+        groups: impl Iterator<Item = G>,
         what: &str,
     ) -> Result<Commit> {
         let err = delta(spec.name, &self.root);
@@ -464,8 +471,9 @@ impl Catalog {
             .with_writer_properties(props);
         let mut rows = 0;
         for group in groups {
+            let group = group.borrow();
             rows += group.len();
-            let batch = spec.batch(&group, writer.arrow_schema())?;
+            let batch = spec.batch(group, writer.arrow_schema())?;
             writer.write(batch).await.map_err(&err)?;
         }
         let adds: Vec<Action> = writer
@@ -622,8 +630,7 @@ impl Catalog {
                 let c = self
                     .append_groups(&frames_spec(), frame_groups, "ingest frames")
                     .await?;
-                stats.commits += 1;
-                stats.retries += c.retries;
+                stats.record(&c);
                 c.version
             } else {
                 self.load("frames", None).await?.version().unwrap_or(0)
@@ -632,8 +639,7 @@ impl Catalog {
             let c = self
                 .append_groups(&sessions_spec(), groups, "ingest sessions")
                 .await?;
-            stats.commits += 1;
-            stats.retries += c.retries;
+            stats.record(&c);
             Ok::<_, Error>((fv, c.version))
         })?;
         Ok(AppendOutcome {

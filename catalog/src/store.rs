@@ -175,7 +175,6 @@ impl Location {
         let Location::S3 { store, .. } = self else {
             return self.read(file).await;
         };
-        let io = |e: String| file_error(file, e);
         let key = file_key(file)?;
         let reader = RangedObject {
             store: store.clone(),
@@ -183,7 +182,7 @@ impl Location {
         };
         let builder = ParquetRecordBatchStreamBuilder::new(reader)
             .await
-            .map_err(|e| io(e.to_string()))?;
+            .map_err(|e| file_error(file, e))?;
         let mask = match names {
             None => ProjectionMask::all(),
             Some(names) => {
@@ -202,16 +201,19 @@ impl Location {
         let stream = builder
             .with_projection(mask)
             .build()
-            .map_err(|e| io(e.to_string()))?;
+            .map_err(|e| file_error(file, e))?;
         let schema = stream.schema().clone();
-        let batches: Vec<_> = stream.try_collect().await.map_err(|e| io(e.to_string()))?;
+        let batches: Vec<_> = stream
+            .try_collect()
+            .await
+            .map_err(|e| file_error(file, e))?;
         let mut out = Vec::new();
         let mut writer =
-            ArrowWriter::try_new(&mut out, schema, None).map_err(|e| io(e.to_string()))?;
+            ArrowWriter::try_new(&mut out, schema, None).map_err(|e| file_error(file, e))?;
         for b in &batches {
-            writer.write(b).map_err(|e| io(e.to_string()))?;
+            writer.write(b).map_err(|e| file_error(file, e))?;
         }
-        writer.close().map_err(|e| io(e.to_string()))?;
+        writer.close().map_err(|e| file_error(file, e))?;
         Ok(out.into())
     }
 
