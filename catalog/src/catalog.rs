@@ -432,18 +432,19 @@ impl Catalog {
         rows: &[Vec<Value>],
         what: &str,
     ) -> Result<Version> {
-        let groups = rows.chunks(ROWS_PER_GROUP);
+        let groups = rows.chunks(ROWS_PER_GROUP).map(Ok);
         Ok(self.append_groups(spec, groups, what).await?.version)
     }
 
     /// Appends `groups` of rows to `spec`'s table in one commit. Each group becomes one
     /// record batch, streamed into the open data file (a row group of at most
     /// [`ROWS_PER_GROUP`] rows) and dropped before the next is built, so a write holds one
-    /// group's values at a time, however many rows it commits.
+    /// group's values at a time, however many rows it commits. A group that fails to build
+    /// fails the append before anything is committed.
     pub(crate) async fn append_groups<G: Borrow<[Vec<Value>]>>(
         &self,
         spec: &TableSpec,
-        groups: impl Iterator<Item = G>,
+        groups: impl Iterator<Item = Result<G>>,
         what: &str,
     ) -> Result<Commit> {
         let table = self.table_for_write(spec).await?;
@@ -456,7 +457,7 @@ impl Catalog {
         &self,
         mut table: DeltaTable,
         spec: &TableSpec,
-        groups: impl Iterator<Item = G>,
+        groups: impl Iterator<Item = Result<G>>,
         what: &str,
     ) -> Result<Commit> {
         let err = delta(spec.name, &self.root);
@@ -471,6 +472,7 @@ impl Catalog {
             .with_writer_properties(props);
         let mut rows = 0;
         for group in groups {
+            let group = group?;
             let group = group.borrow();
             rows += group.len();
             let batch = spec.batch(group, writer.arrow_schema())?;
@@ -605,20 +607,45 @@ impl Catalog {
                 stats,
             });
         }
-        // Frames go in row groups built one at a time from the sessions' records.
+        // Frames go in row groups built one at a time from the sessions' records, each
+        // group's images read then (where the batch reads them on demand) and moved in.
         let frame_groups = fresh.iter().flat_map(|b| {
-            b.frames.chunks(ROWS_PER_GROUP).map(|group| {
-                group
-                    .iter()
-                    .map(|f| {
-                        f.values(
-                            &b.session.session_id,
-                            &b.session.ingest_id,
-                            b.session.accepted,
-                        )
-                    })
-                    .collect::<Vec<_>>()
-            })
+            b.frames
+                .chunks(ROWS_PER_GROUP)
+                .enumerate()
+                .map(move |(g, group)| {
+                    let s = &b.session;
+                    let start = g * ROWS_PER_GROUP;
+                    let Some(source) = &b.images else {
+                        return Ok(group
+                            .iter()
+                            .map(|f| f.values(&s.session_id, &s.ingest_id, s.accepted))
+                            .collect::<Vec<_>>());
+                    };
+                    let images = source.load(start..start + group.len()).map_err(|reason| {
+                        Error::Images {
+                            session: s.session_id.clone(),
+                            reason,
+                        }
+                    })?;
+                    if images.len() != group.len() {
+                        return Err(Error::Images {
+                            session: s.session_id.clone(),
+                            reason: format!(
+                                "{} images read for {} frames",
+                                images.len(),
+                                group.len()
+                            ),
+                        });
+                    }
+                    Ok(group
+                        .iter()
+                        .zip(images)
+                        .map(|(f, jpegs)| {
+                            f.values_with(&s.session_id, &s.ingest_id, s.accepted, jpegs)
+                        })
+                        .collect::<Vec<_>>())
+                })
         });
         let any_frames = fresh.iter().any(|b| !b.frames.is_empty());
         let session_rows: Vec<Vec<Value>> = fresh
@@ -635,7 +662,7 @@ impl Catalog {
             } else {
                 self.load("frames", None).await?.version().unwrap_or(0)
             };
-            let groups = std::iter::once(session_rows);
+            let groups = std::iter::once(Ok(session_rows));
             let c = self
                 .append_groups(&sessions_spec(), groups, "ingest sessions")
                 .await?;
@@ -1075,25 +1102,19 @@ mod tests {
         use deltalake_core::parquet::file::reader::{FileReader, SerializedFileReader};
         let dir = tempfile::tempdir().unwrap();
         let cat = Catalog::open(dir.path()).unwrap();
-        let frames: Vec<_> = (0..150)
-            .map(|i| crate::FrameRecord {
-                frame_index: i,
-                t_ns: i64::from(i) * 100_000_000,
-                chest: [0.0, 0.0, 1.3, 1.0, 0.0, 0.0, 0.0],
-                hand: [0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0],
-                rel: [0.1, 0.2, 0.4, 1.0, 0.0, 0.0, 0.0],
-                base: [0.0, 0.0, 0.0],
-                gripper: 0.5,
-                chest_jpeg: vec![0xff, 0xd8, i as u8],
+        let frames: Vec<_> = bare_frames(150)
+            .into_iter()
+            .map(|f| crate::FrameRecord {
+                chest_jpeg: vec![0xff, 0xd8, f.frame_index as u8],
                 hand_jpeg: vec![0xff, 0xd8],
-                chest_image_dt_ms: 1.0,
-                hand_image_dt_ms: 1.0,
+                ..f
             })
             .collect();
         let out = cat
             .append(&[SessionBatch {
                 session: record("long", Some(100_000_000)),
                 frames,
+                images: None,
             }])
             .unwrap();
         assert_eq!((out.stats.commits, out.stats.retries), (2, 0));
@@ -1118,6 +1139,97 @@ mod tests {
         assert_eq!(index, (0..150).collect::<Vec<_>>());
     }
 
+    /// Frame JPEGs a batch reads on demand: asked for once per row group, in order, while
+    /// the frames are written.
+    #[derive(Debug, Default)]
+    struct OnDemand {
+        asked: std::sync::Mutex<Vec<std::ops::Range<usize>>>,
+        /// Fail from this frame on.
+        fail_from: Option<usize>,
+    }
+
+    impl crate::FrameImages for OnDemand {
+        fn load(
+            &self,
+            range: std::ops::Range<usize>,
+        ) -> std::result::Result<Vec<[Vec<u8>; 2]>, String> {
+            self.asked.lock().unwrap().push(range.clone());
+            if self.fail_from.is_some_and(|f| range.end > f) {
+                return Err("session.mcap: the chunk at byte 8 is gone".into());
+            }
+            Ok(range
+                .map(|i| [vec![0xff, 0xd8, i as u8], vec![0xff]])
+                .collect())
+        }
+    }
+
+    fn bare_frames(n: i32) -> Vec<crate::FrameRecord> {
+        (0..n)
+            .map(|i| crate::FrameRecord {
+                frame_index: i,
+                t_ns: i64::from(i) * 100_000_000,
+                chest: [0.0, 0.0, 1.3, 1.0, 0.0, 0.0, 0.0],
+                hand: [0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0],
+                rel: [0.1, 0.2, 0.4, 1.0, 0.0, 0.0, 0.0],
+                base: [0.0, 0.0, 0.0],
+                gripper: 0.5,
+                chest_jpeg: Vec::new(),
+                hand_jpeg: Vec::new(),
+                chest_image_dt_ms: 1.0,
+                hand_image_dt_ms: 1.0,
+            })
+            .collect()
+    }
+
+    /// A batch whose images stay where they were recorded is written with them, read a row
+    /// group at a time (64, 64, 22 frames); one whose images cannot be read commits nothing
+    /// and says which session.
+    #[test]
+    fn images_read_on_demand_are_read_a_row_group_at_a_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let cat = Catalog::open(dir.path()).unwrap();
+        let source = std::sync::Arc::new(OnDemand::default());
+        cat.append(&[SessionBatch {
+            session: record("long", Some(100_000_000)),
+            frames: bare_frames(150),
+            images: Some(source.clone()),
+        }])
+        .unwrap();
+        assert_eq!(*source.asked.lock().unwrap(), [0..64, 64..128, 128..150]);
+        let df = cat.frames(&At::Latest, Some("long"), true).unwrap();
+        let chest: Vec<Vec<u8>> = df
+            .column("chest_jpeg")
+            .unwrap()
+            .binary()
+            .unwrap()
+            .iter()
+            .map(|v| v.unwrap().to_vec())
+            .collect();
+        assert_eq!(chest.len(), 150);
+        assert_eq!(chest[100], [0xff, 0xd8, 100]);
+
+        let before = cat.versions().unwrap();
+        let broken = std::sync::Arc::new(OnDemand {
+            fail_from: Some(70),
+            ..OnDemand::default()
+        });
+        let e = cat
+            .append(&[SessionBatch {
+                session: record("broken", Some(100_000_000)),
+                frames: bare_frames(150),
+                images: Some(broken),
+            }])
+            .unwrap_err();
+        assert!(matches!(e, Error::Images { .. }), "{e:?}");
+        let text = e.to_string();
+        assert!(
+            text.contains("broken") && text.contains("session.mcap"),
+            "{text}"
+        );
+        assert_eq!(cat.versions().unwrap(), before);
+        assert!(!cat.session_ids(&At::Latest).unwrap().contains("broken"));
+    }
+
     /// A writer whose table is one version behind (another writer committed after it
     /// loaded) lands its rows above the other's, losing neither: delta-rs reads the newer
     /// commit and checks it for conflicts before its put, so that is not a retry (a retry is
@@ -1135,7 +1247,7 @@ mod tests {
         let rows = vec![vec![record("second", None).values(0)]];
         let commit = cat
             .rt
-            .block_on(cat.commit_groups(stale, &spec, rows.into_iter(), "test"))
+            .block_on(cat.commit_groups(stale, &spec, rows.into_iter().map(Ok), "test"))
             .unwrap();
         assert_eq!((other, commit.version, commit.retries), (1, 2, 0));
         let mut ids: Vec<_> = cat.session_ids(&At::Latest).unwrap().into_iter().collect();
@@ -1211,6 +1323,7 @@ mod tests {
         cat.append(&[SessionBatch {
             session: record("new", Some(100_000_000)),
             frames: vec![],
+            images: None,
         }])
         .unwrap();
         let mut after = cat.session_records(&At::Latest).unwrap();

@@ -43,6 +43,15 @@ pub enum Error {
         /// The path.
         path: PathBuf,
     },
+    /// A session's frame images could not be read from where its batch said they are
+    /// ([`FrameImages`](crate::FrameImages)). Nothing of the append was committed.
+    #[error("the images of session {session}: {reason}; nothing was committed")]
+    Images {
+        /// The session id.
+        session: String,
+        /// What went wrong, naming the file.
+        reason: String,
+    },
     /// A value that does not fit its column.
     #[error("table {table} column {column}: {reason}")]
     Schema {

@@ -63,8 +63,8 @@ pub use crate::{
     names::{NAME_MAX_LEN, NAME_RULE, check_name, partition_value},
     quality::{Check, Kind, METRICS, Metric, MetricSpec, NODES, Quality, Scope, quality_columns},
     records::{
-        FrameRecord, LabelRecord, LabelSet, LabelSetHeader, LabelSetInfo, SessionBatch,
-        SessionRecord, StoredPose,
+        FrameImages, FrameRecord, LabelRecord, LabelSet, LabelSetHeader, LabelSetInfo,
+        SessionBatch, SessionRecord, StoredPose,
     },
     repair::{OrphanFile, OrphanLabelFile, Recovered, StrayFile},
     report::{Threshold, report},

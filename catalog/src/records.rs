@@ -129,6 +129,18 @@ impl FrameRecord {
     /// The row's values in `frames_spec` order; `accepted` is its session's verdict, copied
     /// onto every frame for readers that do not join `sessions`.
     pub fn values(&self, session_id: &str, ingest_id: &str, accepted: bool) -> Vec<Value> {
+        let jpegs = [self.chest_jpeg.clone(), self.hand_jpeg.clone()];
+        self.values_with(session_id, ingest_id, accepted, jpegs)
+    }
+
+    /// [`values`](Self::values) with the chest and hand JPEGs given (moved in, not copied).
+    pub fn values_with(
+        &self,
+        session_id: &str,
+        ingest_id: &str,
+        accepted: bool,
+        [chest_jpeg, hand_jpeg]: [Vec<u8>; 2],
+    ) -> Vec<Value> {
         let mut v = vec![
             Value::Str(session_id.into()),
             Value::Str(ingest_id.into()),
@@ -141,8 +153,8 @@ impl FrameRecord {
         v.extend(self.base.iter().map(|&x| Value::F64(x)));
         v.extend([
             Value::F64(self.gripper),
-            Value::Bin(self.chest_jpeg.clone()),
-            Value::Bin(self.hand_jpeg.clone()),
+            Value::Bin(chest_jpeg),
+            Value::Bin(hand_jpeg),
             Value::F64(self.chest_image_dt_ms),
             Value::F64(self.hand_image_dt_ms),
             Value::Bool(accepted),
@@ -152,12 +164,26 @@ impl FrameRecord {
 }
 
 /// A session and its frames, written together.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct SessionBatch {
     /// The session row.
     pub session: SessionRecord,
     /// Its frames.
     pub frames: Vec<FrameRecord>,
+    /// Where the frames' JPEGs come from when the records leave them empty: read one row
+    /// group at a time while the frames are written, so an append holds one group's images
+    /// however long its sessions. `None`: the records carry them.
+    pub images: Option<std::sync::Arc<dyn FrameImages>>,
+}
+
+/// The JPEGs of a batch's frames, read on demand (from the session files they were recorded
+/// in, for ingest).
+pub trait FrameImages: Send + Sync + std::fmt::Debug {
+    /// The chest and hand JPEG of each of the batch's frames `range` (indices into
+    /// [`SessionBatch::frames`]), in order; an error says what could not be read, naming the
+    /// file.
+    fn load(&self, range: std::ops::Range<usize>)
+    -> std::result::Result<Vec<[Vec<u8>; 2]>, String>;
 }
 
 /// What every row of one label set shares: its name, how and from what it was built. Stored

@@ -436,6 +436,7 @@ mod tests {
                 quality_limits: None,
             },
             frames: (0..frames).map(frame).collect(),
+            images: None,
         }
     }
 

@@ -57,7 +57,11 @@ fn session(id: &str, ingest: &str, frames: usize) -> SessionBatch {
             hand_image_dt_ms: -7.0,
         })
         .collect();
-    SessionBatch { session, frames }
+    SessionBatch {
+        session,
+        frames,
+        images: None,
+    }
 }
 
 #[test]

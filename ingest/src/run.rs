@@ -2,10 +2,12 @@
 //! batch of sessions. A session that cannot be read or fails the gate is stored rejected with
 //! its reasons; the others land in the same run.
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use indicatif::ProgressBar;
-use mumi_catalog::{At, Catalog, FrameRecord, SessionBatch, SessionRecord, now_ms};
+use mumi_catalog::{At, Catalog, FrameImages, FrameRecord, SessionBatch, SessionRecord, now_ms};
 use mumi_kinematics::quat_to_wxyz;
 use nalgebra::Isometry3;
 use rayon::prelude::*;
@@ -14,7 +16,8 @@ use crate::config::IngestConfig;
 use crate::process::{INGEST_VERSION, Processed, process};
 use crate::shard::Shard;
 use mumi_session::{
-    Error as SessionError, find_sessions, read_recording, session_id, session_id_of,
+    Error as SessionError, ImageBytes, ImageFrame, ImageReader, find_sessions, read_recording_with,
+    session_id, session_id_of,
 };
 
 /// Sessions per catalog commit. Default 8.
@@ -46,8 +49,37 @@ fn stored(p: &Isometry3<f64>) -> [f64; 7] {
     [t.x, t.y, t.z, q[0], q[1], q[2], q[3]]
 }
 
-/// A processed session as catalog rows (consumes the frames' JPEG bytes); `cfg`'s quality
-/// limits are stored with the verdict they gave.
+/// The JPEGs of a processed session's frames that stayed in its files, read a row group
+/// at a time as the catalog writes them.
+#[derive(Debug)]
+struct SessionImages {
+    reader: Arc<ImageReader>,
+    /// Per frame: the chest and hand image (their places; bytes only for images a read kept).
+    images: Vec<[ImageFrame; 2]>,
+}
+
+impl FrameImages for SessionImages {
+    fn load(&self, range: Range<usize>) -> std::result::Result<Vec<[Vec<u8>; 2]>, String> {
+        let frames = self.images.get(range.clone()).ok_or_else(|| {
+            format!(
+                "frames {range:?} asked of a session of {} frames",
+                self.images.len()
+            )
+        })?;
+        let wanted: Vec<&ImageFrame> = frames.iter().flatten().collect();
+        let mut read = self.reader.read(&wanted).into_iter();
+        let mut out = Vec::with_capacity(frames.len());
+        while let (Some(chest), Some(hand)) = (read.next(), read.next()) {
+            let text = |e: mumi_session::Error| e.to_string();
+            out.push([chest.map_err(text)?, hand.map_err(text)?]);
+        }
+        Ok(out)
+    }
+}
+
+/// A processed session as catalog rows (consumes the frames' JPEG bytes; those that stayed
+/// in the session's files are read as the frames are written); `cfg`'s quality limits are
+/// stored with the verdict they gave.
 pub fn to_batch(p: &mut Processed, ingest_id: &str, cfg: &IngestConfig) -> SessionBatch {
     let session = SessionRecord {
         session_id: p.session_id.clone(),
@@ -77,13 +109,32 @@ pub fn to_batch(p: &mut Processed, ingest_id: &str, cfg: &IngestConfig) -> Sessi
             rel: stored(&f.rel),
             base: [f.base.x_m, f.base.y_m, f.base.yaw_rad],
             gripper: f.gripper,
-            chest_jpeg: std::mem::take(&mut f.chest_jpeg),
-            hand_jpeg: std::mem::take(&mut f.hand_jpeg),
+            chest_jpeg: std::mem::take(&mut f.chest_image.data),
+            hand_jpeg: std::mem::take(&mut f.hand_image.data),
             chest_image_dt_ms: f.chest_image_dt_ms,
             hand_image_dt_ms: f.hand_image_dt_ms,
         })
         .collect();
-    SessionBatch { session, frames }
+    let in_file = p
+        .frames
+        .iter()
+        .any(|f| f.chest_image.at.is_some() || f.hand_image.at.is_some());
+    let images = match &p.images {
+        Some(reader) if in_file => Some(Arc::new(SessionImages {
+            reader: reader.clone(),
+            images: p
+                .frames
+                .iter()
+                .map(|f| [f.chest_image.clone(), f.hand_image.clone()])
+                .collect(),
+        }) as Arc<dyn FrameImages>),
+        _ => None,
+    };
+    SessionBatch {
+        session,
+        frames,
+        images,
+    }
 }
 
 /// The id a session is stored under: its content hash, or for a path whose files cannot be
@@ -100,7 +151,8 @@ fn stored_id(path: &Path) -> String {
 
 /// Reads and processes one session; a session that cannot be read becomes a rejected one.
 pub fn ingest_one(path: &Path, cfg: &IngestConfig) -> Processed {
-    match read_recording(path, &cfg.topics) {
+    // The images stay in the file until a stage reads the few it needs.
+    match read_recording_with(path, &cfg.topics, ImageBytes::InFile) {
         Ok(rec) => process(rec, cfg),
         Err(e) => {
             let id = stored_id(path);

@@ -171,3 +171,51 @@ fn backwards_stamps_nan_poses_and_empty_images_are_named() {
     );
     assert!(p.frames.is_empty());
 }
+
+/// A session read with its images left in the file (as `mumi ingest` reads) processes to the
+/// same frames, quality and verdict as one read whole, and lands in the catalog with the same
+/// JPEGs, read back a row group at a time while the frames are written.
+#[test]
+fn images_left_in_the_file_ingest_the_same_as_images_in_memory() {
+    use mumi_session::{ImageBytes, read_recording_with};
+    let path = fixtures().join("session-a.mcap");
+    let cfg = IngestConfig::default();
+    let topics = TopicNames::default();
+    let whole = process(read_recording(&path, &topics).unwrap(), &cfg);
+    let mut lazy = process(
+        read_recording_with(&path, &topics, ImageBytes::InFile).unwrap(),
+        &cfg,
+    );
+    assert!(whole.accepted(), "{:?}", whole.reject_reasons);
+    assert_eq!(lazy.reject_reasons, whole.reject_reasons);
+    assert_eq!(lazy.quality, whole.quality);
+    assert_eq!(lazy.frames.len(), whole.frames.len());
+    assert!(lazy.images.is_some() && whole.images.is_none());
+    for (l, w) in lazy.frames.iter().zip(&whole.frames) {
+        assert_eq!((l.t_ns, l.rel, l.gripper), (w.t_ns, w.rel, w.gripper));
+        assert!(l.chest_image.data.is_empty() && l.chest_image.at.is_some());
+        assert_eq!(l.hand_image.stamp_ns, w.hand_image.stamp_ns);
+    }
+    let all: Vec<usize> = (0..lazy.frames.len()).collect();
+    let jpegs = lazy.jpegs(&all).unwrap();
+    for (j, w) in jpegs.iter().zip(&whole.frames) {
+        assert_eq!(j, &[w.chest_image.data.clone(), w.hand_image.data.clone()]);
+    }
+
+    let dir = tempfile::tempdir().unwrap();
+    let catalog = mumi_catalog::Catalog::open(dir.path()).unwrap();
+    let batch = mumi_ingest::to_batch(&mut lazy, "test", &cfg);
+    assert!(batch.images.is_some());
+    assert!(batch.frames.iter().all(|f| f.chest_jpeg.is_empty()));
+    catalog.append(&[batch]).unwrap();
+    let stored = catalog
+        .frame_records(&mumi_catalog::At::Latest, &lazy.session_id, true)
+        .unwrap();
+    assert_eq!(stored.len(), whole.frames.len());
+    for (s, w) in stored.iter().zip(&whole.frames) {
+        assert_eq!(
+            (&s.chest_jpeg, &s.hand_jpeg),
+            (&w.chest_image.data, &w.hand_image.data)
+        );
+    }
+}

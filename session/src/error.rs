@@ -35,6 +35,18 @@ pub enum Error {
         /// The file.
         path: PathBuf,
     },
+    /// An image a read left in its file ([`ImageAt`](crate::ImageAt)) could not be read
+    /// back from it.
+    #[error("image in the chunk at byte {chunk_offset}: {reason}: {path:?}")]
+    Image {
+        /// The chunk record's offset, bytes.
+        chunk_offset: u64,
+        /// What went wrong (the chunk unreadable, or the image no longer where the read
+        /// found it: the file changed).
+        reason: String,
+        /// The file.
+        path: PathBuf,
+    },
     /// A rosbag2 `metadata.yaml` that cannot be used.
     #[error("rosbag2 metadata: {reason}: {path:?}")]
     Rosbag2 {

@@ -10,6 +10,15 @@
 //! (DESIGN.md §5). [`read_recording`] decodes one into a [`Recording`]; [`SessionWriter`]
 //! writes one, as the synthetic rig does.
 //!
+//! ### Large sessions
+//! A read holds one chunk at a time, never a whole file: the files are hashed as a stream,
+//! the summary and each chunk are read at their offsets. [`read_recording_with`] and
+//! [`ImageBytes::InFile`] leave the images, nearly all of a session's bytes, in the file:
+//! each [`ImageFrame`] then says where it lies ([`ImageAt`]), and an [`ImageReader`] reads
+//! the ones a stage needs, a chunk decompressed once for all the images it holds. Only a
+//! file without a usable chunk index (cut short, or written unindexed) is read whole, as it
+//! must be read from the start.
+//!
 //! ### Identity
 //! A session's id is the first [`SESSION_ID_LEN`] hex digits of the BLAKE3 hash of its files'
 //! bytes ([`session_id`], [`session_id_of`]): the same bytes are the same session wherever
@@ -44,11 +53,12 @@ pub use crate::{
     jpeg::jpeg_size,
     meta::{BoardSpec, SESSION_RECORD, SessionMeta},
     read::{
-        Found, SESSION_ID_LEN, SourceKind, find_sessions, read_recording, resolve_static,
-        session_id, session_id_of, source_kind,
+        Found, ImageBytes, ImageReader, SESSION_ID_LEN, SourceKind, find_sessions, read_recording,
+        read_recording_with, resolve_static, session_id, session_id_of, source_kind,
     },
     recording::{
-        Damage, ImageFrame, ImuSample, Intrinsics, LostChunk, NodeRecording, OdomSample, Recording,
+        Damage, ImageAt, ImageFrame, ImuSample, Intrinsics, LostChunk, NodeRecording, OdomSample,
+        Recording,
     },
     topics::{Node, Stream, TopicNames},
     write::{ChunkCompression, SessionWriter},

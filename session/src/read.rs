@@ -4,6 +4,8 @@
 //! malformed or missing piece becomes an entry of [`Recording::problems`] naming file and topic.
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::fs::File;
+use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
 use mcap::read::Summary;
@@ -14,7 +16,8 @@ use serde::Deserialize;
 use crate::meta::{SESSION_RECORD, SessionMeta};
 use crate::msgs::{self, RosMessage};
 use crate::recording::{
-    Damage, ImageFrame, ImuSample, Intrinsics, LostChunk, NodeRecording, OdomSample, Recording,
+    Damage, ImageAt, ImageFrame, ImuSample, Intrinsics, LostChunk, NodeRecording, OdomSample,
+    Recording,
 };
 use crate::topics::{Node, Stream, TopicNames};
 use crate::{Error, Result};
@@ -219,6 +222,23 @@ struct Builder<'a> {
     static_tf: Vec<(String, String, Isometry3<f64>)>,
     camera_frames: BTreeMap<Node, String>,
     meta_record: Option<BTreeMap<String, String>>,
+    /// Where image bytes go.
+    images: ImageBytes,
+    /// The place of the message being decoded, inside an indexed file's chunk.
+    at: Option<ImageAt>,
+}
+
+/// Where a read leaves the images' bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ImageBytes {
+    /// Copied into each [`ImageFrame::data`] (the default).
+    #[default]
+    InMemory,
+    /// Left in the file: each image of an indexed file gets its place
+    /// ([`ImageFrame::at`]) and no bytes, to be read when needed with an [`ImageReader`].
+    /// A file without a usable chunk index is read whole from the start, and its images
+    /// are kept in memory.
+    InFile,
 }
 
 /// Hex digits of a session id.
@@ -233,26 +253,226 @@ pub fn session_id(content_hash: &str) -> String {
 pub fn session_id_of(path: &Path) -> Result<String> {
     let mut hasher = blake3::Hasher::new();
     for f in session_files(path)? {
-        let bytes = std::fs::read(&f).map_err(|source| Error::Io { source, path: f })?;
-        hasher.update(&bytes);
+        hash_file(&mut hasher, &f)?;
     }
     Ok(session_id(hasher.finalize().to_hex().as_str()))
 }
 
+/// Feeds the file at `path` to `hasher` as a stream; returns its length, bytes.
+fn hash_file(hasher: &mut blake3::Hasher, path: &Path) -> Result<u64> {
+    let io = |source| Error::Io {
+        source,
+        path: path.to_path_buf(),
+    };
+    let file = File::open(path).map_err(io)?;
+    let before = hasher.count();
+    hasher.update_reader(&file).map_err(io)?;
+    Ok(hasher.count() - before)
+}
+
 /// The summary of an MCAP file when it indexes chunks and their channels: what reading
-/// chunk by chunk needs. `None` for a file cut short (no footer), an unindexed file, or a
-/// summary that does not parse (its data section is then read from the start).
-fn indexed(bytes: &[u8]) -> Option<Summary> {
-    Summary::read(bytes)
-        .ok()
-        .flatten()
+/// chunk by chunk needs, read from the end of the file without the rest. `None` for a file
+/// cut short (no footer), an unindexed file, or a summary that does not parse (its data
+/// section is then read from the start).
+fn indexed(file: &File, len: u64) -> Option<Summary> {
+    use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    use std::io::{Read, Seek};
+    let mut reader =
+        SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(len));
+    let mut cursor = file;
+    while let Some(event) = reader.next_event() {
+        match event.ok()? {
+            SummaryReadEvent::ReadRequest(n) => {
+                let read = cursor.read(reader.insert(n)).ok()?;
+                reader.notify_read(read);
+            }
+            SummaryReadEvent::SeekRequest(to) => reader.notify_seeked(cursor.seek(to).ok()?),
+        }
+    }
+    reader
+        .finish()
         .filter(|s| !s.chunk_indexes.is_empty() && !s.channels.is_empty())
+}
+
+/// `len` bytes at `offset` of `file`, behind the MCAP magic: a record read as a file of one
+/// record (a chunk, for the chunk flattener).
+fn record_at(file: &File, offset: u64, len: u64) -> std::io::Result<Vec<u8>> {
+    let n = usize::try_from(len).map_err(|_| std::io::ErrorKind::InvalidData)?;
+    let mut one = vec![0u8; mcap::MAGIC.len() + n];
+    one[..mcap::MAGIC.len()].copy_from_slice(mcap::MAGIC);
+    file.read_exact_at(&mut one[mcap::MAGIC.len()..], offset)?;
+    Ok(one)
+}
+
+/// The metadata record `index` points at, read at its offset.
+fn metadata_at(
+    file: &File,
+    len: u64,
+    index: &mcap::records::MetadataIndex,
+) -> mcap::McapResult<mcap::records::Metadata> {
+    if index
+        .offset
+        .checked_add(index.length)
+        .is_none_or(|end| end > len)
+    {
+        return Err(mcap::McapError::BadIndex);
+    }
+    let n = usize::try_from(index.length).map_err(|_| mcap::McapError::BadIndex)?;
+    let mut bytes = vec![0u8; n];
+    file.read_exact_at(&mut bytes, index.offset)?;
+    let mut records = mcap::read::LinearReader::sans_magic(&bytes);
+    let m = match records.next().ok_or(mcap::McapError::BadIndex)? {
+        Ok(Record::Metadata(m)) => m,
+        Ok(_) => return Err(mcap::McapError::BadIndex),
+        Err(e) => return Err(e),
+    };
+    if records.next().is_some() {
+        return Err(mcap::McapError::BadIndex);
+    }
+    Ok(m)
+}
+
+/// Reads back the images a read left in their files ([`ImageBytes::InFile`]): the session's
+/// files held open, each chunk read and decompressed once per call for all the images asked
+/// of it. Shareable between threads.
+#[derive(Debug)]
+pub struct ImageReader {
+    files: Vec<(PathBuf, File)>,
+}
+
+impl ImageReader {
+    /// Opens the files of `rec` for reading its images.
+    pub fn open(rec: &Recording) -> Result<Self> {
+        let files = rec
+            .files
+            .iter()
+            .map(|path| {
+                File::open(path)
+                    .map(|f| (path.clone(), f))
+                    .map_err(|source| Error::Io {
+                        source,
+                        path: path.clone(),
+                    })
+            })
+            .collect::<Result<_>>()?;
+        Ok(Self { files })
+    }
+
+    /// The encoded bytes of each of `frames`, in order: copied for a frame that holds them,
+    /// else read from its file. An image whose chunk cannot be read, or that is no longer
+    /// where the read found it (the file changed since: another message there, or another log
+    /// time), is an [`Error::Image`] naming the file; the others are still read.
+    pub fn read(&self, frames: &[&ImageFrame]) -> Vec<Result<Vec<u8>>> {
+        let mut out: Vec<Option<Result<Vec<u8>>>> = frames
+            .iter()
+            .map(|f| f.at.is_none().then(|| Ok(f.data.clone())))
+            .collect();
+        // The images asked of each chunk: (message, position in `frames`).
+        let mut by_chunk: BTreeMap<(usize, u64, u64), Vec<(u32, usize)>> = BTreeMap::new();
+        for (i, f) in frames.iter().enumerate() {
+            if let Some(at) = f.at {
+                by_chunk
+                    .entry((at.file, at.chunk_offset, at.chunk_length))
+                    .or_default()
+                    .push((at.message, i));
+            }
+        }
+        for ((file, offset, length), mut wanted) in by_chunk {
+            wanted.sort_unstable();
+            let path = self
+                .files
+                .get(file)
+                .map(|(p, _)| p.clone())
+                .unwrap_or_default();
+            let error = |reason: String| Error::Image {
+                chunk_offset: offset,
+                reason,
+                path: path.clone(),
+            };
+            let found = self.chunk_images(file, offset, length, &wanted, frames);
+            match found {
+                Ok(mut images) => {
+                    for (_, i) in &wanted {
+                        out[*i] = Some(images.remove(i).ok_or_else(|| {
+                            error(format!(
+                                "no image message at position {} of the chunk (the file changed since it was read)",
+                                frames[*i].at.map_or(0, |a| a.message)
+                            ))
+                        }));
+                    }
+                }
+                Err(reason) => {
+                    for (_, i) in &wanted {
+                        out[*i] = Some(Err(error(reason.clone())));
+                    }
+                }
+            }
+        }
+        out.into_iter()
+            .map(|r| r.unwrap_or_else(|| Ok(Vec::new())))
+            .collect()
+    }
+
+    /// The images `wanted` (message position, index into `frames`, sorted) of one chunk,
+    /// by index into `frames`; a message that is not the image the read found is left out.
+    fn chunk_images(
+        &self,
+        file: usize,
+        offset: u64,
+        length: u64,
+        wanted: &[(u32, usize)],
+        frames: &[&ImageFrame],
+    ) -> std::result::Result<HashMap<usize, Vec<u8>>, String> {
+        let (_, f) = self
+            .files
+            .get(file)
+            .ok_or_else(|| format!("the session has no file {file}"))?;
+        let one = record_at(f, offset, length).map_err(|e| e.to_string())?;
+        let options = mcap::read::Options::ValidateChunkCrcs | mcap::read::Options::IgnoreEndMagic;
+        let records = mcap::read::ChunkFlattener::new_with_options(&one, options)
+            .map_err(|e| e.to_string())?;
+        let mut found = HashMap::new();
+        let mut next = wanted.iter().peekable();
+        let mut message = 0u32;
+        for record in records {
+            let Record::Message { header, data } = record.map_err(|e| e.to_string())? else {
+                continue;
+            };
+            while let Some(&&(m, i)) = next.peek() {
+                if m != message {
+                    break;
+                }
+                next.next();
+                if header.log_time as i64 != frames[i].log_time_ns {
+                    continue;
+                }
+                let image: msgs::CompressedImage =
+                    msgs::decode(&data).map_err(|e| format!("image message {m}: {e}"))?;
+                found.insert(i, image.data);
+            }
+            message += 1;
+            if next.peek().is_none() {
+                break;
+            }
+        }
+        Ok(found)
+    }
 }
 
 /// Reads a session: a `.mcap` file or a rosbag2 folder. Fails only when nothing can be read
 /// (no such file, not MCAP, a broken `metadata.yaml`); everything else lands in
 /// [`Recording::problems`] or [`Recording::damage`].
 pub fn read_recording(path: &Path, topics: &TopicNames) -> Result<Recording> {
+    read_recording_with(path, topics, ImageBytes::InMemory)
+}
+
+/// [`read_recording`], with the images' bytes where `images` says: [`ImageBytes::InFile`]
+/// holds a chunk of the session at a time and no image, what ingest wants of a long session.
+pub fn read_recording_with(
+    path: &Path,
+    topics: &TopicNames,
+    images: ImageBytes,
+) -> Result<Recording> {
     let files = session_files(path)?;
     let mut hasher = blake3::Hasher::new();
     let mut builder = Builder {
@@ -277,15 +497,12 @@ pub fn read_recording(path: &Path, topics: &TopicNames) -> Result<Recording> {
         static_tf: Vec::new(),
         camera_frames: BTreeMap::new(),
         meta_record: None,
+        images,
+        at: None,
     };
-    for file in &files {
-        let bytes = std::fs::read(file).map_err(|source| Error::Io {
-            source,
-            path: file.clone(),
-        })?;
-        hasher.update(&bytes);
-        builder.rec.bytes += bytes.len() as u64;
-        builder.read_file(file, &bytes)?;
+    for (k, file) in files.iter().enumerate() {
+        builder.rec.bytes += hash_file(&mut hasher, file)?;
+        builder.read_file(k, file)?;
         if builder.rec.truncated() {
             break;
         }
@@ -298,17 +515,30 @@ impl Builder<'_> {
     /// Reads one MCAP file: chunk by chunk through its chunk index when its summary has one
     /// (a damaged chunk is skipped and named, the next read), else record by record from the
     /// start (reading stops at the damage, keeping what came before).
-    fn read_file(&mut self, file: &Path, bytes: &[u8]) -> Result<()> {
-        if bytes.len() < mcap::MAGIC.len() || &bytes[..mcap::MAGIC.len()] != mcap::MAGIC {
+    fn read_file(&mut self, k: usize, file: &Path) -> Result<()> {
+        let io = |source| Error::Io {
+            source,
+            path: file.to_path_buf(),
+        };
+        let f = File::open(file).map_err(io)?;
+        let len = f.metadata().map_err(io)?.len();
+        let mut magic = [0u8; 8];
+        if len < magic.len() as u64
+            || f.read_exact_at(&mut magic, 0).is_err()
+            || magic[..] != mcap::MAGIC[..]
+        {
             return Err(Error::NotMcap {
                 path: file.to_path_buf(),
             });
         }
         self.schemas.clear();
         self.channels.clear();
-        match indexed(bytes) {
-            Some(summary) => self.read_indexed(file, bytes, &summary),
-            None => self.read_linear(file, bytes),
+        match indexed(&f, len) {
+            Some(summary) => self.read_indexed(k, file, &f, len, &summary),
+            None => {
+                let bytes = std::fs::read(file).map_err(io)?;
+                self.read_linear(file, &bytes)
+            }
         }
     }
 
@@ -339,11 +569,19 @@ impl Builder<'_> {
         Ok(())
     }
 
-    /// Chunk by chunk through the summary's chunk index, in file order: each chunk is parsed,
-    /// decompressed and CRC-checked on its own, so a damaged one costs only its own messages.
-    /// Channels and schemas come from the summary (a chunk that defined them may be the
-    /// damaged one), metadata records through the metadata index.
-    fn read_indexed(&mut self, file: &Path, bytes: &[u8], summary: &Summary) -> Result<()> {
+    /// Chunk by chunk through the summary's chunk index, in file order: each chunk is read at
+    /// its offset, parsed, decompressed and CRC-checked on its own, so a damaged one costs
+    /// only its own messages, and one chunk is in memory at a time. Channels and schemas
+    /// come from the summary (a chunk that defined them may be the damaged one), metadata
+    /// records through the metadata index. `k` is the file's index in the session.
+    fn read_indexed(
+        &mut self,
+        k: usize,
+        file: &Path,
+        f: &File,
+        len: u64,
+        summary: &Summary,
+    ) -> Result<()> {
         for (id, channel) in &summary.channels {
             let schema_name = channel
                 .schema
@@ -371,26 +609,11 @@ impl Builder<'_> {
             chunk: None,
             stopped: false,
         };
-        match mcap::read::LinearReader::new(bytes) {
-            Ok(records) => {
-                for record in records {
-                    match record {
-                        Ok(Record::Metadata(m)) if unindexed => {
-                            self.record(file, Record::Metadata(m));
-                        }
-                        Ok(Record::DataEnd(_)) => break,
-                        Ok(_) => {}
-                        Err(e) => {
-                            self.rec.damage.push(broken(e.to_string()));
-                            break;
-                        }
-                    }
-                }
-            }
-            Err(e) => self.rec.damage.push(broken(e.to_string())),
+        if let Err(reason) = self.top_level(file, f, len, unindexed) {
+            self.rec.damage.push(broken(reason));
         }
         for index in &summary.metadata_indexes {
-            match mcap::read::metadata(bytes, index) {
+            match metadata_at(f, len, index) {
                 Ok(m) => {
                     self.record(file, Record::Metadata(m));
                 }
@@ -417,13 +640,13 @@ impl Builder<'_> {
             })
             .unwrap_or(0);
         let options = mcap::read::Options::ValidateChunkCrcs | mcap::read::Options::IgnoreEndMagic;
-        for (k, c) in chunks.iter().enumerate() {
+        for (n, c) in chunks.iter().enumerate() {
             let lost = |reason: String| Damage {
                 file: file.to_path_buf(),
                 reason,
                 stopped: false,
                 chunk: Some(LostChunk {
-                    index: k,
+                    index: n,
                     chunks: chunks.len(),
                     offset: c.chunk_start_offset,
                     log_time_ns: [c.message_start_time, c.message_end_time],
@@ -431,20 +654,23 @@ impl Builder<'_> {
                         .map(|t| t.saturating_sub(first_ns) as f64 * 1e-9),
                 }),
             };
-            let start = c.chunk_start_offset as usize;
-            let Some(record) = start
-                .checked_add(c.chunk_length as usize)
-                .and_then(|end| bytes.get(start..end))
-            else {
+            if c.chunk_start_offset
+                .checked_add(c.chunk_length)
+                .is_none_or(|end| end > len)
+            {
                 self.rec
                     .damage
                     .push(lost("the index points past the end of the file".into()));
                 continue;
-            };
+            }
             // The chunk record alone, behind the magic, read as a file of one chunk.
-            let mut one = Vec::with_capacity(mcap::MAGIC.len() + record.len());
-            one.extend_from_slice(mcap::MAGIC);
-            one.extend_from_slice(record);
+            let one = match record_at(f, c.chunk_start_offset, c.chunk_length) {
+                Ok(one) => one,
+                Err(e) => {
+                    self.rec.damage.push(lost(e.to_string()));
+                    continue;
+                }
+            };
             let records = match mcap::read::ChunkFlattener::new_with_options(&one, options) {
                 Ok(r) => r,
                 Err(e) => {
@@ -452,12 +678,23 @@ impl Builder<'_> {
                     continue;
                 }
             };
+            let mut message = 0u32;
             for record in records {
                 match record {
                     // A metadata record inside a chunk is not a chunk's; the index gave it.
                     Ok(Record::Metadata(_)) => {}
                     Ok(record) => {
+                        if let Record::Message { .. } = record {
+                            self.at = Some(ImageAt {
+                                file: k,
+                                chunk_offset: c.chunk_start_offset,
+                                chunk_length: c.chunk_length,
+                                message,
+                            });
+                            message += 1;
+                        }
                         self.record(file, record);
+                        self.at = None;
                     }
                     Err(e) => {
                         self.rec.damage.push(lost(e.to_string()));
@@ -467,6 +704,49 @@ impl Builder<'_> {
             }
         }
         Ok(())
+    }
+
+    /// The records outside the chunks, in file order, each read at its offset (a chunk's
+    /// body is passed over unopened, the chunk pass reads it): metadata the summary does not
+    /// index is read (`unindexed`), and the first record that does not parse is the error.
+    fn top_level(
+        &mut self,
+        file: &Path,
+        f: &File,
+        len: u64,
+        unindexed: bool,
+    ) -> std::result::Result<(), String> {
+        use mcap::records::op;
+        let mut pos = mcap::MAGIC.len() as u64;
+        let mut head = [0u8; 9];
+        loop {
+            f.read_exact_at(&mut head, pos)
+                .map_err(|e| format!("the record header at byte {pos}: {e}"))?;
+            let opcode = head[0];
+            let n = u64::from_le_bytes(head[1..].try_into().unwrap_or_default());
+            let body = pos + head.len() as u64;
+            let end = body
+                .checked_add(n)
+                .filter(|&end| end <= len)
+                .ok_or_else(|| format!("the record at byte {pos} runs past the end of the file"))?;
+            match opcode {
+                op::DATA_END => return Ok(()),
+                op::CHUNK => {}
+                _ => {
+                    let mut bytes = vec![0u8; n as usize];
+                    f.read_exact_at(&mut bytes, body)
+                        .map_err(|e| format!("the record at byte {pos}: {e}"))?;
+                    match mcap::parse_record(opcode, &bytes) {
+                        Ok(Record::Metadata(m)) if unindexed => {
+                            self.record(file, Record::Metadata(m));
+                        }
+                        Ok(_) => {}
+                        Err(e) => return Err(e.to_string()),
+                    }
+                }
+            }
+            pos = end;
+        }
     }
 
     /// Reading stopped in `file` for `reason`.
@@ -567,11 +847,16 @@ impl Builder<'_> {
                 self.camera_frames
                     .entry(node)
                     .or_insert_with(|| m.header.frame_id.clone());
+                let (data, at) = match (self.images, self.at) {
+                    (ImageBytes::InFile, Some(at)) => (Vec::new(), Some(at)),
+                    _ => (m.data, None),
+                };
                 self.rec.node_mut(node).images.push(ImageFrame {
                     stamp_ns: m.header.stamp.as_nanos(),
                     log_time_ns,
                     format: m.format,
-                    data: m.data,
+                    data,
+                    at,
                 });
             }
             Stream::CameraInfo(node) => {
@@ -797,6 +1082,75 @@ mod tests {
         assert!(sorted.contains(&"bag".to_string()) && sorted.contains(&"two.mcap".to_string()));
         assert!(found.skipped.is_empty(), "{:?}", found.skipped);
         assert!(find_sessions(&root.join("nowhere")).is_err());
+    }
+
+    fn fixture(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../fixtures")
+            .join(name)
+    }
+
+    /// Both fixtures (zstd chunks in one file; lz4 chunks in a rosbag2 folder), read with
+    /// the images left in the file: the same session as a whole read, every image with its
+    /// place and no bytes, and every image read back (in reverse order, chunks shared)
+    /// byte for byte.
+    #[test]
+    fn images_left_in_the_file_read_back_byte_for_byte() {
+        let topics = TopicNames::default();
+        for name in ["session-a.mcap", "session-b"] {
+            let path = fixture(name);
+            let whole = read_recording(&path, &topics).unwrap();
+            let lazy = read_recording_with(&path, &topics, ImageBytes::InFile).unwrap();
+            assert_eq!(lazy.content_hash, whole.content_hash, "{name}");
+            assert_eq!(lazy.bytes, whole.bytes, "{name}");
+            assert_eq!(lazy.topic_counts, whole.topic_counts, "{name}");
+            assert!(lazy.damage.is_empty() && lazy.problems.is_empty(), "{name}");
+            assert_eq!(lazy.meta, whole.meta, "{name}");
+            let reader = ImageReader::open(&lazy).unwrap();
+            for node in Node::ALL {
+                let (w, l) = (&whole.node(node).images, &lazy.node(node).images);
+                assert_eq!(l.len(), w.len(), "{name} {node:?}");
+                assert!(l.len() > 60, "{name} {node:?}: {} images", l.len());
+                assert!(l.iter().all(|i| i.data.is_empty() && i.at.is_some()));
+                assert!(w.iter().all(|i| !i.data.is_empty() && i.at.is_none()));
+                assert_eq!(lazy.node(node).imu.len(), whole.node(node).imu.len());
+                let frames: Vec<&ImageFrame> = l.iter().rev().collect();
+                let read = reader.read(&frames);
+                for (r, w) in read.into_iter().zip(w.iter().rev()) {
+                    assert_eq!(r.unwrap(), w.data, "{name} {node:?} at {}", w.stamp_ns);
+                }
+                // In memory, a frame's own bytes.
+                assert_eq!(reader.read(&[&w[3]])[0].as_ref().unwrap(), &w[3].data);
+            }
+        }
+    }
+
+    /// An image that is no longer where the read found it (another message there, another
+    /// log time) is an error naming the file and chunk; the others of the call are read.
+    #[test]
+    fn an_image_moved_since_the_read_is_an_error_naming_the_file() {
+        let path = fixture("session-a.mcap");
+        let rec = read_recording_with(&path, &TopicNames::default(), ImageBytes::InFile).unwrap();
+        let reader = ImageReader::open(&rec).unwrap();
+        let good = &rec.chest.images[5];
+        let mut later = good.clone();
+        later.log_time_ns += 1;
+        let mut past_end = good.clone();
+        past_end.at = past_end.at.map(|a| ImageAt {
+            message: 1_000_000,
+            ..a
+        });
+        let read = reader.read(&[&later, good, &past_end]);
+        assert!(read[1].is_ok());
+        for r in [&read[0], &read[2]] {
+            let e = r.as_ref().unwrap_err();
+            assert!(matches!(e, Error::Image { .. }), "{e}");
+            let text = e.to_string();
+            assert!(
+                text.contains("session-a.mcap") && text.contains("file changed"),
+                "{text}"
+            );
+        }
     }
 
     #[test]

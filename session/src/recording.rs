@@ -18,8 +18,26 @@ pub struct ImageFrame {
     pub log_time_ns: i64,
     /// Encoding as recorded, e.g. `jpeg`.
     pub format: String,
-    /// The encoded bytes.
+    /// The encoded bytes; empty for an image a read left in its file (`at`).
     pub data: Vec<u8>,
+    /// Where the image lies in its session, for a read that left the bytes there
+    /// ([`ImageBytes::InFile`](crate::ImageBytes)); read them with
+    /// [`ImageReader`](crate::ImageReader). `None`: the bytes are in `data`.
+    pub at: Option<ImageAt>,
+}
+
+/// The place of one image message in a session's files: the chunk that holds it and its
+/// position among the chunk's messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct ImageAt {
+    /// Index into [`Recording::files`].
+    pub file: usize,
+    /// The chunk record's offset in the file, bytes.
+    pub chunk_offset: u64,
+    /// The chunk record's length, bytes.
+    pub chunk_length: u64,
+    /// The message's position among the chunk's messages, from 0.
+    pub message: u32,
 }
 
 /// One IMU sample, in the IMU frame.

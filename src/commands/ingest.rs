@@ -58,14 +58,21 @@ pub struct IngestSummaryJson {
     pub commits: mumi_catalog::CommitStats,
 }
 
-/// What the viewer shows of a processed session, judged against `sync_limit_ms`.
-fn view(p: &mumi_ingest::Processed, sync_limit_ms: f64) -> mumi_viz::IngestView<'_> {
+/// What the viewer shows of a processed session, judged against `sync_limit_ms`: the images
+/// of every fifth frame, read from the session's files.
+fn view(
+    p: &mumi_ingest::Processed,
+    sync_limit_ms: f64,
+) -> mumi_session::Result<mumi_viz::IngestView<'_>> {
+    let image_every = 5;
+    let shown: Vec<usize> = (0..p.frames.len()).step_by(image_every).collect();
+    let mut images = p.jpegs(&shown)?.into_iter();
     let name = p
         .source
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| p.session_id.clone());
-    mumi_viz::IngestView {
+    Ok(mumi_viz::IngestView {
         name,
         chest_vio: &p.vio[0],
         hand_vio: &p.vio[1],
@@ -101,25 +108,33 @@ fn view(p: &mumi_ingest::Processed, sync_limit_ms: f64) -> mumi_viz::IngestView<
         frames: p
             .frames
             .iter()
-            .map(|f| mumi_viz::IngestFrame {
-                t_ns: f.t_ns,
-                chest: f.chest,
-                hand: f.hand,
-                rel: f.rel,
-                base: f.base,
-                gripper: f.gripper,
-                chest_jpeg: &f.chest_jpeg,
-                hand_jpeg: &f.hand_jpeg,
-                image_dt_ms: [f.chest_image_dt_ms, f.hand_image_dt_ms],
+            .enumerate()
+            .map(|(k, f)| {
+                let [chest, hand] = if k % image_every == 0 {
+                    images.next().unwrap_or_default()
+                } else {
+                    Default::default()
+                };
+                mumi_viz::IngestFrame {
+                    t_ns: f.t_ns,
+                    chest: f.chest,
+                    hand: f.hand,
+                    rel: f.rel,
+                    base: f.base,
+                    gripper: f.gripper,
+                    chest_jpeg: chest.into(),
+                    hand_jpeg: hand.into(),
+                    image_dt_ms: [f.chest_image_dt_ms, f.hand_image_dt_ms],
+                }
             })
             .collect(),
-        image_every: 5,
+        image_every,
         verdict: mumi_viz::Verdict {
             accepted: p.accepted(),
             reasons: p.reject_reasons.clone(),
         },
         sync_limit_ms,
-    }
+    })
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -145,10 +160,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sync_limit_ms = cfg.quality.limit(mumi_catalog::Metric::SyncMax);
     let mut observe = |p: &mumi_ingest::Processed| {
         if let (Some(rec), None) = (&recorder, &rrd_error) {
-            let v = view(p, sync_limit_ms);
-            match mumi_viz::log_ingest(rec, &v) {
-                Ok(()) => recorded.push(v.name),
-                Err(e) => rrd_error = Some(e),
+            let logged = view(p, sync_limit_ms)
+                .map_err(anyhow::Error::from)
+                .and_then(|v| Ok(mumi_viz::log_ingest(rec, &v).map(|()| v.name)?));
+            match logged {
+                Ok(name) => recorded.push(name),
+                Err(e) => rrd_error = Some(e.context("writing the ingest recording")),
             }
         }
     };
@@ -185,7 +202,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &mut say,
     )?;
     if let Some(e) = rrd_error {
-        return Err(e.into());
+        return Err(e);
     }
     if let Some(rec) = &recorder {
         rec.blueprint(&mumi_viz::ingest_blueprint(&recorded))?;

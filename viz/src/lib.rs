@@ -34,6 +34,7 @@
 
 pub mod deploy;
 
+use std::borrow::Cow;
 use std::path::Path;
 
 use mumi_kinematics::{Isometry3, Se2, Trajectory, Vector3};
@@ -382,10 +383,11 @@ pub struct IngestFrame<'a> {
     pub base: Se2,
     /// Gripper aperture.
     pub gripper: f64,
-    /// Chest JPEG.
-    pub chest_jpeg: &'a [u8],
-    /// Hand JPEG.
-    pub hand_jpeg: &'a [u8],
+    /// Chest JPEG (needed only on the frames the view shows images of, every
+    /// `image_every`-th; may be empty on the others).
+    pub chest_jpeg: Cow<'a, [u8]>,
+    /// Hand JPEG, as `chest_jpeg`.
+    pub hand_jpeg: Cow<'a, [u8]>,
     /// Each camera's image stamp minus the grid stamp (chest, hand), ms.
     pub image_dt_ms: [f64; 2],
 }
@@ -538,7 +540,7 @@ pub fn log_ingest(rec: &Recorder, v: &IngestView) -> Result<()> {
             )?;
         }
         if k % v.image_every.max(1) == 0 {
-            for (i, (node, jpeg)) in [("chest", f.chest_jpeg), ("hand", f.hand_jpeg)]
+            for (i, (node, jpeg)) in [("chest", &f.chest_jpeg), ("hand", &f.hand_jpeg)]
                 .into_iter()
                 .enumerate()
             {

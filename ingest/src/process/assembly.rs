@@ -60,12 +60,17 @@ pub(super) fn assemble(rec: &mut Recording, x: &Inputs, cfg: &AssemblyConfig) ->
     let gripper = gripper_series(x.fingers, &stamps, rec.meta.as_ref());
     let mut chest_images = std::mem::take(&mut rec.chest.images);
     let mut hand_images = std::mem::take(&mut rec.hand.images);
-    // An image two grid stamps share is copied for the first, moved for the last.
+    // An image two grid stamps share is copied for the first, moved for the last (an image
+    // left in its file is only its place, copied either way).
     let take = |imgs: &mut Vec<ImageFrame>, i: usize, next_same: bool| {
         if next_same {
-            imgs[i].data.clone()
+            imgs[i].clone()
         } else {
-            std::mem::take(&mut imgs[i].data)
+            let data = std::mem::take(&mut imgs[i].data);
+            ImageFrame {
+                data,
+                ..imgs[i].clone()
+            }
         }
     };
     let mut frames = Vec::with_capacity(rows.len());
@@ -83,8 +88,8 @@ pub(super) fn assemble(rec: &mut Recording, x: &Inputs, cfg: &AssemblyConfig) ->
             rel,
             base: Se2::from_camera_pose(&chest),
             gripper: gripper[k],
-            chest_jpeg: take(&mut chest_images, r.chest_image.0, next_c),
-            hand_jpeg: take(&mut hand_images, r.hand_image.0, next_h),
+            chest_image: take(&mut chest_images, r.chest_image.0, next_c),
+            hand_image: take(&mut hand_images, r.hand_image.0, next_h),
             chest_image_dt_ms: r.chest_image.1,
             hand_image_dt_ms: r.hand_image.1,
         });

@@ -1,8 +1,12 @@
 //! Stage 3, detection: the ChArUco board (both nodes) and the fingertip markers (the hand) on
 //! the images the grid picked, in parallel; more images when the grid's hold too few boards.
 
+use std::borrow::Cow;
+
 use mumi_catalog::{Metric, Quality};
-use mumi_session::{Intrinsics, Node, NodeRecording, Recording, SessionMeta};
+use mumi_session::{
+    ImageFrame, ImageReader, Intrinsics, Node, NodeRecording, Recording, SessionMeta,
+};
 use rayon::prelude::*;
 
 use super::grid::Picks;
@@ -16,9 +20,14 @@ pub(super) struct Detections {
     pub fingers: Vec<(i64, f64)>,
 }
 
-/// Detects on every node with valid intrinsics; counts into `quality`.
+/// Images read back from the files per batch of detection: what a detection pass holds.
+const IMAGES_PER_BATCH: usize = 64;
+
+/// Detects on every node with valid intrinsics, reading images the recording left in its
+/// files through `images`; counts into `quality`.
 pub(super) fn detect(
     rec: &Recording,
+    images: Option<&ImageReader>,
     picks: &[Picks; 2],
     cfg: &IngestConfig,
     quality: &mut Quality,
@@ -40,8 +49,9 @@ pub(super) fn detect(
                 .collect();
             wanted.sort_unstable();
             wanted.dedup();
-            let on =
-                |indices: &[usize], fingers: bool| on_images(n, indices, fingers, meta, &k, cfg);
+            let on = |indices: &[usize], fingers: bool| {
+                on_images(n, images, indices, fingers, meta, &k, cfg)
+            };
             let mut results = on(&wanted, node == Node::Hand);
             // Too few anchor samples on the grid's frames: look in the others too.
             let found = results
@@ -76,27 +86,45 @@ pub(super) fn detect(
     out
 }
 
-/// Detection on some of a node's images, in parallel: (stamp, detection or `None` for an
-/// image that did not decode).
+/// Detection on some of a node's images, in parallel, [`IMAGES_PER_BATCH`] at a time (the
+/// ones left in the files read back per batch): (stamp, detection or `None` for an image
+/// that did not decode or could not be read back).
 fn on_images(
     n: &NodeRecording,
+    images: Option<&ImageReader>,
     indices: &[usize],
     fingers: bool,
     meta: &SessionMeta,
     k: &Intrinsics,
     cfg: &IngestConfig,
 ) -> Vec<(i64, Option<Detection>)> {
-    indices
-        .par_iter()
-        .map_init(
+    let mut out = Vec::with_capacity(indices.len());
+    for batch in indices.chunks(IMAGES_PER_BATCH) {
+        let frames: Vec<&ImageFrame> = batch.iter().map(|&i| &n.images[i]).collect();
+        // The bytes in memory borrowed, the others read back (none without a reader).
+        let located: Vec<&ImageFrame> = frames.iter().copied().filter(|f| f.at.is_some()).collect();
+        let mut read = match images {
+            Some(reader) => reader.read(&located),
+            None => Vec::new(),
+        }
+        .into_iter();
+        let bytes: Vec<Option<Cow<[u8]>>> = frames
+            .iter()
+            .map(|f| match f.at {
+                None => Some(Cow::Borrowed(f.data.as_slice())),
+                Some(_) => read.next().and_then(Result::ok).map(Cow::Owned),
+            })
+            .collect();
+        out.par_extend(frames.par_iter().zip(bytes.par_iter()).map_init(
             || Detector::new(meta, &cfg.detect).ok(),
-            |det, &i| {
-                let img = &n.images[i];
+            |det, (img, bytes)| {
                 let r = det
                     .as_ref()
-                    .and_then(|d| d.detect_jpeg(&img.data, k, fingers).ok());
+                    .zip(bytes.as_ref())
+                    .and_then(|(d, b)| d.detect_jpeg(b, k, fingers).ok());
                 (img.stamp_ns, r)
             },
-        )
-        .collect()
+        ));
+    }
+    out
 }

@@ -12,11 +12,13 @@ mod grid;
 mod metrics;
 mod stamps;
 
+use std::sync::Arc;
+
 use nalgebra::Isometry3;
 
 use mumi_catalog::{Metric, Quality};
 use mumi_kinematics::{Se2, Trajectory};
-use mumi_session::{BoardSpec, Intrinsics, Recording, SessionMeta};
+use mumi_session::{BoardSpec, ImageFrame, ImageReader, Intrinsics, Node, Recording, SessionMeta};
 
 use crate::anchor::Anchor;
 use crate::config::IngestConfig;
@@ -42,10 +44,11 @@ pub struct FrameRow {
     pub base: Se2,
     /// Gripper aperture in `[0, 1]`.
     pub gripper: f64,
-    /// The chest image nearest the grid stamp.
-    pub chest_jpeg: Vec<u8>,
-    /// The hand image nearest the grid stamp.
-    pub hand_jpeg: Vec<u8>,
+    /// The chest image nearest the grid stamp: its bytes, or for a session read with its
+    /// images left in the file, where it lies ([`Processed::jpegs`] reads it).
+    pub chest_image: ImageFrame,
+    /// The hand image nearest the grid stamp, as `chest_image`.
+    pub hand_image: ImageFrame,
     /// Chest image stamp minus grid stamp, ms.
     pub chest_image_dt_ms: f64,
     /// Hand image stamp minus grid stamp, ms.
@@ -92,6 +95,9 @@ pub struct Processed {
     pub intrinsics: [Option<Intrinsics>; 2],
     /// The ChArUco board from the metadata, when it was readable.
     pub board: Option<BoardSpec>,
+    /// Reads the frames' images that stayed in the session's files (`None` when the files
+    /// could not be opened again, or the session could not be read).
+    pub images: Option<Arc<ImageReader>>,
 }
 
 impl Processed {
@@ -110,6 +116,44 @@ impl Processed {
             .into_iter()
             .map(|(pose, _)| pose)
             .collect()
+    }
+
+    /// The chest and hand JPEGs of the frames at `indices`, in order, read from the
+    /// session's files where they stayed there: what the catalog writes and the viewer shows,
+    /// a few at a time.
+    pub fn jpegs(&self, indices: &[usize]) -> mumi_session::Result<Vec<[Vec<u8>; 2]>> {
+        let mut wanted: Vec<&ImageFrame> = Vec::with_capacity(2 * indices.len());
+        for &i in indices {
+            let f = self
+                .frames
+                .get(i)
+                .ok_or_else(|| mumi_session::Error::Image {
+                    chunk_offset: 0,
+                    reason: format!("no frame {i} of {}", self.frames.len()),
+                    path: self.source.clone(),
+                })?;
+            wanted.extend([&f.chest_image, &f.hand_image]);
+        }
+        let read = match &self.images {
+            Some(reader) => reader.read(&wanted),
+            None => wanted
+                .iter()
+                .map(|f| match f.at {
+                    None => Ok(f.data.clone()),
+                    Some(at) => Err(mumi_session::Error::Image {
+                        chunk_offset: at.chunk_offset,
+                        reason: "the session's files are not open".into(),
+                        path: self.source.clone(),
+                    }),
+                })
+                .collect(),
+        };
+        let mut read = read.into_iter();
+        let mut out = Vec::with_capacity(indices.len());
+        while let (Some(chest), Some(hand)) = (read.next(), read.next()) {
+            out.push([chest?, hand?]);
+        }
+        Ok(out)
     }
 
     /// Span of the frame grid, s.
@@ -138,6 +182,7 @@ impl Processed {
             grid_period_ns: None,
             intrinsics: [None, None],
             board: None,
+            images: None,
         }
     }
 }
@@ -239,7 +284,12 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
     let period_ns = (1e9 / cfg.assembly.rate_hz).round() as i64;
     let grid = grid::grid(&rec, &vio, period_ns);
     let picks = grid::pick_images(&rec, &grid, &mut quality);
-    let found = detection::detect(&rec, &picks, cfg, &mut quality);
+    // The images a read left in the files are read back a few at a time, when needed.
+    let in_file = Node::ALL
+        .iter()
+        .any(|&n| rec.node(n).images.iter().any(|i| i.at.is_some()));
+    let images = ImageReader::open(&rec).ok().map(Arc::new);
+    let found = detection::detect(&rec, images.as_deref(), &picks, cfg, &mut quality);
     let anchors = anchoring::anchor(&rec, &vio, &found.boards, cfg, &mut quality);
     let chest_world_from_hand_world = anchoring::chest_world_from_hand_world(&anchors);
     let inputs = assembly::Inputs {
@@ -276,5 +326,6 @@ pub fn process(mut rec: Recording, cfg: &IngestConfig) -> Processed {
         grid_period_ns: Some(period_ns),
         intrinsics: [rec.chest.intrinsics.clone(), rec.hand.intrinsics.clone()],
         board: rec.meta.as_ref().map(|m| m.board.clone()),
+        images: images.filter(|_| in_file),
     }
 }
