@@ -80,10 +80,13 @@ echo
 
 # Stage 5: closed loop on the simulated robot at the paper's 142 ms latency with state
 # matching: the learned policy from randomised starts (10 cm, ±15°), then every recorded
-# demonstration replayed in its own scene through the same executor.
+# demonstration replayed in its own scene through the same executor. The policy runs the
+# simulation recipe BENCHMARKS.md measured best: a new chunk spliced in as soon as the last
+# lands (`--executed 2`), each the step-by-step mean of 8 draws from one observation.
 echo
 echo "== deploy: the learned policy, $task, $episodes episodes from randomised starts"
 "$mumi" deploy sim --run "$run" --episodes "$episodes" --seed 1000 --latency-ms 142 \
+    --executed 2 --draws 8 --consensus mean \
     --rrd "$out/deploy.rrd" --summary "$out/deploy.json" | grep -E "^(episode|[0-9]+ episodes|  failed|  failure)"
 echo
 echo "== deploy: replay of every demonstration in its own scene"
