@@ -66,14 +66,8 @@ impl FrameImages for SessionImages {
                 self.images.len()
             )
         })?;
-        let wanted: Vec<&ImageFrame> = frames.iter().flatten().collect();
-        let mut read = self.reader.read(&wanted).into_iter();
-        let mut out = Vec::with_capacity(frames.len());
-        while let (Some(chest), Some(hand)) = (read.next(), read.next()) {
-            let text = |e: mumi_session::Error| e.to_string();
-            out.push([chest.map_err(text)?, hand.map_err(text)?]);
-        }
-        Ok(out)
+        let pairs: Vec<[&ImageFrame; 2]> = frames.iter().map(|[c, h]| [c, h]).collect();
+        self.reader.read_pairs(&pairs).map_err(|e| e.to_string())
     }
 }
 
@@ -115,21 +109,17 @@ pub fn to_batch(p: &mut Processed, ingest_id: &str, cfg: &IngestConfig) -> Sessi
             hand_image_dt_ms: f.hand_image_dt_ms,
         })
         .collect();
-    let in_file = p
-        .frames
-        .iter()
-        .any(|f| f.chest_image.at.is_some() || f.hand_image.at.is_some());
-    let images = match &p.images {
-        Some(reader) if in_file => Some(Arc::new(SessionImages {
-            reader: reader.clone(),
+    // A reader is there only when images stayed in the files (`Processed::images`).
+    let images = p.images.clone().map(|reader| {
+        Arc::new(SessionImages {
+            reader,
             images: p
                 .frames
                 .iter()
                 .map(|f| [f.chest_image.clone(), f.hand_image.clone()])
                 .collect(),
-        }) as Arc<dyn FrameImages>),
-        _ => None,
-    };
+        }) as Arc<dyn FrameImages>
+    });
     SessionBatch {
         session,
         frames,

@@ -304,6 +304,12 @@ fn record_at(file: &File, offset: u64, len: u64) -> std::io::Result<Vec<u8>> {
     Ok(one)
 }
 
+/// The records of one chunk read by [`record_at`], decompressed and CRC-checked.
+fn chunk_records(one: &[u8]) -> mcap::McapResult<mcap::read::ChunkFlattener<'_>> {
+    let options = mcap::read::Options::ValidateChunkCrcs | mcap::read::Options::IgnoreEndMagic;
+    mcap::read::ChunkFlattener::new_with_options(one, options)
+}
+
 /// The metadata record `index` points at, read at its offset.
 fn metadata_at(
     file: &File,
@@ -413,6 +419,18 @@ impl ImageReader {
             .collect()
     }
 
+    /// [`read`](Self::read) of image pairs (a frame's chest and hand image): their bytes in
+    /// order, or the first error.
+    pub fn read_pairs(&self, pairs: &[[&ImageFrame; 2]]) -> Result<Vec<[Vec<u8>; 2]>> {
+        let frames: Vec<&ImageFrame> = pairs.iter().flatten().copied().collect();
+        let mut read = self.read(&frames).into_iter();
+        let mut out = Vec::with_capacity(pairs.len());
+        while let (Some(a), Some(b)) = (read.next(), read.next()) {
+            out.push([a?, b?]);
+        }
+        Ok(out)
+    }
+
     /// The images `wanted` (message position, index into `frames`, sorted) of one chunk,
     /// by index into `frames`; a message that is not the image the read found is left out.
     fn chunk_images(
@@ -428,9 +446,7 @@ impl ImageReader {
             .get(file)
             .ok_or_else(|| format!("the session has no file {file}"))?;
         let one = record_at(f, offset, length).map_err(|e| e.to_string())?;
-        let options = mcap::read::Options::ValidateChunkCrcs | mcap::read::Options::IgnoreEndMagic;
-        let records = mcap::read::ChunkFlattener::new_with_options(&one, options)
-            .map_err(|e| e.to_string())?;
+        let records = chunk_records(&one).map_err(|e| e.to_string())?;
         let mut found = HashMap::new();
         let mut next = wanted.iter().peekable();
         let mut message = 0u32;
@@ -639,7 +655,6 @@ impl Builder<'_> {
                     .min()
             })
             .unwrap_or(0);
-        let options = mcap::read::Options::ValidateChunkCrcs | mcap::read::Options::IgnoreEndMagic;
         for (n, c) in chunks.iter().enumerate() {
             let lost = |reason: String| Damage {
                 file: file.to_path_buf(),
@@ -671,7 +686,7 @@ impl Builder<'_> {
                     continue;
                 }
             };
-            let records = match mcap::read::ChunkFlattener::new_with_options(&one, options) {
+            let records = match chunk_records(&one) {
                 Ok(r) => r,
                 Err(e) => {
                     self.rec.damage.push(lost(e.to_string()));

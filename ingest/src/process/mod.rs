@@ -95,8 +95,9 @@ pub struct Processed {
     pub intrinsics: [Option<Intrinsics>; 2],
     /// The ChArUco board from the metadata, when it was readable.
     pub board: Option<BoardSpec>,
-    /// Reads the frames' images that stayed in the session's files (`None` when the files
-    /// could not be opened again, or the session could not be read).
+    /// Reads the frames' images that stayed in the session's files: `None` when none did
+    /// (a session read with its images in memory, or not read at all) or the files could not
+    /// be opened again.
     pub images: Option<Arc<ImageReader>>,
 }
 
@@ -122,38 +123,38 @@ impl Processed {
     /// session's files where they stayed there: what the catalog writes and the viewer shows,
     /// a few at a time.
     pub fn jpegs(&self, indices: &[usize]) -> mumi_session::Result<Vec<[Vec<u8>; 2]>> {
-        let mut wanted: Vec<&ImageFrame> = Vec::with_capacity(2 * indices.len());
-        for &i in indices {
-            let f = self
-                .frames
-                .get(i)
-                .ok_or_else(|| mumi_session::Error::Image {
-                    chunk_offset: 0,
-                    reason: format!("no frame {i} of {}", self.frames.len()),
-                    path: self.source.clone(),
-                })?;
-            wanted.extend([&f.chest_image, &f.hand_image]);
-        }
-        let read = match &self.images {
-            Some(reader) => reader.read(&wanted),
-            None => wanted
+        let error = |chunk_offset: u64, reason: String| mumi_session::Error::Image {
+            chunk_offset,
+            reason,
+            path: self.source.clone(),
+        };
+        let pairs = indices
+            .iter()
+            .map(|&i| {
+                let f = self
+                    .frames
+                    .get(i)
+                    .ok_or_else(|| error(0, format!("no frame {i} of {}", self.frames.len())))?;
+                Ok([&f.chest_image, &f.hand_image])
+            })
+            .collect::<mumi_session::Result<Vec<_>>>()?;
+        match &self.images {
+            Some(reader) => reader.read_pairs(&pairs),
+            // Without a reader every image is in memory (or its files could not be opened).
+            None => pairs
                 .iter()
-                .map(|f| match f.at {
-                    None => Ok(f.data.clone()),
-                    Some(at) => Err(mumi_session::Error::Image {
-                        chunk_offset: at.chunk_offset,
-                        reason: "the session's files are not open".into(),
-                        path: self.source.clone(),
-                    }),
+                .map(|pair| {
+                    let bytes = |f: &ImageFrame| match f.at {
+                        None => Ok(f.data.clone()),
+                        Some(at) => Err(error(
+                            at.chunk_offset,
+                            "the session's files are not open".into(),
+                        )),
+                    };
+                    Ok([bytes(pair[0])?, bytes(pair[1])?])
                 })
                 .collect(),
-        };
-        let mut read = read.into_iter();
-        let mut out = Vec::with_capacity(indices.len());
-        while let (Some(chest), Some(hand)) = (read.next(), read.next()) {
-            out.push([chest?, hand?]);
         }
-        Ok(out)
     }
 
     /// Span of the frame grid, s.
