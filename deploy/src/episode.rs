@@ -142,9 +142,23 @@ pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
     };
     Some(match goals.iter().find(|g| !g.reached()) {
         Some(g) => {
+            let xyz = |[x, y, z]: [f64; 3]| {
+                format!(
+                    "{:+.1} ahead, {:+.1} left, {:+.1} up",
+                    100.0 * x,
+                    100.0 * y,
+                    100.0 * z
+                )
+            };
+            let commanded = g
+                .command_offset_m
+                .map_or(String::new(), |o| format!("; commanded {}", xyz(o)));
             let closed = match (&g.goal, g.closest_closed_m) {
                 (mumi_sim::Goal::Grasp { .. }, Some(c)) => {
-                    format!("; closed {:.1} cm away at best", 100.0 * c)
+                    let first = g.closed_offset_m.map_or(String::new(), |o| {
+                        format!(" (first close: object {}{commanded})", xyz(o))
+                    });
+                    format!("; closed {:.1} cm away at best{first}", 100.0 * c)
                 }
                 (mumi_sim::Goal::Grasp { .. }, None) => "; never closed".to_owned(),
                 _ => String::new(),
@@ -152,7 +166,7 @@ pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
             let released = match (&g.goal, g.released_offset_m) {
                 (mumi_sim::Goal::Place { .. }, Some([x, y, z])) => format!(
                     "; released with the target {:.1} cm off horizontally ({:+.1} ahead, \
-                     {:+.1} left), {:+.1} up",
+                     {:+.1} left), {:+.1} up{commanded}",
                     100.0 * x.hypot(y),
                     100.0 * x,
                     100.0 * y,
@@ -785,6 +799,8 @@ mod tests {
             closest_closed_m: closed,
             closest_offset_m: None,
             released_offset_m: None,
+            closed_offset_m: None,
+            command_offset_m: None,
         };
         let grasp = || mumi_sim::Goal::Grasp {
             object: "tea_bag".into(),
@@ -795,6 +811,15 @@ mod tests {
             "timed out before grasp tea_bag: closest 5.0 cm, final 40.0 cm; never closed"
         );
         assert!(f(status(grasp(), Some(0.072))).ends_with("; closed 7.2 cm away at best"));
+        let high_close = GoalStatus {
+            closed_offset_m: Some([0.01, 0.02, -0.04]),
+            command_offset_m: Some([0.0, 0.0, -0.01]),
+            ..status(grasp(), Some(0.05))
+        };
+        assert!(f(high_close).ends_with(
+            "; closed 5.0 cm away at best (first close: object +1.0 ahead, +2.0 left, -4.0 up; \
+             commanded +0.0 ahead, +0.0 left, -1.0 up)"
+        ));
         let press = mumi_sim::Goal::Press {
             name: "switch".into(),
             at_m: [0.0; 3],
@@ -816,11 +841,17 @@ mod tests {
         assert!(f(status(place.clone(), None)).ends_with("; never released"));
         let high = GoalStatus {
             released_offset_m: Some([0.03, -0.04, -0.12]),
-            ..status(place, None)
+            ..status(place.clone(), None)
         };
         assert!(f(high).ends_with(
             "; released with the target 5.0 cm off horizontally (+3.0 ahead, -4.0 left), -12.0 up"
         ));
+        let lagging = GoalStatus {
+            released_offset_m: Some([0.03, -0.04, -0.12]),
+            command_offset_m: Some([0.01, 0.0, -0.02]),
+            ..status(place, None)
+        };
+        assert!(f(lagging).ends_with("-12.0 up; commanded +1.0 ahead, +0.0 left, -2.0 up"));
     }
 
     /// The failures' offsets are averaged per failure mode; successes and other modes do
@@ -838,6 +869,8 @@ mod tests {
             closest_closed_m: None,
             closest_offset_m: Some(offset),
             released_offset_m: None,
+            closed_offset_m: None,
+            command_offset_m: None,
         };
         let episode = |goals: Vec<GoalStatus>| {
             let success = goals.iter().all(GoalStatus::reached);

@@ -168,6 +168,19 @@ pub struct GoalStatus {
     /// and both from a bag that is never let go.
     #[serde(default)]
     pub released_offset_m: Option<[f64; 3]>,
+    /// For a grasp: where the object lay from the grip point when the gripper first closed
+    /// without holding it, in the body frame then (x forward, y left, z up), m; `None` if
+    /// it never closed or the first close held it. The close a policy times is this one.
+    #[serde(default)]
+    pub closed_offset_m: Option<[f64; 3]>,
+    /// At the goal's gripper event (a grasp's first close, a placement's last release):
+    /// the same offset as [`closed_offset_m`](Self::closed_offset_m) or
+    /// [`released_offset_m`](Self::released_offset_m), taken from where the arm was
+    /// commanded to be instead of where it was (body frame, m). Against the measured
+    /// offset it splits a miss into the plan's part (this one) and the arm's lag (the
+    /// difference).
+    #[serde(default)]
+    pub command_offset_m: Option<[f64; 3]>,
 }
 
 impl GoalStatus {
@@ -181,6 +194,8 @@ impl GoalStatus {
             closest_closed_m: None,
             closest_offset_m: None,
             released_offset_m: None,
+            closed_offset_m: None,
+            command_offset_m: None,
         }
     }
 
@@ -207,6 +222,8 @@ pub struct SimRobot {
     yaw_per_m_rad: f64,
     chest_from_hand: Isometry3<f64>,
     aperture: f64,
+    /// The gripper was closed (below the grasp threshold) at the last step.
+    was_closed: bool,
     objects: Vec<Isometry3<f64>>,
     attached: Option<(usize, Isometry3<f64>)>,
     goals: Vec<GoalStatus>,
@@ -285,6 +302,7 @@ impl SimRobot {
             yaw_per_m_rad,
             chest_from_hand: hand,
             aperture: 1.0,
+            was_closed: false,
             objects,
             attached: None,
             pending: VecDeque::new(),
@@ -485,6 +503,8 @@ impl SimRobot {
     fn interact(&mut self) {
         let hand = self.world_from_hand();
         let grip = (hand * grip_point()).coords;
+        // Where the arm is commanded to hold the hand (its target, after the actuation delay).
+        let commanded_hand = self.world_from_chest() * self.applied.chest_from_hand;
         let t = self.t_s;
         match self.attached {
             Some((i, hand_from_object)) => {
@@ -507,6 +527,9 @@ impl SimRobot {
                         {
                             let offset = Vector3::from(*at_m) - at;
                             g.released_offset_m = Some((body_from_world * offset).into());
+                            let commanded = (commanded_hand * hand_from_object).translation;
+                            let command_offset = Vector3::from(*at_m) - commanded.vector;
+                            g.command_offset_m = Some((body_from_world * command_offset).into());
                             if offset.xy().norm() < *tolerance_m
                                 && offset.z.abs() < *height_tolerance_m
                             {
@@ -535,6 +558,26 @@ impl SimRobot {
                             g.reached_at_s = Some(t);
                         }
                     }
+                } else if !self.was_closed {
+                    // A close that holds nothing: where each wanted object lay, from the
+                    // grip point and from the commanded one.
+                    let body_from_world = self.world_from_body().rotation.inverse();
+                    let commanded_grip = (commanded_hand * grip_point()).coords;
+                    for k in 0..self.goals.len() {
+                        let Goal::Grasp { object } = &self.goals[k].goal else {
+                            continue;
+                        };
+                        let Some(i) = self.object_index(object) else {
+                            continue;
+                        };
+                        let at = self.objects[i].translation.vector;
+                        let g = &mut self.goals[k];
+                        if g.reached_at_s.is_none() && g.closed_offset_m.is_none() {
+                            g.closed_offset_m = Some((body_from_world * (at - grip)).into());
+                            g.command_offset_m =
+                                Some((body_from_world * (at - commanded_grip)).into());
+                        }
+                    }
                 }
             }
             None => {}
@@ -549,6 +592,7 @@ impl SimRobot {
                 g.reached_at_s = Some(t);
             }
         }
+        self.was_closed = self.aperture < GRASP_APERTURE;
         self.measure_goals();
     }
 
@@ -806,6 +850,23 @@ mod tests {
         let dark = r.render().unwrap();
         let ratio = mean_grey(&dark[0]) / mean_grey(&lit[0]);
         assert!((0.5..0.7).contains(&ratio), "{ratio}");
+    }
+
+    /// A close commanded with a long reach comes before the lagging arm arrives: the first
+    /// close's offset from the grip point is the whole reach, from the commanded grip point
+    /// none of it (the plan was right, the arm late).
+    #[test]
+    fn the_first_close_splits_a_miss_into_plan_and_lag() {
+        let mut r = robot(Task::BookPlacement);
+        let book = Vector3::from(r.scene().placement("book").unwrap().xyz_m);
+        let start = (r.grip_point_m() - book).norm();
+        let h = reach(&r, book);
+        hold(&mut r, h, 0.0, 1.0);
+        let g = &r.goals()[0];
+        let measured = Vector3::from(g.closed_offset_m.expect("it closed"));
+        let commanded = Vector3::from(g.command_offset_m.expect("it closed"));
+        assert!(measured.norm() > 0.5 * start, "{start} {g:?}");
+        assert!(commanded.norm() < 0.005, "{g:?}");
     }
 
     #[test]
