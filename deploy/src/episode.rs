@@ -245,6 +245,13 @@ pub struct MissOffset {
     pub episodes: usize,
     /// Per axis: ahead, left, up, m.
     pub offset_m: [MeanStd; 3],
+    /// The arm's lag at the missed sub-goal's gripper event (a grasp's first close, a
+    /// placement's release), over the episodes that had one: the distance between the
+    /// target's offset from where the arm was and from where it was commanded to be
+    /// ([`GoalStatus::command_offset_m`]), m. Near zero, the miss is the plan's; near the
+    /// miss itself, the arm's.
+    #[serde(default)]
+    pub gripper_lag_m: Option<(usize, MeanStd)>,
 }
 
 impl MissOffset {
@@ -256,6 +263,28 @@ impl MissOffset {
             x.0, x.1, y.0, y.1, z.0, z.1
         )
     }
+
+    /// `; the arm 0.5 ± 0.4 cm from its command at 13 gripper events`, or nothing.
+    pub fn describe_lag(&self) -> String {
+        self.gripper_lag_m.map_or(String::new(), |(n, lag)| {
+            format!(
+                "; the arm {:.1} ± {:.1} cm from its command at {n} gripper events",
+                100.0 * lag.mean,
+                100.0 * lag.std
+            )
+        })
+    }
+}
+
+/// The arm's lag at `g`'s gripper event (see [`MissOffset::gripper_lag_m`]), m.
+fn gripper_lag_of(g: &GoalStatus) -> Option<f64> {
+    let measured = match g.goal {
+        mumi_sim::Goal::Grasp { .. } => g.closed_offset_m,
+        mumi_sim::Goal::Place { .. } => g.released_offset_m,
+        mumi_sim::Goal::Press { .. } => None,
+    }?;
+    let commanded = g.command_offset_m?;
+    Some(nalgebra::Vector3::from(measured).metric_distance(&nalgebra::Vector3::from(commanded)))
 }
 
 /// The 95 % Wilson score interval of `k` successes in `n` trials.
@@ -312,16 +341,19 @@ fn miss_offsets(episodes: &[EpisodeSummary]) -> Vec<MissOffset> {
     failure_modes(episodes)
         .into_iter()
         .filter_map(|(mode, _)| {
-            let offsets: Vec<[f64; 3]> = episodes
+            let missed: Vec<&GoalStatus> = episodes
                 .iter()
                 .filter(|e| !e.success)
                 .filter_map(|e| e.goals.iter().find(|g| !g.reached()))
                 .filter(|g| g.label == mode)
-                .filter_map(|g| g.closest_offset_m)
                 .collect();
+            let offsets: Vec<[f64; 3]> = missed.iter().filter_map(|g| g.closest_offset_m).collect();
+            let lags: Vec<f64> = missed.iter().filter_map(|g| gripper_lag_of(g)).collect();
             (!offsets.is_empty()).then(|| MissOffset {
                 episodes: offsets.len(),
                 offset_m: [0, 1, 2].map(|k| MeanStd::of(offsets.iter().map(|o| o[k]))),
+                gripper_lag_m: (!lags.is_empty())
+                    .then(|| (lags.len(), MeanStd::of(lags.iter().copied()))),
                 mode,
             })
         })
@@ -894,8 +926,14 @@ mod tests {
                 failure: None,
             }
         };
+        // The first closed 3 cm above where the arm was commanded: a lag of 3 cm.
+        let lagging = GoalStatus {
+            closed_offset_m: Some([0.02, 0.10, -0.04]),
+            command_offset_m: Some([0.02, 0.10, -0.01]),
+            ..goal("a", false, [0.02, 0.10, -0.04])
+        };
         let episodes = [
-            episode(vec![goal("a", false, [0.02, 0.10, -0.04])]),
+            episode(vec![lagging]),
             episode(vec![goal("a", false, [0.04, 0.06, -0.06])]),
             episode(vec![goal("a", true, [0.0; 3]), goal("b", false, [0.5; 3])]),
             episode(vec![goal("a", true, [0.9; 3])]),
@@ -913,7 +951,16 @@ mod tests {
             a.describe(),
             "+3.0 ± 1.0 cm ahead, +8.0 ± 2.0 left, -5.0 ± 1.0 up"
         );
+        let (n, lag) = a.gripper_lag_m.expect("one gripper event");
+        assert_eq!(n, 1);
+        assert!((lag.mean - 0.03).abs() < 1e-12, "{lag:?}");
+        assert!(
+            a.describe_lag().starts_with("; the arm 3.0 ± "),
+            "{}",
+            a.describe_lag()
+        );
         assert_eq!(g.miss_offsets[1].mode, "b");
+        assert_eq!(g.miss_offsets[1].describe_lag(), "");
     }
 
     #[test]

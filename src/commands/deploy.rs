@@ -435,8 +435,9 @@ fn print_aggregate(g: &Aggregate, tasks: &str, matching: Matching) {
     for (mode, n) in &g.failure_modes {
         match g.miss_offsets.iter().find(|o| &o.mode == mode) {
             Some(o) => println!(
-                "  failed at {mode}: {n}; the target at the closest approach: {}",
-                o.describe()
+                "  failed at {mode}: {n}; the target at the closest approach: {}{}",
+                o.describe(),
+                o.describe_lag()
             ),
             None => println!("  failed at {mode}: {n}"),
         }
