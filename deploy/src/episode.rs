@@ -833,6 +833,7 @@ mod tests {
             released_offset_m: None,
             closed_offset_m: None,
             command_offset_m: None,
+            event_base: None,
         };
         let grasp = || mumi_sim::Goal::Grasp {
             object: "tea_bag".into(),
@@ -903,6 +904,7 @@ mod tests {
             released_offset_m: None,
             closed_offset_m: None,
             command_offset_m: None,
+            event_base: None,
         };
         let episode = |goals: Vec<GoalStatus>| {
             let success = goals.iter().all(GoalStatus::reached);

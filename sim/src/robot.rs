@@ -181,6 +181,11 @@ pub struct GoalStatus {
     /// difference).
     #[serde(default)]
     pub command_offset_m: Option<[f64; 3]>,
+    /// Where the base stood at that gripper event: `G` x, y (m) and heading (rad). Against
+    /// the demonstrations' stand it tells a placement missed by the base (a turn short)
+    /// from one missed by the hand.
+    #[serde(default)]
+    pub event_base: Option<[f64; 3]>,
 }
 
 impl GoalStatus {
@@ -196,6 +201,7 @@ impl GoalStatus {
             released_offset_m: None,
             closed_offset_m: None,
             command_offset_m: None,
+            event_base: None,
         }
     }
 
@@ -505,6 +511,7 @@ impl SimRobot {
         let grip = (hand * grip_point()).coords;
         // Where the arm is commanded to hold the hand (its target, after the actuation delay).
         let commanded_hand = self.world_from_chest() * self.applied.chest_from_hand;
+        let base = [self.base.x_m, self.base.y_m, self.base.yaw_rad];
         let t = self.t_s;
         match self.attached {
             Some((i, hand_from_object)) => {
@@ -530,6 +537,7 @@ impl SimRobot {
                             let commanded = (commanded_hand * hand_from_object).translation;
                             let command_offset = Vector3::from(*at_m) - commanded.vector;
                             g.command_offset_m = Some((body_from_world * command_offset).into());
+                            g.event_base = Some(base);
                             if offset.xy().norm() < *tolerance_m
                                 && offset.z.abs() < *height_tolerance_m
                             {
@@ -576,6 +584,7 @@ impl SimRobot {
                             g.closed_offset_m = Some((body_from_world * (at - grip)).into());
                             g.command_offset_m =
                                 Some((body_from_world * (at - commanded_grip)).into());
+                            g.event_base = Some(base);
                         }
                     }
                 }
@@ -867,6 +876,14 @@ mod tests {
         let commanded = Vector3::from(g.command_offset_m.expect("it closed"));
         assert!(measured.norm() > 0.5 * start, "{start} {g:?}");
         assert!(commanded.norm() < 0.005, "{g:?}");
+        // The base had not moved: the event's base is the start.
+        let [x, y, yaw] = g.event_base.expect("it closed");
+        let s = r.start();
+        assert!(
+            (x - s.x_m).abs() < 1e-9 && (y - s.y_m).abs() < 1e-9,
+            "{g:?}"
+        );
+        assert!((yaw - s.yaw_rad).abs() < 1e-9, "{g:?}");
     }
 
     #[test]
