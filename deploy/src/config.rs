@@ -242,6 +242,28 @@ pub struct RobotConfig {
     pub latency: Latency,
     /// Where a chunk's hand waypoints start from. Default measured.
     pub hand_anchor: HandAnchor,
+    /// Where a chunk's base waypoints start from. Default measured.
+    pub base_anchor: BaseAnchor,
+}
+
+/// Where a chunk's base waypoints are rolled out from (its base actions are SE(2)
+/// increments).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BaseAnchor {
+    /// The odometry pose at the observation (the policy's input state): the increments
+    /// move the base from where it is.
+    #[default]
+    Measured,
+    /// The waypoint the base was to be at when the observation was taken (the executing
+    /// plan's reference; the measured pose when nothing was executing). A base lags its
+    /// waypoints (the simulated one by its 0.1 s velocity time constant and its
+    /// acceleration limits), and increments rolled from the lagging pose give that lag up
+    /// at every splice: a policy that turns by the demonstrations' increments turns short
+    /// by the lag times the splices in the turn (BENCHMARKS.md: the book task's placements
+    /// 14° short). From the reference the plan stays continuous across splices and the
+    /// tracking law catches the lag up. The policy still observes the measured pose.
+    Reference,
 }
 
 /// Where a chunk's hand waypoints are rolled out from (its actions are increments).
@@ -280,6 +302,7 @@ impl Default for RobotConfig {
             mount: Mount::default(),
             latency: Latency::PAPER,
             hand_anchor: HandAnchor::default(),
+            base_anchor: BaseAnchor::default(),
         }
     }
 }

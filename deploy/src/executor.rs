@@ -14,7 +14,7 @@ use mumi_kinematics::{Isometry3, Translation3, wrap_angle};
 use mumi_labeling::{Action, State, Variant, decode};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{HandAnchor, RobotConfig};
+use crate::config::{BaseAnchor, HandAnchor, RobotConfig};
 use crate::frames::{chest_hand, policy_hand};
 use crate::matching::match_index;
 use crate::safety::{BaseCommand, SafetyFilter};
@@ -103,6 +103,9 @@ pub struct Executor {
     commanded_hand: Option<Isometry3<f64>>,
     /// [`commanded_hand`](Self::commanded_hand) when the chunk in flight was requested.
     request_anchor: Option<Isometry3<f64>>,
+    /// The plan's base reference when the chunk in flight was requested (see
+    /// [`BaseAnchor`]).
+    request_base: Option<mumi_kinematics::Se2>,
 }
 
 impl Executor {
@@ -126,6 +129,7 @@ impl Executor {
             stops: 0,
             commanded_hand: None,
             request_anchor: None,
+            request_base: None,
         }
     }
 
@@ -149,10 +153,12 @@ impl Executor {
     }
 
     /// Marks an inference as requested, for an observation taken now: its chunk's hand
-    /// waypoints will start from the hand target of now (see [`HandAnchor`]).
+    /// waypoints will start from the hand target of now (see [`HandAnchor`]), its base
+    /// waypoints from the base reference of now (see [`BaseAnchor`]).
     pub fn requested(&mut self) {
         self.in_flight = true;
         self.request_anchor = self.commanded_hand;
+        self.request_base = self.reference.map(|r| r.base);
     }
 
     /// The hand target `want` led by the arm's lag (`tracking.arm_lag_s`): the plan's hand
@@ -208,7 +214,12 @@ impl Executor {
         self.latency_estimate_s = 0.7 * self.latency_estimate_s + 0.3 * elapsed;
         // Rolled out and matched where the arm was told to be, not where its lag left it.
         let anchor = self.request_anchor.take();
-        let start = self.anchored(&chunk.obs_state, anchor);
+        let mut start = self.anchored(&chunk.obs_state, anchor);
+        if let (BaseAnchor::Reference, Some(base)) =
+            (self.cfg.base_anchor, self.request_base.take())
+        {
+            start.base = base;
+        }
         let now = self.anchored(current, self.commanded_hand);
         let rolled: Vec<State> = std::iter::once(start)
             .chain(decode(&start, &chunk.actions))
@@ -452,6 +463,36 @@ mod tests {
             ex.splice(&reach_chunk(0.2), 0.2, &state(0.0));
             let c = ex.tick(&state(0.0), &arm);
             assert!((x(&c) - next).abs() < 1e-12, "{anchor:?}: {}", x(&c));
+        }
+    }
+
+    /// A base that has not followed its waypoints: a new chunk rolled from the measured
+    /// pose starts over from it, one rolled from the reference goes on from where the base
+    /// should have been; with nothing executing, both start from the measurement.
+    #[test]
+    fn chunks_can_start_from_the_base_reference() {
+        let arm = Isometry3::identity();
+        for (anchor, next) in [(BaseAnchor::Measured, 0.03), (BaseAnchor::Reference, 0.09)] {
+            let cfg = RobotConfig {
+                base_anchor: anchor,
+                matching: Matching::None,
+                ..RobotConfig::default()
+            };
+            let mut ex = Executor::new(&cfg, Variant::Chest);
+            ex.requested();
+            ex.splice(&forward_chunk(0.0, 0.0), 0.0, &state(0.0));
+            let first = ex.tick(&state(0.0), &arm);
+            assert!(
+                (first.target.unwrap().base.x_m - 0.03).abs() < 1e-12,
+                "{anchor:?}"
+            );
+            ex.tick(&state(0.0), &arm);
+            // The base is still at 0; the plan wanted it at 6 cm.
+            ex.requested();
+            ex.splice(&forward_chunk(0.0, 0.2), 0.2, &state(0.0));
+            let c = ex.tick(&state(0.0), &arm);
+            let x = c.target.unwrap().base.x_m;
+            assert!((x - next).abs() < 1e-12, "{anchor:?}: {x}");
         }
     }
 
