@@ -181,9 +181,10 @@ pub struct GoalStatus {
     /// difference).
     #[serde(default)]
     pub command_offset_m: Option<[f64; 3]>,
-    /// Where the base stood at that gripper event: `G` x, y (m) and heading (rad). Against
-    /// the demonstrations' stand it tells a placement missed by the base (a turn short)
-    /// from one missed by the hand.
+    /// Where the base stood at the goal's gripper event (a grasp's first close, or the
+    /// close that held when none failed before it; a placement's last release): `G` x, y
+    /// (m) and heading (rad). Against the demonstrations' stand it tells a placement missed
+    /// by the base (a turn short) from one missed by the hand.
     #[serde(default)]
     pub event_base: Option<[f64; 3]>,
 }
@@ -564,6 +565,7 @@ impl SimRobot {
                             && g.reached_at_s.is_none()
                         {
                             g.reached_at_s = Some(t);
+                            g.event_base.get_or_insert(base);
                         }
                     }
                 } else if !self.was_closed {
