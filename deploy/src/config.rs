@@ -259,10 +259,10 @@ pub enum BaseAnchor {
     /// plan's reference; the measured pose when nothing was executing). A base lags its
     /// waypoints (the simulated one by its 0.1 s velocity time constant and its
     /// acceleration limits), and increments rolled from the lagging pose give that lag up
-    /// at every splice: a policy that turns by the demonstrations' increments turns short
-    /// by the lag times the splices in the turn (BENCHMARKS.md: the book task's placements
-    /// 14° short). From the reference the plan stays continuous across splices and the
-    /// tracking law catches the lag up. The policy still observes the measured pose.
+    /// at every splice. From the reference the plan stays continuous across splices and
+    /// the tracking law catches the lag up. The policy still observes the measured pose.
+    /// Measured on the book network (BENCHMARKS.md), it did not lengthen its short turn to
+    /// table B (14 % of 50 against 20 %): there the turn is short in the policy's plan.
     Reference,
 }
 
