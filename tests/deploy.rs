@@ -1,6 +1,6 @@
 //! End-to-end: `mumi deploy sim` with a replayed session and with a trained run (summary JSON,
-//! Rerun recording), and `mumi deploy robot --dry-run` writing the AgileX frames it would
-//! send as a candump log.
+//! Rerun recording), the run as a shadow beside a replay, and `mumi deploy robot --dry-run`
+//! writing the AgileX frames it would send as a candump log.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -152,6 +152,35 @@ fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
     ]);
     let l = json(Path::new(&learned));
     assert!(l["episodes"][0]["splices"].as_u64().unwrap() >= 3, "{l}");
+
+    // The run as a shadow beside the replay: asked every observation, never executed, its
+    // errors against the replay's chunks in the summary.
+    let shadowed = p("shadow.json");
+    let text = ok(&[
+        "deploy",
+        "sim",
+        "--catalog",
+        &c,
+        "--policy",
+        &replay,
+        "--shadow",
+        &run_dir,
+        "--max-s",
+        "5",
+        "--latency-ms",
+        "142",
+        "--summary",
+        &shadowed,
+    ]);
+    assert!(text.contains("shadow"), "{text}");
+    let s = json(Path::new(&shadowed));
+    let splices = s["episodes"][0]["splices"].as_u64().unwrap();
+    assert!(splices >= 3, "{s}");
+    // Every chunk the replay answered was asked of the shadow (the last may land after the
+    // episode's end, unspliced).
+    let asked = s["shadow"]["samples"].as_u64().unwrap();
+    assert!((splices..=splices + 1).contains(&asked), "{s}");
+    assert!(s["shadow"]["hand_mm"].as_f64().unwrap() > 0.0, "{s}");
 
     let out = run(&[
         "deploy",

@@ -61,7 +61,8 @@ pub use crate::{
     robot::{AgileX, DryRun, Outcome, Robot, RobotState, SIM_STEP_S, SimBackend, WorldView},
     safety::{BaseCommand, SafetyFilter, Watchdog},
     source::{
-        ChunkSource, LearnedPolicy, Obs, ReplayLabels, ReplayPolicy, ReplaySession, replay_sessions,
+        ChunkSource, LearnedPolicy, Obs, ReplayLabels, ReplayPolicy, ReplaySession, Shadowed,
+        replay_sessions,
     },
     trials::{PlannedEpisode, Setting, SimEpisodes, plan_replays, plan_trials, rig_of_run},
 };

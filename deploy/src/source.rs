@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use mumi_catalog::{At, Catalog};
 use mumi_labeling::{Action, DIM, HORIZON, State, Variant, encode};
-use mumi_training::{Observation, Policy, RunInfo};
+use mumi_training::{Observation, Policy, PoseErrors, RunInfo};
 
 use crate::config::RobotConfig;
 use crate::error::Error;
@@ -343,6 +343,68 @@ impl ChunkSource for ReplayPolicy {
     }
 }
 
+/// A source whose chunks are executed, with a second one asked the same observations and
+/// never executed: its chunks measured against the first's, both decoded to poses from the
+/// observation's state. Beside a replay, whose chunk leads from where the robot is along the
+/// demonstration, it is the offline evaluation on the robot's own cameras and state — the
+/// gap between it and `mumi eval offline` is the gap between the demonstrations' observations
+/// and the robot's.
+pub struct Shadowed<'a> {
+    primary: &'a mut dyn ChunkSource,
+    shadow: &'a mut dyn ChunkSource,
+    errors: &'a mut PoseErrors,
+}
+
+impl<'a> Shadowed<'a> {
+    /// Executes `primary`'s chunks; `shadow`'s (of the same hand frame) go into `errors`.
+    pub fn new(
+        primary: &'a mut dyn ChunkSource,
+        shadow: &'a mut dyn ChunkSource,
+        errors: &'a mut PoseErrors,
+    ) -> Result<Self, Error> {
+        if primary.variant() != shadow.variant() {
+            return Err(Error::Robot {
+                reason: format!(
+                    "the shadow policy's states are {}-relative, the executed source's {}: they cannot be compared",
+                    shadow.variant().name(),
+                    primary.variant().name()
+                ),
+            });
+        }
+        Ok(Self {
+            primary,
+            shadow,
+            errors,
+        })
+    }
+}
+
+impl ChunkSource for Shadowed<'_> {
+    fn needs_images(&self) -> bool {
+        self.primary.needs_images() || self.shadow.needs_images()
+    }
+
+    fn variant(&self) -> Variant {
+        self.primary.variant()
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.primary.reset(seed);
+        self.shadow.reset(seed);
+    }
+
+    fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error> {
+        let (executed, network_s) = self.primary.infer(obs)?;
+        if !executed.is_empty() {
+            let (shadowed, _) = self.shadow.infer(obs)?;
+            let decode = |a: &[Action]| mumi_labeling::decode(&obs.state, a);
+            self.errors
+                .add(&obs.state, &decode(&shadowed), &decode(&executed));
+        }
+        Ok((executed, network_s))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -375,6 +437,42 @@ mod tests {
         assert_eq!(chunk[15], Action::hold(0.3)); // index 20: past the end
         let mut r = r.stall_after(0.4);
         assert!(r.infer(&obs).unwrap().0.is_empty());
+    }
+
+    #[test]
+    fn a_shadow_is_measured_against_the_executed_chunk_and_never_executed() {
+        let walk: Vec<Action> = (0..20)
+            .map(|_| Action {
+                base: Se2::new(0.01, 0.0, 0.0),
+                ..Action::hold(1.0)
+            })
+            .collect();
+        let mut executed = ReplayPolicy::new("walk", walk, 0.1, 0.142);
+        // The shadow stands still: at step i of the chunk it is 1 cm · (i + 1) behind.
+        let mut shadow = ReplayPolicy::new("stand", vec![Action::hold(1.0); 20], 0.1, 0.0);
+        let mut errors = PoseErrors::default();
+        let mut s = Shadowed::new(&mut executed, &mut shadow, &mut errors).unwrap();
+        let obs = Obs {
+            t_s: 0.0,
+            state: State {
+                base: Se2::identity(),
+                hand_p_m: Vector3::new(0.0, 0.2, 0.4),
+                hand_q: UnitQuaternion::identity(),
+                gripper: 1.0,
+            },
+            delta_state: Action::hold(1.0),
+            images: None,
+        };
+        let (chunk, delay) = s.infer(&obs).unwrap();
+        assert_eq!(delay, 0.142);
+        assert!(chunk.iter().all(|a| (a.base.x_m - 0.01).abs() < 1e-12));
+        assert!(!s.needs_images());
+        let m = errors.metrics();
+        assert_eq!(m.samples, 1);
+        // Mean over 16 steps of 1 cm · (i + 1): 8.5 cm.
+        assert!((m.base_mm - 85.0).abs() < 1e-6, "{m:?}");
+        assert!(m.hand_mm.abs() < 1e-9 && m.normalised_l1.is_nan());
+        assert!(m.gripper_events.is_none());
     }
 
     #[test]

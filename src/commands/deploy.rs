@@ -5,11 +5,11 @@ use anyhow::{Context, bail};
 use mumi_catalog::{At, Catalog};
 use mumi_deploy::{
     Aggregate, ChunkSource, DeployEvent, DryRun, EpisodeRecorder, EpisodeSummary, LearnedPolicy,
-    Matching, PlannedEpisode, ReplayLabels, ReplayPolicy, Robot, RobotConfig, SimEpisodes,
-    plan_replays, plan_trials, replay_sessions, rig_of_run,
+    Matching, PlannedEpisode, ReplayLabels, ReplayPolicy, Robot, RobotConfig, Shadowed,
+    SimEpisodes, plan_replays, plan_trials, replay_sessions, rig_of_run,
 };
 use mumi_sim::{RigConfig, Task};
-use mumi_training::RunInfo;
+use mumi_training::{OfflineMetrics, PoseErrors, RunInfo};
 
 use super::NetworkArgs;
 use serde::Serialize;
@@ -44,7 +44,7 @@ struct PolicyArgs {
     /// Catalog root (for replay).
     #[arg(long)]
     catalog: Option<PathBuf>,
-    /// Label set to replay (default: the catalog's only one).
+    /// Label set to replay (default: `--shadow`'s, or the catalog's only one).
     #[arg(long)]
     labels: Option<String>,
     /// End-to-end latency Δ, ms, split as the robot config's `latency` table splits it (the
@@ -102,6 +102,12 @@ struct SimArgs {
     /// Summary JSON: {"episodes": [...], "aggregate": {...}}.
     #[arg(long)]
     summary: Option<PathBuf>,
+    /// A trained run asked every observation of the replays beside them, its chunks never
+    /// executed: its errors against the replay's chunk (the demonstration, led from where
+    /// the robot is), as `mumi eval offline` measures them, on the robot's own cameras and
+    /// state (simulated time; with `--policy replay:…`; the sampler flags apply to it).
+    #[arg(long, requires = "policy", conflicts_with = "realtime")]
+    shadow: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -178,6 +184,9 @@ struct Episode<'a> {
 struct Report<'a> {
     episodes: Vec<Episode<'a>>,
     aggregate: Aggregate,
+    /// `--shadow`'s errors against the replays, over every episode.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    shadow: Option<OfflineMetrics>,
     /// Set when the emergency stop cut the run short: the episode it interrupted (listed
     /// with outcome `stopped`, left out of the aggregate) and the episodes not run.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -342,7 +351,16 @@ fn replays_of(
     let Some(root) = &p.catalog else {
         bail!("--policy replay:… needs --catalog");
     };
-    let label_set = replay_label_set(p, root)?;
+    let label_set = match (&p.labels, &a.shadow) {
+        // Beside a shadow, the labels it was trained on.
+        (None, Some(run)) => {
+            RunInfo::read(run)
+                .with_context(|| format!("reading run {run:?}"))?
+                .data
+                .label_set
+        }
+        _ => replay_label_set(p, root)?,
+    };
     let sessions = if which == "all" {
         replay_sessions(root, None)?
             .into_iter()
@@ -375,6 +393,7 @@ fn run_episode(
     rig: &RigConfig,
     ep: &PlannedEpisode,
     episodes: &mut Episodes,
+    shadow: Option<&mut Shadow>,
     observe: &mut dyn FnMut(&DeployEvent),
 ) -> anyhow::Result<EpisodeSummary> {
     let mut replay = match (&*episodes, &ep.replay) {
@@ -414,7 +433,34 @@ fn run_episode(
         (None, Episodes::Learned { policy, .. }) => policy.as_mut(),
         (None, Episodes::Replay { .. }) => bail!("nothing to deploy"),
     };
-    Ok(episodes_on.run_simulated(ep, rig, cfg, source, replay_s, observe)?)
+    match shadow {
+        Some(Shadow { policy, errors }) => {
+            let mut both = Shadowed::new(source, policy.as_mut(), errors)?;
+            Ok(episodes_on.run_simulated(ep, rig, cfg, &mut both, replay_s, observe)?)
+        }
+        None => Ok(episodes_on.run_simulated(ep, rig, cfg, source, replay_s, observe)?),
+    }
+}
+
+/// `--shadow`: the run asked beside the replays, and its errors so far.
+struct Shadow {
+    policy: Box<LearnedPolicy>,
+    errors: PoseErrors,
+}
+
+/// `--shadow RUN`'s policy (the sampler as `network` says), and the rig it was trained at.
+fn shadow_of(
+    run: &Path,
+    network: &NetworkArgs,
+    cfg: &RobotConfig,
+) -> anyhow::Result<(Shadow, RigConfig)> {
+    let info = RunInfo::read(run).with_context(|| format!("reading run {run:?}"))?;
+    let policy = Box::new(learned(run, network, None, cfg)?);
+    let shadow = Shadow {
+        policy,
+        errors: PoseErrors::default(),
+    };
+    Ok((shadow, rig_of_run(&info)))
 }
 
 /// The console line of the episodes together, and each failure mode's count.
@@ -464,6 +510,14 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
         (None, Some(spec)) => replays_of(&a, spec, task_arg)?,
         (None, None) => bail!("give --run RUN or --policy replay:SESSION"),
     };
+    let mut shadow = match &a.shadow {
+        Some(run) => {
+            let (shadow, shadow_rig) = shadow_of(run, &a.policy.network, &cfg)?;
+            rig = shadow_rig;
+            Some(shadow)
+        }
+        None => None,
+    };
     let rec = match &a.rrd {
         Some(p) => Some(mumi_viz::Recorder::to_file("mumi-deploy", p)?),
         None => None,
@@ -482,7 +536,15 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
                 l.log(e);
             }
         };
-        let s = run_episode(&a, &cfg, &rig, ep, &mut episodes, &mut observe)?;
+        let s = run_episode(
+            &a,
+            &cfg,
+            &rig,
+            ep,
+            &mut episodes,
+            shadow.as_mut(),
+            &mut observe,
+        )?;
         if let Some(l) = logger.as_mut() {
             l.finish();
         }
@@ -516,11 +578,19 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
             })
             .collect(),
         aggregate: aggregate_of_finished(&summaries),
+        shadow: shadow.as_ref().map(|s| s.errors.metrics()),
         interrupted,
     };
     let tasks: std::collections::BTreeSet<&str> = report.episodes.iter().map(|e| e.task).collect();
     let tasks = tasks.into_iter().collect::<Vec<_>>().join(", ");
     print_aggregate(&report.aggregate, &tasks, matching);
+    if let (Some(m), Some(run)) = (&report.shadow, &a.shadow) {
+        println!(
+            "shadow {} beside the replays, against the replay's chunks:",
+            run.display()
+        );
+        super::eval::print_offline(m);
+    }
     write_summary(a.summary.as_ref(), &report)?;
     if let Some(r) = &rec {
         r.blueprint(&mumi_viz::deploy::deploy_blueprint(summaries.len()))?;
@@ -598,6 +668,7 @@ fn robot(a: RobotArgs) -> anyhow::Result<()> {
             summary: &s,
         }],
         aggregate: aggregate_of_finished(std::slice::from_ref(&s)),
+        shadow: None,
         interrupted: (s.outcome == "stopped").then_some(Interrupted {
             episode: 0,
             not_run: 0,

@@ -41,9 +41,13 @@ struct OfflineArgs {
 /// Prints offline metrics as text.
 pub fn print_offline(m: &OfflineMetrics) {
     println!(
-        "offline evaluation ({} chunks): normalised L1 {:.4}; base {:.1} mm {:.2}°; hand {:.1} mm {:.2}° (endpoint {:.1} mm, mean offset {:+.1} / {:+.1} / {:+.1} mm); gripper {:.3}",
+        "offline evaluation ({} chunks): normalised L1 {}; base {:.1} mm {:.2}°; hand {:.1} mm {:.2}° (endpoint {:.1} mm, mean offset {:+.1} / {:+.1} / {:+.1} mm); gripper {:.3}",
         m.samples,
-        m.normalised_l1,
+        if m.normalised_l1.is_finite() {
+            format!("{:.4}", m.normalised_l1)
+        } else {
+            "–".into()
+        },
         m.base_mm,
         m.base_deg,
         m.hand_mm,
@@ -54,6 +58,19 @@ pub fn print_offline(m: &OfflineMetrics) {
         m.hand_endpoint_bias_mm[2],
         m.gripper
     );
+    if let Some(e) = &m.gripper_events {
+        println!(
+            "  at the labels' gripper events ({} chunks, {} without the event in the sample): hand {:.1} mm at the label's step (mean offset {:+.1} / {:+.1} / {:+.1} mm); the sampled event {:.2} steps off, its hand {:.1} mm from the label's event point",
+            e.chunks,
+            e.missed,
+            e.hand_mm,
+            e.hand_bias_mm[0],
+            e.hand_bias_mm[1],
+            e.hand_bias_mm[2],
+            e.timing_steps,
+            e.hand_at_sampled_event_mm
+        );
+    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {

@@ -37,6 +37,101 @@ pub struct OfflineMetrics {
     /// offset (e.g. stops above its targets), not with scatter.
     #[serde(default)]
     pub hand_endpoint_bias_mm: [f64; 3],
+    /// The chunks whose label closes or opens the gripper: how the sampled chunk does at
+    /// that event, the moment a grasp or a placement succeeds or fails. `None` in runs
+    /// evaluated before it was measured, or where no evaluated label has an event.
+    #[serde(default)]
+    pub gripper_events: Option<GripperEventMetrics>,
+}
+
+/// A sampled chunk against its label at the label's gripper event: the first step at which
+/// the label's aperture crosses [`GRIPPER_EVENT_APERTURE`] (closing or opening) from the
+/// frame's state. The sampled chunk's event is its first crossing in the same direction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GripperEventMetrics {
+    /// Chunks whose label has an event.
+    pub chunks: usize,
+    /// Of those, chunks whose sample does not cross in the same direction anywhere in its
+    /// horizon (the gripper is not moved where the demonstration moves it).
+    pub missed: usize,
+    /// Mean |sampled event step − label event step| over the chunks with both, in steps
+    /// of the label rate (10 Hz: 100 ms).
+    pub timing_steps: f64,
+    /// Mean hand position error at the label's event step (the sampled hand where the
+    /// demonstration's hand closed or opened), mm, in the state's hand frame.
+    pub hand_mm: f64,
+    /// Mean distance from the sampled hand at the sampled event to the label's hand at the
+    /// label's event, mm: how far from the demonstration's grasp or release point the
+    /// sampled gripper acts. The one that decides a grasp (tolerance 4 cm in `mumi_sim`).
+    pub hand_at_sampled_event_mm: f64,
+    /// Mean signed error at the label's event step (sampled − label), mm, the hand frame's
+    /// axes (chest camera: x right, y down, z forward).
+    pub hand_bias_mm: [f64; 3],
+}
+
+/// The aperture (of `[0, 1]`) whose crossing is a gripper event: the simulated robot's
+/// grasp threshold.
+pub const GRIPPER_EVENT_APERTURE: f64 = 0.5;
+
+/// The first step of `states` whose gripper lies on the other side of
+/// [`GRIPPER_EVENT_APERTURE`] from `from`'s, with the direction (`true` = closing).
+fn gripper_event(from: &State, states: &[State]) -> Option<(usize, bool)> {
+    let open = from.gripper >= GRIPPER_EVENT_APERTURE;
+    states
+        .iter()
+        .position(|s| (s.gripper >= GRIPPER_EVENT_APERTURE) != open)
+        .map(|k| (k, open))
+}
+
+/// Running sums of [`GripperEventMetrics`].
+#[derive(Default)]
+struct EventAcc {
+    chunks: usize,
+    missed: usize,
+    both: usize,
+    timing_steps: f64,
+    hand_mm: f64,
+    hand_at_sampled_event_mm: f64,
+    bias_mm: [f64; 3],
+}
+
+impl EventAcc {
+    /// Adds one chunk: `from` its start, `sampled` and `label` the decoded states.
+    fn add(&mut self, from: &State, sampled: &[State], label: &[State]) {
+        let Some((k, closing)) = gripper_event(from, label) else {
+            return;
+        };
+        self.chunks += 1;
+        let at_label = sampled[k].hand_p_m - label[k].hand_p_m;
+        self.hand_mm += 1e3 * at_label.norm();
+        for (b, e) in self.bias_mm.iter_mut().zip(at_label.iter()) {
+            *b += 1e3 * e;
+        }
+        match gripper_event(from, sampled) {
+            Some((j, c)) if c == closing => {
+                self.both += 1;
+                self.timing_steps += j.abs_diff(k) as f64;
+                self.hand_at_sampled_event_mm +=
+                    1e3 * (sampled[j].hand_p_m - label[k].hand_p_m).norm();
+            }
+            _ => self.missed += 1,
+        }
+    }
+
+    fn finish(&self) -> Option<GripperEventMetrics> {
+        if self.chunks == 0 {
+            return None;
+        }
+        let over = |x: f64, n: usize| if n == 0 { f64::NAN } else { x / n as f64 };
+        Some(GripperEventMetrics {
+            chunks: self.chunks,
+            missed: self.missed,
+            timing_steps: over(self.timing_steps, self.both),
+            hand_mm: over(self.hand_mm, self.chunks),
+            hand_at_sampled_event_mm: over(self.hand_at_sampled_event_mm, self.both),
+            hand_bias_mm: self.bias_mm.map(|b| over(b, self.chunks)),
+        })
+    }
 }
 
 const EVAL_SAMPLING: u64 = 5;
@@ -58,6 +153,77 @@ pub(crate) fn states(data: &Dataset, from: &State, normalised: &[[f64; 11]]) -> 
     decode(from, &actions)
 }
 
+/// Running sums of sampled chunks against their labels, both decoded to poses from the same
+/// state: what [`evaluate`] measures on held-out frames, and what a policy run beside a
+/// replay measures on the robot's own observations (`mumi_deploy`'s shadow).
+#[derive(Default)]
+pub struct PoseErrors {
+    /// Normalised L1, base mm, base degrees, hand mm, hand degrees, gripper.
+    per_step: [f64; 6],
+    endpoint_mm: f64,
+    bias_mm: [f64; 3],
+    steps: usize,
+    /// Steps with a normalised L1 term (none for chunks compared only as poses).
+    l1_steps: usize,
+    chunks: usize,
+    events: EventAcc,
+}
+
+impl PoseErrors {
+    /// Adds one chunk: `from` the state it starts from, `sampled` and `label` the states
+    /// after each of its actions (compared over the shorter of the two).
+    pub fn add(&mut self, from: &State, sampled: &[State], label: &[State]) {
+        let n = sampled.len().min(label.len());
+        if n == 0 {
+            return;
+        }
+        let (ss, ls) = (&sampled[..n], &label[..n]);
+        self.events.add(from, ss, ls);
+        for (a, b) in ss.iter().zip(ls) {
+            let d = a.base.between(&b.base);
+            self.per_step[1] += 1e3 * d.x_m.hypot(d.y_m);
+            self.per_step[2] += d.yaw_rad.abs().to_degrees();
+            self.per_step[3] += 1e3 * (a.hand_p_m - b.hand_p_m).norm();
+            self.per_step[4] += a.hand_q.angle_to(&b.hand_q).to_degrees();
+            self.per_step[5] += (a.gripper - b.gripper).abs();
+        }
+        let end = ss[n - 1].hand_p_m - ls[n - 1].hand_p_m;
+        self.endpoint_mm += 1e3 * end.norm();
+        for (b, e) in self.bias_mm.iter_mut().zip(end.iter()) {
+            *b += 1e3 * e;
+        }
+        self.steps += n;
+        self.chunks += 1;
+    }
+
+    /// Adds the normalised L1 of one chunk's steps (all 11 dimensions).
+    fn add_normalised(&mut self, sampled: &[[f64; 11]], label: &[[f64; 11]]) {
+        for (a, b) in sampled.iter().zip(label) {
+            self.per_step[0] += a.iter().zip(b).map(|(a, b)| (a - b).abs()).sum::<f64>() / 11.0;
+            self.l1_steps += 1;
+        }
+    }
+
+    /// The means so far (`NaN` where nothing was added; `normalised_l1` is `NaN` for
+    /// chunks compared only as poses).
+    pub fn metrics(&self) -> OfflineMetrics {
+        let over = |x: f64, n: usize| if n == 0 { f64::NAN } else { x / n as f64 };
+        let step = |i: usize| over(self.per_step[i], self.steps);
+        OfflineMetrics {
+            samples: self.chunks,
+            normalised_l1: over(self.per_step[0], self.l1_steps),
+            base_mm: step(1),
+            base_deg: step(2),
+            hand_mm: step(3),
+            hand_deg: step(4),
+            gripper: step(5),
+            hand_endpoint_mm: over(self.endpoint_mm, self.chunks),
+            hand_endpoint_bias_mm: self.bias_mm.map(|b| over(b, self.chunks)),
+            gripper_events: self.events.finish(),
+        }
+    }
+}
+
 /// Samples a chunk for every row (batches of the config's size, noise fixed by its seed)
 /// and measures it against the row's label.
 pub fn evaluate(
@@ -68,9 +234,7 @@ pub fn evaluate(
     device: Device,
 ) -> OfflineMetrics {
     tch::manual_seed(seed_of(cfg.seed, EVAL_SAMPLING, 0) as i64);
-    let mut acc = [0.0f64; 7];
-    let mut bias = [0.0f64; 3];
-    let (mut steps, mut chunks) = (0usize, 0usize);
+    let mut errors = PoseErrors::default();
     for part in eval_rows.chunks(cfg.batch_size.max(1)) {
         let b = BatchTensors::gather(data, part, cfg.image_crop, None, device);
         let sampled =
@@ -80,59 +244,84 @@ pub fn evaluate(
             let s = rows(&sampled.get(i as i64));
             let l = rows(&data.chunks.get(row as i64));
             let mask: Vec<f32> = Vec::try_from(data.mask.get(row as i64)).unwrap_or_default();
-            let n = mask.iter().take_while(|m| **m > 0.5).count();
+            let n = mask
+                .iter()
+                .take_while(|m| **m > 0.5)
+                .count()
+                .min(s.len())
+                .min(l.len());
             if n == 0 {
                 continue;
             }
             let from = &data.raw_states[row];
-            let (ss, ls) = (states(data, from, &s[..n]), states(data, from, &l[..n]));
-            for k in 0..n {
-                acc[0] += s[k]
-                    .iter()
-                    .zip(&l[k])
-                    .map(|(a, b)| (a - b).abs())
-                    .sum::<f64>()
-                    / 11.0;
-                let (a, b) = (&ss[k], &ls[k]);
-                let d = a.base.between(&b.base);
-                acc[1] += 1e3 * d.x_m.hypot(d.y_m);
-                acc[2] += d.yaw_rad.abs().to_degrees();
-                acc[3] += 1e3 * (a.hand_p_m - b.hand_p_m).norm();
-                acc[4] += a.hand_q.angle_to(&b.hand_q).to_degrees();
-                acc[5] += (a.gripper - b.gripper).abs();
-            }
-            let end = ss[n - 1].hand_p_m - ls[n - 1].hand_p_m;
-            acc[6] += 1e3 * end.norm();
-            for (b, e) in bias.iter_mut().zip(end.iter()) {
-                *b += 1e3 * e;
-            }
-            steps += n;
-            chunks += 1;
+            errors.add_normalised(&s[..n], &l[..n]);
+            errors.add(
+                from,
+                &states(data, from, &s[..n]),
+                &states(data, from, &l[..n]),
+            );
         }
     }
-    let per_step = |x: f64| {
-        if steps == 0 {
-            f64::NAN
-        } else {
-            x / steps as f64
+    errors.metrics()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mumi_kinematics::{Se2, UnitQuaternion, Vector3};
+
+    /// A state with the hand at `x_m` to the right and the gripper at `gripper`.
+    fn at(x_m: f64, gripper: f64) -> State {
+        State {
+            base: Se2::identity(),
+            hand_p_m: Vector3::new(x_m, 0.0, 0.4),
+            hand_q: UnitQuaternion::identity(),
+            gripper,
         }
-    };
-    let per_chunk = |x: f64| {
-        if chunks == 0 {
-            f64::NAN
-        } else {
-            x / chunks as f64
-        }
-    };
-    OfflineMetrics {
-        samples: chunks,
-        normalised_l1: per_step(acc[0]),
-        base_mm: per_step(acc[1]),
-        base_deg: per_step(acc[2]),
-        hand_mm: per_step(acc[3]),
-        hand_deg: per_step(acc[4]),
-        gripper: per_step(acc[5]),
-        hand_endpoint_mm: per_chunk(acc[6]),
-        hand_endpoint_bias_mm: bias.map(per_chunk),
+    }
+
+    #[test]
+    fn a_late_close_is_timed_and_measured_from_the_demonstrations_grasp_point() {
+        let from = at(0.0, 1.0);
+        // The demonstration closes at step 2 with the hand 2 cm right; the sample reaches
+        // the same place but moves on and closes at step 4, 6 cm right.
+        let label = [
+            at(0.01, 1.0),
+            at(0.02, 1.0),
+            at(0.02, 0.0),
+            at(0.02, 0.0),
+            at(0.02, 0.0),
+        ];
+        let sampled = [
+            at(0.01, 1.0),
+            at(0.03, 1.0),
+            at(0.04, 1.0),
+            at(0.05, 0.9),
+            at(0.08, 0.2),
+        ];
+        let mut acc = EventAcc::default();
+        acc.add(&from, &sampled, &label);
+        let m = acc.finish().expect("one event");
+        assert_eq!((m.chunks, m.missed), (1, 0));
+        assert!((m.timing_steps - 2.0).abs() < 1e-9, "{m:?}");
+        assert!((m.hand_mm - 20.0).abs() < 1e-6, "{m:?}");
+        assert!((m.hand_bias_mm[0] - 20.0).abs() < 1e-6, "{m:?}");
+        assert!((m.hand_at_sampled_event_mm - 60.0).abs() < 1e-6, "{m:?}");
+    }
+
+    #[test]
+    fn a_sample_that_opens_where_the_label_closes_misses_the_event() {
+        let from = at(0.0, 0.3);
+        // The label opens (a release); the sample stays closed: missed. A label with no
+        // event is not counted at all.
+        let label = [at(0.0, 0.3), at(0.0, 0.8)];
+        let sampled = [at(0.0, 0.3), at(0.0, 0.2)];
+        let mut acc = EventAcc::default();
+        acc.add(&from, &sampled, &label);
+        acc.add(&from, &sampled, &sampled);
+        let m = acc.finish().expect("one event");
+        assert_eq!((m.chunks, m.missed), (1, 1));
+        assert!(m.timing_steps.is_nan() && m.hand_at_sampled_event_mm.is_nan());
+        assert!(EventAcc::default().finish().is_none());
     }
 }

@@ -44,7 +44,7 @@ pub use crate::{
     device::{DeviceChoice, DeviceError},
     ema::Ema,
     error::Error,
-    eval::{OfflineMetrics, evaluate},
+    eval::{GRIPPER_EVENT_APERTURE, GripperEventMetrics, OfflineMetrics, PoseErrors, evaluate},
     inference::{Consensus, Observation, Policy, Precision, PredictTiming, Prediction},
     net::Net,
     policy::DiffusionPolicy,
