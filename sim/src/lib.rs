@@ -60,4 +60,5 @@ pub use crate::{
     robot::{GoalStatus, RobotCommand, SimRobot, SimRobotConfig},
     scene::{Goal, Placement, SceneSpec, StartJitter},
     task::Task,
+    tasks::Operator,
 };

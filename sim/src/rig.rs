@@ -28,7 +28,7 @@ use crate::motion::{ChestMount, Event, GRIP_POINT_IN_HAND, Gait, Motion, Operato
 use crate::render::{Quad, Texture, box_quads, encode_jpeg, render};
 use crate::scene::{SceneSpec, StartJitter};
 use crate::task::Task;
-use crate::tasks::{CARRY, script};
+use crate::tasks::{CARRY, Operator, script};
 use crate::world::{self, World};
 use crate::{Error, Result};
 
@@ -244,6 +244,8 @@ pub struct SessionSpec {
     pub seconds: Option<f64>,
     /// A fault to put in.
     pub fault: Option<Fault>,
+    /// How the operator aims. Default [`Operator::default`] (on the marks).
+    pub operator: Operator,
 }
 
 /// What a simulated session wrote.
@@ -516,7 +518,7 @@ impl Scene {
 pub fn scene(spec: &SessionSpec, cfg: &RigConfig) -> Result<(Scene, ChaCha8Rng)> {
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let scene_spec = SceneSpec::draw(spec.task, spec.seed, StartJitter::PAPER, &mut rng);
-    let task = script(&scene_spec, &mut rng)?;
+    let task = script(&scene_spec, &spec.operator, &mut rng)?;
     let stage = Stage::new(&scene_spec, cfg, spec.fault != Some(Fault::NoBoard))?;
     let nominal = task.nominal_duration_s();
     // Slower or faster to fit the length asked for, but not more than twice as fast: a
@@ -1159,6 +1161,7 @@ pub fn plan(
                 seed: session_seed(seed, i as u64),
                 seconds,
                 fault,
+                operator: Operator::default(),
             }
         })
         .collect()

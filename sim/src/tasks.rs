@@ -77,6 +77,34 @@ fn grip(point_m: [f64; 3], yaw_rad: f64, pitch_rad: f64) -> HandTarget {
     }
 }
 
+/// How a simulated operator moves beyond the script's marks.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Operator {
+    /// How far the operator's first approach above an object, or above the place it goes,
+    /// lands from its mark (uniform on each horizontal axis of `G`, ± this), m; the descent
+    /// after it corrects onto the object or the place. It puts into the demonstrations the
+    /// correction a closed-loop policy needs when its reach ends off its mark (as a person's
+    /// first reach does). Default 0: every approach lands on its mark.
+    pub aim_imprecision_m: f64,
+}
+
+impl Operator {
+    /// `mark_m` (G, m) as the operator's approach lands on it: moved by a draw of the aim
+    /// imprecision from `rng` (no draw, so the rest of the stream is unchanged, without one).
+    fn aim(&self, mark_m: [f64; 3], rng: &mut impl Rng) -> [f64; 3] {
+        let a = self.aim_imprecision_m;
+        if a <= 0.0 {
+            return mark_m;
+        }
+        let [x, y, z] = mark_m;
+        [
+            x + rng.random_range(-a..=a),
+            y + rng.random_range(-a..=a),
+            z,
+        ]
+    }
+}
+
 /// How far a person stands from where they mean to (uniform): position, m.
 pub const STAND_IMPRECISION_M: f64 = 0.03;
 /// See [`STAND_IMPRECISION_M`]: heading, rad.
@@ -127,6 +155,9 @@ fn press_switch(key: [f64; 3]) -> [Step; 3] {
 /// Pick `name` up at `pick` (the hand pitched down by `pitch_rad`, closing to
 /// `grasp_aperture`), turn right to table B, place it at `place`, and come back to face
 /// table A. Starts at `stand`; returns the steps and where they end.
+/// The approaches above the pick and the place land as `operator` aims them (draws from
+/// `rng`).
+#[allow(clippy::too_many_arguments)]
 fn pick_and_place_on_table_b(
     name: &str,
     stand: Se2,
@@ -134,11 +165,15 @@ fn pick_and_place_on_table_b(
     place: [f64; 3],
     pitch_rad: f64,
     grasp_aperture: f64,
+    operator: &Operator,
+    rng: &mut impl Rng,
 ) -> (Vec<Step>, Se2) {
     let turn = -1.2;
     let at = |p: [f64; 3], dx: f64, dy: f64, dz: f64| [p[0] + dx, p[1] + dy, p[2] + dz];
+    let above_pick = operator.aim(at(pick, -0.03, 0.0, 0.09), rng);
+    let above_place = operator.aim(at(place, 0.0, 0.0, 0.11), rng);
     let steps = vec![
-        Step::hand(2.0, grip(at(pick, -0.03, 0.0, 0.09), 0.0, pitch_rad)),
+        Step::hand(2.0, grip(above_pick, 0.0, pitch_rad)),
         Step::hand(1.2, grip(at(pick, 0.0, 0.0, 0.01), 0.0, pitch_rad)),
         Step::wait(0.8)
             .with_gripper(grasp_aperture)
@@ -146,7 +181,7 @@ fn pick_and_place_on_table_b(
         Step::hand(1.0, grip(at(pick, -0.08, 0.0, 0.16), 0.0, 0.8)),
         Step::turn(2.5, turn).with_hand(CARRY),
         Step::walk(2.0, 0.55),
-        Step::hand(2.0, grip(at(place, 0.0, 0.0, 0.11), turn, pitch_rad)),
+        Step::hand(2.0, grip(above_place, turn, pitch_rad)),
         Step::hand(1.2, grip(at(place, 0.0, 0.0, 0.01), turn, pitch_rad)),
         Step::wait(0.8)
             .with_gripper(1.0)
@@ -160,8 +195,9 @@ fn pick_and_place_on_table_b(
 }
 
 /// The operator's script in `scene`: the board gesture, the task from the scene's start
-/// (with a person's imprecision where they stand, from `rng`), the board gesture again.
-pub fn script(scene: &SceneSpec, rng: &mut impl Rng) -> Result<TaskScript> {
+/// (with a person's imprecision where they stand and, as `operator` says, where they aim,
+/// from `rng`), the board gesture again.
+pub fn script(scene: &SceneSpec, operator: &Operator, rng: &mut impl Rng) -> Result<TaskScript> {
     let object = |name: &str| -> Result<[f64; 3]> {
         scene
             .placement(name)
@@ -202,8 +238,10 @@ pub fn script(scene: &SceneSpec, rng: &mut impl Rng) -> Result<TaskScript> {
             // view, as a UMI operator sights the object before reaching for it: the bag is
             // the size of a few pixels to the chest camera, and only this view resolves it.
             steps.extend(walk_to(start, stand_a).map(|s| s.with_hand(sight(bag))));
+            let above_bag = operator.aim([bag[0] - 0.02, bag[1], bag[2] + 0.08], rng);
+            let above_cup = operator.aim([cup[0], cup[1], cup[2] + 0.11], rng);
             steps.extend([
-                Step::hand(2.0, grip([bag[0] - 0.02, bag[1], bag[2] + 0.08], 0.0, 0.9)),
+                Step::hand(2.0, grip(above_bag, 0.0, 0.9)),
                 Step::hand(1.2, grip([bag[0], bag[1], bag[2] + 0.005], 0.0, 0.9)),
                 Step::wait(0.8)
                     .with_gripper(0.2)
@@ -212,7 +250,7 @@ pub fn script(scene: &SceneSpec, rng: &mut impl Rng) -> Result<TaskScript> {
                     1.0,
                     grip([bag[0] - 0.06, bag[1] - 0.05, bag[2] + 0.15], 0.0, 0.8),
                 ),
-                Step::turn(2.0, turn).with_hand(grip([cup[0], cup[1], cup[2] + 0.11], turn, 0.9)),
+                Step::turn(2.0, turn).with_hand(grip(above_cup, turn, 0.9)),
                 Step::hand(1.0, grip([cup[0], cup[1], cup[2] + 0.02], turn, 0.9)),
                 Step::wait(0.8)
                     .with_gripper(1.0)
@@ -241,14 +279,17 @@ pub fn script(scene: &SceneSpec, rng: &mut impl Rng) -> Result<TaskScript> {
             let book = object("book")?;
             let target = place_target("book")?;
             steps.extend(walk_to(start, stand_a).map(|s| s.with_hand(CARRY)));
-            steps.extend(pick_and_place_on_table_b("book", stand_a, book, target, 1.0, 0.25).0);
+            steps.extend(
+                pick_and_place_on_table_b("book", stand_a, book, target, 1.0, 0.25, operator, rng)
+                    .0,
+            );
         }
         Task::HouseholdManipulation => {
             let cup = object("cup")?;
             let target = place_target("cup")?;
             steps.extend(walk_to(start, stand_a).map(|s| s.with_hand(CARRY)));
             let (pick_place, end) =
-                pick_and_place_on_table_b("cup", stand_a, cup, target, 0.9, 0.4);
+                pick_and_place_on_table_b("cup", stand_a, cup, target, 0.9, 0.4, operator, rng);
             steps.extend(pick_place);
             // Then over to the switch.
             steps.extend(walk_to(end, stand_switch));
@@ -287,7 +328,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         for t in Task::ALL {
             let scene = SceneSpec::draw(t, 1, crate::StartJitter::PAPER, &mut rng);
-            let s = script(&scene, &mut rng).unwrap();
+            let s = script(&scene, &Operator::default(), &mut rng).unwrap();
             let d = s.nominal_duration_s();
             assert!((15.0..60.0).contains(&d), "{t}: {d} s");
             let [a, b] = s.task_span_s();
@@ -296,6 +337,47 @@ mod tests {
                 (a - 3.5).abs() < 1e-9 && (d - b - 2.5).abs() < 1e-9,
                 "{t}: {a} {b} {d}"
             );
+        }
+    }
+
+    /// The grip points of a script's hand steps, in order.
+    fn grip_points(s: &TaskScript) -> Vec<[f64; 3]> {
+        s.steps
+            .iter()
+            .filter_map(|st| match st.hand {
+                Some(HandTarget::Grip { point_m, .. }) => Some(point_m),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn an_imprecise_aim_moves_only_the_approaches_and_the_descents_correct_it() {
+        for task in [
+            Task::TeaBagPlacement,
+            Task::BookPlacement,
+            Task::HouseholdManipulation,
+        ] {
+            let draw = |operator: &Operator| {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+                let scene = SceneSpec::draw(task, 5, crate::StartJitter::PAPER, &mut rng);
+                grip_points(&script(&scene, operator, &mut rng).unwrap())
+            };
+            let on_mark = draw(&Operator::default());
+            let aimed = draw(&Operator {
+                aim_imprecision_m: 0.04,
+            });
+            assert_eq!(on_mark.len(), aimed.len(), "{task}");
+            let moved: Vec<usize> = (0..on_mark.len())
+                .filter(|&i| on_mark[i] != aimed[i])
+                .collect();
+            // The approach above the pick and the one above the place; never a descent.
+            assert_eq!(moved.len(), 2, "{task}: {moved:?}");
+            for &i in &moved {
+                let [dx, dy, dz] = std::array::from_fn(|k| aimed[i][k] - on_mark[i][k]);
+                assert!(dx.abs() <= 0.04 && dy.abs() <= 0.04 && dz == 0.0, "{task}");
+                assert_eq!(aimed[i + 1], on_mark[i + 1], "{task}: the descent after it");
+            }
         }
     }
 

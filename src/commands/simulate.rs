@@ -31,6 +31,11 @@ pub struct Args {
     /// Put a fault in every session.
     #[arg(long, value_enum)]
     fault: Option<Fault>,
+    /// How far the operator's first approach above an object or a place lands from its
+    /// mark (uniform on each horizontal axis, ± this), m; the descent after it corrects.
+    /// 0 (the default): every approach lands on its mark.
+    #[arg(long, default_value_t = 0.0)]
+    aim_imprecision_m: f64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -50,13 +55,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         height: args.height,
         ..RigConfig::default()
     };
-    let specs = mumi_sim::plan(
+    if !(args.aim_imprecision_m.is_finite() && (0.0..=0.2).contains(&args.aim_imprecision_m)) {
+        bail!("--aim-imprecision-m must lie in 0..=0.2");
+    }
+    let operator = mumi_sim::Operator {
+        aim_imprecision_m: args.aim_imprecision_m,
+    };
+    let specs: Vec<_> = mumi_sim::plan(
         args.sessions,
         args.seed,
         args.task,
         args.seconds,
         args.fault,
-    );
+    )
+    .into_iter()
+    .map(|spec| mumi_sim::SessionSpec { operator, ..spec })
+    .collect();
     let bar = super::progress::bar("simulate", "frames");
     let started = std::time::Instant::now();
     let results = mumi_sim::simulate(&specs, &cfg, &args.out, &bar);
