@@ -60,15 +60,19 @@ pub fn print_offline(m: &OfflineMetrics) {
     );
     if let Some(e) = &m.gripper_events {
         println!(
-            "  at the labels' gripper events ({} chunks, {} without the event in the sample): hand {:.1} mm at the label's step (mean offset {:+.1} / {:+.1} / {:+.1} mm); the sampled event {:.2} steps off, its hand {:.1} mm from the label's event point",
+            "  at the labels' gripper events ({} chunks, {} without the event in the sample): hand {:.1} mm at the label's step (mean offset {:+.1} / {:+.1} / {:+.1} mm){}",
             e.chunks,
             e.missed,
             e.hand_mm,
             e.hand_bias_mm[0],
             e.hand_bias_mm[1],
             e.hand_bias_mm[2],
-            e.timing_steps,
-            e.hand_at_sampled_event_mm
+            match (e.timing_steps, e.hand_at_sampled_event_mm) {
+                (Some(t), Some(h)) => format!(
+                    "; the sampled event {t:.2} steps off, its hand {h:.1} mm from the label's event point"
+                ),
+                _ => "; no sample has the event".into(),
+            }
         );
     }
 }

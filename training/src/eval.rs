@@ -1,7 +1,7 @@
 //! Offline evaluation: DDIM chunks of a policy against the labels of held-out frames, in the
 //! normalised space and as poses decoded with the labeling codec from each frame's state.
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
 use tch::{Device, Kind, Tensor};
 
 use mumi_labeling::{Action, State, decode};
@@ -17,25 +17,32 @@ pub struct OfflineMetrics {
     /// Chunks evaluated.
     pub samples: usize,
     /// Mean |sampled − label| of the normalised actions (all 11 dimensions).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub normalised_l1: f64,
     /// Base position along the decoded chunk, mm.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub base_mm: f64,
     /// Base heading, degrees.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub base_deg: f64,
     /// Hand position, mm.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub hand_mm: f64,
     /// Hand orientation, degrees.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub hand_deg: f64,
     /// Gripper aperture (of `[0, 1]`).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub gripper: f64,
     /// Hand position at each chunk's last valid step, mm.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub hand_endpoint_mm: f64,
     /// The mean signed hand error (sampled − label) at each chunk's last valid step, in
     /// the state's hand frame (the chest camera's optical frame: x right, y down, z
     /// forward; `W_c` for the global variant), mm. Far from zero against
     /// [`hand_endpoint_mm`](Self::hand_endpoint_mm), the network reaches with a systematic
     /// offset (e.g. stops above its targets), not with scatter.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "f64s_or_nan")]
     pub hand_endpoint_bias_mm: [f64; 3],
     /// The chunks whose label closes or opens the gripper: how the sampled chunk does at
     /// that event, the moment a grasp or a placement succeeds or fails. `None` in runs
@@ -55,17 +62,20 @@ pub struct GripperEventMetrics {
     /// horizon (the gripper is not moved where the demonstration moves it).
     pub missed: usize,
     /// Mean |sampled event step − label event step| over the chunks with both, in steps
-    /// of the label rate (10 Hz: 100 ms).
-    pub timing_steps: f64,
+    /// of the label rate (10 Hz: 100 ms); `None` when no sample has the event.
+    pub timing_steps: Option<f64>,
     /// Mean hand position error at the label's event step (the sampled hand where the
     /// demonstration's hand closed or opened), mm, in the state's hand frame.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub hand_mm: f64,
     /// Mean distance from the sampled hand at the sampled event to the label's hand at the
     /// label's event, mm: how far from the demonstration's grasp or release point the
     /// sampled gripper acts. The one that decides a grasp (tolerance 4 cm in `mumi_sim`).
-    pub hand_at_sampled_event_mm: f64,
+    /// `None` when no sample has the event.
+    pub hand_at_sampled_event_mm: Option<f64>,
     /// Mean signed error at the label's event step (sampled − label), mm, the hand frame's
     /// axes (chest camera: x right, y down, z forward).
+    #[serde(deserialize_with = "f64s_or_nan")]
     pub hand_bias_mm: [f64; 3],
 }
 
@@ -126,12 +136,24 @@ impl EventAcc {
         Some(GripperEventMetrics {
             chunks: self.chunks,
             missed: self.missed,
-            timing_steps: over(self.timing_steps, self.both),
+            timing_steps: (self.both > 0).then(|| self.timing_steps / self.both as f64),
             hand_mm: over(self.hand_mm, self.chunks),
-            hand_at_sampled_event_mm: over(self.hand_at_sampled_event_mm, self.both),
+            hand_at_sampled_event_mm: (self.both > 0)
+                .then(|| self.hand_at_sampled_event_mm / self.both as f64),
             hand_bias_mm: self.bias_mm.map(|b| over(b, self.chunks)),
         })
     }
+}
+
+/// A mean of nothing is `NaN`, which JSON writes as `null`: read back as `NaN`, so a run
+/// whose metrics have one still loads.
+fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// [`f64_or_nan`] for each of three.
+fn f64s_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 3], D::Error> {
+    Ok(<[Option<f64>; 3]>::deserialize(d)?.map(|x| x.unwrap_or(f64::NAN)))
 }
 
 const EVAL_SAMPLING: u64 = 5;
@@ -303,10 +325,13 @@ mod tests {
         acc.add(&from, &sampled, &label);
         let m = acc.finish().expect("one event");
         assert_eq!((m.chunks, m.missed), (1, 0));
-        assert!((m.timing_steps - 2.0).abs() < 1e-9, "{m:?}");
+        assert!((m.timing_steps.unwrap() - 2.0).abs() < 1e-9, "{m:?}");
         assert!((m.hand_mm - 20.0).abs() < 1e-6, "{m:?}");
         assert!((m.hand_bias_mm[0] - 20.0).abs() < 1e-6, "{m:?}");
-        assert!((m.hand_at_sampled_event_mm - 60.0).abs() < 1e-6, "{m:?}");
+        assert!(
+            (m.hand_at_sampled_event_mm.unwrap() - 60.0).abs() < 1e-6,
+            "{m:?}"
+        );
     }
 
     #[test]
@@ -321,7 +346,21 @@ mod tests {
         acc.add(&from, &sampled, &sampled);
         let m = acc.finish().expect("one event");
         assert_eq!((m.chunks, m.missed), (1, 1));
-        assert!(m.timing_steps.is_nan() && m.hand_at_sampled_event_mm.is_nan());
+        assert!(m.timing_steps.is_none() && m.hand_at_sampled_event_mm.is_none());
         assert!(EventAcc::default().finish().is_none());
+        // A run's metrics are read back from run.json: every event missed still round-trips.
+        let text = serde_json::to_string(&m).unwrap();
+        assert_eq!(
+            serde_json::from_str::<GripperEventMetrics>(&text).unwrap(),
+            m
+        );
+        // So does a mean of nothing (NaN, written as null).
+        let none = PoseErrors::default().metrics();
+        let text = serde_json::to_string(&none).unwrap();
+        let back: OfflineMetrics = serde_json::from_str(&text).unwrap();
+        assert!(
+            back.hand_mm.is_nan() && back.hand_endpoint_bias_mm[0].is_nan(),
+            "{text}"
+        );
     }
 }
