@@ -343,6 +343,7 @@ fn replays_of(
     a: &SimArgs,
     spec: &str,
     task_arg: Option<Task>,
+    shadow: Option<&Shadow>,
 ) -> anyhow::Result<(Vec<PlannedEpisode>, Episodes)> {
     let p = &a.policy;
     let Some(which) = spec.strip_prefix("replay:") else {
@@ -351,14 +352,9 @@ fn replays_of(
     let Some(root) = &p.catalog else {
         bail!("--policy replay:… needs --catalog");
     };
-    let label_set = match (&p.labels, &a.shadow) {
+    let label_set = match (&p.labels, shadow) {
         // Beside a shadow, the labels it was trained on.
-        (None, Some(run)) => {
-            RunInfo::read(run)
-                .with_context(|| format!("reading run {run:?}"))?
-                .data
-                .label_set
-        }
+        (None, Some(shadow)) => shadow.label_set.clone(),
         _ => replay_label_set(p, root)?,
     };
     let sessions = if which == "all" {
@@ -434,7 +430,7 @@ fn run_episode(
         (None, Episodes::Replay { .. }) => bail!("nothing to deploy"),
     };
     match shadow {
-        Some(Shadow { policy, errors }) => {
+        Some(Shadow { policy, errors, .. }) => {
             let mut both = Shadowed::new(source, policy.as_mut(), errors)?;
             Ok(episodes_on.run_simulated(ep, rig, cfg, &mut both, replay_s, observe)?)
         }
@@ -442,9 +438,11 @@ fn run_episode(
     }
 }
 
-/// `--shadow`: the run asked beside the replays, and its errors so far.
+/// `--shadow`: the run asked beside the replays, the label set it was trained on, and its
+/// errors so far.
 struct Shadow {
     policy: Box<LearnedPolicy>,
+    label_set: String,
     errors: PoseErrors,
 }
 
@@ -458,6 +456,7 @@ fn shadow_of(
     let policy = Box::new(learned(run, network, None, cfg)?);
     let shadow = Shadow {
         policy,
+        label_set: info.data.label_set.clone(),
         errors: PoseErrors::default(),
     };
     Ok((shadow, rig_of_run(&info)))
@@ -505,11 +504,6 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     }
     let task_arg = a.task;
     let mut rig = RigConfig::default();
-    let (planned, mut episodes) = match (&a.policy.run, &a.policy.policy) {
-        (Some(run), _) => trials_of_run(&a, run, task_arg, &cfg, &mut rig)?,
-        (None, Some(spec)) => replays_of(&a, spec, task_arg)?,
-        (None, None) => bail!("give --run RUN or --policy replay:SESSION"),
-    };
     let mut shadow = match &a.shadow {
         Some(run) => {
             let (shadow, shadow_rig) = shadow_of(run, &a.policy.network, &cfg)?;
@@ -517,6 +511,11 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
             Some(shadow)
         }
         None => None,
+    };
+    let (planned, mut episodes) = match (&a.policy.run, &a.policy.policy) {
+        (Some(run), _) => trials_of_run(&a, run, task_arg, &cfg, &mut rig)?,
+        (None, Some(spec)) => replays_of(&a, spec, task_arg, shadow.as_ref())?,
+        (None, None) => bail!("give --run RUN or --policy replay:SESSION"),
     };
     let rec = match &a.rrd {
         Some(p) => Some(mumi_viz::Recorder::to_file("mumi-deploy", p)?),
