@@ -86,6 +86,12 @@ pub struct Operator {
     /// correction a closed-loop policy needs when its reach ends off its mark (as a person's
     /// first reach does). Default 0: every approach lands on its mark.
     pub aim_imprecision_m: f64,
+    /// How far the operator's in-place turn from table A to table B ends from the heading
+    /// they mean (uniform, ± this), rad; seeing table B off to one side, they then turn the
+    /// rest in place before walking on. It puts into the demonstrations the correction a
+    /// closed-loop policy needs when its turn ends short or long. Default 0: every turn ends
+    /// on its heading.
+    pub turn_imprecision_rad: f64,
 }
 
 impl Operator {
@@ -102,6 +108,16 @@ impl Operator {
             y + rng.random_range(-a..=a),
             z,
         ]
+    }
+
+    /// The error of the operator's turn to table B, rad: a draw of the turn imprecision
+    /// from `rng` (0, with no draw, without one).
+    fn turn_error(&self, rng: &mut impl Rng) -> f64 {
+        let a = self.turn_imprecision_rad;
+        if a <= 0.0 {
+            return 0.0;
+        }
+        rng.random_range(-a..=a)
     }
 }
 
@@ -155,8 +171,9 @@ fn press_switch(key: [f64; 3]) -> [Step; 3] {
 /// Pick `name` up at `pick` (the hand pitched down by `pitch_rad`, closing to
 /// `grasp_aperture`), turn right to table B, place it at `place`, and come back to face
 /// table A. Starts at `stand`; returns the steps and where they end.
-/// The approaches above the pick and the place land as `operator` aims them (draws from
-/// `rng`).
+/// The approaches above the pick and the place land as `operator` aims them, and the turn to
+/// table B ends as they turn (draws from `rng`; an imprecise turn is followed by the
+/// corrective turn in place, so the walk and the placement start from the same heading).
 #[allow(clippy::too_many_arguments)]
 fn pick_and_place_on_table_b(
     name: &str,
@@ -172,14 +189,23 @@ fn pick_and_place_on_table_b(
     let at = |p: [f64; 3], dx: f64, dy: f64, dz: f64| [p[0] + dx, p[1] + dy, p[2] + dz];
     let above_pick = operator.aim(at(pick, -0.03, 0.0, 0.09), rng);
     let above_place = operator.aim(at(place, 0.0, 0.0, 0.11), rng);
-    let steps = vec![
+    let turn_error = operator.turn_error(rng);
+    // The first turn at the same pace whatever it misses by; the rest at a person's 0.5 rad/s.
+    let first_turn =
+        Step::turn(2.5 * ((turn + turn_error) / turn).abs(), turn + turn_error).with_hand(CARRY);
+    let correction = (turn_error != 0.0)
+        .then(|| Step::turn((turn_error.abs() / 0.5).max(0.8), -turn_error).with_hand(CARRY));
+    let mut steps = vec![
         Step::hand(2.0, grip(above_pick, 0.0, pitch_rad)),
         Step::hand(1.2, grip(at(pick, 0.0, 0.0, 0.01), 0.0, pitch_rad)),
         Step::wait(0.8)
             .with_gripper(grasp_aperture)
             .with_event(Event::Grasp(name.into())),
         Step::hand(1.0, grip(at(pick, -0.08, 0.0, 0.16), 0.0, 0.8)),
-        Step::turn(2.5, turn).with_hand(CARRY),
+        first_turn,
+    ];
+    steps.extend(correction);
+    steps.extend([
         Step::walk(2.0, 0.55),
         Step::hand(2.0, grip(above_place, turn, pitch_rad)),
         Step::hand(1.2, grip(at(place, 0.0, 0.0, 0.01), turn, pitch_rad)),
@@ -189,7 +215,7 @@ fn pick_and_place_on_table_b(
         Step::hand(1.0, grip(at(place, -0.05, 0.1, 0.2), turn, 0.7)),
         Step::walk(2.0, -0.55).with_hand(CARRY),
         Step::turn(2.5, -turn),
-    ];
+    ]);
     let end = steps.iter().fold(stand, |pose, s| s.base_end(pose));
     (steps, end)
 }
@@ -366,6 +392,7 @@ mod tests {
             let on_mark = draw(&Operator::default());
             let aimed = draw(&Operator {
                 aim_imprecision_m: 0.04,
+                ..Operator::default()
             });
             assert_eq!(on_mark.len(), aimed.len(), "{task}");
             let moved: Vec<usize> = (0..on_mark.len())
@@ -378,6 +405,45 @@ mod tests {
                 assert!(dx.abs() <= 0.04 && dy.abs() <= 0.04 && dz == 0.0, "{task}");
                 assert_eq!(aimed[i + 1], on_mark[i + 1], "{task}: the descent after it");
             }
+        }
+    }
+
+    #[test]
+    fn an_imprecise_turn_to_table_b_is_corrected_before_the_walk() {
+        for task in [Task::BookPlacement, Task::HouseholdManipulation] {
+            let draw = |operator: &Operator| {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+                let scene = SceneSpec::draw(task, 7, crate::StartJitter::PAPER, &mut rng);
+                script(&scene, operator, &mut rng).unwrap()
+            };
+            let on_heading = draw(&Operator::default());
+            let turned = draw(&Operator {
+                turn_imprecision_rad: 0.2,
+                ..Operator::default()
+            });
+            // One step more: the corrective turn, right after the first.
+            assert_eq!(turned.steps.len(), on_heading.steps.len() + 1, "{task}");
+            let i = on_heading
+                .steps
+                .iter()
+                .position(|s| s.base_end(Se2::new(0.0, 0.0, 0.0)).yaw_rad < -1.0)
+                .unwrap();
+            let base_after = |s: &TaskScript, n: usize| {
+                s.steps[..n]
+                    .iter()
+                    .fold(s.start, |pose, st| st.base_end(pose))
+            };
+            let missed =
+                base_after(&turned, i + 1).yaw_rad - base_after(&on_heading, i + 1).yaw_rad;
+            assert!(
+                wrap_angle(missed).abs() > 1e-6 && wrap_angle(missed).abs() <= 0.2,
+                "{task}: {missed}"
+            );
+            // After the correction both stand alike, and the rest of the script is the same.
+            let (a, b) = (base_after(&on_heading, i + 1), base_after(&turned, i + 2));
+            assert!(wrap_angle(a.yaw_rad - b.yaw_rad).abs() < 1e-9, "{task}");
+            assert!((a.translation() - b.translation()).norm() < 1e-9, "{task}");
+            assert_eq!(grip_points(&on_heading), grip_points(&turned), "{task}");
         }
     }
 

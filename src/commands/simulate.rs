@@ -36,6 +36,11 @@ pub struct Args {
     /// 0 (the default): every approach lands on its mark.
     #[arg(long, default_value_t = 0.0)]
     aim_imprecision_m: f64,
+    /// How far the operator's turn from table A to table B (book, household) ends from its
+    /// heading (uniform, ± this), degrees; they then turn the rest in place before walking
+    /// on. 0 (the default): every turn ends on its heading.
+    #[arg(long, default_value_t = 0.0)]
+    turn_imprecision_deg: f64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -58,8 +63,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(args.aim_imprecision_m.is_finite() && (0.0..=0.2).contains(&args.aim_imprecision_m)) {
         bail!("--aim-imprecision-m must lie in 0..=0.2");
     }
+    if !(args.turn_imprecision_deg.is_finite() && (0.0..=45.0).contains(&args.turn_imprecision_deg))
+    {
+        bail!("--turn-imprecision-deg must lie in 0..=45");
+    }
     let operator = mumi_sim::Operator {
         aim_imprecision_m: args.aim_imprecision_m,
+        turn_imprecision_rad: args.turn_imprecision_deg.to_radians(),
     };
     let specs: Vec<_> = mumi_sim::plan(
         args.sessions,
