@@ -167,14 +167,15 @@ pub fn decode_chw(jpeg: &[u8], size: i64) -> Result<Vec<u8>, String> {
         opencv::imgproc::INTER_AREA,
     )
     .map_err(cv)?;
-    let hwc = small.data_bytes().map_err(cv)?;
+    // BGR pixels → R, G, B planes, in OpenCV's kernels (a per-pixel loop here is the larger
+    // part of the preprocessing in a debug build).
+    let mut bgr_planes = opencv::core::Vector::<Mat>::new();
+    opencv::core::split(&small, &mut bgr_planes).map_err(cv)?;
     let plane = (size * size) as usize;
-    let mut chw = vec![0u8; 3 * plane];
-    for (i, px) in hwc.chunks_exact(3).enumerate() {
-        // BGR → RGB planes.
-        chw[i] = px[2];
-        chw[plane + i] = px[1];
-        chw[2 * plane + i] = px[0];
+    let mut chw = Vec::with_capacity(3 * plane);
+    for c in [2, 1, 0] {
+        let m = bgr_planes.get(c).map_err(cv)?;
+        chw.extend_from_slice(m.data_bytes().map_err(cv)?);
     }
     Ok(chw)
 }
