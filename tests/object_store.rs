@@ -45,7 +45,8 @@ fn free_port() -> u16 {
 struct S3Server {
     child: Child,
     s3_port: u16,
-    _data: tempfile::TempDir,
+    /// Its configuration, store and log (`weed.log`), and the readiness probe's empty folder.
+    data: tempfile::TempDir,
 }
 
 impl S3Server {
@@ -62,6 +63,7 @@ impl S3Server {
             .to_string(),
         )
         .unwrap();
+        let log = std::fs::File::create(data.path().join("weed.log")).unwrap();
         let s3_port = free_port();
         let port = |name: &str| format!("-{name}={}", free_port());
         let child = Command::new(weed())
@@ -88,30 +90,49 @@ impl S3Server {
             ])
             .arg(format!("-s3.config={}", config.display()))
             .arg(format!("-bucket={BUCKET}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
+            .stdout(Stdio::from(log.try_clone().unwrap()))
+            .stderr(Stdio::from(log))
             .spawn()
             .unwrap();
         let server = Self {
             child,
             s3_port,
-            _data: data,
+            data,
         };
-        // Ready when a catalog command reaches the bucket and finds no catalog there.
+        // Ready when it takes writes, not only reads: an ingest of an empty folder creates the
+        // probe catalog's tables (then finds no sessions). A read of a missing object is
+        // answered before the volume server takes writes.
+        let empty = server.data.path().join("empty");
+        std::fs::create_dir(&empty).unwrap();
         let start = Instant::now();
         loop {
-            let out = server.mumi(&["catalog", "--catalog", &server.url("probe"), "ls"]);
+            let probe = [
+                "ingest",
+                "--catalog",
+                &server.url("probe"),
+                &empty.display().to_string(),
+            ];
+            let out = server.mumi(&probe);
             let err = String::from_utf8_lossy(&out.stderr);
-            if err.contains("no catalog at") {
+            if err.contains("no sessions under") {
                 break;
             }
             assert!(
-                start.elapsed() < Duration::from_secs(60),
-                "SeaweedFS did not come up in 60 s: {err}"
+                start.elapsed() < Duration::from_secs(180),
+                "SeaweedFS took no writes in 180 s: {err}\n{}",
+                server.log_tail()
             );
             std::thread::sleep(Duration::from_millis(250));
         }
         server
+    }
+
+    /// The last lines SeaweedFS wrote, for a failure's message.
+    fn log_tail(&self) -> String {
+        let text = std::fs::read_to_string(self.data.path().join("weed.log")).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        let tail = lines[lines.len().saturating_sub(30)..].join("\n");
+        format!("SeaweedFS's log, its last lines:\n{tail}")
     }
 
     /// `s3://BUCKET/prefix`.
@@ -145,7 +166,11 @@ impl S3Server {
     }
 
     fn ok(&self, args: &[&str]) -> String {
-        common::succeeded(args, self.mumi(args))
+        let out = self.mumi(args);
+        if !out.status.success() {
+            eprintln!("{}", self.log_tail());
+        }
+        common::succeeded(args, out)
     }
 }
 
@@ -217,8 +242,9 @@ fn four_workers_ingest_into_an_s3_catalog_and_training_from_it_matches_a_local_c
         let out = w.wait_with_output().unwrap();
         assert!(
             out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+            "{}\n{}",
+            String::from_utf8_lossy(&out.stderr),
+            server.log_tail()
         );
         written += count_before(&String::from_utf8_lossy(&out.stdout), " written");
     }

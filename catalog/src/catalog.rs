@@ -20,7 +20,7 @@ use crate::schema::{
     ColumnType, TableSpec, Value, frames_spec, label_sets_spec, labels_spec, sessions_spec,
     snapshots_spec,
 };
-use crate::store::{Held, Location, WriterLock, lock_body};
+use crate::store::{Held, Location, REMOTE_LOCK_LOST_PUTS_MAX, WriterLock, lock_body};
 use crate::{Error, Result};
 
 /// A table's version.
@@ -558,18 +558,24 @@ impl Catalog {
     fn remote_lock(&self, what: &str) -> Result<WriterLock<'_>> {
         let rel = format!("_locks/{what}.lock");
         let mut wait_ms = 20u64;
+        let mut lost = 0u32;
         self.rt.block_on(async {
             loop {
-                if self.location.create(&rel, lock_body(what)).await? {
+                let body = lock_body(what);
+                let put = self.location.create(&rel, body.clone()).await;
+                if self.settle_lock_put(&rel, put, &body, &mut lost).await? {
                     return Ok(());
                 }
                 let held: Option<Held> = self.location.held(&rel).await?;
                 if let Some(h) = held
                     && h.expired()
-                    && self.location.replace(&rel, &h, lock_body(what)).await?
                 {
-                    tracing::warn!(lock = %rel, "took over a writer lock past its lease");
-                    return Ok(());
+                    let body = lock_body(what);
+                    let put = self.location.replace(&rel, &h, body.clone()).await;
+                    if self.settle_lock_put(&rel, put, &body, &mut lost).await? {
+                        tracing::warn!(lock = %rel, "took over a writer lock past its lease");
+                        return Ok(());
+                    }
                 }
                 // Jittered back-off, up to a second.
                 let jitter = u64::from(std::process::id()) % 17 + (now_ms() as u64 % 13);
@@ -578,6 +584,32 @@ impl Catalog {
             }
         })?;
         Ok(WriterLock::Remote { catalog: self, rel })
+    }
+
+    /// A lock put's answer (`true`: this attempt holds the lock), or, when the answer was
+    /// lost, whether the object now holds this attempt's `body` (the put landed) or not
+    /// (another holds the lock, or it is still free: the caller tries again). More than
+    /// [`REMOTE_LOCK_LOST_PUTS_MAX`] lost answers end it with the last one's error.
+    async fn settle_lock_put(
+        &self,
+        rel: &str,
+        put: Result<bool>,
+        body: &[u8],
+        lost: &mut u32,
+    ) -> Result<bool> {
+        let e = match put {
+            Ok(won) => return Ok(won),
+            Err(e) => e,
+        };
+        if self.location.holds(rel, body).await? {
+            return Ok(true);
+        }
+        *lost += 1;
+        if *lost > REMOTE_LOCK_LOST_PUTS_MAX {
+            return Err(e);
+        }
+        tracing::warn!(lock = %rel, error = %e, "a writer-lock put lost its answer and did not land; trying again");
+        Ok(false)
     }
 
     /// Appends sessions with their frames. Sessions whose id is already in the catalog are
@@ -1589,5 +1621,149 @@ mod tests {
         let rows = fresh.labels(&At::Latest, "new").unwrap();
         assert_eq!(rows.column("stats").unwrap().null_count(), 3);
         assert_eq!(fresh.label_set(&At::Latest, "new").unwrap(), new);
+    }
+
+    /// What the lossy store does with the next conditional put.
+    #[derive(Clone, Copy, Debug)]
+    enum Fate {
+        /// The put lands, but its answer is lost (a timeout after the server wrote it).
+        LandsAnswerLost,
+        /// The put never reaches the server (a dropped connection).
+        Lost,
+    }
+
+    /// An in-memory bucket whose next puts meet the scripted fates, then behave.
+    #[derive(Debug)]
+    struct Lossy {
+        inner: object_store::memory::InMemory,
+        fates: std::sync::Mutex<std::collections::VecDeque<Fate>>,
+    }
+
+    impl std::fmt::Display for Lossy {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "Lossy({})", self.inner)
+        }
+    }
+
+    fn lost_answer() -> object_store::Error {
+        object_store::Error::Generic {
+            store: "Lossy",
+            source: "error sending request (timed out)".into(),
+        }
+    }
+
+    #[async_trait::async_trait]
+    impl object_store::ObjectStore for Lossy {
+        async fn put_opts(
+            &self,
+            location: &object_store::path::Path,
+            payload: object_store::PutPayload,
+            opts: object_store::PutOptions,
+        ) -> object_store::Result<object_store::PutResult> {
+            let fate = self.fates.lock().unwrap().pop_front();
+            match fate {
+                None => self.inner.put_opts(location, payload, opts).await,
+                Some(Fate::LandsAnswerLost) => {
+                    self.inner.put_opts(location, payload, opts).await?;
+                    Err(lost_answer())
+                }
+                Some(Fate::Lost) => Err(lost_answer()),
+            }
+        }
+        async fn put_multipart_opts(
+            &self,
+            location: &object_store::path::Path,
+            opts: object_store::PutMultipartOptions,
+        ) -> object_store::Result<Box<dyn object_store::MultipartUpload>> {
+            self.inner.put_multipart_opts(location, opts).await
+        }
+        async fn get_opts(
+            &self,
+            location: &object_store::path::Path,
+            options: object_store::GetOptions,
+        ) -> object_store::Result<object_store::GetResult> {
+            self.inner.get_opts(location, options).await
+        }
+        fn delete_stream(
+            &self,
+            locations: futures::stream::BoxStream<
+                'static,
+                object_store::Result<object_store::path::Path>,
+            >,
+        ) -> futures::stream::BoxStream<'static, object_store::Result<object_store::path::Path>>
+        {
+            self.inner.delete_stream(locations)
+        }
+        fn list(
+            &self,
+            prefix: Option<&object_store::path::Path>,
+        ) -> futures::stream::BoxStream<'static, object_store::Result<object_store::ObjectMeta>>
+        {
+            self.inner.list(prefix)
+        }
+        async fn list_with_delimiter(
+            &self,
+            prefix: Option<&object_store::path::Path>,
+        ) -> object_store::Result<object_store::ListResult> {
+            self.inner.list_with_delimiter(prefix).await
+        }
+        async fn copy_opts(
+            &self,
+            from: &object_store::path::Path,
+            to: &object_store::path::Path,
+            options: object_store::CopyOptions,
+        ) -> object_store::Result<()> {
+            self.inner.copy_opts(from, to, options).await
+        }
+    }
+
+    /// A catalog handle on `s3://b/lab/` over a lossy in-memory bucket (only its lock is used).
+    fn lossy_catalog(fates: &[Fate]) -> Catalog {
+        let store = Lossy {
+            inner: object_store::memory::InMemory::new(),
+            fates: std::sync::Mutex::new(fates.iter().copied().collect()),
+        };
+        Catalog {
+            root: PathBuf::from("s3://b/lab"),
+            location: Location::S3 {
+                url: url::Url::parse("s3://b/lab/").unwrap(),
+                store: std::sync::Arc::new(store),
+                prefix: object_store::path::Path::from("lab"),
+            },
+            rt: tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .unwrap(),
+        }
+    }
+
+    /// A conditional lock put is not retried by the object-store client when its answer is
+    /// lost, since a repeat would meet its own object: the lock reads it back. A put that
+    /// landed is the lock (taken once, released on drop, free again after); one that did not
+    /// land is tried again; too many lost answers end with the error, naming the lock object.
+    #[test]
+    fn a_lock_put_whose_answer_was_lost_is_read_back_not_waited_on_forever() {
+        let rel = "_locks/sessions.lock";
+        let landed = lossy_catalog(&[Fate::LandsAnswerLost]);
+        {
+            let _lock = landed.writer_lock("sessions").unwrap();
+            assert!(landed.rt.block_on(landed.location.exists(rel)).unwrap());
+        }
+        assert!(!landed.rt.block_on(landed.location.exists(rel)).unwrap());
+        drop(landed.writer_lock("sessions").unwrap());
+
+        let retried = lossy_catalog(&[Fate::Lost, Fate::Lost, Fate::LandsAnswerLost]);
+        drop(retried.writer_lock("sessions").unwrap());
+
+        let max = REMOTE_LOCK_LOST_PUTS_MAX as usize;
+        let hopeless = lossy_catalog(&vec![Fate::Lost; max + 1]);
+        let err = hopeless.writer_lock("sessions").err().expect("gave up");
+        let source = std::error::Error::source(&err).map(ToString::to_string);
+        let text = format!("{err}: {}", source.unwrap_or_default());
+        assert!(text.contains("s3://b/lab/_locks/sessions.lock"), "{text}");
+        assert!(text.contains("error sending request"), "{text}");
+        // One more lost answer would have been one fewer than it gives up after.
+        let almost = lossy_catalog(&vec![Fate::Lost; max]);
+        drop(almost.writer_lock("sessions").unwrap());
     }
 }

@@ -338,6 +338,21 @@ impl Location {
         }
     }
 
+    /// Whether the object `rel` holds exactly `body`: after a conditional put whose answer was
+    /// lost (a timeout or a dropped connection, which the object-store client does not retry
+    /// for a conditional put, since a repeat would meet its own object), this says whether it
+    /// landed. `false` when the object is absent. S3 only.
+    pub(crate) async fn holds(&self, rel: &str, body: &[u8]) -> Result<bool> {
+        let Location::S3 { store, prefix, url } = self else {
+            return Ok(false);
+        };
+        match store.get(&Self::key(prefix, rel)).await {
+            Ok(got) => Ok(got.bytes().await.map_err(|e| object_error(url, rel, e))? == body),
+            Err(object_store::Error::NotFound { .. }) => Ok(false),
+            Err(e) => Err(object_error(url, rel, e)),
+        }
+    }
+
     /// Deletes the object `rel` (nothing if it is gone). S3 only.
     pub(crate) async fn delete(&self, rel: &str) -> Result<()> {
         let Location::S3 { store, prefix, url } = self else {
@@ -479,6 +494,10 @@ fn object_error(url: &url::Url, rel: &str, e: object_store::Error) -> Error {
 /// taken to have died), s. A catalog commit takes seconds.
 pub const REMOTE_LOCK_LEASE_S: u64 = 120;
 
+/// How many conditional puts of one lock may lose their answer (a timeout, a dropped
+/// connection) before taking the lock fails with the last one's error.
+pub(crate) const REMOTE_LOCK_LOST_PUTS_MAX: u32 = 4;
+
 /// A writer lock, held until dropped: an advisory file lock on a local catalog, a lock
 /// object created by a conditional put on object storage (deleted on drop; taken over by a
 /// conditional overwrite once older than [`REMOTE_LOCK_LEASE_S`]).
@@ -504,12 +523,16 @@ impl Drop for WriterLock<'_> {
     }
 }
 
-/// What a remote lock object says: who holds it, since when.
+/// What a remote lock object says: who holds it, since when, and which attempt of this
+/// process wrote it (so that a process can tell its own put from any other when it reads the
+/// object back).
 pub(crate) fn lock_body(what: &str) -> Vec<u8> {
+    static ATTEMPT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let host = std::env::var("HOSTNAME").unwrap_or_default();
     serde_json::json!({
         "lock": what,
         "holder": format!("{host}:{}", std::process::id()),
+        "attempt": ATTEMPT.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
         "at_ms": crate::now_ms(),
     })
     .to_string()
