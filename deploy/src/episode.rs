@@ -96,6 +96,11 @@ pub struct EpisodeSummary {
     pub goals: Vec<GoalStatus>,
     /// Why it failed, naming the first sub-goal missed (`None` on success).
     pub failure: Option<String>,
+    /// The true base pose at the start, `G`: x, y (m), heading (rad). Simulated robots only
+    /// (hardware: `None`): a trial's start is drawn within 10 cm / ±15° of the nominal, and a
+    /// failure can be read against where it began.
+    #[serde(default)]
+    pub start_base: Option<[f64; 3]>,
 }
 
 impl EpisodeSummary {
@@ -473,6 +478,7 @@ fn summary(
         }
         .into(),
         failure: failure_of(outcome, &goals),
+        start_base: None,
         goals,
     }
 }
@@ -483,6 +489,8 @@ struct Loop<'a> {
     variant: Variant,
     mount: Mount,
     start: RobotState,
+    /// The true base pose at the start (simulated robots).
+    start_base: Option<[f64; 3]>,
     prev: Option<State>,
     overhead_ms: Vec<f64>,
     /// A splice's rolled-out chunk, reported after its first dispatch.
@@ -498,16 +506,21 @@ impl<'a> Loop<'a> {
         observe: &'a mut dyn FnMut(&DeployEvent),
     ) -> Result<Self, Error> {
         let start = robot.state()?;
+        let world = robot.world();
+        let start_base = world
+            .as_ref()
+            .map(|w| [w.base.x_m, w.base.y_m, w.base.yaw_rad]);
         observe(&DeployEvent::Start {
             odom_start: start.base,
             variant,
-            world: robot.world().map(Box::new),
+            world: world.map(Box::new),
         });
         Ok(Self {
             ex: Executor::new(cfg, variant),
             variant,
             mount: cfg.mount.clone(),
             start,
+            start_base,
             prev: None,
             overhead_ms: Vec::new(),
             unreported: None,
@@ -580,16 +593,19 @@ impl<'a> Loop<'a> {
         periods_ms: &[f64],
     ) -> EpisodeSummary {
         let nominal_ms = self.ex.config().dt_s() * 1e3;
-        summary(
-            &self.ex,
-            outcome,
-            robot.world().map(|w| w.goals).unwrap_or_default(),
-            duration_s,
-            misses,
-            periods_ms,
-            &self.overhead_ms,
-            nominal_ms,
-        )
+        EpisodeSummary {
+            start_base: self.start_base,
+            ..summary(
+                &self.ex,
+                outcome,
+                robot.world().map(|w| w.goals).unwrap_or_default(),
+                duration_s,
+                misses,
+                periods_ms,
+                &self.overhead_ms,
+                nominal_ms,
+            )
+        }
     }
 }
 
@@ -926,6 +942,7 @@ mod tests {
                 outcome: if success { "success" } else { "timed_out" }.into(),
                 goals,
                 failure: None,
+                start_base: None,
             }
         };
         // The first closed 3 cm above where the arm was commanded: a lag of 3 cm.

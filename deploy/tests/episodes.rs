@@ -161,6 +161,42 @@ fn the_same_seed_gives_the_same_episode_twice() {
     assert_ne!(a, c);
 }
 
+/// A summary records where the robot truly began: with the paper's start jitter, within
+/// 10 cm and ±15° of the same scene's unjittered start, and elsewhere for another seed.
+#[test]
+fn a_summary_records_the_true_start() {
+    let start = |seed: u64, cfg: &SimRobotConfig| -> [f64; 3] {
+        let rig = RigConfig::default();
+        let mut robot = SimBackend::trial(Task::TurnOffTheLight, seed, &rig, cfg, 0.033).unwrap();
+        let mut source = Forward {
+            variant: Variant::Chest,
+            seen: Vec::new(),
+        };
+        let summary = run_simulated(
+            &mut robot,
+            &mut source,
+            &RobotConfig::default(),
+            0.3,
+            &mut |_| {},
+        )
+        .unwrap();
+        summary
+            .start_base
+            .expect("a simulated robot knows its start")
+    };
+    let jittered = SimRobotConfig::default();
+    let nominal = start(1, &still());
+    let drawn = start(1, &jittered);
+    let moved_m = (drawn[0] - nominal[0]).hypot(drawn[1] - nominal[1]);
+    let turned_deg = (drawn[2] - nominal[2]).to_degrees().abs();
+    assert!(moved_m > 1e-4 && moved_m <= 0.10 + 1e-9, "{moved_m} m");
+    assert!(
+        turned_deg > 1e-3 && turned_deg <= 15.0 + 1e-9,
+        "{turned_deg}°"
+    );
+    assert_ne!(drawn, start(2, &jittered));
+}
+
 /// Moves the hand 1 cm forward per step whatever it observes (a policy that follows the
 /// task's phases rather than servoing); records the hand it was shown.
 struct Reach {
