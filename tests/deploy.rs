@@ -153,6 +153,34 @@ fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
     let l = json(Path::new(&learned));
     assert!(l["episodes"][0]["splices"].as_u64().unwrap() >= 3, "{l}");
 
+    // The run in an ensemble with itself (two members, two noises); a member that is not
+    // a run is named.
+    let ensemble = |member: &str| {
+        run(&[
+            "deploy",
+            "sim",
+            "--run",
+            &run_dir,
+            "--ensemble",
+            member,
+            "--task",
+            "turn_off_the_light",
+            "--max-s",
+            "3",
+            "--latency-ms",
+            "142",
+        ])
+    };
+    let out = ensemble(&run_dir);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{text}{e}");
+    assert!(text.contains("an ensemble of 2 runs"), "{text}");
+    let out = ensemble("/nonexistent/member");
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("/nonexistent/member"), "{e}");
+
     // The run as a shadow beside the replay: asked every observation, never executed, its
     // errors against the replay's chunks in the summary.
     let shadowed = p("shadow.json");

@@ -38,9 +38,11 @@ pub trait ChunkSource: Send {
     fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error>;
 }
 
-/// A trained run.
+/// A trained run, or an ensemble of runs trained on the same labels (another seed, say).
 pub struct LearnedPolicy {
     policy: Policy,
+    /// Further runs' policies: each samples its own chunk, and the chunk executed is the mean.
+    members: Vec<Policy>,
     latency_s: Option<f64>,
     variant: Variant,
 }
@@ -51,9 +53,54 @@ impl LearnedPolicy {
     pub fn new(policy: Policy, latency_s: Option<f64>, variant: Variant) -> Self {
         Self {
             policy,
+            members: Vec::new(),
             latency_s,
             variant,
         }
+    }
+
+    /// Adds the policy of another run (from run folder `run`, loaded as `cfg` deploys it) to
+    /// an ensemble: every observation, each member samples its chunk (its draws reduced by
+    /// its consensus) and the chunk executed is their mean, action by action in the codec's
+    /// 11 numbers (the quaternion renormalised). Trainings of one recipe differ from seed to
+    /// seed; their mean keeps what they agree on. The members run one after another, so the
+    /// measured network time is their sum. Refused when the run's labels are of another
+    /// variant or its chunks of another length.
+    pub fn with_member(
+        mut self,
+        run: &Path,
+        policy: Policy,
+        cfg: &RobotConfig,
+    ) -> Result<Self, Error> {
+        let other = Self::of_run(run, policy, self.latency_s, cfg)?;
+        let horizon = |p: &Policy| p.config().policy.horizon;
+        let reason = if other.variant != self.variant {
+            Some(format!(
+                "trained on {:?} labels, the ensemble's first run on {:?}",
+                other.variant, self.variant
+            ))
+        } else if horizon(&other.policy) != horizon(&self.policy) {
+            Some(format!(
+                "its chunks are {} actions long, the ensemble's first run's {}",
+                horizon(&other.policy),
+                horizon(&self.policy)
+            ))
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
+            return Err(Error::Run {
+                run: run.to_path_buf(),
+                reason,
+            });
+        }
+        self.members.push(other.policy);
+        Ok(self)
+    }
+
+    /// Runs in the ensemble (1: a single run).
+    pub fn ensemble_size(&self) -> usize {
+        1 + self.members.len()
     }
 
     /// `policy`, loaded from run folder `run`, as `cfg` deploys it: with the variant of the
@@ -99,6 +146,10 @@ impl ChunkSource for LearnedPolicy {
 
     fn reset(&mut self, seed: u64) {
         self.policy.seed(seed);
+        // Each member its own noise: the same seed would draw the same noise in every one.
+        for (k, m) in self.members.iter().enumerate() {
+            m.seed(seed ^ (ENSEMBLE_SEED_SALT.wrapping_mul(k as u64 + 1)));
+        }
     }
 
     fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error> {
@@ -107,16 +158,48 @@ impl ChunkSource for LearnedPolicy {
                 reason: "the learned policy needs images; the robot gave none".into(),
             });
         };
-        let t = Instant::now();
-        let p = self.policy.predict(&Observation {
+        let observation = Observation {
             chest_jpeg: chest,
             hand_jpeg: hand,
             state: obs.state,
             delta_state: obs.delta_state,
-        })?;
+        };
+        let t = Instant::now();
+        let first = self.policy.predict(&observation)?.actions;
+        let actions = if self.members.is_empty() {
+            first
+        } else {
+            let mut chunks = vec![first];
+            for m in &self.members {
+                chunks.push(m.predict(&observation)?.actions);
+            }
+            mean_chunk(&chunks)
+        };
         let measured = t.elapsed().as_secs_f64();
-        Ok((p.actions, self.latency_s.unwrap_or(measured)))
+        Ok((actions, self.latency_s.unwrap_or(measured)))
     }
+}
+
+/// Mixed into an ensemble member's episode seed (times its index), so members draw apart.
+const ENSEMBLE_SEED_SALT: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// The mean of chunks, action by action in the codec's 11 numbers (the quaternion
+/// renormalised; a rotation increment keeps `w ≥ 0`, so the halves of the double cover do
+/// not cancel), as long as the shortest.
+fn mean_chunk(chunks: &[Vec<Action>]) -> Vec<Action> {
+    let n = chunks.iter().map(Vec::len).min().unwrap_or(0);
+    (0..n)
+        .map(|i| {
+            let mut sum = [0.0; DIM];
+            for c in chunks {
+                for (s, v) in sum.iter_mut().zip(c[i].to_vec()) {
+                    *s += v;
+                }
+            }
+            let mean: Vec<f64> = sum.iter().map(|s| s / chunks.len() as f64).collect();
+            Action::from_slice(&mean).unwrap_or(chunks[0][i])
+        })
+        .collect()
 }
 
 /// A session's own labels served as chunks by time. With the session's states, the chunk
@@ -410,6 +493,37 @@ mod tests {
     use super::*;
     use mumi_kinematics::Se2;
     use nalgebra::{UnitQuaternion, Vector3};
+
+    /// An ensemble's chunk is its members' mean: base, hand, gripper, and the rotation halfway
+    /// (a unit quaternion); as long as the shortest member's.
+    #[test]
+    fn an_ensembles_chunk_is_the_mean_of_its_members() {
+        let turn = |deg: f64| UnitQuaternion::from_euler_angles(0.0, 0.0, deg.to_radians());
+        let a = Action {
+            base: Se2::new(0.02, 0.0, 0.10),
+            dp_m: Vector3::new(0.01, 0.0, -0.02),
+            dq: turn(10.0),
+            gripper: 1.0,
+        };
+        let b = Action {
+            base: Se2::new(0.00, 0.01, 0.00),
+            dp_m: Vector3::new(0.03, 0.02, 0.0),
+            dq: turn(0.0),
+            gripper: 0.0,
+        };
+        let mean = mean_chunk(&[vec![a; 16], vec![b; 12]]);
+        assert_eq!(mean.len(), 12);
+        let m = mean[11];
+        assert!((m.base.x_m - 0.01).abs() < 1e-12 && (m.base.y_m - 0.005).abs() < 1e-12);
+        assert!((m.base.yaw_rad - 0.05).abs() < 1e-12);
+        assert!((m.dp_m - Vector3::new(0.02, 0.01, -0.01)).norm() < 1e-12);
+        assert!((m.gripper - 0.5).abs() < 1e-12);
+        assert!(
+            (m.dq.angle().to_degrees() - 5.0).abs() < 1e-6,
+            "{}",
+            m.dq.angle()
+        );
+    }
 
     #[test]
     fn replay_serves_chunks_by_time_and_pads_with_hold() {

@@ -36,6 +36,11 @@ struct PolicyArgs {
     /// A trained run folder.
     #[arg(long, conflicts_with = "policy")]
     run: Option<PathBuf>,
+    /// A further trained run in an ensemble with --run (repeat for more): each run samples
+    /// its chunk every observation and the mean is executed. Runs of one recipe trained with
+    /// other seeds differ; their mean keeps what they agree on.
+    #[arg(long, requires = "run")]
+    ensemble: Vec<PathBuf>,
     /// `replay:SESSION`: a catalog session replayed in its own scene through its recorded
     /// states (SESSION: its id or a unique prefix); `replay:all`: every accepted session of
     /// the label set (of --task, when given), one episode each.
@@ -115,6 +120,11 @@ struct RobotArgs {
     /// A trained run folder.
     #[arg(long)]
     run: PathBuf,
+    /// A further trained run in an ensemble with --run (repeat for more): each run samples
+    /// its chunk every observation and the mean is executed. Runs of one recipe trained with
+    /// other seeds differ; their mean keeps what they agree on.
+    #[arg(long, requires = "run")]
+    ensemble: Vec<PathBuf>,
     /// The base's CAN interface (500 kbit/s).
     #[arg(long)]
     base_can: String,
@@ -255,16 +265,24 @@ fn robot_config_with(
     Ok(cfg)
 }
 
-/// The learned policy of `run`, loaded as `network` says; with `network_s`, its chunks take
-/// that long (its own measured time otherwise).
+/// The learned policy of `run`, in an ensemble with the runs of `ensemble`, each loaded as
+/// `network` says; with `network_s`, its chunks take that long (its own measured time
+/// otherwise).
 fn learned(
     run: &Path,
+    ensemble: &[PathBuf],
     network: &NetworkArgs,
     network_s: Option<f64>,
     cfg: &RobotConfig,
 ) -> anyhow::Result<LearnedPolicy> {
-    LearnedPolicy::of_run(run, network.load(run)?, network_s, cfg)
-        .with_context(|| format!("deploying run {run:?}"))
+    let mut policy = LearnedPolicy::of_run(run, network.load(run)?, network_s, cfg)
+        .with_context(|| format!("deploying run {run:?}"))?;
+    for member in ensemble {
+        policy = policy
+            .with_member(member, network.load(member)?, cfg)
+            .with_context(|| format!("deploying run {member:?} in an ensemble with {run:?}"))?;
+    }
+    Ok(policy)
 }
 
 fn print_episode(i: usize, what: &str, s: &EpisodeSummary) {
@@ -330,7 +348,14 @@ fn trials_of_run(
     };
     *rig = rig_of_run(&info);
     let network_s = p.latency_ms.map(|_| cfg.latency.network_s);
-    let policy = learned(run, &p.network, network_s, cfg)?;
+    let policy = learned(run, &p.ensemble, &p.network, network_s, cfg)?;
+    if policy.ensemble_size() > 1 {
+        println!(
+            "an ensemble of {} runs: {run:?} and {:?}; the mean of their chunks is executed",
+            policy.ensemble_size(),
+            p.ensemble
+        );
+    }
     let planned = plan_trials(task, a.episodes, a.seed);
     let run = run.to_path_buf();
     let policy = Box::new(policy);
@@ -416,7 +441,13 @@ fn run_episode(
             (Some(r), _) => Box::new(r),
             (None, Episodes::Learned { run, policy }) => {
                 let p = &a.policy;
-                Box::new(learned(run, &p.network, policy.network_s(), cfg)?)
+                Box::new(learned(
+                    run,
+                    &p.ensemble,
+                    &p.network,
+                    policy.network_s(),
+                    cfg,
+                )?)
             }
             (None, Episodes::Replay { .. }) => bail!("nothing to deploy"),
         };
@@ -453,7 +484,7 @@ fn shadow_of(
     cfg: &RobotConfig,
 ) -> anyhow::Result<(Shadow, RigConfig)> {
     let info = RunInfo::read(run).with_context(|| format!("reading run {run:?}"))?;
-    let policy = Box::new(learned(run, network, None, cfg)?);
+    let policy = Box::new(learned(run, &[], network, None, cfg)?);
     let shadow = Shadow {
         policy,
         label_set: info.data.label_set.clone(),
@@ -607,7 +638,7 @@ fn run_on_robot(
     a: &RobotArgs,
     cfg: &RobotConfig,
 ) -> anyhow::Result<EpisodeSummary> {
-    let source = learned(&a.run, &a.network, None, cfg)?;
+    let source = learned(&a.run, &a.ensemble, &a.network, None, cfg)?;
     let s = mumi_deploy::run_realtime(robot, Box::new(source), cfg, a.max_s, estop(), &mut |_| {})?;
     robot.emergency_stop()?;
     print_episode(0, a.task.name(), &s);
