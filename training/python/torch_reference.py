@@ -236,6 +236,9 @@ class Policy(nn.Module):
             state[:, :3] = 0
         if not self.p["delta_state_input"]:
             delta = torch.zeros_like(delta)
+        elif not self.p.get("delta_state_base_input", True):
+            delta = delta.clone()
+            delta[:, :3] = 0
         return torch.cat([f[:b], f[b:], state, delta], 1)
 
     def sample(self, cond, noise):

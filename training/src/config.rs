@@ -48,6 +48,14 @@ pub struct PolicyConfig {
     /// paper's observation).
     #[serde(default = "yes")]
     pub delta_state_input: bool,
+    /// Whether the base part of `Δs_{t-1}` (its first three entries: the base's last
+    /// increment, m and rad in the base frame) is an input, when `delta_state_input` is. The
+    /// demonstrations' in-place turn is one bell-shaped profile, so the last turn increment
+    /// says how far the turn has gone, and a lagging base reads as a turn that is ending
+    /// (BENCHMARKS.md: the book's turn 14° short with it, on its heading without `Δs_{t-1}`).
+    /// Default true (the paper's observation).
+    #[serde(default = "yes")]
+    pub delta_state_base_input: bool,
     /// The model: `diffusion` (the paper's) or `act` (the baseline). Default diffusion.
     pub model: ModelKind,
     /// ACT's settings (with `model = "act"`).
@@ -72,14 +80,20 @@ impl PolicyConfig {
         state * keep
     }
 
-    /// `Δs_{t-1}` as the network takes it: zeroed when it is not an input.
+    /// `Δs_{t-1}` as the network takes it: zeroed when it is not an input, its base part
+    /// zeroed when that is not.
     pub fn delta_state_input(&self, delta_state: &Tensor) -> Tensor {
         let d = delta_state.to_kind(Kind::Float);
-        if self.delta_state_input {
-            d
-        } else {
-            d.zeros_like()
+        if !self.delta_state_input {
+            return d.zeros_like();
         }
+        if self.delta_state_base_input {
+            return d;
+        }
+        let dim = d.size().last().copied().unwrap_or(0);
+        let keep = Tensor::ones([dim], (Kind::Float, d.device()));
+        let _ = keep.narrow(0, 0, 3.min(dim)).fill_(0.0);
+        d * keep
     }
 
     /// The encoder's shape.
@@ -104,6 +118,7 @@ impl Default for PolicyConfig {
             encoder_pooling: Pooling::Avg,
             state_base_input: true,
             delta_state_input: true,
+            delta_state_base_input: true,
             model: ModelKind::Diffusion,
             act: ActConfig::default(),
         }
@@ -484,6 +499,23 @@ mod tests {
         assert_relative_eq!(e.decay(1), 1.0 - 2f64.powf(-0.75), epsilon = 1e-12);
         assert!(e.decay(100) < e.decay(1000));
         assert_eq!(e.decay(100_000_000), 0.9999);
+    }
+
+    #[test]
+    fn the_input_masks_zero_what_is_not_an_input() {
+        let d = Tensor::from_slice(&[1f32, 2., 3., 4., 5.]).view([1, 5]);
+        let values = |t: Tensor| Vec::<f32>::try_from(t.view([-1])).unwrap();
+        let mut c = PolicyConfig::default();
+        assert_eq!(values(c.delta_state_input(&d)), [1., 2., 3., 4., 5.]);
+        c.delta_state_base_input = false;
+        assert_eq!(values(c.delta_state_input(&d)), [0., 0., 0., 4., 5.]);
+        c.delta_state_input = false;
+        assert_eq!(values(c.delta_state_input(&d)), [0.; 5]);
+        c.state_base_input = false;
+        assert_eq!(values(c.state_input(&d)), [0., 0., 0., 4., 5.]);
+        // Runs written before the field read as they were trained.
+        let old: PolicyConfig = toml::from_str("delta_state_input = true").unwrap();
+        assert!(old.delta_state_base_input);
     }
 
     #[test]
