@@ -66,18 +66,25 @@ fn yes() -> bool {
     true
 }
 
+/// `v` (a state or state increment, f32, base first) with its base part — the first three
+/// entries of the last axis: x, y in m and heading in rad — zeroed.
+fn without_base(v: Tensor) -> Tensor {
+    let dim = v.size().last().copied().unwrap_or(0);
+    let keep = Tensor::ones([dim], (Kind::Float, v.device()));
+    let _ = keep.narrow(0, 0, 3.min(dim)).fill_(0.0);
+    v * keep
+}
+
 impl PolicyConfig {
     /// `s_t` as the network takes it: the normalised state with the base pose zeroed when it
     /// is not an input.
     pub fn state_input(&self, state: &Tensor) -> Tensor {
         let state = state.to_kind(Kind::Float);
         if self.state_base_input {
-            return state;
+            state
+        } else {
+            without_base(state)
         }
-        let dim = state.size().last().copied().unwrap_or(0);
-        let keep = Tensor::ones([dim], (Kind::Float, state.device()));
-        let _ = keep.narrow(0, 0, 3.min(dim)).fill_(0.0);
-        state * keep
     }
 
     /// `Δs_{t-1}` as the network takes it: zeroed when it is not an input, its base part
@@ -88,12 +95,10 @@ impl PolicyConfig {
             return d.zeros_like();
         }
         if self.delta_state_base_input {
-            return d;
+            d
+        } else {
+            without_base(d)
         }
-        let dim = d.size().last().copied().unwrap_or(0);
-        let keep = Tensor::ones([dim], (Kind::Float, d.device()));
-        let _ = keep.narrow(0, 0, 3.min(dim)).fill_(0.0);
-        d * keep
     }
 
     /// The encoder's shape.
