@@ -244,6 +244,12 @@ pub struct TrainConfig {
     /// Share of sessions held out for validation (at least one when there are two; 0 holds
     /// none out). Default 0.1.
     pub val_fraction: f64,
+    /// Share of training samples whose `Δs_{t-1}` is dropped (zeroed as the input mask
+    /// zeroes it), drawn per sample from the step's seed stream; validation and deployment
+    /// always see it. ChauffeurNet's "past motion dropout" (Bansal et al. 2018) against the
+    /// copycat problem: a network that cannot always read the last step's motion has to read
+    /// the phase of the task from the images too. In 0..=1. Default 0 (the paper's).
+    pub delta_state_dropout: f64,
     /// The network.
     pub policy: PolicyConfig,
 }
@@ -263,6 +269,7 @@ impl Default for TrainConfig {
             image_resize: 240,
             image_crop: 224,
             val_fraction: 0.1,
+            delta_state_dropout: 0.0,
             policy: PolicyConfig::default(),
         }
     }
@@ -436,6 +443,15 @@ impl TrainConfig {
                 path: path.to_path_buf(),
             });
         }
+        if !(0.0..=1.0).contains(&cfg.delta_state_dropout) {
+            return Err(ConfigError::Parse {
+                reason: format!(
+                    "delta_state_dropout {} must lie in 0..=1",
+                    cfg.delta_state_dropout
+                ),
+                path: path.to_path_buf(),
+            });
+        }
         Ok(cfg)
     }
 
@@ -535,6 +551,11 @@ mod tests {
         std::fs::write(&p, "epoch = 3\n").unwrap();
         let err = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(err.contains("epoch") && err.contains("train.toml"), "{err}");
+        std::fs::write(&p, "delta_state_dropout = 0.5\n").unwrap();
+        assert_eq!(TrainConfig::from_file(&p).unwrap().delta_state_dropout, 0.5);
+        std::fs::write(&p, "delta_state_dropout = 1.5\n").unwrap();
+        let err = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(err.contains("delta_state_dropout 1.5"), "{err}");
         assert_eq!(Preset::Tiny.config().image_crop, 64);
         // The closed-loop recipe: a step budget, whole 64² images, spatial keypoints.
         let sim = Preset::Sim.config();

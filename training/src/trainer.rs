@@ -94,6 +94,21 @@ const ORDER: u64 = 1;
 const CROPS: u64 = 2;
 const TORCH: u64 = 3;
 const EVAL: u64 = 4;
+const DROPOUT: u64 = 5;
+
+/// `delta_state` (a batch's normalised `Δs_{t-1}`, one row per sample) with the rows of a
+/// `share` of the samples zeroed, each drawn from `rng` (see
+/// [`TrainConfig::delta_state_dropout`]).
+fn drop_delta_state(delta_state: &Tensor, share: f64, rng: &mut impl Rng) -> Tensor {
+    let rows = delta_state.size().first().copied().unwrap_or(0);
+    let keep: Vec<f32> = (0..rows)
+        .map(|_| if rng.random_bool(share) { 0.0 } else { 1.0 })
+        .collect();
+    let keep = Tensor::from_slice(&keep)
+        .to_device(delta_state.device())
+        .view([rows, 1]);
+    delta_state * keep
+}
 
 /// AdamW (decoupled weight decay) over named parameters in a fixed (sorted) order.
 struct AdamW {
@@ -583,7 +598,11 @@ impl Learner {
                     )
                 })
                 .collect();
-            let b = BatchTensors::gather(data, part, cfg.image_crop, Some(&offsets), device);
+            let mut b = BatchTensors::gather(data, part, cfg.image_crop, Some(&offsets), device);
+            if cfg.delta_state_dropout > 0.0 {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed_of(cfg.seed, DROPOUT, step));
+                b.delta_state = drop_delta_state(&b.delta_state, cfg.delta_state_dropout, &mut rng);
+            }
             tch::manual_seed(seed_of(cfg.seed, TORCH, step) as i64);
             self.opt.zero_grad();
             let loss = self.policy.loss(&b.obs(), &b.chunks, &b.mask);
@@ -604,5 +623,50 @@ impl Learner {
             });
         }
         (loss_sum, lr, seen)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::Kind;
+
+    fn rows_kept(t: &Tensor) -> Vec<bool> {
+        let n = t.size()[0];
+        (0..n)
+            .map(|i| t.get(i).abs().sum(Kind::Float).double_value(&[]) > 0.0)
+            .collect()
+    }
+
+    #[test]
+    fn delta_state_dropout_zeroes_whole_rows_reproducibly() {
+        let d = Tensor::ones([400, 11], (Kind::Float, Device::Cpu));
+        let rng = |s| ChaCha8Rng::seed_from_u64(seed_of(0, DROPOUT, s));
+        assert!(
+            rows_kept(&drop_delta_state(&d, 0.0, &mut rng(0)))
+                .iter()
+                .all(|&k| k)
+        );
+        assert!(
+            rows_kept(&drop_delta_state(&d, 1.0, &mut rng(0)))
+                .iter()
+                .all(|&k| !k)
+        );
+        let half = drop_delta_state(&d, 0.5, &mut rng(7));
+        // Each row is kept whole or dropped whole.
+        let sums = half.sum_dim_intlist([1i64].as_slice(), false, Kind::Float);
+        let sums: Vec<f32> = sums.try_into().unwrap();
+        assert!(sums.iter().all(|&s| s == 0.0 || s == 11.0), "{sums:?}");
+        let kept = sums.iter().filter(|&&s| s > 0.0).count();
+        assert!((160..=240).contains(&kept), "{kept} of 400 kept at 0.5");
+        // The same step's stream drops the same rows; another step's drops others.
+        assert_eq!(
+            rows_kept(&half),
+            rows_kept(&drop_delta_state(&d, 0.5, &mut rng(7)))
+        );
+        assert_ne!(
+            rows_kept(&half),
+            rows_kept(&drop_delta_state(&d, 0.5, &mut rng(8)))
+        );
     }
 }
