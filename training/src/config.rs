@@ -49,11 +49,10 @@ pub struct PolicyConfig {
     #[serde(default = "yes")]
     pub delta_state_input: bool,
     /// Whether the base part of `Δs_{t-1}` (its first three entries: the base's last
-    /// increment, m and rad in the base frame) is an input, when `delta_state_input` is. The
-    /// demonstrations' in-place turn is one bell-shaped profile, so the last turn increment
-    /// says how far the turn has gone, and a lagging base reads as a turn that is ending
-    /// (BENCHMARKS.md: the book's turn 14° short with it, on its heading without `Δs_{t-1}`).
-    /// Default true (the paper's observation).
+    /// increment, m and rad in the base frame) is an input, when `delta_state_input` is.
+    /// Measured on the book (BENCHMARKS.md): masking it alone does not lengthen the short
+    /// turn to table B, since the hand's increment tells the turn's phase too; it keeps the
+    /// grasps that the whole mask costs. Default true (the paper's observation).
     #[serde(default = "yes")]
     pub delta_state_base_input: bool,
     /// The model: `diffusion` (the paper's) or `act` (the baseline). Default diffusion.
