@@ -249,6 +249,14 @@ pub struct TrainConfig {
     /// copycat problem: a network that cannot always read the last step's motion has to read
     /// the phase of the task from the images too. In 0..=1. Default 0 (the paper's).
     pub delta_state_dropout: f64,
+    /// Share of training samples whose whole low-dimensional state is dropped: `s_t` and
+    /// `Δs_{t-1}` zeroed together (a sample it drops loses `Δs_{t-1}` whatever
+    /// `delta_state_dropout` drew), per sample from its own stream of the step's seed;
+    /// validation and deployment always see both. Proprioception dropout: in scripted or
+    /// practised demonstrations the hand moves in step with the base, so the hand's pose
+    /// alone tells how far a turn has gone, and a network that always has it stops its turn
+    /// where its own hand says, not where the room is. In 0..=1. Default 0 (the paper's).
+    pub state_dropout: f64,
     /// The network.
     pub policy: PolicyConfig,
 }
@@ -269,6 +277,7 @@ impl Default for TrainConfig {
             image_crop: 224,
             val_fraction: 0.1,
             delta_state_dropout: 0.0,
+            state_dropout: 0.0,
             policy: PolicyConfig::default(),
         }
     }
@@ -442,14 +451,16 @@ impl TrainConfig {
                 path: path.to_path_buf(),
             });
         }
-        if !(0.0..=1.0).contains(&cfg.delta_state_dropout) {
-            return Err(ConfigError::Parse {
-                reason: format!(
-                    "delta_state_dropout {} must lie in 0..=1",
-                    cfg.delta_state_dropout
-                ),
-                path: path.to_path_buf(),
-            });
+        for (name, share) in [
+            ("delta_state_dropout", cfg.delta_state_dropout),
+            ("state_dropout", cfg.state_dropout),
+        ] {
+            if !(0.0..=1.0).contains(&share) {
+                return Err(ConfigError::Parse {
+                    reason: format!("{name} {share} must lie in 0..=1"),
+                    path: path.to_path_buf(),
+                });
+            }
         }
         Ok(cfg)
     }
@@ -555,6 +566,9 @@ mod tests {
         std::fs::write(&p, "delta_state_dropout = 1.5\n").unwrap();
         let err = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(err.contains("delta_state_dropout 1.5"), "{err}");
+        std::fs::write(&p, "state_dropout = -0.1\n").unwrap();
+        let err = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(err.contains("state_dropout -0.1"), "{err}");
         assert_eq!(Preset::Tiny.config().image_crop, 64);
         // The closed-loop recipe: a step budget, whole 64² images, spatial keypoints.
         let sim = Preset::Sim.config();

@@ -15,7 +15,7 @@ use std::time::Instant;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tch::{Device, Tensor, nn};
+use tch::{Device, Kind, Tensor, nn};
 
 use crate::batch::{BatchTensors, seed_of};
 use crate::config::TrainConfig;
@@ -95,19 +95,42 @@ const CROPS: u64 = 2;
 const TORCH: u64 = 3;
 const EVAL: u64 = 4;
 const DROPOUT: u64 = 5;
+const STATE_DROPOUT: u64 = 6;
 
-/// `delta_state` (a batch's normalised `Δs_{t-1}`, one row per sample) with the rows of a
+/// `rows` (a batch's normalised `s_t` or `Δs_{t-1}`, one row per sample) with the rows of a
 /// `share` of the samples zeroed, each drawn from `rng` (see
-/// [`TrainConfig::delta_state_dropout`]).
-fn drop_delta_state(delta_state: &Tensor, share: f64, rng: &mut impl Rng) -> Tensor {
-    let rows = delta_state.size().first().copied().unwrap_or(0);
-    let keep: Vec<f32> = (0..rows)
+/// [`TrainConfig::delta_state_dropout`] and [`TrainConfig::state_dropout`]).
+fn drop_rows(rows: &Tensor, share: f64, rng: &mut impl Rng) -> Tensor {
+    let n = rows.size().first().copied().unwrap_or(0);
+    let keep: Vec<f32> = (0..n)
         .map(|_| if rng.random_bool(share) { 0.0 } else { 1.0 })
         .collect();
     let keep = Tensor::from_slice(&keep)
-        .to_device(delta_state.device())
-        .view([rows, 1]);
-    delta_state * keep
+        .to_device(rows.device())
+        .view([n, 1]);
+    rows * keep
+}
+
+/// The batch `b` with `cfg`'s dropouts of step `step` applied: first `Δs_{t-1}` alone
+/// (`delta_state_dropout`, stream `DROPOUT`), then `s_t` and `Δs_{t-1}` together
+/// (`state_dropout`, stream `STATE_DROPOUT`), each only when its share is positive, so a
+/// run without one draws the other's samples as before.
+fn apply_dropouts(b: &mut BatchTensors, cfg: &TrainConfig, step: u64) {
+    if cfg.delta_state_dropout > 0.0 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed_of(cfg.seed, DROPOUT, step));
+        b.delta_state = drop_rows(&b.delta_state, cfg.delta_state_dropout, &mut rng);
+    }
+    if cfg.state_dropout > 0.0 {
+        let n = b.state.size().first().copied().unwrap_or(0);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed_of(cfg.seed, STATE_DROPOUT, step));
+        let keep = drop_rows(
+            &Tensor::ones([n, 1], (Kind::Float, b.state.device())),
+            cfg.state_dropout,
+            &mut rng,
+        );
+        b.state = &b.state * &keep;
+        b.delta_state = &b.delta_state * &keep;
+    }
 }
 
 /// AdamW (decoupled weight decay) over named parameters in a fixed (sorted) order.
@@ -599,10 +622,7 @@ impl Learner {
                 })
                 .collect();
             let mut b = BatchTensors::gather(data, part, cfg.image_crop, Some(&offsets), device);
-            if cfg.delta_state_dropout > 0.0 {
-                let mut rng = ChaCha8Rng::seed_from_u64(seed_of(cfg.seed, DROPOUT, step));
-                b.delta_state = drop_delta_state(&b.delta_state, cfg.delta_state_dropout, &mut rng);
-            }
+            apply_dropouts(&mut b, cfg, step);
             tch::manual_seed(seed_of(cfg.seed, TORCH, step) as i64);
             self.opt.zero_grad();
             let loss = self.policy.loss(&b.obs(), &b.chunks, &b.mask);
@@ -629,8 +649,6 @@ impl Learner {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tch::Kind;
-
     fn rows_kept(t: &Tensor) -> Vec<bool> {
         let n = t.size()[0];
         (0..n)
@@ -643,16 +661,16 @@ mod tests {
         let d = Tensor::ones([400, 11], (Kind::Float, Device::Cpu));
         let rng = |s| ChaCha8Rng::seed_from_u64(seed_of(0, DROPOUT, s));
         assert!(
-            rows_kept(&drop_delta_state(&d, 0.0, &mut rng(0)))
+            rows_kept(&drop_rows(&d, 0.0, &mut rng(0)))
                 .iter()
                 .all(|&k| k)
         );
         assert!(
-            rows_kept(&drop_delta_state(&d, 1.0, &mut rng(0)))
+            rows_kept(&drop_rows(&d, 1.0, &mut rng(0)))
                 .iter()
                 .all(|&k| !k)
         );
-        let half = drop_delta_state(&d, 0.5, &mut rng(7));
+        let half = drop_rows(&d, 0.5, &mut rng(7));
         // Each row is kept whole or dropped whole.
         let sums = half.sum_dim_intlist([1i64].as_slice(), false, Kind::Float);
         let sums: Vec<f32> = sums.try_into().unwrap();
@@ -662,11 +680,75 @@ mod tests {
         // The same step's stream drops the same rows; another step's drops others.
         assert_eq!(
             rows_kept(&half),
-            rows_kept(&drop_delta_state(&d, 0.5, &mut rng(7)))
+            rows_kept(&drop_rows(&d, 0.5, &mut rng(7)))
         );
         assert_ne!(
             rows_kept(&half),
-            rows_kept(&drop_delta_state(&d, 0.5, &mut rng(8)))
+            rows_kept(&drop_rows(&d, 0.5, &mut rng(8)))
         );
+    }
+
+    #[test]
+    fn state_dropout_zeroes_s_t_and_delta_together_and_leaves_past_motion_dropout_as_it_was() {
+        let (n, dims) = (400, 11);
+        let batch = || BatchTensors {
+            chest: Tensor::zeros([n, 3, 2, 2], (Kind::Float, Device::Cpu)),
+            hand: Tensor::zeros([n, 3, 2, 2], (Kind::Float, Device::Cpu)),
+            state: Tensor::ones([n, dims], (Kind::Float, Device::Cpu)),
+            delta_state: Tensor::ones([n, dims], (Kind::Float, Device::Cpu)),
+            chunks: Tensor::zeros([n, 16, dims], (Kind::Float, Device::Cpu)),
+            mask: Tensor::ones([n, 16], (Kind::Float, Device::Cpu)),
+        };
+        let cfg = |delta: f64, state: f64| TrainConfig {
+            delta_state_dropout: delta,
+            state_dropout: state,
+            ..TrainConfig::default()
+        };
+        // Off: nothing changes.
+        let mut b = batch();
+        apply_dropouts(&mut b, &cfg(0.0, 0.0), 3);
+        assert!(
+            rows_kept(&b.state)
+                .iter()
+                .chain(&rows_kept(&b.delta_state))
+                .all(|&k| k)
+        );
+        // Past-motion dropout alone draws the rows it drew before state dropout existed.
+        let mut b = batch();
+        apply_dropouts(&mut b, &cfg(0.5, 0.0), 3);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed_of(0, DROPOUT, 3));
+        let before = drop_rows(
+            &Tensor::ones([n, dims], (Kind::Float, Device::Cpu)),
+            0.5,
+            &mut rng,
+        );
+        assert_eq!(rows_kept(&b.delta_state), rows_kept(&before));
+        assert!(rows_kept(&b.state).iter().all(|&k| k));
+        // State dropout takes s_t and Δs_{t-1} of the same samples, whole rows.
+        let mut b = batch();
+        apply_dropouts(&mut b, &cfg(0.0, 0.5), 3);
+        let (state, delta) = (rows_kept(&b.state), rows_kept(&b.delta_state));
+        assert_eq!(state, delta);
+        let kept = state.iter().filter(|&&k| k).count();
+        assert!((160..=240).contains(&kept), "{kept} of {n} kept at 0.5");
+        let sums: Vec<f32> = b
+            .state
+            .sum_dim_intlist([1i64].as_slice(), false, Kind::Float)
+            .try_into()
+            .unwrap();
+        assert!(
+            sums.iter().all(|&s| s == 0.0 || s == dims as f32),
+            "{sums:?}"
+        );
+        // Both: Δs_{t-1} is dropped wherever either drew, s_t only where state dropout did.
+        let mut both = batch();
+        apply_dropouts(&mut both, &cfg(0.5, 0.5), 3);
+        assert_eq!(rows_kept(&both.state), state);
+        let expected: Vec<bool> = state
+            .iter()
+            .zip(rows_kept(&before))
+            .map(|(&s, d)| s && d)
+            .collect();
+        assert_eq!(rows_kept(&both.delta_state), expected);
     }
 }
