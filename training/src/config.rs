@@ -255,7 +255,10 @@ pub struct TrainConfig {
     /// validation and deployment always see both. Proprioception dropout: in scripted or
     /// practised demonstrations the hand moves in step with the base, so the hand's pose
     /// alone tells how far a turn has gone, and a network that always has it stops its turn
-    /// where its own hand says, not where the room is. In 0..=1. Default 0 (the paper's).
+    /// where its own hand says, not where the room is. Measured on the book (0.5, BENCHMARKS):
+    /// it grasps more often than past-motion dropout alone but places less often (16 %
+    /// against 38 % of 50), its hand short of the mat; the turn is no better. In 0..=1.
+    /// Default 0 (the paper's).
     pub state_dropout: f64,
     /// The network.
     pub policy: PolicyConfig,
