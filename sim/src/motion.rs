@@ -126,8 +126,12 @@ pub struct Step {
     pub walk_m: f64,
     /// Turn in place (with a walk: the arc's total turn), rad, left positive.
     pub turn_rad: f64,
-    /// The hand's pose at the end of the step.
+    /// The hand's pose at the end of the step (or, with [`Step::hand_by`], earlier).
     pub hand: Option<HandTarget>,
+    /// When the hand reaches [`Step::hand`], as a share of the step's duration in `(0, 1]`
+    /// (it starts blending when the step starts and holds its target after); `None` (the
+    /// default): at the step's end.
+    pub hand_by: Option<f64>,
     /// The gripper aperture in `[0, 1]` at the end of the step.
     pub gripper: Option<f64>,
     /// What happens at the end of the step.
@@ -169,6 +173,12 @@ impl Step {
     /// Also moves the hand.
     pub fn with_hand(mut self, target: HandTarget) -> Self {
         self.hand = Some(target);
+        self
+    }
+    /// The hand reaches its target when this share of the step has passed, in `(0, 1]`
+    /// (clamped to it), and holds it for the rest of the step.
+    pub fn with_hand_by(mut self, share: f64) -> Self {
+        self.hand_by = Some(share.clamp(1e-3, 1.0));
         self
     }
     /// Also sets the gripper.
@@ -337,9 +347,12 @@ impl Motion {
                         body_from_hand: hold,
                     });
                 }
+                let t_hand = step
+                    .hand_by
+                    .map_or(t1, |share| t + (t1 - t) * share.clamp(1e-3, 1.0));
                 motion.hand.push(HandKey {
-                    t: t1,
-                    body_from_hand: motion.resolve(target, end),
+                    t: t_hand,
+                    body_from_hand: motion.resolve(target, segment.at(t_hand)),
                 });
             }
             if let Some(g) = step.gripper {
@@ -568,6 +581,50 @@ mod tests {
         let proj = Se2::from_camera_pose(&s.world_from_chest);
         assert_relative_eq!(proj.yaw_rad, s.base.yaw_rad, epsilon = 1e-9);
         assert!((proj.translation() - s.base.translation()).norm() < 0.003);
+    }
+
+    #[test]
+    fn a_hand_due_early_in_a_step_arrives_then_and_holds_while_the_base_goes_on() {
+        let carry = HandTarget::Body {
+            pos_m: [0.32, -0.18, -0.28],
+            yaw_rad: 0.0,
+            pitch_rad: 0.55,
+        };
+        let lifted = HandTarget::Body {
+            pos_m: [0.4, 0.0, 0.0],
+            yaw_rad: 0.0,
+            pitch_rad: 0.8,
+        };
+        let compile = |step: Step| {
+            Motion::compile(
+                Se2::identity(),
+                &[step, Step::wait(1.0)],
+                1.0,
+                ChestMount::default(),
+                Gait::default(),
+                lifted,
+                1.0,
+            )
+        };
+        let whole = compile(Step::turn(2.0, -1.2).with_hand(carry));
+        let early = compile(Step::turn(2.0, -1.2).with_hand(carry).with_hand_by(0.4));
+        let at_carry = whole.hand_at(2.0);
+        // Due at 0.8 s: there then, and held to the end of the step and after.
+        for t in [0.8, 1.3, 2.0, 2.5] {
+            assert_relative_eq!(early.hand_at(t), at_carry, epsilon = 1e-12);
+        }
+        // Half-way to it at 0.4 s, while the whole-step blend is still near the start.
+        let d = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
+            (a.translation.vector - b.translation.vector).norm()
+        };
+        let start = whole.hand_at(0.0);
+        let span = d(&start, &at_carry);
+        assert_relative_eq!(d(&early.hand_at(0.4), &start), 0.5 * span, epsilon = 1e-9);
+        assert!(d(&whole.hand_at(0.4), &start) < 0.2 * span);
+        // The base turns the same in both.
+        for t in [0.4, 0.8, 1.5, 2.0] {
+            assert_eq!(early.base_at(t), whole.base_at(t));
+        }
     }
 
     #[test]

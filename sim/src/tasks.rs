@@ -92,6 +92,13 @@ pub struct Operator {
     /// closed-loop policy needs when its turn ends short or long. Default 0: every turn ends
     /// on its heading.
     pub turn_imprecision_rad: f64,
+    /// How much earlier than the end of the turn from table A to table B the operator's hand
+    /// reaches the carry pose (the hand arrives at a uniform share of the turn in
+    /// `[1 − this, 1]`, then holds still while the turn goes on), in `[0, 1)`. It takes out
+    /// of the demonstrations a clock: with the hand arriving exactly as the turn ends, the
+    /// hand's pose (in the state and in both cameras) says how much of the turn is left,
+    /// whatever the base has turned. Default 0: the hand arrives as the turn ends.
+    pub carry_timing_jitter: f64,
 }
 
 impl Operator {
@@ -108,6 +115,13 @@ impl Operator {
             y + rng.random_range(-a..=a),
             z,
         ]
+    }
+
+    /// When the hand reaches the carry pose in the turn to table B, as a share of the turn:
+    /// a draw of the carry timing jitter from `rng` (`None`, with no draw, without one).
+    fn carry_by(&self, rng: &mut impl Rng) -> Option<f64> {
+        let j = self.carry_timing_jitter.clamp(0.0, 0.999);
+        (j > 0.0).then(|| rng.random_range(1.0 - j..=1.0))
     }
 
     /// The error of the operator's turn to table B, rad: a draw of the turn imprecision
@@ -171,9 +185,10 @@ fn press_switch(key: [f64; 3]) -> [Step; 3] {
 /// Pick `name` up at `pick` (the hand pitched down by `pitch_rad`, closing to
 /// `grasp_aperture`), turn right to table B, place it at `place`, and come back to face
 /// table A. Starts at `stand`; returns the steps and where they end.
-/// The approaches above the pick and the place land as `operator` aims them, and the turn to
+/// The approaches above the pick and the place land as `operator` aims them, the turn to
 /// table B ends as they turn (draws from `rng`; an imprecise turn is followed by the
-/// corrective turn in place, so the walk and the placement start from the same heading).
+/// corrective turn in place, so the walk and the placement start from the same heading), and
+/// the hand reaches the carry pose in that turn when their timing says.
 #[allow(clippy::too_many_arguments)]
 fn pick_and_place_on_table_b(
     name: &str,
@@ -190,9 +205,13 @@ fn pick_and_place_on_table_b(
     let above_pick = operator.aim(at(pick, -0.03, 0.0, 0.09), rng);
     let above_place = operator.aim(at(place, 0.0, 0.0, 0.11), rng);
     let turn_error = operator.turn_error(rng);
+    let carry_by = operator.carry_by(rng);
     // The first turn at the same pace whatever it misses by; the rest at a person's 0.5 rad/s.
-    let first_turn =
+    let mut first_turn =
         Step::turn(2.5 * ((turn + turn_error) / turn).abs(), turn + turn_error).with_hand(CARRY);
+    if let Some(share) = carry_by {
+        first_turn = first_turn.with_hand_by(share);
+    }
     let correction = (turn_error != 0.0)
         .then(|| Step::turn((turn_error.abs() / 0.5).max(0.8), -turn_error).with_hand(CARRY));
     let mut steps = vec![
@@ -444,6 +463,44 @@ mod tests {
             assert!(wrap_angle(a.yaw_rad - b.yaw_rad).abs() < 1e-9, "{task}");
             assert!((a.translation() - b.translation()).norm() < 1e-9, "{task}");
             assert_eq!(grip_points(&on_heading), grip_points(&turned), "{task}");
+        }
+    }
+
+    #[test]
+    fn a_jittered_carry_timing_moves_only_when_the_hand_arrives_in_the_turn_to_table_b() {
+        for task in [Task::BookPlacement, Task::HouseholdManipulation] {
+            let draw = |operator: &Operator| {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+                let scene = SceneSpec::draw(task, 11, crate::StartJitter::PAPER, &mut rng);
+                script(&scene, operator, &mut rng).unwrap()
+            };
+            let on_time = draw(&Operator::default());
+            let jittered = draw(&Operator {
+                carry_timing_jitter: 0.6,
+                ..Operator::default()
+            });
+            assert_eq!(on_time.steps.len(), jittered.steps.len(), "{task}");
+            assert!(on_time.steps.iter().all(|s| s.hand_by.is_none()), "{task}");
+            let changed: Vec<usize> = (0..on_time.steps.len())
+                .filter(|&i| on_time.steps[i] != jittered.steps[i])
+                .collect();
+            // One step: the turn to table B carrying the hand, due in [0.4, 1] of it;
+            // everything else as it was.
+            assert_eq!(changed.len(), 1, "{task}: {changed:?}");
+            for &i in &changed {
+                let (a, b) = (&on_time.steps[i], &jittered.steps[i]);
+                assert!(a.turn_rad < -1.0 && a.hand == Some(CARRY), "{task}");
+                let share = b.hand_by.unwrap();
+                assert!((0.4..=1.0).contains(&share), "{task}: {share}");
+                assert_eq!(
+                    Step {
+                        hand_by: None,
+                        ..b.clone()
+                    },
+                    *a,
+                    "{task}"
+                );
+            }
         }
     }
 

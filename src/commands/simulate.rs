@@ -41,6 +41,11 @@ pub struct Args {
     /// on. 0 (the default): every turn ends on its heading.
     #[arg(long, default_value_t = 0.0)]
     turn_imprecision_deg: f64,
+    /// How much earlier than the end of the turn to table B (book, household) the hand
+    /// reaches the carry pose: it arrives at a uniform share of the turn in [1 − this, 1],
+    /// in 0..1. 0 (the default): the hand arrives as the turn ends.
+    #[arg(long, default_value_t = 0.0)]
+    carry_timing_jitter: f64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -67,7 +72,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         bail!("--turn-imprecision-deg must lie in 0..=45");
     }
+    if !(args.carry_timing_jitter.is_finite() && (0.0..1.0).contains(&args.carry_timing_jitter)) {
+        bail!("--carry-timing-jitter must lie in 0..1");
+    }
     let operator = mumi_sim::Operator {
+        carry_timing_jitter: args.carry_timing_jitter,
         aim_imprecision_m: args.aim_imprecision_m,
         turn_imprecision_rad: args.turn_imprecision_deg.to_radians(),
     };
