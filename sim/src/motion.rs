@@ -176,9 +176,9 @@ impl Step {
         self
     }
     /// The hand reaches its target when this share of the step has passed, in `(0, 1]`
-    /// (clamped to it), and holds it for the rest of the step.
+    /// ([`Motion::compile`] clamps it there), and holds it for the rest of the step.
     pub fn with_hand_by(mut self, share: f64) -> Self {
-        self.hand_by = Some(share.clamp(1e-3, 1.0));
+        self.hand_by = Some(share);
         self
     }
     /// Also sets the gripper.

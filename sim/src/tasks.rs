@@ -205,13 +205,11 @@ fn pick_and_place_on_table_b(
     let above_pick = operator.aim(at(pick, -0.03, 0.0, 0.09), rng);
     let above_place = operator.aim(at(place, 0.0, 0.0, 0.11), rng);
     let turn_error = operator.turn_error(rng);
-    let carry_by = operator.carry_by(rng);
     // The first turn at the same pace whatever it misses by; the rest at a person's 0.5 rad/s.
-    let mut first_turn =
-        Step::turn(2.5 * ((turn + turn_error) / turn).abs(), turn + turn_error).with_hand(CARRY);
-    if let Some(share) = carry_by {
-        first_turn = first_turn.with_hand_by(share);
-    }
+    let first_turn = Step {
+        hand_by: operator.carry_by(rng),
+        ..Step::turn(2.5 * ((turn + turn_error) / turn).abs(), turn + turn_error).with_hand(CARRY)
+    };
     let correction = (turn_error != 0.0)
         .then(|| Step::turn((turn_error.abs() / 0.5).max(0.8), -turn_error).with_hand(CARRY));
     let mut steps = vec![
@@ -385,6 +383,14 @@ mod tests {
         }
     }
 
+    /// The script an operator follows in the scene of `task` drawn from `seed` (the scene and
+    /// the operator's draws from one seeded stream, as `mumi simulate` makes them).
+    fn script_for(task: Task, seed: u64, operator: &Operator) -> TaskScript {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let scene = SceneSpec::draw(task, seed, crate::StartJitter::PAPER, &mut rng);
+        script(&scene, operator, &mut rng).unwrap()
+    }
+
     /// The grip points of a script's hand steps, in order.
     fn grip_points(s: &TaskScript) -> Vec<[f64; 3]> {
         s.steps
@@ -403,11 +409,7 @@ mod tests {
             Task::BookPlacement,
             Task::HouseholdManipulation,
         ] {
-            let draw = |operator: &Operator| {
-                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-                let scene = SceneSpec::draw(task, 5, crate::StartJitter::PAPER, &mut rng);
-                grip_points(&script(&scene, operator, &mut rng).unwrap())
-            };
+            let draw = |operator: &Operator| grip_points(&script_for(task, 5, operator));
             let on_mark = draw(&Operator::default());
             let aimed = draw(&Operator {
                 aim_imprecision_m: 0.04,
@@ -430,11 +432,7 @@ mod tests {
     #[test]
     fn an_imprecise_turn_to_table_b_is_corrected_before_the_walk() {
         for task in [Task::BookPlacement, Task::HouseholdManipulation] {
-            let draw = |operator: &Operator| {
-                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-                let scene = SceneSpec::draw(task, 7, crate::StartJitter::PAPER, &mut rng);
-                script(&scene, operator, &mut rng).unwrap()
-            };
+            let draw = |operator: &Operator| script_for(task, 7, operator);
             let on_heading = draw(&Operator::default());
             let turned = draw(&Operator {
                 turn_imprecision_rad: 0.2,
@@ -469,11 +467,7 @@ mod tests {
     #[test]
     fn a_jittered_carry_timing_moves_only_when_the_hand_arrives_in_the_turn_to_table_b() {
         for task in [Task::BookPlacement, Task::HouseholdManipulation] {
-            let draw = |operator: &Operator| {
-                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-                let scene = SceneSpec::draw(task, 11, crate::StartJitter::PAPER, &mut rng);
-                script(&scene, operator, &mut rng).unwrap()
-            };
+            let draw = |operator: &Operator| script_for(task, 11, operator);
             let on_time = draw(&Operator::default());
             let jittered = draw(&Operator {
                 carry_timing_jitter: 0.6,

@@ -22,11 +22,12 @@ pub struct Args {
     /// Run folder to write.
     #[arg(long)]
     out: PathBuf,
-    /// Training TOML (every field optional; defaults are the paper's).
-    #[arg(long, conflicts_with = "preset")]
+    /// Training TOML (every field optional; the ones not given are --preset's, or the
+    /// paper's without one): `--preset sim --config c.toml` is the sim recipe with c.toml's
+    /// fields changed.
+    #[arg(long)]
     config: Option<PathBuf>,
-    /// A named preset instead of a TOML (sim learns the simulated tasks on a CPU; act is the
-    /// ACT baseline).
+    /// A named preset (sim learns the simulated tasks on a CPU; act is the ACT baseline).
     #[arg(long, value_enum)]
     preset: Option<Preset>,
     /// Overrides the config's seed.
@@ -56,17 +57,18 @@ pub struct Args {
     rrd: Option<PathBuf>,
 }
 
-/// The config of `--config` or `--preset` (default: the paper's), with `--seed` and `--steps`.
+/// The config of `--preset` (default: the paper's) with `--config`'s fields over it, then
+/// `--seed` and `--steps`.
 pub fn config(
     path: Option<&PathBuf>,
     preset: Option<Preset>,
     seed: Option<u64>,
     steps: Option<u64>,
 ) -> anyhow::Result<TrainConfig> {
-    let mut cfg = match (path, preset) {
-        (Some(p), _) => TrainConfig::from_file(p)?,
-        (None, Some(p)) => p.config(),
-        (None, None) => TrainConfig::default(),
+    let base = preset.map_or_else(TrainConfig::default, Preset::config);
+    let mut cfg = match path {
+        Some(p) => TrainConfig::from_file_over(p, &base)?,
+        None => base,
     };
     if let Some(s) = seed {
         cfg.seed = s;

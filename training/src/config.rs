@@ -256,8 +256,9 @@ pub struct TrainConfig {
     /// practised demonstrations the hand moves in step with the base, so the hand's pose
     /// alone tells how far a turn has gone, and a network that always has it stops its turn
     /// where its own hand says, not where the room is. Measured on the book (0.5, BENCHMARKS):
-    /// it grasps more often than past-motion dropout alone but places less often (16 %
-    /// against 38 % of 50), its hand short of the mat; the turn is no better. In 0..=1.
+    /// it grasps more often than past-motion dropout alone but places less often (16 % of
+    /// 50 against 38 % and 20 % for two training seeds of that recipe, so within the
+    /// recipe's spread), its hand short of the mat; the turn is no better. In 0..=1.
     /// Default 0 (the paper's).
     pub state_dropout: f64,
     /// The network.
@@ -434,17 +435,47 @@ pub enum ConfigError {
     },
 }
 
+/// Writes `over` into `base`: a table into a table field by field, anything else in place. A
+/// base table of one key that `over` does not name (an externally tagged enum's variant) is
+/// replaced whole, so a variant never merges with another.
+fn merge_toml(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o))
+                if !(b.len() == 1 && o.keys().any(|k| !b.contains_key(k))) =>
+            {
+                merge_toml(b, o)
+            }
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
 impl TrainConfig {
     /// Reads a TOML; every field is optional and defaults to the paper's value.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        Self::from_file_over(path, &Self::default())
+    }
+
+    /// Reads a TOML whose fields override `base`'s (a preset's, say): tables merge field by
+    /// field, so `[policy.unet] down_dims = [32, 64]` changes only that field; an enum given
+    /// as a table of another variant (`encoder_pooling = { spatial_softmax = { … } }`)
+    /// replaces the base's whole. Every field is optional; the ones not given keep `base`'s.
+    pub fn from_file_over(path: &Path, base: &Self) -> Result<Self, ConfigError> {
+        let parse = |reason: String| ConfigError::Parse {
+            reason,
+            path: path.to_path_buf(),
+        };
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
             source,
             path: path.to_path_buf(),
         })?;
-        let cfg: Self = toml::from_str(&text).map_err(|e| ConfigError::Parse {
-            reason: e.to_string(),
-            path: path.to_path_buf(),
-        })?;
+        let over: toml::Table = toml::from_str(&text).map_err(|e| parse(e.to_string()))?;
+        let mut merged = toml::Table::try_from(base).map_err(|e| parse(e.to_string()))?;
+        merge_toml(&mut merged, over);
+        let cfg: Self = merged.try_into().map_err(|e| parse(e.to_string()))?;
         if cfg.image_crop > cfg.image_resize || cfg.batch_size == 0 {
             return Err(ConfigError::Parse {
                 reason: format!(
@@ -573,6 +604,36 @@ mod tests {
         let err = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(err.contains("state_dropout -0.1"), "{err}");
         assert_eq!(Preset::Tiny.config().image_crop, 64);
+        // Over a preset: only the fields given change, a table field by field, and an enum's
+        // other variant replaces the preset's.
+        let sim = Preset::Sim.config();
+        std::fs::write(&p, "delta_state_dropout = 0.5\nseed = 1\n").unwrap();
+        let over = TrainConfig::from_file_over(&p, &sim).unwrap();
+        assert_eq!(
+            over,
+            TrainConfig {
+                delta_state_dropout: 0.5,
+                seed: 1,
+                ..sim.clone()
+            }
+        );
+        std::fs::write(
+            &p,
+            "[policy]\nencoder_pooling = { spatial_softmax = { keypoints = 16 } }\n\
+             [policy.unet]\ndown_dims = [32, 64]\n",
+        )
+        .unwrap();
+        let over = TrainConfig::from_file_over(&p, &sim).unwrap();
+        assert_eq!(
+            over.policy.encoder_pooling,
+            crate::Pooling::SpatialSoftmax { keypoints: 16 }
+        );
+        assert_eq!(over.policy.unet.down_dims, vec![32, 64]);
+        assert_eq!(over.policy.unet.kernel, sim.policy.unet.kernel);
+        assert_eq!((over.steps, over.image_resize), (sim.steps, sim.image_resize));
+        std::fs::write(&p, "[policy]\nencoder_widht = 8\n").unwrap();
+        let err = TrainConfig::from_file_over(&p, &sim).unwrap_err().to_string();
+        assert!(err.contains("encoder_widht"), "{err}");
         // The closed-loop recipe: a step budget, whole 64² images, spatial keypoints.
         let sim = Preset::Sim.config();
         assert_eq!(sim.steps, Some(5000));
