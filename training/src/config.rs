@@ -630,9 +630,14 @@ mod tests {
         );
         assert_eq!(over.policy.unet.down_dims, vec![32, 64]);
         assert_eq!(over.policy.unet.kernel, sim.policy.unet.kernel);
-        assert_eq!((over.steps, over.image_resize), (sim.steps, sim.image_resize));
+        assert_eq!(
+            (over.steps, over.image_resize),
+            (sim.steps, sim.image_resize)
+        );
         std::fs::write(&p, "[policy]\nencoder_widht = 8\n").unwrap();
-        let err = TrainConfig::from_file_over(&p, &sim).unwrap_err().to_string();
+        let err = TrainConfig::from_file_over(&p, &sim)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("encoder_widht"), "{err}");
         // The closed-loop recipe: a step budget, whole 64² images, spatial keypoints.
         let sim = Preset::Sim.config();
