@@ -640,7 +640,6 @@ mod tests {
             .to_string();
         assert!(err.contains("encoder_widht"), "{err}");
         // The closed-loop recipe: a step budget, whole 64² images, spatial keypoints.
-        let sim = Preset::Sim.config();
         assert_eq!(sim.steps, Some(5000));
         assert_eq!(sim.epochs_for(192), 27);
         assert_eq!((sim.image_resize, sim.image_crop), (64, 64));
