@@ -261,10 +261,10 @@ pub enum BaseAnchor {
     /// acceleration limits), and increments rolled from the lagging pose give that lag up
     /// at every splice. From the reference the plan stays continuous across splices and
     /// the tracking law catches the lag up. The policy still observes the measured pose.
-    /// Measured twice on the book (BENCHMARKS.md), it lost both times: 14 % of 50 against
-    /// 20 % on the plain network, whose turn to table B is short in the policy's plan, and
-    /// 14 % against 38 % (exact McNemar p = 0.017) on the past-motion dropout network with
-    /// the target hand anchor.
+    /// Measured twice on the book (BENCHMARKS.md), below the measured anchor both times:
+    /// 14 % of 50 against 20 % on the plain network (not separated; its turn to table B is
+    /// short in the policy's plan), and 14 % against 38 % (exact McNemar p = 0.017) on the
+    /// past-motion dropout network with the target hand anchor.
     Reference,
 }
 
