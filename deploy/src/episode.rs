@@ -168,6 +168,15 @@ pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
                 (mumi_sim::Goal::Grasp { .. }, None) => "; never closed".to_owned(),
                 _ => String::new(),
             };
+            let in_reach = match (&g.goal, g.least_aperture_in_reach) {
+                (mumi_sim::Goal::Grasp { .. }, Some(a)) => format!(
+                    "; in reach {:.1} s, the gripper at {a:.2} at its least (holds below {:.2})",
+                    g.in_reach_s,
+                    mumi_sim::GRASP_APERTURE
+                ),
+                (mumi_sim::Goal::Grasp { .. }, None) => "; never in reach".to_owned(),
+                _ => String::new(),
+            };
             let released = match (&g.goal, g.released_offset_m) {
                 (mumi_sim::Goal::Place { .. }, Some([x, y, z])) => format!(
                     "; released with the target {:.1} cm off horizontally ({:+.1} ahead, \
@@ -189,7 +198,8 @@ pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
                 )
             });
             format!(
-                "{how} before {}: closest {:.1} cm{offset}, final {:.1} cm{closed}{released}",
+                "{how} before {}: closest {:.1} cm{offset}, final {:.1} cm{closed}{in_reach}\
+                 {released}",
                 g.label,
                 100.0 * g.closest_m,
                 100.0 * g.distance_m
@@ -850,6 +860,8 @@ mod tests {
             closed_offset_m: None,
             command_offset_m: None,
             event_base: None,
+            in_reach_s: 0.0,
+            least_aperture_in_reach: None,
         };
         let grasp = || mumi_sim::Goal::Grasp {
             object: "tea_bag".into(),
@@ -857,9 +869,22 @@ mod tests {
         let f = |g: GoalStatus| failure_of(Outcome::TimedOut, &[g]).unwrap();
         assert_eq!(
             f(status(grasp(), None)),
-            "timed out before grasp tea_bag: closest 5.0 cm, final 40.0 cm; never closed"
+            "timed out before grasp tea_bag: closest 5.0 cm, final 40.0 cm; never closed; never \
+             in reach"
         );
-        assert!(f(status(grasp(), Some(0.072))).ends_with("; closed 7.2 cm away at best"));
+        assert!(
+            f(status(grasp(), Some(0.072)))
+                .ends_with("; closed 7.2 cm away at best; never in reach")
+        );
+        // At the bag for 1.5 s with the gripper never below 0.93: a close that never came.
+        let open_at_it = GoalStatus {
+            in_reach_s: 1.5,
+            least_aperture_in_reach: Some(0.93),
+            ..status(grasp(), None)
+        };
+        assert!(f(open_at_it).ends_with(
+            "; never closed; in reach 1.5 s, the gripper at 0.93 at its least (holds below 0.50)"
+        ));
         let high_close = GoalStatus {
             closed_offset_m: Some([0.01, 0.02, -0.04]),
             command_offset_m: Some([0.0, 0.0, -0.01]),
@@ -867,7 +892,7 @@ mod tests {
         };
         assert!(f(high_close).ends_with(
             "; closed 5.0 cm away at best (first close: object +1.0 ahead, +2.0 left, -4.0 up; \
-             commanded +0.0 ahead, +0.0 left, -1.0 up)"
+             commanded +0.0 ahead, +0.0 left, -1.0 up); never in reach"
         ));
         let press = mumi_sim::Goal::Press {
             name: "switch".into(),
@@ -921,6 +946,8 @@ mod tests {
             closed_offset_m: None,
             command_offset_m: None,
             event_base: None,
+            in_reach_s: 0.0,
+            least_aperture_in_reach: None,
         };
         let episode = |goals: Vec<GoalStatus>| {
             let success = goals.iter().all(GoalStatus::reached);

@@ -57,7 +57,7 @@ pub use crate::{
         Fault, LIGHTS_OFF_GAIN, Lights, RigConfig, Scene, SessionOutput, SessionSpec, Stage,
         TRUTH_COLUMNS, VioNoise, plan, scene, session_seed, simulate, simulate_session,
     },
-    robot::{GoalStatus, RobotCommand, SimRobot, SimRobotConfig},
+    robot::{GRASP_APERTURE, GoalStatus, RobotCommand, SimRobot, SimRobotConfig},
     scene::{Goal, Placement, SceneSpec, StartJitter},
     task::Task,
     tasks::Operator,

@@ -187,6 +187,17 @@ pub struct GoalStatus {
     /// by the base (a turn short) from one missed by the hand.
     #[serde(default)]
     pub event_base: Option<[f64; 3]>,
+    /// For a grasp: how long the grip point was within the grasp radius of the object
+    /// before the grasp held it, s of episode time (0 if it never came within it).
+    #[serde(default)]
+    pub in_reach_s: f64,
+    /// For a grasp: the smallest gripper aperture (of `[0, 1]`) while the grip point was
+    /// within the grasp radius of the object and the grasp did not yet hold it; `None` if
+    /// it never came within it. At or above [`GRASP_APERTURE`], the hand was at the
+    /// object and the gripper did not close far enough (near 1: not at all), which tells
+    /// a missed close from a missed reach.
+    #[serde(default)]
+    pub least_aperture_in_reach: Option<f64>,
 }
 
 impl GoalStatus {
@@ -203,6 +214,8 @@ impl GoalStatus {
             closed_offset_m: None,
             command_offset_m: None,
             event_base: None,
+            in_reach_s: 0.0,
+            least_aperture_in_reach: None,
         }
     }
 
@@ -316,7 +329,7 @@ impl SimRobot {
             applied: hold,
             start,
         };
-        robot.measure_goals();
+        robot.measure_goals(0.0);
         Ok(robot)
     }
 
@@ -470,7 +483,7 @@ impl SimRobot {
         let kg = 1.0 - (-dt_s / c.gripper_tau_s.max(1e-6)).exp();
         self.aperture += (self.applied.gripper.clamp(0.0, 1.0) - self.aperture) * kg;
         self.t_s = end;
-        self.interact();
+        self.interact(dt_s);
     }
 
     fn object_index(&self, name: &str) -> Option<usize> {
@@ -506,8 +519,8 @@ impl SimRobot {
         pose
     }
 
-    /// Grasps, releases, presses, and the sub-goals they reach.
-    fn interact(&mut self) {
+    /// Grasps, releases, presses, and the sub-goals they reach, after a step of `dt_s`.
+    fn interact(&mut self, dt_s: f64) {
         let hand = self.world_from_hand();
         let grip = (hand * grip_point()).coords;
         // Where the arm is commanded to hold the hand (its target, after the actuation delay).
@@ -604,11 +617,12 @@ impl SimRobot {
             }
         }
         self.was_closed = self.aperture < GRASP_APERTURE;
-        self.measure_goals();
+        self.measure_goals(dt_s);
     }
 
-    /// Updates every goal's distance and closest approach.
-    fn measure_goals(&mut self) {
+    /// Updates every goal's distance and closest approach, and a grasp's time in reach, after
+    /// a step of `dt_s`.
+    fn measure_goals(&mut self, dt_s: f64) {
         let grip = self.grip_point_m();
         let body_from_world = self.world_from_body().rotation.inverse();
         let closed = self.aperture < GRASP_APERTURE;
@@ -633,8 +647,14 @@ impl SimRobot {
                 g.closest_m = d;
                 g.closest_offset_m = offset.map(|o| (body_from_world * o).into());
             }
-            if closed && matches!(g.goal, Goal::Grasp { .. }) && g.reached_at_s.is_none() {
+            let open_grasp = matches!(g.goal, Goal::Grasp { .. }) && g.reached_at_s.is_none();
+            if closed && open_grasp {
                 g.closest_closed_m = Some(g.closest_closed_m.map_or(d, |c| c.min(d)));
+            }
+            if open_grasp && d < self.cfg.grasp_radius_m {
+                g.in_reach_s += dt_s;
+                let a = self.aperture;
+                g.least_aperture_in_reach = Some(g.least_aperture_in_reach.map_or(a, |l| l.min(a)));
             }
         }
     }
@@ -886,6 +906,38 @@ mod tests {
             "{g:?}"
         );
         assert!((yaw - s.yaw_rad).abs() < 1e-9, "{g:?}");
+    }
+
+    /// Held open at the book, the grasp is in reach with the gripper at its widest; closed
+    /// part of the way (above the threshold), that is its least aperture and it holds
+    /// nothing; closed, it holds, and the time in reach stops there.
+    #[test]
+    fn a_grasp_in_reach_records_how_far_the_gripper_closed() {
+        let mut r = robot(Task::BookPlacement);
+        let book = Vector3::from(r.scene().placement("book").unwrap().xyz_m);
+        assert_eq!(
+            r.goals()[0].least_aperture_in_reach,
+            None,
+            "not in reach at the start"
+        );
+        let h = reach(&r, book);
+        hold(&mut r, h, 1.0, 2.0);
+        let g = &r.goals()[0];
+        // The arm (0.15 s time constant) takes part of the first second to get there.
+        assert!((1.0..=2.0 + 1e-9).contains(&g.in_reach_s), "{g:?}");
+        assert!(g.least_aperture_in_reach.expect("in reach") > 0.99, "{g:?}");
+        hold(&mut r, h, 0.6, 1.0);
+        let g = &r.goals()[0];
+        assert!(!g.reached(), "{g:?}");
+        let least = g.least_aperture_in_reach.expect("in reach");
+        assert!((least - 0.6).abs() < 0.01, "{g:?}");
+        hold(&mut r, h, 0.0, 1.0);
+        let held_after_s = r.goals()[0].in_reach_s;
+        assert!(r.goals()[0].reached(), "{:?}", r.goals());
+        hold(&mut r, h, 0.0, 1.0);
+        let g = &r.goals()[0];
+        assert_eq!(g.in_reach_s, held_after_s, "{g:?}");
+        assert!(g.least_aperture_in_reach.expect("in reach") >= GRASP_APERTURE - 0.02);
     }
 
     #[test]
