@@ -189,9 +189,14 @@ pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
                 (mumi_sim::Goal::Place { .. }, None) => "; never released".to_owned(),
                 _ => String::new(),
             };
+            // A press's reach names the plan's part beside the arm's.
+            let planned = match (&g.goal, g.closest_command_offset_m) {
+                (mumi_sim::Goal::Press { .. }, Some(o)) => format!("; commanded {}", xyz(o)),
+                _ => String::new(),
+            };
             let offset = g.closest_offset_m.map_or(String::new(), |[x, y, z]| {
                 format!(
-                    " (target {:+.1} cm ahead, {:+.1} left, {:+.1} up)",
+                    " (target {:+.1} cm ahead, {:+.1} left, {:+.1} up{planned})",
                     100.0 * x,
                     100.0 * y,
                     100.0 * z
@@ -862,6 +867,8 @@ mod tests {
             event_base: None,
             in_reach_s: 0.0,
             least_aperture_in_reach: None,
+            closest_base: None,
+            closest_command_offset_m: None,
         };
         let grasp = || mumi_sim::Goal::Grasp {
             object: "tea_bag".into(),
@@ -902,9 +909,18 @@ mod tests {
         assert!(f(status(press.clone(), None)).ends_with("final 40.0 cm"));
         let short = GoalStatus {
             closest_offset_m: Some([0.12, -0.03, 0.0]),
-            ..status(press, None)
+            ..status(press.clone(), None)
         };
         assert!(f(short).contains("closest 5.0 cm (target +12.0 cm ahead, -3.0 left, +0.0 up)"),);
+        // With the commanded grip point: the plan stopped 11 cm short, the arm 1 cm more.
+        let planned_short = GoalStatus {
+            closest_offset_m: Some([0.12, -0.03, 0.0]),
+            closest_command_offset_m: Some([0.11, -0.03, 0.0]),
+            ..status(press, None)
+        };
+        assert!(f(planned_short).contains(
+            "(target +12.0 cm ahead, -3.0 left, +0.0 up; commanded +11.0 ahead, -3.0 left, +0.0 up)"
+        ));
         let place = mumi_sim::Goal::Place {
             object: "tea_bag".into(),
             onto: "cup".into(),
@@ -948,6 +964,8 @@ mod tests {
             event_base: None,
             in_reach_s: 0.0,
             least_aperture_in_reach: None,
+            closest_base: None,
+            closest_command_offset_m: None,
         };
         let episode = |goals: Vec<GoalStatus>| {
             let success = goals.iter().all(GoalStatus::reached);

@@ -198,6 +198,18 @@ pub struct GoalStatus {
     /// a missed close from a missed reach.
     #[serde(default)]
     pub least_aperture_in_reach: Option<f64>,
+    /// Where the base stood at the closest approach: `G` x, y (m) and heading (rad); `None`
+    /// before the first measurement. Against the demonstrations' stand it tells a reach
+    /// missed by the base (a walk that stops short) from one missed by the arm.
+    #[serde(default)]
+    pub closest_base: Option<[f64; 3]>,
+    /// For a grasp or a press: at the closest approach, where the target lay from the grip
+    /// point the arm was commanded to (its target after the actuation delay), in the body
+    /// frame then (x forward, y left, z up), m; `None` for a placement and before the first
+    /// measurement. Against [`closest_offset_m`](Self::closest_offset_m) it splits a reach
+    /// that stops short into the plan's part (this one) and the arm's lag (the difference).
+    #[serde(default)]
+    pub closest_command_offset_m: Option<[f64; 3]>,
 }
 
 impl GoalStatus {
@@ -216,6 +228,8 @@ impl GoalStatus {
             event_base: None,
             in_reach_s: 0.0,
             least_aperture_in_reach: None,
+            closest_base: None,
+            closest_command_offset_m: None,
         }
     }
 
@@ -624,6 +638,9 @@ impl SimRobot {
     /// a step of `dt_s`.
     fn measure_goals(&mut self, dt_s: f64) {
         let grip = self.grip_point_m();
+        let commanded_grip =
+            (self.world_from_chest() * self.applied.chest_from_hand * grip_point()).coords;
+        let base = [self.base.x_m, self.base.y_m, self.base.yaw_rad];
         let body_from_world = self.world_from_body().rotation.inverse();
         let closed = self.aperture < GRASP_APERTURE;
         for k in 0..self.goals.len() {
@@ -640,12 +657,20 @@ impl SimRobot {
                 }),
                 Goal::Press { at_m, .. } => Some(Vector3::from(*at_m) - grip),
             };
+            // The same from the commanded grip point, for the goals whose point is the grip.
+            let command_offset = match &self.goals[k].goal {
+                Goal::Grasp { .. } => offset.map(|o| o + grip - commanded_grip),
+                Goal::Press { at_m, .. } => Some(Vector3::from(*at_m) - commanded_grip),
+                Goal::Place { .. } => None,
+            };
             let d = offset.map_or(f64::INFINITY, |o| o.norm());
             let g = &mut self.goals[k];
             g.distance_m = d;
             if d < g.closest_m {
                 g.closest_m = d;
                 g.closest_offset_m = offset.map(|o| (body_from_world * o).into());
+                g.closest_command_offset_m = command_offset.map(|o| (body_from_world * o).into());
+                g.closest_base = Some(base);
             }
             let open_grasp = matches!(g.goal, Goal::Grasp { .. }) && g.reached_at_s.is_none();
             if closed && open_grasp {
@@ -881,6 +906,51 @@ mod tests {
         let dark = r.render().unwrap();
         let ratio = mean_grey(&dark[0]) / mean_grey(&lit[0]);
         assert!((0.5..0.7).contains(&ratio), "{ratio}");
+    }
+
+    /// A press that stops 6 cm before the switch is missed, and its closest approach says
+    /// so: the switch 6 cm ahead of the grip point, the same from the commanded one (the plan
+    /// stopped short, not the arm), and the base where it stood. Caught early, the same reach
+    /// commanded onto the switch is all lag: far from the grip point, none from the command.
+    #[test]
+    fn a_press_short_of_the_switch_names_the_plan_or_the_lag() {
+        let mut r = robot(Task::TurnOffTheLight);
+        let Goal::Press { at_m, .. } = r.goals()[0].goal.clone() else {
+            panic!("not a press");
+        };
+        let ahead = r.world_from_body().rotation * Vector3::x();
+        let short = Vector3::from(at_m) - 0.06 * ahead;
+        let h = reach(&r, short);
+        hold(&mut r, h, 0.0, 3.0);
+        let g = &r.goals()[0];
+        assert!(!g.reached(), "{g:?}");
+        let [x, y, z] = g.closest_offset_m.expect("measured");
+        assert!(
+            (x - 0.06).abs() < 0.01 && y.abs() < 0.01 && z.abs() < 0.01,
+            "{g:?}"
+        );
+        let [cx, cy, cz] = g.closest_command_offset_m.expect("a press has one");
+        assert!(
+            (cx - 0.06).abs() < 0.005 && cy.abs() < 0.005 && cz.abs() < 0.005,
+            "{g:?}"
+        );
+        let [bx, by, byaw] = g.closest_base.expect("measured");
+        let s = r.start();
+        assert!(
+            (bx - s.x_m).abs() < 1e-9
+                && (by - s.y_m).abs() < 1e-9
+                && (byaw - s.yaw_rad).abs() < 1e-9,
+            "{g:?} {s:?}"
+        );
+        let mut early = robot(Task::TurnOffTheLight);
+        let start = (early.grip_point_m() - Vector3::from(at_m)).norm();
+        let h = reach(&early, Vector3::from(at_m));
+        hold(&mut early, h, 0.0, 0.05);
+        let g = &early.goals()[0];
+        let measured = Vector3::from(g.closest_offset_m.expect("measured"));
+        let commanded = Vector3::from(g.closest_command_offset_m.expect("a press has one"));
+        assert!(measured.norm() > 0.5 * start, "{start} {g:?}");
+        assert!(commanded.norm() < 0.005, "{g:?}");
     }
 
     /// A close commanded with a long reach comes before the lagging arm arrives: the first
