@@ -244,6 +244,10 @@ pub struct RobotConfig {
     pub hand_anchor: HandAnchor,
     /// Where a chunk's base waypoints start from. Default measured.
     pub base_anchor: BaseAnchor,
+    /// The share of a policy's draws the coherent consensus keeps, those nearest the plan
+    /// executing (`--consensus coherent`; see `coherent_chunk`), rounded up, at least one.
+    /// Default 0.5.
+    pub coherent_keep: f64,
 }
 
 /// Where a chunk's base waypoints are rolled out from (its base actions are SE(2)
@@ -305,6 +309,7 @@ impl Default for RobotConfig {
             latency: Latency::PAPER,
             hand_anchor: HandAnchor::default(),
             base_anchor: BaseAnchor::default(),
+            coherent_keep: 0.5,
         }
     }
 }

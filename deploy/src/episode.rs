@@ -18,7 +18,7 @@ use crate::error::Error;
 use crate::executor::{Chunk, Command, Executor, Splice};
 use crate::frames::policy_hand;
 use crate::robot::{Outcome, Robot, RobotState, WorldView};
-use crate::source::{ChunkSource, Obs};
+use crate::source::{ChunkSource, Inferred, Obs};
 
 /// Mean and standard deviation.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -445,12 +445,6 @@ fn policy_state(start: &RobotState, now: &RobotState, variant: Variant, mount: &
     }
 }
 
-fn rolled(chunk: &Chunk) -> Vec<State> {
-    std::iter::once(chunk.obs_state)
-        .chain(mumi_labeling::decode(&chunk.obs_state, &chunk.actions))
-        .collect()
-}
-
 #[allow(clippy::too_many_arguments)]
 fn summary(
     ex: &Executor,
@@ -566,7 +560,7 @@ impl<'a> Loop<'a> {
         let t = Instant::now();
         self.ex.splice(chunk, now, s);
         self.overhead_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        self.unreported = Some((now, rolled(chunk)));
+        self.unreported = Some((now, self.ex.last_rolled().to_vec()));
     }
 
     /// The tick's command, sent.
@@ -663,7 +657,11 @@ pub fn run_simulated(
                 delta_state: delta,
                 images,
             };
-            let (actions, network_s) = source.infer(&obs)?;
+            let Inferred {
+                actions,
+                draws,
+                network_s,
+            } = source.infer_with_draws(&obs)?;
             lp.ex.requested();
             if !actions.is_empty() && network_s.is_finite() {
                 inflight = Some((
@@ -672,6 +670,7 @@ pub fn run_simulated(
                         obs_time_s: now,
                         obs_state: s,
                         actions,
+                        draws,
                         input_s,
                         network_s,
                     },
@@ -710,7 +709,12 @@ fn inference_worker(
 ) {
     for req in requests {
         let t = Instant::now();
-        let out = source.infer(&req.obs).map(|(actions, network_s)| {
+        let out = source.infer_with_draws(&req.obs).map(|inferred| {
+            let Inferred {
+                actions,
+                draws,
+                network_s,
+            } = inferred;
             if actions.is_empty() || !network_s.is_finite() {
                 return None;
             }
@@ -722,6 +726,7 @@ fn inference_worker(
                 obs_time_s: req.obs.t_s,
                 obs_state: req.obs.state,
                 actions,
+                draws,
                 input_s: req.input_s,
                 network_s: network_s.max(spent),
             })
@@ -868,6 +873,7 @@ mod tests {
             in_reach_s: 0.0,
             least_aperture_in_reach: None,
             closest_base: None,
+            held_offset_m: None,
             closest_command_offset_m: None,
         };
         let grasp = || mumi_sim::Goal::Grasp {
@@ -915,6 +921,7 @@ mod tests {
         // With the commanded grip point: the plan stopped 11 cm short, the arm 1 cm more.
         let planned_short = GoalStatus {
             closest_offset_m: Some([0.12, -0.03, 0.0]),
+            held_offset_m: None,
             closest_command_offset_m: Some([0.11, -0.03, 0.0]),
             ..status(press, None)
         };
@@ -965,6 +972,7 @@ mod tests {
             in_reach_s: 0.0,
             least_aperture_in_reach: None,
             closest_base: None,
+            held_offset_m: None,
             closest_command_offset_m: None,
         };
         let episode = |goals: Vec<GoalStatus>| {

@@ -14,6 +14,7 @@ use mumi_kinematics::{Isometry3, Translation3, wrap_angle};
 use mumi_labeling::{Action, State, Variant, decode};
 use serde::{Deserialize, Serialize};
 
+use crate::coherence::coherent_chunk;
 use crate::config::{BaseAnchor, HandAnchor, RobotConfig};
 use crate::frames::{chest_hand, policy_hand};
 use crate::matching::match_index;
@@ -28,6 +29,9 @@ pub struct Chunk {
     pub obs_state: State,
     /// The actions, `T_p` of them.
     pub actions: Vec<Action>,
+    /// The draws `actions` is the mean of, when the executor is to reduce them against its
+    /// plan ([`coherent_chunk`]); empty otherwise.
+    pub draws: Vec<Vec<Action>>,
     /// Image acquisition time, s (Δ_in).
     pub input_s: f64,
     /// Network time, s (Δ_net).
@@ -106,6 +110,11 @@ pub struct Executor {
     /// The plan's base reference when the chunk in flight was requested (see
     /// [`BaseAnchor`]).
     request_base: Option<mumi_kinematics::Se2>,
+    /// The waypoints left when the chunk in flight was requested: the plan its draws are
+    /// held to ([`coherent_chunk`]).
+    request_plan: Vec<State>,
+    /// The last chunk spliced in, rolled out: its start and a state per action.
+    last_rolled: Vec<State>,
 }
 
 impl Executor {
@@ -130,6 +139,8 @@ impl Executor {
             commanded_hand: None,
             request_anchor: None,
             request_base: None,
+            request_plan: Vec::new(),
+            last_rolled: Vec::new(),
         }
     }
 
@@ -159,6 +170,7 @@ impl Executor {
         self.in_flight = true;
         self.request_anchor = self.commanded_hand;
         self.request_base = self.reference.map(|r| r.base);
+        self.request_plan = self.waypoints.iter().copied().collect();
     }
 
     /// The hand target `want` led by the arm's lag (`tracking.arm_lag_s`): the plan's hand
@@ -202,6 +214,12 @@ impl Executor {
         self.commanded_hand
     }
 
+    /// The last chunk spliced in as it was executed: rolled out from its anchored start (a
+    /// state per action after the start), its draws reduced; empty before the first.
+    pub fn last_rolled(&self) -> &[State] {
+        &self.last_rolled
+    }
+
     /// Waypoints left.
     pub fn remaining(&self) -> usize {
         self.waypoints.len()
@@ -221,8 +239,20 @@ impl Executor {
             start.base = base;
         }
         let now = self.anchored(current, self.commanded_hand);
+        let plan = std::mem::take(&mut self.request_plan);
+        let actions = if chunk.draws.is_empty() {
+            chunk.actions.clone()
+        } else {
+            coherent_chunk(
+                &start,
+                &chunk.draws,
+                &plan,
+                &self.cfg.weights,
+                self.cfg.coherent_keep,
+            )
+        };
         let rolled: Vec<State> = std::iter::once(start)
-            .chain(decode(&start, &chunk.actions))
+            .chain(decode(&start, &actions))
             .collect();
         let i_star = match_index(
             self.cfg.matching,
@@ -235,6 +265,7 @@ impl Executor {
         let replaced = self.waypoints.len();
         self.waypoints = rolled[i_star + 1..].iter().copied().collect();
         self.reference = Some(rolled[i_star]);
+        self.last_rolled = rolled;
         self.executed = 0;
         let backward = self.waypoints.front().is_some_and(|first| {
             current.base.between(&first.base).x_m < -self.cfg.backward_tolerance_m
@@ -380,6 +411,7 @@ mod tests {
                 };
                 16
             ],
+            draws: Vec::new(),
             input_s: 0.033,
             network_s: 0.087,
         }
@@ -494,6 +526,39 @@ mod tests {
             let x = c.target.unwrap().base.x_m;
             assert!((x - next).abs() < 1e-12, "{anchor:?}: {x}");
         }
+    }
+
+    /// A chunk carrying its draws is reduced against the plan left when it was requested:
+    /// of two draws that walk on at the plan's 3 cm per step and two that stand still, the
+    /// walking pair is executed (their mean would step 1.5 cm); the first chunk, with no
+    /// plan, executes the mean of all four.
+    #[test]
+    fn draws_are_reduced_against_the_plan_they_were_requested_in() {
+        let cfg = RobotConfig {
+            matching: Matching::None,
+            ..RobotConfig::default()
+        };
+        let arm = Isometry3::identity();
+        let walk = forward_chunk(0.0, 0.0).actions;
+        let stand = vec![Action::hold(1.0); 16];
+        let with_draws = |obs_x: f64, t: f64| Chunk {
+            draws: vec![stand.clone(), walk.clone(), stand.clone(), walk.clone()],
+            ..forward_chunk(obs_x, t)
+        };
+        let x = |c: Command| c.target.map(|t| t.base.x_m).unwrap_or(f64::NAN);
+        let mut ex = Executor::new(&cfg, Variant::Chest);
+        ex.requested();
+        ex.splice(&with_draws(0.0, 0.0), 0.0, &state(0.0));
+        assert!((x(ex.tick(&state(0.0), &arm)) - 0.015).abs() < 1e-12);
+        assert_eq!(ex.last_rolled().len(), 17);
+        let mut ex = Executor::new(&cfg, Variant::Chest);
+        ex.requested();
+        ex.splice(&forward_chunk(0.0, 0.0), 0.0, &state(0.0));
+        assert!((x(ex.tick(&state(0.0), &arm)) - 0.03).abs() < 1e-12);
+        ex.requested();
+        ex.splice(&with_draws(0.03, 0.1), 0.1, &state(0.03));
+        let next = x(ex.tick(&state(0.03), &arm));
+        assert!((next - 0.06).abs() < 1e-12, "{next}");
     }
 
     #[test]

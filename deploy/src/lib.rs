@@ -30,6 +30,7 @@
 
 mod camera;
 pub mod can;
+mod coherence;
 mod config;
 mod episode;
 mod error;
@@ -47,6 +48,7 @@ mod trials;
 
 pub use crate::{
     camera::Cameras,
+    coherence::{coherent_chunk, mean_chunk, plan_distance},
     config::{HandAnchor, Latency, Limits, Mount, Pose, RobotConfig, Tracking},
     episode::{
         Aggregate, DeployEvent, EpisodeSummary, LatencyMs, MeanStd, failure_of, hand_pose,
@@ -61,8 +63,8 @@ pub use crate::{
     robot::{AgileX, DryRun, Outcome, Robot, RobotState, SIM_STEP_S, SimBackend, WorldView},
     safety::{BaseCommand, SafetyFilter, Watchdog},
     source::{
-        ChunkSource, LearnedPolicy, Obs, ReplayLabels, ReplayPolicy, ReplaySession, Shadowed,
-        replay_sessions,
+        ChunkSource, Inferred, LearnedPolicy, Obs, ReplayLabels, ReplayPolicy, ReplaySession,
+        Shadowed, replay_sessions,
     },
     trials::{PlannedEpisode, Setting, SimEpisodes, plan_replays, plan_trials, rig_of_run},
 };

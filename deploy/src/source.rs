@@ -8,6 +8,7 @@ use mumi_catalog::{At, Catalog};
 use mumi_labeling::{Action, DIM, HORIZON, State, Variant, encode};
 use mumi_training::{Observation, Policy, PoseErrors, RunInfo};
 
+use crate::coherence::mean_chunk;
 use crate::config::RobotConfig;
 use crate::error::Error;
 
@@ -36,6 +37,30 @@ pub trait ChunkSource: Send {
     /// `T_p` actions for an observation, and the network time it took (or is set to
     /// take), s.
     fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error>;
+    /// As [`infer`](Self::infer), with the draws the chunk is the mean of when the source
+    /// leaves their reduction to the executor (a policy drawing with
+    /// [`Consensus::Coherent`](mumi_training::Consensus::Coherent)); none by default.
+    fn infer_with_draws(&mut self, obs: &Obs) -> Result<Inferred, Error> {
+        let (actions, network_s) = self.infer(obs)?;
+        Ok(Inferred {
+            actions,
+            draws: Vec::new(),
+            network_s,
+        })
+    }
+}
+
+/// A chunk source's answer to one observation.
+#[derive(Debug, Clone, Default)]
+pub struct Inferred {
+    /// `T_p` actions (none: no chunk).
+    pub actions: Vec<Action>,
+    /// The draws `actions` is the mean of, for the executor to reduce against its plan
+    /// (see [`coherent_chunk`](crate::coherence::coherent_chunk)); empty when the source
+    /// reduced them itself.
+    pub draws: Vec<Vec<Action>>,
+    /// Network time it took (or is set to take), s.
+    pub network_s: f64,
 }
 
 /// A trained run, or an ensemble of runs trained on the same labels (another seed, say).
@@ -153,6 +178,11 @@ impl ChunkSource for LearnedPolicy {
     }
 
     fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error> {
+        let inferred = self.infer_with_draws(obs)?;
+        Ok((inferred.actions, inferred.network_s))
+    }
+
+    fn infer_with_draws(&mut self, obs: &Obs) -> Result<Inferred, Error> {
         let Some([chest, hand]) = &obs.images else {
             return Err(Error::Robot {
                 reason: "the learned policy needs images; the robot gave none".into(),
@@ -165,42 +195,31 @@ impl ChunkSource for LearnedPolicy {
             delta_state: obs.delta_state,
         };
         let t = Instant::now();
-        let first = self.policy.predict(&observation)?.actions;
-        let actions = if self.members.is_empty() {
-            first
+        let first = self.policy.predict(&observation)?;
+        let (actions, draws) = if self.members.is_empty() {
+            (first.actions, first.draws)
         } else {
-            let mut chunks = vec![first];
+            // Every member's draws pooled, for a coherent consensus over the ensemble.
+            let mut chunks = vec![first.actions];
+            let mut draws = first.draws;
             for m in &self.members {
-                chunks.push(m.predict(&observation)?.actions);
+                let p = m.predict(&observation)?;
+                chunks.push(p.actions);
+                draws.extend(p.draws);
             }
-            mean_chunk(&chunks)
+            (mean_chunk(&chunks), draws)
         };
         let measured = t.elapsed().as_secs_f64();
-        Ok((actions, self.latency_s.unwrap_or(measured)))
+        Ok(Inferred {
+            actions,
+            draws,
+            network_s: self.latency_s.unwrap_or(measured),
+        })
     }
 }
 
 /// Mixed into an ensemble member's episode seed (times its index), so members draw apart.
 const ENSEMBLE_SEED_SALT: u64 = 0x9E37_79B9_7F4A_7C15;
-
-/// The mean of chunks, action by action in the codec's 11 numbers (the quaternion
-/// renormalised; a rotation increment keeps `w ≥ 0`, so the halves of the double cover do
-/// not cancel), as long as the shortest.
-fn mean_chunk(chunks: &[Vec<Action>]) -> Vec<Action> {
-    let n = chunks.iter().map(Vec::len).min().unwrap_or(0);
-    (0..n)
-        .map(|i| {
-            let mut sum = [0.0; DIM];
-            for c in chunks {
-                for (s, v) in sum.iter_mut().zip(c[i].to_vec()) {
-                    *s += v;
-                }
-            }
-            let mean: Vec<f64> = sum.iter().map(|s| s / chunks.len() as f64).collect();
-            Action::from_slice(&mean).unwrap_or(chunks[0][i])
-        })
-        .collect()
-}
 
 /// A session's own labels served as chunks by time. With the session's states, the chunk
 /// for an observation at `t` (frame `k = round(t / dt)`) leads the robot from where it is to
@@ -477,14 +496,19 @@ impl ChunkSource for Shadowed<'_> {
     }
 
     fn infer(&mut self, obs: &Obs) -> Result<(Vec<Action>, f64), Error> {
-        let (executed, network_s) = self.primary.infer(obs)?;
-        if !executed.is_empty() {
+        let inferred = self.infer_with_draws(obs)?;
+        Ok((inferred.actions, inferred.network_s))
+    }
+
+    fn infer_with_draws(&mut self, obs: &Obs) -> Result<Inferred, Error> {
+        let executed = self.primary.infer_with_draws(obs)?;
+        if !executed.actions.is_empty() {
             let (shadowed, _) = self.shadow.infer(obs)?;
             let decode = |a: &[Action]| mumi_labeling::decode(&obs.state, a);
             self.errors
-                .add(&obs.state, &decode(&shadowed), &decode(&executed));
+                .add(&obs.state, &decode(&shadowed), &decode(&executed.actions));
         }
-        Ok((executed, network_s))
+        Ok(executed)
     }
 }
 

@@ -203,6 +203,14 @@ pub struct GoalStatus {
     /// missed by the base (a walk that stops short) from one missed by the arm.
     #[serde(default)]
     pub closest_base: Option<[f64; 3]>,
+    /// For a grasp that held: where the object lay from the grip point when the gripper
+    /// took hold of it, in the body frame then (x forward, y left, z up), m; `None` until
+    /// it holds. The object rides in the hand at this offset until it is let go, so a
+    /// placement released high with the hand where the demonstrations release it means a
+    /// grasp that took the object low (a demonstration holds it 1 cm below the grip
+    /// point).
+    #[serde(default)]
+    pub held_offset_m: Option<[f64; 3]>,
     /// For a grasp or a press: at the closest approach, where the target lay from the grip
     /// point the arm was commanded to (its target after the actuation delay), in the body
     /// frame then (x forward, y left, z up), m; `None` for a placement and before the first
@@ -229,6 +237,7 @@ impl GoalStatus {
             in_reach_s: 0.0,
             least_aperture_in_reach: None,
             closest_base: None,
+            held_offset_m: None,
             closest_command_offset_m: None,
         }
     }
@@ -587,11 +596,14 @@ impl SimRobot {
                 if let Some((i, _)) = near {
                     self.attached = Some((i, hand.inverse() * self.objects[i]));
                     let name = self.stage.world.objects[i].name.clone();
+                    let body_from_world = self.world_from_body().rotation.inverse();
+                    let held = body_from_world * (self.objects[i].translation.vector - grip);
                     for g in &mut self.goals {
                         if matches!(&g.goal, Goal::Grasp { object } if *object == name)
                             && g.reached_at_s.is_none()
                         {
                             g.reached_at_s = Some(t);
+                            g.held_offset_m = Some(held.into());
                             g.event_base.get_or_insert(base);
                         }
                     }
@@ -1039,6 +1051,21 @@ mod tests {
         let h = reach(&r, book);
         hold(&mut r, h, 0.0, 1.0);
         assert!(r.goals()[0].reached(), "{:?}", r.goals());
+        let held = Vector3::from(r.goals()[0].held_offset_m.expect("held"));
+        assert!(held.norm() < 0.01, "{held:?}");
+        // Taken 3 cm below the grip point, the book rides there.
+        let mut low = robot(Task::BookPlacement);
+        let h = reach(&low, book + Vector3::new(0.0, 0.0, 0.03));
+        hold(&mut low, h, 1.0, 2.0);
+        assert_eq!(low.goals()[0].held_offset_m, None, "open");
+        let h = reach(&low, book + Vector3::new(0.0, 0.0, 0.03));
+        hold(&mut low, h, 0.0, 1.0);
+        let [ahead, left, up] = low.goals()[0].held_offset_m.expect("held");
+        assert!(
+            (up + 0.03).abs() < 0.01 && ahead.abs() < 0.01 && left.abs() < 0.01,
+            "{:?}",
+            low.goals()
+        );
         // Released 5 cm off the mat: not placed; then placed on it.
         let off = Vector3::new(at_m[0] + 0.08, at_m[1], at_m[2] + 0.01);
         let mut r2 = robot(Task::BookPlacement);

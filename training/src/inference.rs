@@ -61,6 +61,15 @@ pub enum Consensus {
     /// The mean of the samples, step by step: the least spread, but across two modes a
     /// chunk between them.
     Mean,
+    /// The mean of the samples nearest the plan the robot is executing: the policy returns
+    /// every draw ([`Prediction::draws`]), and the executor keeps a share of them (half by
+    /// default) whose rolled-out states lie nearest its current plan over the steps they
+    /// share, then averages them (all of them when there is no plan yet). Bidirectional
+    /// decoding's backward coherence (Liu et al. 2024): a chunk whose phase runs ahead of
+    /// the plan (a retreat before the press, a release before the descent) is outvoted
+    /// instead of being averaged in. Where no plan is known (offline evaluation) it is the
+    /// mean.
+    Coherent,
 }
 
 /// One observation, as the robot produces it.
@@ -92,6 +101,9 @@ pub struct PredictTiming {
 pub struct Prediction {
     /// `T_p` actions, denormalised.
     pub actions: Vec<Action>,
+    /// Every draw, denormalised, when the consensus is [`Consensus::Coherent`] (its
+    /// executor reduces them); empty otherwise.
+    pub draws: Vec<Vec<Action>>,
     /// Time per part.
     pub timing: PredictTiming,
 }
@@ -394,8 +406,10 @@ impl Policy {
     }
 
     /// The chunk of one batch of preprocessed observations: the encoder once, then the
-    /// denoiser (diffusion) or the decoder (ACT). Returns it and when the encoder finished.
-    fn chunk(&self, obs: &Batch) -> (Tensor, Instant) {
+    /// denoiser (diffusion) or the decoder (ACT). Returns it, every draw `(batch, draws,
+    /// horizon, dim)` when the consensus is [`Consensus::Coherent`], and when the encoder
+    /// finished.
+    fn chunk(&self, obs: &Batch) -> (Tensor, Option<Tensor>, Instant) {
         match &self.net {
             Net::Diffusion(d) => {
                 let cond = d.condition(obs);
@@ -416,12 +430,16 @@ impl Policy {
                 } else {
                     d.sample_given_condition(&cond, &noise)
                 };
-                (reduce_samples(&x, batch, n, self.consensus), t)
+                let all = (n > 1 && self.consensus == Consensus::Coherent).then(|| {
+                    let shape = x.size();
+                    x.view([batch, n, shape[1], shape[2]])
+                });
+                (reduce_samples(&x, batch, n, self.consensus), all, t)
             }
             // One pass: encoder and decoder are timed together, as the denoising part.
             Net::Act(a) => {
                 let t = Instant::now();
-                (a.predict(obs), t)
+                (a.predict(obs), None, t)
             }
         }
     }
@@ -452,6 +470,21 @@ impl Policy {
             .to_device(self.device)
     }
 
+    /// A normalised chunk `(1, horizon, dim)` as actions, denormalised with the run's
+    /// statistics (an action the codec refuses holds the gripper at `gripper`).
+    fn denormalised(&self, chunk: &Tensor, gripper: f64) -> Result<Vec<Action>, Error> {
+        let flat: Vec<f32> = Vec::try_from(chunk.to_device(Device::Cpu).flatten(0, -1))
+            .map_err(Error::torch("reading the chunk"))?;
+        Ok(flat
+            .chunks_exact(DIM)
+            .map(|c| {
+                let n: [f64; DIM] = std::array::from_fn(|d| f64::from(c[d]));
+                Action::from_slice(&self.stats.action.denormalize(&n))
+                    .unwrap_or(Action::hold(gripper))
+            })
+            .collect())
+    }
+
     /// The chunk of `T_p` actions for one observation, denormalised with the run's
     /// statistics.
     pub fn predict(&self, obs: &Observation) -> Result<Prediction, Error> {
@@ -460,7 +493,7 @@ impl Policy {
         let state = self.row(&self.stats.state.normalize(&obs.state.to_vec()));
         let delta = self.row(&self.stats.delta_state.normalize(&obs.delta_state.to_vec()));
         let t1 = Instant::now();
-        let (chunk, t2) = tch::no_grad(|| {
+        let (chunk, all, t2) = tch::no_grad(|| {
             self.chunk(&Batch {
                 chest: &chest,
                 hand: &hand,
@@ -468,20 +501,18 @@ impl Policy {
                 delta_state: &delta,
             })
         });
-        let flat: Vec<f32> = Vec::try_from(chunk.to_device(Device::Cpu).flatten(0, -1))
-            .map_err(Error::torch("reading the chunk"))?;
+        let actions = self.denormalised(&chunk, obs.state.gripper)?;
+        let draws = match all {
+            Some(all) => (0..all.size()[1])
+                .map(|j| self.denormalised(&all.select(1, j), obs.state.gripper))
+                .collect::<Result<_, _>>()?,
+            None => Vec::new(),
+        };
         let t3 = Instant::now();
-        let actions = flat
-            .chunks_exact(DIM)
-            .map(|c| {
-                let n: [f64; DIM] = std::array::from_fn(|d| f64::from(c[d]));
-                Action::from_slice(&self.stats.action.denormalize(&n))
-                    .unwrap_or(Action::hold(obs.state.gripper))
-            })
-            .collect();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         Ok(Prediction {
             actions,
+            draws,
             timing: PredictTiming {
                 preprocess_ms: ms(t0, t1),
                 encoder_ms: ms(t1, t2),
@@ -501,7 +532,7 @@ fn reduce_samples(x: &Tensor, batch: i64, n: i64, consensus: Consensus) -> Tenso
     let (h, d) = (shape[1], shape[2]);
     let x = x.view([batch, n, h, d]);
     match consensus {
-        Consensus::Mean => x.mean_dim(1, false, Kind::Float),
+        Consensus::Mean | Consensus::Coherent => x.mean_dim(1, false, Kind::Float),
         Consensus::Medoid => {
             let flat = x.view([batch, n, h * d]);
             // (batch, n, n) distances; the row with the least sum.
@@ -667,5 +698,32 @@ mod tests {
         // Unit statistics: denormalised = normalised, clipped to [-1, 1].
         assert!(out.actions.iter().all(|a| a.base.x_m.abs() <= 1.0 + 1e-6));
         assert!(out.timing.denoise_ms > 0.0);
+        assert!(out.draws.is_empty(), "reduced by the policy");
+        // The coherent consensus hands every draw over, their mean as the chunk.
+        let mut p = p;
+        p.set_draws(3, Consensus::Coherent);
+        let out = p.predict(&obs).unwrap();
+        assert_eq!(out.draws.len(), 3);
+        assert!(out.draws.iter().all(|d| d.len() == 16));
+        let numbers = |a: &[Action]| a.iter().flat_map(|x| x.to_vec()).collect::<Vec<f64>>();
+        let (d0, d1, d2) = (
+            numbers(&out.draws[0]),
+            numbers(&out.draws[1]),
+            numbers(&out.draws[2]),
+        );
+        assert!(
+            d0.iter().zip(&d1).any(|(a, b)| (a - b).abs() > 1e-4),
+            "the draws differ"
+        );
+        // The base and gripper numbers (not the renormalised quaternion) are the mean.
+        let chunk = numbers(&out.actions);
+        for k in (0..16).flat_map(|t| [t * DIM, t * DIM + 1, t * DIM + DIM - 1]) {
+            let mean = (d0[k] + d1[k] + d2[k]) / 3.0;
+            assert!(
+                (chunk[k] - mean).abs() < 1e-5,
+                "{k}: {} against {mean}",
+                chunk[k]
+            );
+        }
     }
 }
