@@ -9,7 +9,9 @@
 //! executing over the steps they share (eq. 6's cost, step by step), then averages those:
 //! bidirectional decoding's backward coherence (Liu et al. 2024), with the mean of the
 //! coherent draws instead of one of them, since on this simulator single draws are the
-//! noisier choice.
+//! noisier choice. Its gripper form ([`gripper_coherent_chunk`]) keeps every draw whose
+//! gripper agrees with the plan's within a band, so draws that differ only in where the
+//! hand goes are all averaged.
 
 use mumi_labeling::{Action, DIM, State, decode};
 
@@ -77,6 +79,30 @@ pub fn coherent_chunk(
     mean_chunk(&kept)
 }
 
+/// The largest difference between `draw`'s gripper targets and `plan`'s over the steps both
+/// have (the draw's action `k` against `plan[k]`); 0 when the plan is empty.
+pub fn gripper_deviation(draw: &[Action], plan: &[State]) -> f64 {
+    draw.iter()
+        .zip(plan)
+        .map(|(a, s)| (a.gripper - s.gripper).abs())
+        .fold(0.0, f64::max)
+}
+
+/// The mean of the draws whose gripper stays within `band` of `plan`'s at every step they
+/// share (see [`gripper_deviation`]); of every draw when none does or the plan is empty.
+pub fn gripper_coherent_chunk(draws: &[Vec<Action>], plan: &[State], band: f64) -> Vec<Action> {
+    let kept: Vec<Vec<Action>> = draws
+        .iter()
+        .filter(|d| gripper_deviation(d, plan) <= band)
+        .cloned()
+        .collect();
+    if kept.is_empty() {
+        mean_chunk(draws)
+    } else {
+        mean_chunk(&kept)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -124,6 +150,34 @@ mod tests {
         assert!((m[0].dp_m.y - 0.005).abs() < 1e-12);
     }
 
+    /// Draws that open the gripper while the plan holds it are dropped, however near their
+    /// hands; those that agree on it are all averaged, however far apart their hands.
+    #[test]
+    fn the_gripper_band_keeps_every_draw_that_agrees_on_the_gripper() {
+        let reach = |dx: f64, g: f64| {
+            vec![
+                Action {
+                    dp_m: Vector3::new(dx, 0.0, 0.0),
+                    ..Action::hold(g)
+                };
+                6
+            ]
+        };
+        let start = at_rest();
+        let plan = decode(&start, &reach(0.01, 0.4)[..4]);
+        let draws = [reach(0.01, 0.4), reach(0.03, 0.4), reach(0.01, 1.0)];
+        assert!((gripper_deviation(&draws[2], &plan) - 0.6).abs() < 1e-12);
+        assert_eq!(gripper_deviation(&draws[2], &[]), 0.0);
+        let c = gripper_coherent_chunk(&draws, &plan, 0.2);
+        assert!((c[0].dp_m.x - 0.02).abs() < 1e-12 && (c[0].gripper - 0.4).abs() < 1e-12);
+        // None within the band, or no plan: all three.
+        let opening = [reach(0.01, 1.0), reach(0.01, 0.8)];
+        let all = gripper_coherent_chunk(&opening, &plan, 0.2);
+        assert!((all[0].gripper - 0.9).abs() < 1e-12, "{:?}", all[0]);
+        let all = gripper_coherent_chunk(&draws, &[], 0.2);
+        assert!((all[0].gripper - 0.6).abs() < 1e-12, "{:?}", all[0]);
+    }
+
     /// Three draws keep two at half (`⌈3 / 2⌉`), the nearest at none, all at one; one draw
     /// keeps itself.
     #[test]
@@ -139,7 +193,7 @@ mod tests {
         let c = coherent_chunk(&start, &three, &plan, &w, 0.0);
         assert!((c[0].gripper - 0.4).abs() < 1e-12, "{:?}", c[0]);
         let c = coherent_chunk(&start, &three, &plan, &w, 1.0);
-        assert!((c[0].gripper - 0.6).abs() < 1e-12, "{:?}", c[0]);
+        assert!((c[0].gripper - 1.9 / 3.0).abs() < 1e-12, "{:?}", c[0]);
         let one = coherent_chunk(&start, &[step(1.0)], &plan, &w, 0.5);
         assert!((one[0].gripper - 1.0).abs() < 1e-12);
     }

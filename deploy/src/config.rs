@@ -248,6 +248,13 @@ pub struct RobotConfig {
     /// executing (`--consensus coherent`; see `coherent_chunk`), rounded up, at least one.
     /// Default 0.5.
     pub coherent_keep: f64,
+    /// When set, the coherent consensus keeps instead the draws whose gripper target stays
+    /// within this band (of the aperture's `[0, 1]`) of the plan's at every step they share,
+    /// every draw when none does: the gripper is the part of a chunk whose phase cannot be
+    /// taken back (a release, the opening that starts the retreat from a pressed switch),
+    /// while draws that agree on it and differ in where the hand goes are all averaged.
+    /// Default none.
+    pub coherent_gripper_band: Option<f64>,
 }
 
 /// Where a chunk's base waypoints are rolled out from (its base actions are SE(2)
@@ -310,6 +317,7 @@ impl Default for RobotConfig {
             hand_anchor: HandAnchor::default(),
             base_anchor: BaseAnchor::default(),
             coherent_keep: 0.5,
+            coherent_gripper_band: None,
         }
     }
 }

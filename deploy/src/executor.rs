@@ -14,7 +14,7 @@ use mumi_kinematics::{Isometry3, Translation3, wrap_angle};
 use mumi_labeling::{Action, State, Variant, decode};
 use serde::{Deserialize, Serialize};
 
-use crate::coherence::coherent_chunk;
+use crate::coherence::{coherent_chunk, gripper_coherent_chunk};
 use crate::config::{BaseAnchor, HandAnchor, RobotConfig};
 use crate::frames::{chest_hand, policy_hand};
 use crate::matching::match_index;
@@ -242,6 +242,8 @@ impl Executor {
         let plan = std::mem::take(&mut self.request_plan);
         let actions = if chunk.draws.is_empty() {
             chunk.actions.clone()
+        } else if let Some(band) = self.cfg.coherent_gripper_band {
+            gripper_coherent_chunk(&chunk.draws, &plan, band)
         } else {
             coherent_chunk(
                 &start,

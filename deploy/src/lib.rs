@@ -48,7 +48,9 @@ mod trials;
 
 pub use crate::{
     camera::Cameras,
-    coherence::{coherent_chunk, mean_chunk, plan_distance},
+    coherence::{
+        coherent_chunk, gripper_coherent_chunk, gripper_deviation, mean_chunk, plan_distance,
+    },
     config::{HandAnchor, Latency, Limits, Mount, Pose, RobotConfig, Tracking},
     episode::{
         Aggregate, DeployEvent, EpisodeSummary, LatencyMs, MeanStd, failure_of, hand_pose,
