@@ -253,7 +253,10 @@ pub struct RobotConfig {
     /// every draw when none does: the gripper is the part of a chunk whose phase cannot be
     /// taken back (a release, the opening that starts the retreat from a pressed switch),
     /// while draws that agree on it and differ in where the hand goes are all averaged.
-    /// Default none.
+    /// Measured on the household (BENCHMARKS.md, band 0.2): 8 % of 50 and 12 presses, as the
+    /// plain mean; the draws that stop the press short differ from the plan in where the
+    /// hand goes, not in the gripper, and the nearest half (`coherent_keep`) presses 26
+    /// times. Default none.
     pub coherent_gripper_band: Option<f64>,
 }
 
