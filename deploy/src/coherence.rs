@@ -2,10 +2,10 @@
 //!
 //! A diffusion policy can draw several chunks per observation. Their mean
 //! ([`mean_chunk`]) has the least spread, but when the draws disagree about the task's
-//! phase (some still descending, some already opening the gripper) the mean lands between
-//! them, and an irreversible step (a release, a retreat from the switch) happens as soon as
-//! enough of them have run ahead. The coherent consensus ([`coherent_chunk`]) first keeps
-//! a share of the draws (half by default) whose rolled-out states lie nearest the plan the robot is
+//! phase (some still pushing the switch, some already coming back from it) the mean lands
+//! between them: the household's press stopped 4.4 cm short of the key that way
+//! (BENCHMARKS.md). The coherent consensus ([`coherent_chunk`]) first keeps a share of the
+//! draws (half by default) whose rolled-out states lie nearest the plan the robot is
 //! executing over the steps they share (eq. 6's cost, step by step), then averages those:
 //! bidirectional decoding's backward coherence (Liu et al. 2024), with the mean of the
 //! coherent draws instead of one of them, since on this simulator single draws are the

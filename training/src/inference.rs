@@ -66,9 +66,8 @@ pub enum Consensus {
     /// default) whose rolled-out states lie nearest its current plan over the steps they
     /// share, then averages them (all of them when there is no plan yet). Bidirectional
     /// decoding's backward coherence (Liu et al. 2024): a chunk whose phase runs ahead of
-    /// the plan (a retreat before the press, a release before the descent) is outvoted
-    /// instead of being averaged in. Where no plan is known (offline evaluation) it is the
-    /// mean.
+    /// the plan (a retreat before the switch is pressed) is outvoted instead of being
+    /// averaged in. Where no plan is known (offline evaluation) it is the mean.
     Coherent,
 }
 
