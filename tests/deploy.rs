@@ -20,7 +20,7 @@ fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
     let id = rows[0]["session_id"].as_str().unwrap().to_owned();
 
     // Replay: every summary field, per episode and aggregated.
-    let (summary, rrd) = (p("replay.json"), p("replay.rrd"));
+    let (summary, rrd, trace) = (p("replay.json"), p("replay.rrd"), p("replay.jsonl"));
     let replay = format!("replay:{}", &id[..8]);
     let text = ok(&[
         "deploy",
@@ -37,6 +37,8 @@ fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
         &summary,
         "--rrd",
         &rrd,
+        "--trace",
+        &trace,
     ]);
     assert!(text.contains("2 episodes"), "{text}");
     let r = json(Path::new(&summary));
@@ -68,6 +70,23 @@ fn deploy_replay_and_run_in_sim_and_dry_run_on_the_robot() {
         .unwrap();
     assert!((total - 142.0).abs() < 1.0, "{total}");
     assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
+    // The trace: a tick line per control tick of each episode, in the room frame.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&trace)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    for (k, episode) in r["episodes"].as_array().unwrap().iter().enumerate() {
+        let ticks = lines
+            .iter()
+            .filter(|l| l["episode"] == k && l["grip_m"].is_array())
+            .count();
+        let expected = episode["duration_s"].as_f64().unwrap() / 0.1;
+        assert!(
+            (ticks as f64 - expected).abs() < 1.5,
+            "{ticks} ticks, {expected}"
+        );
+    }
     assert!(
         !run(&["deploy", "sim", "--catalog", &c, "--policy", "replay:zzz"])
             .status

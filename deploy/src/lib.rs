@@ -43,6 +43,7 @@ mod record;
 mod robot;
 mod safety;
 mod source;
+mod trace;
 pub mod tracer;
 mod trials;
 
@@ -68,5 +69,6 @@ pub use crate::{
         ChunkSource, Inferred, LearnedPolicy, Obs, ReplayLabels, ReplayPolicy, ReplaySession,
         Shadowed, replay_sessions,
     },
+    trace::TraceWriter,
     trials::{PlannedEpisode, Setting, SimEpisodes, plan_replays, plan_trials, rig_of_run},
 };

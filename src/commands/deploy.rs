@@ -104,6 +104,11 @@ struct SimArgs {
     /// hand, objects, goals, chunks, executed paths, cameras, latency split).
     #[arg(long)]
     rrd: Option<PathBuf>,
+    /// Tick-by-tick trace, JSON Lines: every control tick (the true base, grip point,
+    /// commanded grip point and objects in the room frame, the gripper and its command) and
+    /// every splice (i*, latency split), each line naming its episode.
+    #[arg(long)]
+    trace: Option<PathBuf>,
     /// Summary JSON: {"episodes": [...], "aggregate": {...}}.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -552,6 +557,10 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
         Some(p) => Some(mumi_viz::Recorder::to_file("mumi-deploy", p)?),
         None => None,
     };
+    let mut trace = match &a.trace {
+        Some(p) => Some(mumi_deploy::TraceWriter::create(p)?),
+        None => None,
+    };
     let bar = super::progress::bar("deploying", "episodes");
     bar.set_length(planned.len() as u64);
     let mut summaries = Vec::with_capacity(planned.len());
@@ -561,9 +570,15 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
         let mut logger = rec
             .as_ref()
             .map(|r| EpisodeRecorder::new(r, i, &cfg.mount, &mut tick));
+        if let Some(t) = trace.as_mut() {
+            t.episode(i);
+        }
         let mut observe = |e: &DeployEvent| {
             if let Some(l) = logger.as_mut() {
                 l.log(e);
+            }
+            if let Some(t) = trace.as_mut() {
+                t.log(e);
             }
         };
         let s = run_episode(
@@ -594,6 +609,9 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
         }
     }
     bar.finish_and_clear();
+    if let Some(t) = trace {
+        t.finish()?;
+    }
     let report = Report {
         episodes: planned
             .iter()
