@@ -86,6 +86,12 @@ pub struct Operator {
     /// correction a closed-loop policy needs when its reach ends off its mark (as a person's
     /// first reach does). Default 0: every approach lands on its mark.
     pub aim_imprecision_m: f64,
+    /// How far the same approaches land above or below their marks (uniform on the vertical
+    /// of `G`, ± this), m; the descent after it still ends on the object or the place, so
+    /// the descents differ in length and a policy must see where the table is to end one
+    /// (with every approach at one height, every descent is the same 10 cm and a policy can
+    /// open the gripper on a clock). Default 0: every approach at its mark's height.
+    pub aim_height_imprecision_m: f64,
     /// How far the operator's in-place turn from table A to table B ends from the heading
     /// they mean (uniform, ± this), rad; seeing table B off to one side, they then turn the
     /// rest in place before walking on. It puts into the demonstrations the correction a
@@ -103,18 +109,20 @@ pub struct Operator {
 
 impl Operator {
     /// `mark_m` (G, m) as the operator's approach lands on it: moved by a draw of the aim
-    /// imprecision from `rng` (no draw, so the rest of the stream is unchanged, without one).
+    /// imprecision and one of its height's from `rng` (no draw, so the rest of the stream is
+    /// unchanged, without either).
     fn aim(&self, mark_m: [f64; 3], rng: &mut impl Rng) -> [f64; 3] {
+        let [mut x, mut y, mut z] = mark_m;
         let a = self.aim_imprecision_m;
-        if a <= 0.0 {
-            return mark_m;
+        if a > 0.0 {
+            x += rng.random_range(-a..=a);
+            y += rng.random_range(-a..=a);
         }
-        let [x, y, z] = mark_m;
-        [
-            x + rng.random_range(-a..=a),
-            y + rng.random_range(-a..=a),
-            z,
-        ]
+        let h = self.aim_height_imprecision_m;
+        if h > 0.0 {
+            z += rng.random_range(-h..=h);
+        }
+        [x, y, z]
     }
 
     /// When the hand reaches the carry pose in the turn to table B, as a share of the turn:
@@ -425,6 +433,46 @@ mod tests {
                 let [dx, dy, dz] = std::array::from_fn(|k| aimed[i][k] - on_mark[i][k]);
                 assert!(dx.abs() <= 0.04 && dy.abs() <= 0.04 && dz == 0.0, "{task}");
                 assert_eq!(aimed[i + 1], on_mark[i + 1], "{task}: the descent after it");
+            }
+        }
+    }
+
+    #[test]
+    fn an_imprecise_approach_height_moves_only_the_approaches_vertically() {
+        for task in [
+            Task::TeaBagPlacement,
+            Task::BookPlacement,
+            Task::HouseholdManipulation,
+        ] {
+            let draw = |operator: &Operator| grip_points(&script_for(task, 5, operator));
+            let on_mark = draw(&Operator::default());
+            let aimed = draw(&Operator {
+                aim_height_imprecision_m: 0.03,
+                ..Operator::default()
+            });
+            assert_eq!(on_mark.len(), aimed.len(), "{task}");
+            let moved: Vec<usize> = (0..on_mark.len())
+                .filter(|&i| on_mark[i] != aimed[i])
+                .collect();
+            assert_eq!(moved.len(), 2, "{task}: {moved:?}");
+            for &i in &moved {
+                let [dx, dy, dz] = std::array::from_fn(|k| aimed[i][k] - on_mark[i][k]);
+                assert!(dx == 0.0 && dy == 0.0 && dz.abs() <= 0.03, "{task}");
+                assert!(dz != 0.0, "{task}");
+                assert_eq!(aimed[i + 1], on_mark[i + 1], "{task}: the descent after it");
+            }
+            // Both imprecisions together move the approaches on every axis, within each.
+            let both = draw(&Operator {
+                aim_imprecision_m: 0.04,
+                aim_height_imprecision_m: 0.03,
+                ..Operator::default()
+            });
+            for &i in &moved {
+                let [dx, dy, dz] = std::array::from_fn(|k| both[i][k] - on_mark[i][k]);
+                assert!(
+                    dx.abs() <= 0.04 && dy.abs() <= 0.04 && dz.abs() <= 0.03,
+                    "{task}"
+                );
             }
         }
     }

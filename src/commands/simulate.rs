@@ -36,6 +36,11 @@ pub struct Args {
     /// 0 (the default): every approach lands on its mark.
     #[arg(long, default_value_t = 0.0)]
     aim_imprecision_m: f64,
+    /// How far the same approaches land above or below their marks (uniform, ± this), m;
+    /// the descent after it still ends on the object or the place, so descents differ in
+    /// length. 0 (the default): every approach at its mark's height.
+    #[arg(long, default_value_t = 0.0)]
+    aim_height_imprecision_m: f64,
     /// How far the operator's turn from table A to table B (book, household) ends from its
     /// heading (uniform, ± this), degrees; they then turn the rest in place before walking
     /// on. 0 (the default): every turn ends on its heading.
@@ -68,6 +73,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(args.aim_imprecision_m.is_finite() && (0.0..=0.2).contains(&args.aim_imprecision_m)) {
         bail!("--aim-imprecision-m must lie in 0..=0.2");
     }
+    if !(args.aim_height_imprecision_m.is_finite()
+        && (0.0..=0.05).contains(&args.aim_height_imprecision_m))
+    {
+        bail!("--aim-height-imprecision-m must lie in 0..=0.05");
+    }
     if !(args.turn_imprecision_deg.is_finite() && (0.0..=45.0).contains(&args.turn_imprecision_deg))
     {
         bail!("--turn-imprecision-deg must lie in 0..=45");
@@ -78,6 +88,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let operator = mumi_sim::Operator {
         carry_timing_jitter: args.carry_timing_jitter,
         aim_imprecision_m: args.aim_imprecision_m,
+        aim_height_imprecision_m: args.aim_height_imprecision_m,
         turn_imprecision_rad: args.turn_imprecision_deg.to_radians(),
     };
     let specs: Vec<_> = mumi_sim::plan(
