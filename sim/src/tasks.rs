@@ -410,6 +410,21 @@ mod tests {
             .collect()
     }
 
+    /// Grip points on their marks, as aimed, and the indices where the two differ.
+    type Moved = (Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<usize>);
+
+    /// Seed 5's grip points of `task` on their marks and as `operator` aims them, and the
+    /// indices where the two differ.
+    fn moved_grip_points(task: Task, operator: &Operator) -> Moved {
+        let on_mark = grip_points(&script_for(task, 5, &Operator::default()));
+        let aimed = grip_points(&script_for(task, 5, operator));
+        assert_eq!(on_mark.len(), aimed.len(), "{task}");
+        let moved = (0..on_mark.len())
+            .filter(|&i| on_mark[i] != aimed[i])
+            .collect();
+        (on_mark, aimed, moved)
+    }
+
     #[test]
     fn an_imprecise_aim_moves_only_the_approaches_and_the_descents_correct_it() {
         for task in [
@@ -417,16 +432,13 @@ mod tests {
             Task::BookPlacement,
             Task::HouseholdManipulation,
         ] {
-            let draw = |operator: &Operator| grip_points(&script_for(task, 5, operator));
-            let on_mark = draw(&Operator::default());
-            let aimed = draw(&Operator {
-                aim_imprecision_m: 0.04,
-                ..Operator::default()
-            });
-            assert_eq!(on_mark.len(), aimed.len(), "{task}");
-            let moved: Vec<usize> = (0..on_mark.len())
-                .filter(|&i| on_mark[i] != aimed[i])
-                .collect();
+            let (on_mark, aimed, moved) = moved_grip_points(
+                task,
+                &Operator {
+                    aim_imprecision_m: 0.04,
+                    ..Operator::default()
+                },
+            );
             // The approach above the pick and the one above the place; never a descent.
             assert_eq!(moved.len(), 2, "{task}: {moved:?}");
             for &i in &moved {
@@ -444,16 +456,13 @@ mod tests {
             Task::BookPlacement,
             Task::HouseholdManipulation,
         ] {
-            let draw = |operator: &Operator| grip_points(&script_for(task, 5, operator));
-            let on_mark = draw(&Operator::default());
-            let aimed = draw(&Operator {
-                aim_height_imprecision_m: 0.03,
-                ..Operator::default()
-            });
-            assert_eq!(on_mark.len(), aimed.len(), "{task}");
-            let moved: Vec<usize> = (0..on_mark.len())
-                .filter(|&i| on_mark[i] != aimed[i])
-                .collect();
+            let (on_mark, aimed, moved) = moved_grip_points(
+                task,
+                &Operator {
+                    aim_height_imprecision_m: 0.03,
+                    ..Operator::default()
+                },
+            );
             assert_eq!(moved.len(), 2, "{task}: {moved:?}");
             for &i in &moved {
                 let [dx, dy, dz] = std::array::from_fn(|k| aimed[i][k] - on_mark[i][k]);
@@ -462,11 +471,15 @@ mod tests {
                 assert_eq!(aimed[i + 1], on_mark[i + 1], "{task}: the descent after it");
             }
             // Both imprecisions together move the approaches on every axis, within each.
-            let both = draw(&Operator {
-                aim_imprecision_m: 0.04,
-                aim_height_imprecision_m: 0.03,
-                ..Operator::default()
-            });
+            let both = grip_points(&script_for(
+                task,
+                5,
+                &Operator {
+                    aim_imprecision_m: 0.04,
+                    aim_height_imprecision_m: 0.03,
+                    ..Operator::default()
+                },
+            ));
             for &i in &moved {
                 let [dx, dy, dz] = std::array::from_fn(|k| both[i][k] - on_mark[i][k]);
                 assert!(
