@@ -48,7 +48,8 @@ pub struct LatencyReport {
     pub mean_encoder_ms: f64,
     /// Mean denoiser (every DDIM step), ms.
     pub mean_denoise_ms: f64,
-    /// Largest |this − f32| of a normalised chunk, same weights and noise (bf16, mixed).
+    /// Largest |this − f32| of a normalised chunk on one seeded input and noise, same weights
+    /// (bf16, mixed, int8).
     pub max_abs_diff_vs_f32: Option<f64>,
 }
 
@@ -113,18 +114,62 @@ pub fn unit_stats() -> Stats {
     }
 }
 
-/// The largest |a − b| of two policies' normalised chunks on one random input and one noise.
+/// One fixed input and noise for comparing two settings of the same weights: a seeded
+/// uniform chest image in `[0, 1]` (the hand image is its mirror), a uniform normalised state
+/// in `[-1, 1]`, a zero history and a standard normal noise `(1, horizon, 11)`. Seeded, so a
+/// difference measured on it is the same at every run on one machine.
+pub(crate) struct Probe {
+    pub chest: Tensor,
+    pub hand: Tensor,
+    pub state: Tensor,
+    pub delta: Tensor,
+    pub noise: Tensor,
+}
+
+impl Probe {
+    /// The probe for `policy`'s image side and horizon, on its device. Seeds libtorch's
+    /// global generator (13).
+    pub fn new(policy: &Policy) -> Self {
+        let cfg = policy.config();
+        let c = cfg.image_crop;
+        let device = policy.device();
+        tch::manual_seed(13);
+        let chest = Tensor::rand([1, 3, c, c], (Kind::Float, Device::Cpu));
+        let state = Tensor::rand([1, 11], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+        let noise = Tensor::randn(
+            [1, cfg.policy.horizon, cfg.policy.action_dim],
+            (Kind::Float, Device::Cpu),
+        );
+        Self {
+            hand: chest.flip([3]).to_device(device),
+            chest: chest.to_device(device),
+            state: state.to_device(device),
+            delta: Tensor::zeros([1, 11], (Kind::Float, device)),
+            noise: noise.to_device(device),
+        }
+    }
+
+    /// `policy`'s normalised chunk `(1, horizon, 11)` for the probe, on the CPU.
+    pub fn chunk(&self, policy: &Policy) -> Tensor {
+        policy
+            .sample_normalised_from(
+                &self.chest,
+                &self.hand,
+                &self.state,
+                &self.delta,
+                &self.noise,
+            )
+            .to_device(Device::Cpu)
+    }
+}
+
+/// The largest |a − b| of two policies' normalised chunks on the seeded [`Probe`].
 fn max_diff(a: &Policy, b: &Policy) -> f64 {
-    let device = a.device();
-    let c = a.config().image_crop;
-    let img = tch::Tensor::rand([1, 3, c, c], (tch::Kind::Float, device));
-    let s = tch::Tensor::rand([1, 11], (tch::Kind::Float, device)) * 2.0 - 1.0;
-    let d = tch::Tensor::zeros([1, 11], (tch::Kind::Float, device));
-    a.seed(7);
-    let x = a.sample_normalised(&img, &img.flip([3]), &s, &d);
-    b.seed(7);
-    let y = b.sample_normalised(&img, &img.flip([3]), &s, &d);
-    (x - y).abs().max().double_value(&[])
+    let probe = Probe::new(b);
+    (probe.chunk(a) - probe.chunk(b))
+        .abs()
+        .max()
+        .double_value(&[])
 }
 
 /// The PyTorch eager reference of the diffusion policy (`training/python/torch_reference.py`):
@@ -310,4 +355,25 @@ pub fn compare_pytorch(
         f32_max_abs_diff_vs_torch: diff(&ours_f32),
         max_abs_diff_vs_torch: diff(&ours),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Preset;
+
+    /// The int8 difference is measured on the seeded probe: the same whatever the global
+    /// generator drew before, zero for a policy against itself.
+    #[test]
+    fn a_precisions_difference_is_the_same_at_every_measure() {
+        let _rng = crate::torch_rng_lock();
+        let cfg = Preset::Tiny.config();
+        let f32 = Policy::untrained(&cfg, unit_stats(), Device::Cpu, Precision::F32);
+        let int8 = f32.converted(Precision::Int8).unwrap();
+        let first = max_diff(&int8, &f32);
+        let _ = Tensor::rand([17], (Kind::Float, Device::Cpu));
+        assert_eq!(max_diff(&int8, &f32), first);
+        assert!(first > 0.0 && first.is_finite(), "{first}");
+        assert_eq!(max_diff(&f32, &f32), 0.0);
+    }
 }

@@ -12,8 +12,8 @@
 use std::time::Instant;
 
 use serde::Serialize;
-use tch::{Device, Kind, Tensor};
 
+use crate::bench::Probe;
 use crate::error::Error;
 use crate::inference::{Policy, Precision};
 use crate::net::Net;
@@ -83,26 +83,9 @@ pub fn fit_budget(
         });
     }
     let reference = policy.converted(Precision::F32)?;
-    let cfg = reference.config();
-    let steps = cfg.policy.schedule.inference_steps;
-    let c = cfg.image_crop;
-    tch::manual_seed(13);
-    let chest = Tensor::rand([1, 3, c, c], (Kind::Float, Device::Cpu));
-    let hand = chest.flip([3]);
-    let state = Tensor::rand([1, 11], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
-    let delta = Tensor::zeros([1, 11], (Kind::Float, Device::Cpu));
-    let noise = Tensor::randn(
-        [1, cfg.policy.horizon, cfg.policy.action_dim],
-        (Kind::Float, Device::Cpu),
-    );
-    let device = policy.device();
-    let on = |t: &Tensor| t.to_device(device);
-    let (chest, hand, state, delta, noise) =
-        (on(&chest), on(&hand), on(&state), on(&delta), on(&noise));
-    let chunk = |p: &Policy| {
-        p.sample_normalised_from(&chest, &hand, &state, &delta, &noise)
-            .to_device(Device::Cpu)
-    };
+    let steps = reference.config().policy.schedule.inference_steps;
+    let probe = Probe::new(&reference);
+    let chunk = |p: &Policy| probe.chunk(p);
     let want = chunk(&reference);
     let settings = match reference.network() {
         Net::Diffusion(_) => candidates(steps),
@@ -155,6 +138,7 @@ mod tests {
     use super::*;
     use crate::bench::unit_stats;
     use crate::config::Preset;
+    use tch::Device;
 
     #[test]
     fn candidates_go_from_most_to_least_faithful() {
