@@ -114,10 +114,11 @@ pub fn unit_stats() -> Stats {
     }
 }
 
-/// One fixed input and noise for comparing two settings of the same weights: a seeded
-/// uniform chest image in `[0, 1]` (the hand image is its mirror), a uniform normalised state
-/// in `[-1, 1]`, a zero history and a standard normal noise `(1, horizon, 11)`. Seeded, so a
-/// difference measured on it is the same at every run on one machine.
+/// One fixed input and noise for comparing two settings of the same weights (or mumi with
+/// PyTorch): a seeded uniform chest image in `[0, 1]` (the hand image is its mirror), a
+/// uniform normalised state in `[-1, 1]`, a zero history and a standard normal noise `(1,
+/// horizon, 11)`. Seeded, so a difference measured on it is the same at every run on one
+/// machine.
 pub(crate) struct Probe {
     pub chest: Tensor,
     pub hand: Tensor,
@@ -127,13 +128,13 @@ pub(crate) struct Probe {
 }
 
 impl Probe {
-    /// The probe for `policy`'s image side and horizon, on its device. Seeds libtorch's
-    /// global generator (13).
-    pub fn new(policy: &Policy) -> Self {
+    /// The probe for `policy`'s image side and horizon, on its device, drawn from libtorch's
+    /// global generator seeded with `seed`.
+    pub fn new(policy: &Policy, seed: i64) -> Self {
         let cfg = policy.config();
         let c = cfg.image_crop;
         let device = policy.device();
-        tch::manual_seed(13);
+        tch::manual_seed(seed);
         let chest = Tensor::rand([1, 3, c, c], (Kind::Float, Device::Cpu));
         let state = Tensor::rand([1, 11], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
         let noise = Tensor::randn(
@@ -165,7 +166,7 @@ impl Probe {
 
 /// The largest |a − b| of two policies' normalised chunks on the seeded [`Probe`].
 fn max_diff(a: &Policy, b: &Policy) -> f64 {
-    let probe = Probe::new(b);
+    let probe = Probe::new(b, 13);
     (probe.chunk(a) - probe.chunk(b))
         .abs()
         .max()
@@ -263,31 +264,30 @@ pub fn compare_pytorch(
         .var_store()
         .save(&weights)
         .map_err(Error::torch(format!("writing {weights:?}")))?;
-    let device = policy.device();
-    let c = cfg.image_crop;
     let (h, d) = (cfg.policy.horizon, cfg.policy.action_dim);
-    tch::manual_seed(7);
-    let chest = Tensor::rand([1, 3, c, c], (Kind::Float, Device::Cpu));
-    let hand = chest.flip([3]);
-    let state = Tensor::rand([1, 11], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
-    let delta = Tensor::zeros([1, 11], (Kind::Float, Device::Cpu));
-    let noise = Tensor::randn([1, h, d], (Kind::Float, Device::Cpu));
+    let probe = Probe::new(reference, 7);
+    let cpu = |t: &Tensor| t.to_device(Device::Cpu);
     let inputs = dir.join("inputs.safetensors");
     Tensor::write_safetensors(
         &[
-            ("chest", &chest),
-            ("hand", &hand),
-            ("state", &state),
-            ("delta", &delta),
-            ("noise", &noise),
+            ("chest", &cpu(&probe.chest)),
+            ("hand", &cpu(&probe.hand)),
+            ("state", &cpu(&probe.state)),
+            ("delta", &cpu(&probe.delta)),
+            ("noise", &cpu(&probe.noise)),
         ],
         &inputs,
     )
     .map_err(Error::torch(format!("writing {inputs:?}")))?;
-    let on = |t: &Tensor| t.to_device(device);
-    let (chest, hand, state, delta, noise) =
-        (on(&chest), on(&hand), on(&state), on(&delta), on(&noise));
-    let run = |p: &Policy| p.sample_normalised_from(&chest, &hand, &state, &delta, &noise);
+    let run = |p: &Policy| {
+        p.sample_normalised_from(
+            &probe.chest,
+            &probe.hand,
+            &probe.state,
+            &probe.delta,
+            &probe.noise,
+        )
+    };
     let _ = run(policy);
     let mut mumi_ms = Vec::with_capacity(iters);
     for _ in 0..iters {

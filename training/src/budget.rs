@@ -84,7 +84,7 @@ pub fn fit_budget(
     }
     let reference = policy.converted(Precision::F32)?;
     let steps = reference.config().policy.schedule.inference_steps;
-    let probe = Probe::new(&reference);
+    let probe = Probe::new(&reference, 13);
     let chunk = |p: &Policy| probe.chunk(p);
     let want = chunk(&reference);
     let settings = match reference.network() {
