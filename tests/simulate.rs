@@ -101,6 +101,24 @@ fn bad_arguments_are_named() {
         (vec!["--fault", "meteor"], "meteor"),
         (vec!["--sessions", "0"], "--sessions"),
         (vec!["--seconds", "0.5"], "--seconds"),
+        (vec!["--aim-imprecision-m", "0.5"], "--aim-imprecision-m"),
+        (
+            vec!["--aim-height-imprecision-m", "0.06"],
+            "--aim-height-imprecision-m",
+        ),
+        (
+            vec!["--turn-imprecision-deg", "90"],
+            "--turn-imprecision-deg",
+        ),
+        (vec!["--carry-timing-jitter", "1"], "--carry-timing-jitter"),
+        (
+            vec!["--table-b-walk-imprecision-m", "0.3"],
+            "--table-b-walk-imprecision-m",
+        ),
+        (
+            vec!["--table-b-heading-imprecision-deg", "NaN"],
+            "--table-b-heading-imprecision-deg",
+        ),
     ] {
         let out = mumi()
             .args(["simulate", "--out"])

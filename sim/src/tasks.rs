@@ -105,9 +105,36 @@ pub struct Operator {
     /// hand's pose (in the state and in both cameras) says how much of the turn is left,
     /// whatever the base has turned. Default 0: the hand arrives as the turn ends.
     pub carry_timing_jitter: f64,
+    /// How far the operator's walk from the turn to table B falls short of or beyond its
+    /// 0.55 m (uniform, ± this), m; they place from where it ends. With [`Self::
+    /// table_b_heading_imprecision_rad`] it spreads where they stand at table B as widely as
+    /// a closed-loop walk ends, so that the demonstrations show the placement made from each
+    /// of those stands (with a stand that barely varies, a policy can place at one fixed
+    /// point of its body and still fit them). Default 0: every walk is 0.55 m.
+    pub table_b_walk_imprecision_m: f64,
+    /// How much of the turn to table B the operator leaves uncorrected (uniform, ± this),
+    /// rad: the walk after it goes off by it and the placement is made from that heading;
+    /// the walk back and the turn back undo it. Default 0: they face table B as meant.
+    pub table_b_heading_imprecision_rad: f64,
 }
 
 impl Operator {
+    /// Where the operator's stand at table B ends: the walk's length from its nominal
+    /// `walk_m` and the heading left uncorrected, rad (draws of the two table-B
+    /// imprecisions from `rng`; no draw, so the rest of the stream is unchanged, without
+    /// either).
+    fn table_b_stand(&self, walk_m: f64, rng: &mut impl Rng) -> (f64, f64) {
+        let draw = |a: f64, rng: &mut dyn rand::RngCore| {
+            if a > 0.0 {
+                rng.random_range(-a..=a)
+            } else {
+                0.0
+            }
+        };
+        let walk = walk_m + draw(self.table_b_walk_imprecision_m, rng);
+        (walk, draw(self.table_b_heading_imprecision_rad, rng))
+    }
+
     /// `mark_m` (G, m) as the operator's approach lands on it: moved by a draw of the aim
     /// imprecision and one of its height's from `rng` (no draw, so the rest of the stream is
     /// unchanged, without either).
@@ -213,10 +240,15 @@ fn pick_and_place_on_table_b(
     let above_pick = operator.aim(at(pick, -0.03, 0.0, 0.09), rng);
     let above_place = operator.aim(at(place, 0.0, 0.0, 0.11), rng);
     let turn_error = operator.turn_error(rng);
+    let (walk, left) = operator.table_b_stand(0.55, rng);
     // The first turn at the same pace whatever it misses by; the rest at a person's 0.5 rad/s.
     let first_turn = Step {
         hand_by: operator.carry_by(rng),
-        ..Step::turn(2.5 * ((turn + turn_error) / turn).abs(), turn + turn_error).with_hand(CARRY)
+        ..Step::turn(
+            2.5 * ((turn + turn_error + left) / turn).abs(),
+            turn + turn_error + left,
+        )
+        .with_hand(CARRY)
     };
     let correction = (turn_error != 0.0)
         .then(|| Step::turn((turn_error.abs() / 0.5).max(0.8), -turn_error).with_hand(CARRY));
@@ -231,15 +263,15 @@ fn pick_and_place_on_table_b(
     ];
     steps.extend(correction);
     steps.extend([
-        Step::walk(2.0, 0.55),
+        Step::walk(2.0, walk),
         Step::hand(2.0, grip(above_place, turn, pitch_rad)),
         Step::hand(1.2, grip(at(place, 0.0, 0.0, 0.01), turn, pitch_rad)),
         Step::wait(0.8)
             .with_gripper(1.0)
             .with_event(Event::Release(name.into())),
         Step::hand(1.0, grip(at(place, -0.05, 0.1, 0.2), turn, 0.7)),
-        Step::walk(2.0, -0.55).with_hand(CARRY),
-        Step::turn(2.5, -turn),
+        Step::walk(2.0, -walk).with_hand(CARRY),
+        Step::turn(2.5 * ((turn + left) / turn).abs(), -(turn + left)),
     ]);
     let end = steps.iter().fold(stand, |pose, s| s.base_end(pose));
     (steps, end)
@@ -522,6 +554,57 @@ mod tests {
             assert!(wrap_angle(a.yaw_rad - b.yaw_rad).abs() < 1e-9, "{task}");
             assert!((a.translation() - b.translation()).norm() < 1e-9, "{task}");
             assert_eq!(grip_points(&on_heading), grip_points(&turned), "{task}");
+        }
+    }
+
+    #[test]
+    fn a_stand_off_at_table_b_moves_the_placing_base_and_nothing_the_hand_aims_at() {
+        for task in [Task::BookPlacement, Task::HouseholdManipulation] {
+            let draw = |operator: &Operator| script_for(task, 13, operator);
+            let nominal = draw(&Operator::default());
+            let off = draw(&Operator {
+                table_b_walk_imprecision_m: 0.08,
+                table_b_heading_imprecision_rad: 0.14,
+                ..Operator::default()
+            });
+            assert_eq!(off.steps.len(), nominal.steps.len(), "{task}");
+            // The hand goes to the same points of the room: it places on the mark from
+            // wherever the operator stands.
+            assert_eq!(grip_points(&nominal), grip_points(&off), "{task}");
+            let bases = |s: &TaskScript| -> Vec<Se2> {
+                s.steps
+                    .iter()
+                    .scan(s.start, |pose, st| {
+                        *pose = st.base_end(*pose);
+                        Some(*pose)
+                    })
+                    .collect()
+            };
+            let (a, b) = (bases(&nominal), bases(&off));
+            // The walk to table B ends elsewhere, within the draws: 0.55 ± 0.08 m long,
+            // headed within 0.14 rad of table B.
+            let walk = (0..nominal.steps.len())
+                .find(|&i| nominal.steps[i].walk_m > 0.5 && a[i].yaw_rad < -1.0)
+                .unwrap();
+            let (from_a, from_b) = (a[walk - 1], b[walk - 1]);
+            let walked = (b[walk].translation() - from_b.translation()).norm();
+            assert!((walked - 0.55).abs() <= 0.08 + 1e-9, "{task}: {walked}");
+            let heading = wrap_angle(b[walk].yaw_rad - a[walk].yaw_rad);
+            assert!(heading.abs() <= 0.14 + 1e-9, "{task}: {heading}");
+            assert!(
+                (b[walk].translation() - a[walk].translation()).norm() > 1e-3,
+                "{task}: the stand did not move"
+            );
+            assert!((from_a.translation() - from_b.translation()).norm() < 1e-9);
+            // The walk back and the turn back undo it: from then on the two agree.
+            let back = walk + 6;
+            for i in back..a.len() {
+                assert!(
+                    (a[i].translation() - b[i].translation()).norm() < 1e-9
+                        && wrap_angle(a[i].yaw_rad - b[i].yaw_rad).abs() < 1e-9,
+                    "{task}: step {i}"
+                );
+            }
         }
     }
 

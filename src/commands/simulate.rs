@@ -51,6 +51,16 @@ pub struct Args {
     /// in 0..1. 0 (the default): the hand arrives as the turn ends.
     #[arg(long, default_value_t = 0.0)]
     carry_timing_jitter: f64,
+    /// How far the operator's walk to table B (book, household) falls short of or beyond its
+    /// 0.55 m (uniform, ± this), m; they place from where it ends. 0 (the default): every
+    /// walk is 0.55 m.
+    #[arg(long, default_value_t = 0.0)]
+    table_b_walk_imprecision_m: f64,
+    /// How much of the turn to table B (book, household) the operator leaves uncorrected
+    /// (uniform, ± this), degrees: the walk and the placement go from that heading. 0 (the
+    /// default): they face table B as meant.
+    #[arg(long, default_value_t = 0.0)]
+    table_b_heading_imprecision_deg: f64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -85,11 +95,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(args.carry_timing_jitter.is_finite() && (0.0..1.0).contains(&args.carry_timing_jitter)) {
         bail!("--carry-timing-jitter must lie in 0..1");
     }
+    if !(args.table_b_walk_imprecision_m.is_finite()
+        && (0.0..=0.2).contains(&args.table_b_walk_imprecision_m))
+    {
+        bail!("--table-b-walk-imprecision-m must lie in 0..=0.2");
+    }
+    if !(args.table_b_heading_imprecision_deg.is_finite()
+        && (0.0..=20.0).contains(&args.table_b_heading_imprecision_deg))
+    {
+        bail!("--table-b-heading-imprecision-deg must lie in 0..=20");
+    }
     let operator = mumi_sim::Operator {
         carry_timing_jitter: args.carry_timing_jitter,
         aim_imprecision_m: args.aim_imprecision_m,
         aim_height_imprecision_m: args.aim_height_imprecision_m,
         turn_imprecision_rad: args.turn_imprecision_deg.to_radians(),
+        table_b_walk_imprecision_m: args.table_b_walk_imprecision_m,
+        table_b_heading_imprecision_rad: args.table_b_heading_imprecision_deg.to_radians(),
     };
     let specs: Vec<_> = mumi_sim::plan(
         args.sessions,
