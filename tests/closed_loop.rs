@@ -83,4 +83,33 @@ fn a_replayed_demonstration_of_every_task_completes_it() {
     }
     assert_eq!(r["aggregate"]["successes"], 4);
     assert!(out.contains("reached press switch"), "{out}");
+    // Each placement's release, in the body frame: the replays put the object on its
+    // target, so the two centres agree within the placement's tolerance.
+    let placements = r["aggregate"]["placements"].as_array().unwrap();
+    let mut labels: Vec<&str> = placements
+        .iter()
+        .map(|p| p["goal"].as_str().unwrap())
+        .collect();
+    labels.sort();
+    assert_eq!(
+        labels,
+        [
+            "place book on mat",
+            "place cup on mat",
+            "place tea_bag in cup"
+        ]
+    );
+    for p in placements {
+        assert_eq!(p["releases"], 1, "{p}");
+        let centre = |k: &str, axis: usize| p[k][axis]["mean"].as_f64().unwrap();
+        let off = (centre("object_in_body_m", 0) - centre("target_in_body_m", 0))
+            .hypot(centre("object_in_body_m", 1) - centre("target_in_body_m", 1));
+        assert!(off < 0.035, "{p}");
+        // The target lies ahead of the body and within the arm's reach.
+        assert!((0.2..0.7).contains(&centre("target_in_body_m", 0)), "{p}");
+    }
+    assert!(
+        out.contains("place book on mat: 1 release: the object"),
+        "{out}"
+    );
 }

@@ -253,6 +253,124 @@ pub struct Aggregate {
     /// to one side), not scatter.
     #[serde(default)]
     pub miss_offsets: Vec<MissOffset>,
+    /// For each placement, where its releases put the object against where its target
+    /// lay ([`PlacementFit`]), in the order the tasks list their placements.
+    #[serde(default)]
+    pub placements: Vec<PlacementFit>,
+}
+
+/// Where a placement's releases put the object against where its target lay, both in the
+/// body frame at the release (x forward, y left), over every episode that released the
+/// object for it (placed or not). Tells a policy that places where it sees the target
+/// from one that places at one point of its body, whose misses are then where its base
+/// stood.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlacementFit {
+    /// The placement (its label, e.g. `place book on mat`).
+    pub goal: String,
+    /// Releases measured (episodes whose last release for it has a base pose).
+    pub releases: usize,
+    /// The target's centre in the body frame at the release: ahead, left, m.
+    pub target_in_body_m: [MeanStd; 2],
+    /// The released object's centre in the same frame: ahead, left, m.
+    pub object_in_body_m: [MeanStd; 2],
+    /// Per axis (ahead, left), the least-squares slope of the object's coordinate on the
+    /// target's: 1, the release goes where the target is; 0, to one point of the body
+    /// whatever the target. `None` with fewer than 3 releases or a target that did not
+    /// move on that axis.
+    pub follows_target: [Option<f64>; 2],
+}
+
+impl PlacementFit {
+    /// `41 releases: the object +37.5 ± 2.9 cm ahead, -20.2 ± 3.5 left of the body, the
+    /// target +38.2 ± 9.4, -20.7 ± 8.7; it follows the target by 0.16 ahead, 0.18 left`.
+    pub fn describe(&self) -> String {
+        let cm = |m: &[MeanStd; 2]| {
+            let [x, y] = m.map(|a| (100.0 * a.mean, 100.0 * a.std));
+            format!(
+                "{:+.1} ± {:.1} cm ahead, {:+.1} ± {:.1} left",
+                x.0, x.1, y.0, y.1
+            )
+        };
+        let slope = |s: Option<f64>| s.map_or("–".to_string(), |s| format!("{s:.2}"));
+        format!(
+            "{} release{}: the object {} of the body, the target {}; it follows the target by {} ahead, {} left (1: where the target is, 0: one point of the body)",
+            self.releases,
+            if self.releases == 1 { "" } else { "s" },
+            cm(&self.object_in_body_m),
+            cm(&self.target_in_body_m),
+            slope(self.follows_target[0]),
+            slope(self.follows_target[1]),
+        )
+    }
+}
+
+/// The target's and the released object's centres in the body frame at `g`'s last release
+/// (ahead, left; m), for a placement that has both a release and its base pose.
+fn release_in_body(g: &GoalStatus) -> Option<([f64; 2], [f64; 2])> {
+    let mumi_sim::Goal::Place { at_m, .. } = g.goal else {
+        return None;
+    };
+    let [x, y, yaw] = g.event_base?;
+    let offset = g.released_offset_m?;
+    let body_from_world = Se2::new(x, y, yaw).inverse();
+    let t = body_from_world.transform_point(nalgebra::Vector2::new(at_m[0], at_m[1]));
+    let target = [t.x, t.y];
+    Some((target, [target[0] - offset[0], target[1] - offset[1]]))
+}
+
+/// The least-squares slope of `y` on `x`; `None` with fewer than 3 points or no spread.
+fn slope(x: &[f64], y: &[f64]) -> Option<f64> {
+    if x.len() < 3 {
+        return None;
+    }
+    let (mx, my) = (
+        MeanStd::of(x.iter().copied()),
+        MeanStd::of(y.iter().copied()),
+    );
+    let sxx: f64 = x.iter().map(|a| (a - mx.mean).powi(2)).sum();
+    let sxy: f64 = x
+        .iter()
+        .zip(y)
+        .map(|(a, b)| (a - mx.mean) * (b - my.mean))
+        .sum();
+    (sxx > 1e-12).then(|| sxy / sxx)
+}
+
+/// [`Aggregate::placements`] of `episodes`.
+fn placements(episodes: &[EpisodeSummary]) -> Vec<PlacementFit> {
+    let mut labels: Vec<&str> = Vec::new();
+    for g in episodes.iter().flat_map(|e| &e.goals) {
+        if matches!(g.goal, mumi_sim::Goal::Place { .. }) && !labels.contains(&g.label.as_str()) {
+            labels.push(&g.label);
+        }
+    }
+    labels
+        .into_iter()
+        .filter_map(|label| {
+            let pairs: Vec<([f64; 2], [f64; 2])> = episodes
+                .iter()
+                .flat_map(|e| &e.goals)
+                .filter(|g| g.label == label)
+                .filter_map(release_in_body)
+                .collect();
+            if pairs.is_empty() {
+                return None;
+            }
+            let axis = |k: usize| -> (Vec<f64>, Vec<f64>) {
+                pairs.iter().map(|(t, o)| (t[k], o[k])).unzip()
+            };
+            let [(tx, ox), (ty, oy)] = [axis(0), axis(1)];
+            let of = |v: &[f64]| MeanStd::of(v.iter().copied());
+            Some(PlacementFit {
+                goal: label.to_string(),
+                releases: pairs.len(),
+                target_in_body_m: [of(&tx), of(&ty)],
+                object_in_body_m: [of(&ox), of(&oy)],
+                follows_target: [slope(&tx, &ox), slope(&ty, &oy)],
+            })
+        })
+        .collect()
 }
 
 /// Where a failure mode's target lay from the relevant point at the closest approach, over
@@ -352,6 +470,7 @@ impl Aggregate {
             ),
             failure_modes: failure_modes(episodes),
             miss_offsets: miss_offsets(episodes),
+            placements: placements(episodes),
         }
     }
 }
@@ -855,26 +974,39 @@ pub fn hand_pose(s: &State) -> Isometry3<f64> {
 mod tests {
     use super::*;
 
+    /// A 10-s episode of `goals`, a success when all are reached.
+    fn episode(goals: Vec<GoalStatus>) -> EpisodeSummary {
+        let success = goals.iter().all(GoalStatus::reached);
+        EpisodeSummary {
+            success,
+            duration_s: 10.0,
+            splices: 1,
+            i_star_mean: 1.0,
+            i_star_std: 0.0,
+            dropped_per_splice: 0.0,
+            backward_corrections: 0,
+            max_jerk: 0.0,
+            tracking_rmse_m: 0.0,
+            latency_ms: LatencyMs::default(),
+            deadline_misses: 0,
+            period_jitter_p99_ms: 0.0,
+            splice_overhead_ms: 0.0,
+            stop_ticks: 0,
+            outcome: if success { "success" } else { "timed_out" }.into(),
+            goals,
+            failure: None,
+            start_base: None,
+        }
+    }
+
     /// A missed grasp says whether the gripper closed, and how near; other goals do not.
     #[test]
     fn a_missed_grasp_names_how_near_the_gripper_closed() {
         let status = |goal: mumi_sim::Goal, closed: Option<f64>| GoalStatus {
-            label: goal.label(),
-            goal,
-            reached_at_s: None,
             closest_m: 0.05,
             distance_m: 0.4,
             closest_closed_m: closed,
-            closest_offset_m: None,
-            released_offset_m: None,
-            closed_offset_m: None,
-            command_offset_m: None,
-            event_base: None,
-            in_reach_s: 0.0,
-            least_aperture_in_reach: None,
-            closest_base: None,
-            held_offset_m: None,
-            closest_command_offset_m: None,
+            ..GoalStatus::pending(goal)
         };
         let grasp = || mumi_sim::Goal::Grasp {
             object: "tea_bag".into(),
@@ -956,47 +1088,14 @@ mod tests {
     #[test]
     fn the_aggregate_says_where_each_failure_modes_target_lay() {
         let goal = |label: &str, reached: bool, offset: [f64; 3]| GoalStatus {
-            goal: mumi_sim::Goal::Grasp {
-                object: label.into(),
-            },
             label: label.into(),
             reached_at_s: reached.then_some(1.0),
             closest_m: 0.1,
             distance_m: 0.2,
-            closest_closed_m: None,
             closest_offset_m: Some(offset),
-            released_offset_m: None,
-            closed_offset_m: None,
-            command_offset_m: None,
-            event_base: None,
-            in_reach_s: 0.0,
-            least_aperture_in_reach: None,
-            closest_base: None,
-            held_offset_m: None,
-            closest_command_offset_m: None,
-        };
-        let episode = |goals: Vec<GoalStatus>| {
-            let success = goals.iter().all(GoalStatus::reached);
-            EpisodeSummary {
-                success,
-                duration_s: 10.0,
-                splices: 1,
-                i_star_mean: 1.0,
-                i_star_std: 0.0,
-                dropped_per_splice: 0.0,
-                backward_corrections: 0,
-                max_jerk: 0.0,
-                tracking_rmse_m: 0.0,
-                latency_ms: LatencyMs::default(),
-                deadline_misses: 0,
-                period_jitter_p99_ms: 0.0,
-                splice_overhead_ms: 0.0,
-                stop_ticks: 0,
-                outcome: if success { "success" } else { "timed_out" }.into(),
-                goals,
-                failure: None,
-                start_base: None,
-            }
+            ..GoalStatus::pending(mumi_sim::Goal::Grasp {
+                object: label.into(),
+            })
         };
         // The first closed 3 cm above where the arm was commanded: a lag of 3 cm.
         let lagging = GoalStatus {
@@ -1033,6 +1132,74 @@ mod tests {
         );
         assert_eq!(g.miss_offsets[1].mode, "b");
         assert_eq!(g.miss_offsets[1].describe_lag(), "");
+    }
+
+    /// Releases at one point of the body follow the target by 0; releases on the target
+    /// by 1; episodes without a release do not count.
+    #[test]
+    fn the_aggregate_says_whether_placements_follow_their_target() {
+        let at_m = [2.0, -1.0, 0.8];
+        let place = |base: [f64; 3], object_in_body: [f64; 2]| {
+            let body_from_world = Se2::new(base[0], base[1], base[2]).inverse();
+            let t = body_from_world.transform_point(nalgebra::Vector2::new(at_m[0], at_m[1]));
+            GoalStatus {
+                event_base: Some(base),
+                released_offset_m: Some([t.x - object_in_body[0], t.y - object_in_body[1], -0.02]),
+                ..GoalStatus::pending(mumi_sim::Goal::Place {
+                    object: "book".into(),
+                    onto: "mat".into(),
+                    at_m,
+                    tolerance_m: 0.05,
+                    height_tolerance_m: 0.05,
+                })
+            }
+        };
+        let bases = [
+            [1.9, -0.6, -1.2],
+            [1.8, -0.55, -1.1],
+            [2.0, -0.5, -1.3],
+            [1.85, -0.62, -1.25],
+        ];
+        // Always 38 cm ahead and 20 cm right of the body, wherever the mat is.
+        let fixed: Vec<EpisodeSummary> = bases
+            .iter()
+            .map(|&b| episode(vec![place(b, [0.38, -0.20])]))
+            .chain([episode(vec![GoalStatus::pending(mumi_sim::Goal::Grasp {
+                object: "book".into(),
+            })])])
+            .collect();
+        let g = Aggregate::of(&fixed);
+        let [p] = g.placements.as_slice() else {
+            panic!("{:?}", g.placements)
+        };
+        assert_eq!((p.goal.as_str(), p.releases), ("place book on mat", 4));
+        assert!((p.object_in_body_m[0].mean - 0.38).abs() < 1e-12);
+        assert!(p.object_in_body_m[1].std < 1e-12 && p.target_in_body_m[1].std > 0.01);
+        for s in p.follows_target {
+            assert!(s.unwrap().abs() < 1e-9, "{s:?}");
+        }
+        assert!(
+            p.describe().starts_with(
+                "4 releases: the object +38.0 ± 0.0 cm ahead, -20.0 ± 0.0 left of the body"
+            ),
+            "{}",
+            p.describe()
+        );
+        // On the mat from every stand.
+        let on_target: Vec<EpisodeSummary> = bases
+            .iter()
+            .map(|&b| {
+                let body_from_world = Se2::new(b[0], b[1], b[2]).inverse();
+                let t = body_from_world.transform_point(nalgebra::Vector2::new(at_m[0], at_m[1]));
+                episode(vec![place(b, [t.x, t.y])])
+            })
+            .collect();
+        for s in Aggregate::of(&on_target).placements[0].follows_target {
+            assert!((s.unwrap() - 1.0).abs() < 1e-9, "{s:?}");
+        }
+        // Too few releases for a slope.
+        let two = Aggregate::of(&fixed[..2]);
+        assert_eq!(two.placements[0].follows_target, [None, None]);
     }
 
     #[test]

@@ -221,7 +221,8 @@ pub struct GoalStatus {
 }
 
 impl GoalStatus {
-    fn new(goal: Goal) -> Self {
+    /// `goal` before any measurement: not reached, at no distance yet.
+    pub fn pending(goal: Goal) -> Self {
         Self {
             label: goal.label(),
             goal,
@@ -330,7 +331,12 @@ impl SimRobot {
             gripper: 1.0,
         };
         let mut robot = Self {
-            goals: scene.goals.iter().cloned().map(GoalStatus::new).collect(),
+            goals: scene
+                .goals
+                .iter()
+                .cloned()
+                .map(GoalStatus::pending)
+                .collect(),
             spec: scene.clone(),
             stage,
             chest,

@@ -523,6 +523,9 @@ fn print_aggregate(g: &Aggregate, tasks: &str, matching: Matching) {
             None => println!("  failed at {mode}: {n}"),
         }
     }
+    for p in &g.placements {
+        println!("  {}: {}", p.goal, p.describe());
+    }
 }
 
 fn sim(a: SimArgs) -> anyhow::Result<()> {
