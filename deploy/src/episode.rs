@@ -268,7 +268,8 @@ pub struct Aggregate {
 pub struct PlacementFit {
     /// The placement (its label, e.g. `place book on mat`).
     pub goal: String,
-    /// Releases measured (episodes whose last release for it has a base pose).
+    /// Releases measured: the episodes that released the object for it (the release that
+    /// placed it, or the last one), with the base's pose then.
     pub releases: usize,
     /// The target's centre in the body frame at the release: ahead, left, m.
     pub target_in_body_m: [MeanStd; 2],
@@ -283,7 +284,8 @@ pub struct PlacementFit {
 
 impl PlacementFit {
     /// `41 releases: the object +37.5 ± 2.9 cm ahead, -20.2 ± 3.5 left of the body, the
-    /// target +38.2 ± 9.4, -20.7 ± 8.7; it follows the target by 0.16 ahead, 0.18 left`.
+    /// target +38.2 ± 9.4 cm ahead, -20.7 ± 8.7 left; it follows the target by 0.16 ahead,
+    /// 0.18 left (1: …)`.
     pub fn describe(&self) -> String {
         let cm = |m: &[MeanStd; 2]| {
             let [x, y] = m.map(|a| (100.0 * a.mean, 100.0 * a.std));
