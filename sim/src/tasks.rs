@@ -124,32 +124,18 @@ impl Operator {
     /// imprecisions from `rng`; no draw, so the rest of the stream is unchanged, without
     /// either).
     fn table_b_stand(&self, walk_m: f64, rng: &mut impl Rng) -> (f64, f64) {
-        let draw = |a: f64, rng: &mut dyn rand::RngCore| {
-            if a > 0.0 {
-                rng.random_range(-a..=a)
-            } else {
-                0.0
-            }
-        };
-        let walk = walk_m + draw(self.table_b_walk_imprecision_m, rng);
-        (walk, draw(self.table_b_heading_imprecision_rad, rng))
+        let walk = walk_m + within(self.table_b_walk_imprecision_m, rng);
+        (walk, within(self.table_b_heading_imprecision_rad, rng))
     }
 
     /// `mark_m` (G, m) as the operator's approach lands on it: moved by a draw of the aim
     /// imprecision and one of its height's from `rng` (no draw, so the rest of the stream is
     /// unchanged, without either).
     fn aim(&self, mark_m: [f64; 3], rng: &mut impl Rng) -> [f64; 3] {
-        let [mut x, mut y, mut z] = mark_m;
+        let [x, y, z] = mark_m;
         let a = self.aim_imprecision_m;
-        if a > 0.0 {
-            x += rng.random_range(-a..=a);
-            y += rng.random_range(-a..=a);
-        }
-        let h = self.aim_height_imprecision_m;
-        if h > 0.0 {
-            z += rng.random_range(-h..=h);
-        }
-        [x, y, z]
+        let (x, y) = (x + within(a, rng), y + within(a, rng));
+        [x, y, z + within(self.aim_height_imprecision_m, rng)]
     }
 
     /// When the hand reaches the carry pose in the turn to table B, as a share of the turn:
@@ -162,11 +148,17 @@ impl Operator {
     /// The error of the operator's turn to table B, rad: a draw of the turn imprecision
     /// from `rng` (0, with no draw, without one).
     fn turn_error(&self, rng: &mut impl Rng) -> f64 {
-        let a = self.turn_imprecision_rad;
-        if a <= 0.0 {
-            return 0.0;
-        }
+        within(self.turn_imprecision_rad, rng)
+    }
+}
+
+/// A uniform draw within ± `a` from `rng`; 0, with no draw, when `a` is not positive (so an
+/// imprecision left at 0 leaves the rest of the stream unchanged).
+fn within(a: f64, rng: &mut impl Rng) -> f64 {
+    if a > 0.0 {
         rng.random_range(-a..=a)
+    } else {
+        0.0
     }
 }
 
@@ -442,6 +434,17 @@ mod tests {
             .collect()
     }
 
+    /// The base pose after each of a script's steps, in order.
+    fn bases_after(s: &TaskScript) -> Vec<Se2> {
+        s.steps
+            .iter()
+            .scan(s.start, |pose, st| {
+                *pose = st.base_end(*pose);
+                Some(*pose)
+            })
+            .collect()
+    }
+
     /// Grip points on their marks, as aimed, and the indices where the two differ.
     type Moved = (Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<usize>);
 
@@ -538,11 +541,7 @@ mod tests {
                 .iter()
                 .position(|s| s.base_end(Se2::new(0.0, 0.0, 0.0)).yaw_rad < -1.0)
                 .unwrap();
-            let base_after = |s: &TaskScript, n: usize| {
-                s.steps[..n]
-                    .iter()
-                    .fold(s.start, |pose, st| st.base_end(pose))
-            };
+            let base_after = |s: &TaskScript, n: usize| bases_after(s)[n - 1];
             let missed =
                 base_after(&turned, i + 1).yaw_rad - base_after(&on_heading, i + 1).yaw_rad;
             assert!(
@@ -571,16 +570,7 @@ mod tests {
             // The hand goes to the same points of the room: it places on the mark from
             // wherever the operator stands.
             assert_eq!(grip_points(&nominal), grip_points(&off), "{task}");
-            let bases = |s: &TaskScript| -> Vec<Se2> {
-                s.steps
-                    .iter()
-                    .scan(s.start, |pose, st| {
-                        *pose = st.base_end(*pose);
-                        Some(*pose)
-                    })
-                    .collect()
-            };
-            let (a, b) = (bases(&nominal), bases(&off));
+            let (a, b) = (bases_after(&nominal), bases_after(&off));
             // The walk to table B ends elsewhere, within the draws: 0.55 ± 0.08 m long,
             // headed within 0.14 rad of table B.
             let walk = (0..nominal.steps.len())
