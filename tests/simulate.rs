@@ -119,6 +119,10 @@ fn bad_arguments_are_named() {
             vec!["--table-b-heading-imprecision-deg", "NaN"],
             "--table-b-heading-imprecision-deg",
         ),
+        (
+            vec!["--table-b-side-imprecision-m", "0.5"],
+            "--table-b-side-imprecision-m",
+        ),
     ] {
         let out = mumi()
             .args(["simulate", "--out"])

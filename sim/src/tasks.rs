@@ -116,16 +116,29 @@ pub struct Operator {
     /// rad: the walk after it goes off by it and the placement is made from that heading;
     /// the walk back and the turn back undo it. Default 0: they face table B as meant.
     pub table_b_heading_imprecision_rad: f64,
+    /// How far to the side of where they mean to the operator's stand at table B ends
+    /// (uniform, ± this, left of the body positive), m: they walk there at the angle that
+    /// takes them there, then turn in place to face table B as meant and place from that
+    /// stand; the turn and walk back undo it. With [`Self::table_b_walk_imprecision_m`] it
+    /// spreads the stand in both directions of the floor while the placing heading stays
+    /// the demonstrations' own, so the data show placements from stands off the mark without
+    /// teaching an imprecise turn. Default 0: they stand on the line they mean.
+    pub table_b_side_imprecision_m: f64,
 }
 
 impl Operator {
-    /// Where the operator's stand at table B ends: the walk's length from its nominal
-    /// `walk_m` and the heading left uncorrected, rad (draws of the two table-B
-    /// imprecisions from `rng`; no draw, so the rest of the stream is unchanged, without
-    /// either).
-    fn table_b_stand(&self, walk_m: f64, rng: &mut impl Rng) -> (f64, f64) {
-        let walk = walk_m + within(self.table_b_walk_imprecision_m, rng);
-        (walk, within(self.table_b_heading_imprecision_rad, rng))
+    /// Where the operator's stand at table B ends: the walk's length along the heading they
+    /// mean from its nominal `walk_m`, m, the heading left uncorrected, rad, and how far to
+    /// the side (left positive) the stand lies, m (draws of the three table-B imprecisions
+    /// from `rng`; no draw, so the rest of the stream is unchanged, without one).
+    fn table_b_stand(&self, walk_m: f64, rng: &mut impl Rng) -> TableBStand {
+        let along_m = walk_m + within(self.table_b_walk_imprecision_m, rng);
+        let left_rad = within(self.table_b_heading_imprecision_rad, rng);
+        TableBStand {
+            along_m,
+            left_rad,
+            side_m: within(self.table_b_side_imprecision_m, rng),
+        }
     }
 
     /// `mark_m` (G, m) as the operator's approach lands on it: moved by a draw of the aim
@@ -149,6 +162,30 @@ impl Operator {
     /// from `rng` (0, with no draw, without one).
     fn turn_error(&self, rng: &mut impl Rng) -> f64 {
         within(self.turn_imprecision_rad, rng)
+    }
+}
+
+/// Where an operator's stand at table B ends, from the heading they turned to at table A.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct TableBStand {
+    /// How far along the heading they mean, m.
+    along_m: f64,
+    /// The heading left uncorrected, rad (left positive): they place from it.
+    left_rad: f64,
+    /// How far to the side of that line, m (left positive): they walk off at an angle and
+    /// turn back onto the heading before placing.
+    side_m: f64,
+}
+
+impl TableBStand {
+    /// The angle the walk goes off the placing heading by, rad (left positive).
+    fn walk_off_rad(&self) -> f64 {
+        self.side_m.atan2(self.along_m)
+    }
+
+    /// How far the walk goes, m.
+    fn walk_m(&self) -> f64 {
+        self.side_m.hypot(self.along_m)
     }
 }
 
@@ -214,8 +251,10 @@ fn press_switch(key: [f64; 3]) -> [Step; 3] {
 /// table A. Starts at `stand`; returns the steps and where they end.
 /// The approaches above the pick and the place land as `operator` aims them, the turn to
 /// table B ends as they turn (draws from `rng`; an imprecise turn is followed by the
-/// corrective turn in place, so the walk and the placement start from the same heading), and
-/// the hand reaches the carry pose in that turn when their timing says.
+/// corrective turn in place, so the walk and the placement start from the same heading), the
+/// stand at table B ends where they walk to (a stand off to the side is walked to at an angle
+/// and followed by a turn onto the placing heading), and the hand reaches the carry pose in
+/// that turn when their timing says.
 #[allow(clippy::too_many_arguments)]
 fn pick_and_place_on_table_b(
     name: &str,
@@ -232,18 +271,19 @@ fn pick_and_place_on_table_b(
     let above_pick = operator.aim(at(pick, -0.03, 0.0, 0.09), rng);
     let above_place = operator.aim(at(place, 0.0, 0.0, 0.11), rng);
     let turn_error = operator.turn_error(rng);
-    let (walk, left) = operator.table_b_stand(0.55, rng);
+    let stand_b = operator.table_b_stand(0.55, rng);
+    let (walk, left, off) = (stand_b.walk_m(), stand_b.left_rad, stand_b.walk_off_rad());
     // The first turn at the same pace whatever it misses by; the rest at a person's 0.5 rad/s.
+    let first = turn + turn_error + left + off;
     let first_turn = Step {
         hand_by: operator.carry_by(rng),
-        ..Step::turn(
-            2.5 * ((turn + turn_error + left) / turn).abs(),
-            turn + turn_error + left,
-        )
-        .with_hand(CARRY)
+        ..Step::turn(2.5 * (first / turn).abs(), first).with_hand(CARRY)
     };
-    let correction = (turn_error != 0.0)
-        .then(|| Step::turn((turn_error.abs() / 0.5).max(0.8), -turn_error).with_hand(CARRY));
+    let small_turn = |a: f64| Step::turn((a.abs() / 0.5).max(0.8), a);
+    let correction = (turn_error != 0.0).then(|| small_turn(-turn_error).with_hand(CARRY));
+    // Off to the side: onto the placing heading at the stand, back onto the walk's after.
+    let onto_heading = (off != 0.0).then(|| small_turn(-off).with_hand(CARRY));
+    let onto_walk = (off != 0.0).then(|| small_turn(off));
     let mut steps = vec![
         Step::hand(2.0, grip(above_pick, 0.0, pitch_rad)),
         Step::hand(1.2, grip(at(pick, 0.0, 0.0, 0.01), 0.0, pitch_rad)),
@@ -254,16 +294,23 @@ fn pick_and_place_on_table_b(
         first_turn,
     ];
     steps.extend(correction);
+    steps.push(Step::walk(2.0, walk));
+    steps.extend(onto_heading);
     steps.extend([
-        Step::walk(2.0, walk),
         Step::hand(2.0, grip(above_place, turn, pitch_rad)),
         Step::hand(1.2, grip(at(place, 0.0, 0.0, 0.01), turn, pitch_rad)),
         Step::wait(0.8)
             .with_gripper(1.0)
             .with_event(Event::Release(name.into())),
         Step::hand(1.0, grip(at(place, -0.05, 0.1, 0.2), turn, 0.7)),
+    ]);
+    steps.extend(onto_walk);
+    steps.extend([
         Step::walk(2.0, -walk).with_hand(CARRY),
-        Step::turn(2.5 * ((turn + left) / turn).abs(), -(turn + left)),
+        Step::turn(
+            2.5 * ((turn + left + off) / turn).abs(),
+            -(turn + left + off),
+        ),
     ]);
     let end = steps.iter().fold(stand, |pose, s| s.base_end(pose));
     (steps, end)
@@ -595,6 +642,48 @@ mod tests {
                     "{task}: step {i}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn a_stand_off_to_the_side_at_table_b_places_from_the_heading_meant() {
+        for task in [Task::BookPlacement, Task::HouseholdManipulation] {
+            let draw = |operator: &Operator| script_for(task, 17, operator);
+            let nominal = draw(&Operator::default());
+            let aside = draw(&Operator {
+                table_b_side_imprecision_m: 0.06,
+                ..Operator::default()
+            });
+            // Two steps more: onto the placing heading at the stand, back onto the walk's.
+            assert_eq!(aside.steps.len(), nominal.steps.len() + 2, "{task}");
+            assert_eq!(grip_points(&nominal), grip_points(&aside), "{task}");
+            let (a, b) = (bases_after(&nominal), bases_after(&aside));
+            let release = |s: &TaskScript| {
+                s.steps
+                    .iter()
+                    .position(|st| matches!(st.event, Some(Event::Release(_))))
+                    .unwrap()
+            };
+            let (ra, rb) = (release(&nominal), release(&aside));
+            assert_eq!(rb, ra + 1, "{task}");
+            // The placing stand: the nominal heading, moved sideways within 6 cm and not along.
+            let (pa, pb) = (a[ra], b[rb]);
+            assert!(wrap_angle(pa.yaw_rad - pb.yaw_rad).abs() < 1e-9, "{task}");
+            let d = pb.translation() - pa.translation();
+            let (c, s) = (pa.yaw_rad.cos(), pa.yaw_rad.sin());
+            let (along, side) = (c * d.x + s * d.y, -s * d.x + c * d.y);
+            assert!(along.abs() < 1e-9, "{task}: {along}");
+            assert!(
+                side.abs() > 1e-3 && side.abs() <= 0.06 + 1e-9,
+                "{task}: {side}"
+            );
+            // The turn and walk back undo it: the scripts end alike.
+            let (ea, eb) = (a[a.len() - 1], b[b.len() - 1]);
+            assert!(
+                (ea.translation() - eb.translation()).norm() < 1e-9,
+                "{task}"
+            );
+            assert!(wrap_angle(ea.yaw_rad - eb.yaw_rad).abs() < 1e-9, "{task}");
         }
     }
 

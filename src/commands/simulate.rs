@@ -61,6 +61,11 @@ pub struct Args {
     /// default): they face table B as meant.
     #[arg(long, default_value_t = 0.0)]
     table_b_heading_imprecision_deg: f64,
+    /// How far to the side the operator's stand at table B (book, household) ends (uniform,
+    /// ± this), m: they walk there at an angle, then turn to face table B as meant and
+    /// place from there. 0 (the default): they stand on the line they mean.
+    #[arg(long, default_value_t = 0.0)]
+    table_b_side_imprecision_m: f64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -105,6 +110,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         bail!("--table-b-heading-imprecision-deg must lie in 0..=20");
     }
+    if !(args.table_b_side_imprecision_m.is_finite()
+        && (0.0..=0.2).contains(&args.table_b_side_imprecision_m))
+    {
+        bail!("--table-b-side-imprecision-m must lie in 0..=0.2");
+    }
     let operator = mumi_sim::Operator {
         carry_timing_jitter: args.carry_timing_jitter,
         aim_imprecision_m: args.aim_imprecision_m,
@@ -112,6 +122,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         turn_imprecision_rad: args.turn_imprecision_deg.to_radians(),
         table_b_walk_imprecision_m: args.table_b_walk_imprecision_m,
         table_b_heading_imprecision_rad: args.table_b_heading_imprecision_deg.to_radians(),
+        table_b_side_imprecision_m: args.table_b_side_imprecision_m,
     };
     let specs: Vec<_> = mumi_sim::plan(
         args.sessions,
