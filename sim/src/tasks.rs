@@ -121,8 +121,9 @@ pub struct Operator {
     /// takes them there, then turn in place to face table B as meant and place from that
     /// stand; the turn and walk back undo it. With [`Self::table_b_walk_imprecision_m`] it
     /// spreads the stand in both directions of the floor while the placing heading stays
-    /// the demonstrations' own, so the data show placements from stands off the mark without
-    /// teaching an imprecise turn. Default 0: they stand on the line they mean.
+    /// the demonstrations' own, so the data show placements from stands off the mark; the
+    /// turn at table A then ends off table B's heading by the walk's angle, which the turn
+    /// at the stand corrects. Default 0: they stand on the line they mean.
     pub table_b_side_imprecision_m: f64,
 }
 
