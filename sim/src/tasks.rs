@@ -668,11 +668,9 @@ mod tests {
             let (ra, rb) = (release(&nominal), release(&aside));
             assert_eq!(rb, ra + 1, "{task}");
             // The placing stand: the nominal heading, moved sideways within 6 cm and not along.
-            let (pa, pb) = (a[ra], b[rb]);
-            assert!(wrap_angle(pa.yaw_rad - pb.yaw_rad).abs() < 1e-9, "{task}");
-            let d = pb.translation() - pa.translation();
-            let (c, s) = (pa.yaw_rad.cos(), pa.yaw_rad.sin());
-            let (along, side) = (c * d.x + s * d.y, -s * d.x + c * d.y);
+            let moved = a[ra].between(&b[rb]);
+            assert!(wrap_angle(moved.yaw_rad).abs() < 1e-9, "{task}");
+            let (along, side) = (moved.x_m, moved.y_m);
             assert!(along.abs() < 1e-9, "{task}: {along}");
             assert!(
                 side.abs() > 1e-3 && side.abs() <= 0.06 + 1e-9,
