@@ -106,7 +106,8 @@ pub struct Operator {
     /// whatever the base has turned. Default 0: the hand arrives as the turn ends.
     pub carry_timing_jitter: f64,
     /// How far the operator's walk from the turn to table B falls short of or beyond its
-    /// 0.55 m (uniform, ± this), m; they place from where it ends. With [`Self::
+    /// 0.55 m (uniform, ± this), m, walked at their one pace (2 s for 0.55 m, so a longer
+    /// walk takes longer); they place from where it ends. With [`Self::
     /// table_b_heading_imprecision_rad`] it spreads where they stand at table B as widely as
     /// a closed-loop walk ends, so that the demonstrations show the placement made from each
     /// of those stands (with a stand that barely varies, a policy can place at one fixed
@@ -247,6 +248,10 @@ fn press_switch(key: [f64; 3]) -> [Step; 3] {
     ]
 }
 
+/// The walk from the turn at table A to the stand at table B, as meant, m: 2 s at the
+/// operator's pace.
+const NOMINAL_WALK_M: f64 = 0.55;
+
 /// Pick `name` up at `pick` (the hand pitched down by `pitch_rad`, closing to
 /// `grasp_aperture`), turn right to table B, place it at `place`, and come back to face
 /// table A. Starts at `stand`; returns the steps and where they end.
@@ -255,7 +260,8 @@ fn press_switch(key: [f64; 3]) -> [Step; 3] {
 /// corrective turn in place, so the walk and the placement start from the same heading), the
 /// stand at table B ends where they walk to (a stand off to the side is walked to at an angle
 /// and followed by a turn onto the placing heading), and the hand reaches the carry pose in
-/// that turn when their timing says.
+/// that turn when their timing says. They walk at one pace, so a walk longer than meant
+/// takes longer: how far it has gone is not in its speed.
 #[allow(clippy::too_many_arguments)]
 fn pick_and_place_on_table_b(
     name: &str,
@@ -272,7 +278,7 @@ fn pick_and_place_on_table_b(
     let above_pick = operator.aim(at(pick, -0.03, 0.0, 0.09), rng);
     let above_place = operator.aim(at(place, 0.0, 0.0, 0.11), rng);
     let turn_error = operator.turn_error(rng);
-    let stand_b = operator.table_b_stand(0.55, rng);
+    let stand_b = operator.table_b_stand(NOMINAL_WALK_M, rng);
     let (walk, left, off) = (stand_b.walk_m(), stand_b.left_rad, stand_b.walk_off_rad());
     // The first turn at the same pace whatever it misses by; the rest at a person's 0.5 rad/s.
     let first = turn + turn_error + left + off;
@@ -281,6 +287,8 @@ fn pick_and_place_on_table_b(
         ..Step::turn(2.5 * (first / turn).abs(), first).with_hand(CARRY)
     };
     let small_turn = |a: f64| Step::turn((a.abs() / 0.5).max(0.8), a);
+    // The walk at the operator's pace: the nominal 0.55 m in 2 s, a longer one for longer.
+    let walk_s = 2.0 * (walk / NOMINAL_WALK_M);
     let correction = (turn_error != 0.0).then(|| small_turn(-turn_error).with_hand(CARRY));
     // Off to the side: onto the placing heading at the stand, back onto the walk's after.
     let onto_heading = (off != 0.0).then(|| small_turn(-off).with_hand(CARRY));
@@ -295,7 +303,7 @@ fn pick_and_place_on_table_b(
         first_turn,
     ];
     steps.extend(correction);
-    steps.push(Step::walk(2.0, walk));
+    steps.push(Step::walk(walk_s, walk));
     steps.extend(onto_heading);
     steps.extend([
         Step::hand(2.0, grip(above_place, turn, pitch_rad)),
@@ -307,7 +315,7 @@ fn pick_and_place_on_table_b(
     ]);
     steps.extend(onto_walk);
     steps.extend([
-        Step::walk(2.0, -walk).with_hand(CARRY),
+        Step::walk(walk_s, -walk).with_hand(CARRY),
         Step::turn(
             2.5 * ((turn + left + off) / turn).abs(),
             -(turn + left + off),
@@ -627,6 +635,16 @@ mod tests {
             let (from_a, from_b) = (a[walk - 1], b[walk - 1]);
             let walked = (b[walk].translation() - from_b.translation()).norm();
             assert!((walked - 0.55).abs() <= 0.08 + 1e-9, "{task}: {walked}");
+            // At the operator's one pace, there and back: a longer walk takes longer.
+            let pace = |s: &TaskScript, i: usize| s.steps[i].walk_m / s.steps[i].duration_s;
+            let back_walk = (walk..off.steps.len())
+                .find(|&i| off.steps[i].walk_m < -0.4)
+                .unwrap();
+            for (p, expected) in [(pace(&off, walk), 0.275), (pace(&off, back_walk), -0.275)] {
+                assert!((p - expected).abs() < 1e-9, "{task}: {p} m/s");
+            }
+            assert!((pace(&nominal, walk) - 0.275).abs() < 1e-9, "{task}");
+            assert!((off.steps[walk].duration_s - 2.0).abs() > 1e-3, "{task}");
             let heading = wrap_angle(b[walk].yaw_rad - a[walk].yaw_rad);
             assert!(heading.abs() <= 0.14 + 1e-9, "{task}: {heading}");
             assert!(

@@ -52,8 +52,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0.0)]
     carry_timing_jitter: f64,
     /// How far the operator's walk to table B (book, household) falls short of or beyond its
-    /// 0.55 m (uniform, ± this), m; they place from where it ends. 0 (the default): every
-    /// walk is 0.55 m.
+    /// 0.55 m (uniform, ± this), m, walked at their one pace (a longer walk takes longer);
+    /// they place from where it ends. 0 (the default): every walk is 0.55 m in 2 s.
     #[arg(long, default_value_t = 0.0)]
     table_b_walk_imprecision_m: f64,
     /// How much of the turn to table B (book, household) the operator leaves uncorrected
