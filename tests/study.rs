@@ -126,6 +126,15 @@ fn a_short_study_runs_every_row_and_reproduces_its_trials() {
     assert_eq!(matching("mobile-umi"), "state");
     assert_eq!(matching("dp-chest"), "time");
     assert_eq!(matching("no-latency-compensation"), "none");
+    // What the task ran with: the tiny recipe's settings, the study's steps over them.
+    let recipes = r["recipes"].as_array().unwrap();
+    assert_eq!(recipes.len(), 1);
+    assert_eq!(recipes[0]["task"], "turn_off_the_light");
+    let recipe = &recipes[0]["recipe"];
+    assert_eq!(recipe["steps"].as_u64(), Some(10));
+    assert_eq!(recipe["executed"].as_u64(), Some(2));
+    assert_eq!(recipe["draws"].as_u64(), Some(1));
+    assert_eq!(recipe["hand_anchor"], "measured");
 
     let md = std::fs::read_to_string(Path::new(&out).join("study.md")).unwrap();
     for title in [

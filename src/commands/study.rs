@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use mumi_sim::Task;
 use mumi_study::{Recipe, Row, RunState, StudyConfig, StudyEvent, StudyOptions};
-use mumi_training::{DeviceChoice, Event};
+use mumi_training::{Consensus, DeviceChoice, Event};
 
 /// The paper's Table I on the simulated robot: for each task, the label sets and networks
 /// the rows need (one per task and policy class × label, built from SNAPSHOT and trained with
@@ -32,10 +32,11 @@ pub struct Args {
     /// Seed of the first trial (trial i of every row: SEED + i).
     #[arg(long, default_value_t = 1000)]
     seed: u64,
-    /// Training recipe: sim (the closed-loop recipe, ~30 min a network on 2 cores) or tiny.
+    /// Training recipe: sim (the closed-loop recipe, each task trained and executed as the
+    /// README's table of closed-loop results says; ~30–70 min a network on 2 cores) or tiny.
     #[arg(long, value_enum, default_value_t = Recipe::Sim)]
     recipe: Recipe,
-    /// Optimiser steps per network (default: the recipe's).
+    /// Optimiser steps per network, every task (default: the task's).
     #[arg(long)]
     steps: Option<u64>,
     /// End-to-end latency Δ, ms, fixed (the paper's split); 0 or more.
@@ -44,16 +45,21 @@ pub struct Args {
     /// Chunks take the network's measured time instead of a fixed latency.
     #[arg(long)]
     measured_latency: bool,
-    /// Waypoints executed per chunk before the next is due, T_a.
-    #[arg(long, default_value_t = 2)]
-    executed: usize,
+    /// Waypoints executed per chunk before the next is due, T_a, every task (default: the
+    /// task's: 2 for the light, 8 for the others).
+    #[arg(long)]
+    executed: Option<usize>,
     /// Episode time limit, s.
     #[arg(long, default_value_t = 120.0)]
     max_s: f64,
-    /// Chunks a diffusion row draws per observation, executing their medoid (deploy's
-    /// `--draws`; ACT rows draw one).
-    #[arg(long, default_value_t = 1)]
-    draws: usize,
+    /// Chunks a diffusion row draws per observation, every task (deploy's `--draws`; ACT
+    /// rows draw one; default: the task's, 8).
+    #[arg(long)]
+    draws: Option<usize>,
+    /// How the draws become the executed chunk, every task (deploy's `--consensus`;
+    /// default: the task's, the mean, or coherent for the household).
+    #[arg(long, value_enum)]
+    consensus: Option<Consensus>,
     /// Trials at once (default: one per core).
     #[arg(long, default_value_t = 0)]
     jobs: usize,
@@ -88,6 +94,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         executed: a.executed,
         max_s: a.max_s,
         draws: a.draws,
+        consensus: a.consensus,
     };
     let opts = StudyOptions {
         resume: a.resume,

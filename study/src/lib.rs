@@ -47,7 +47,7 @@ use mumi_sim::Task;
 use serde::{Deserialize, Serialize};
 
 pub use crate::{
-    config::{Recipe, SIM_STEPS, StudyConfig},
+    config::{Recipe, SIM_STEPS, StudyConfig, TaskRecipe},
     error::{Error, Result},
     prepare::{
         PinnedLabels, RunState, Training, ensure_labels, ensure_trained, label_set_name,
@@ -57,7 +57,7 @@ pub use crate::{
     rows::{Network, PaperRow, PolicyClass, Row},
     table::{
         CellSummary, NetworkRecord, RowDefinition, STUDY_VERSION, StudyReport, TableRow,
-        networks_of, task_title,
+        TaskRecipeRecord, networks_of, task_title,
     },
     trials::{Cell, TrialRecord, TrialSettings, read_log, run_cell},
 };
@@ -173,7 +173,9 @@ fn open_folder(out: &Folder, plan: &Plan, resume: bool) -> Result<()> {
         }
         if !old.settings.same_study(&plan.settings) {
             return Err(bad(
-                "its study has other seed, recipe, steps, latency, T_a or episode length".into(),
+                "its study has other seed, recipe, steps, latency, T_a, draws, consensus or episode \
+                 length"
+                    .into(),
             ));
         }
     }
@@ -201,11 +203,11 @@ pub fn run_study(
         settings: cfg.clone(),
     };
     open_folder(&folder, &plan, opts.resume)?;
-    let settings = trial_settings(cfg, opts)?;
     let mut networks = Vec::new();
     let mut timing = Timing::default();
     let mut all = Vec::new();
     for &task in &cfg.tasks {
+        let settings = trial_settings(cfg, opts, task)?;
         for network in networks_of(&cfg.rows) {
             let (record, secs) =
                 prepare(&cat, snapshot, &folder, cfg, opts, task, network, observe)?;
@@ -253,10 +255,12 @@ pub fn run_study(
     Ok(report)
 }
 
-/// The robot and episodes every row's trials share.
-fn trial_settings(cfg: &StudyConfig, opts: &StudyOptions) -> Result<TrialSettings> {
+/// The robot and episodes every row's trials on `task` share.
+fn trial_settings(cfg: &StudyConfig, opts: &StudyOptions, task: Task) -> Result<TrialSettings> {
+    let recipe = cfg.recipe_of(task);
     let mut robot = RobotConfig {
-        executed: cfg.executed,
+        executed: recipe.executed,
+        hand_anchor: recipe.hand_anchor,
         ..RobotConfig::default()
     };
     if let Some(ms) = cfg.latency_ms {
@@ -277,7 +281,8 @@ fn trial_settings(cfg: &StudyConfig, opts: &StudyOptions) -> Result<TrialSetting
         },
         device: opts.device,
         jobs,
-        draws: cfg.draws,
+        draws: recipe.draws,
+        consensus: recipe.consensus,
     })
 }
 
@@ -296,7 +301,7 @@ fn prepare(
 ) -> Result<(NetworkRecord, f64)> {
     let labels = ensure_labels(cat, snapshot, task, network.variant)?;
     observe(&StudyEvent::Labels(&labels));
-    let train_cfg = cfg.recipe.config(network.class, cfg.steps);
+    let train_cfg = cfg.recipe.config(network.class, &cfg.recipe_of(task));
     let run = folder.run(task, network);
     let state = run_state(&run, &train_cfg, &labels)?;
     observe(&StudyEvent::Network {

@@ -4,9 +4,12 @@
 
 use std::fmt::Write as _;
 
+use mumi_deploy::HandAnchor;
 use mumi_sim::Task;
+use mumi_training::Consensus;
 use plotters::prelude::*;
 
+use crate::config::TaskRecipe;
 use crate::error::{Error, Result};
 use crate::table::{StudyReport, task_title};
 
@@ -63,25 +66,49 @@ fn provenance(r: &StudyReport) -> String {
     let latency = s
         .latency_ms
         .map_or("measured".into(), |ms| format!("{ms:.0} ms fixed"));
+    let recipes: Vec<String> = r
+        .recipes
+        .iter()
+        .map(|t| format!("{}: {}", task_title(t.task), recipe_text(&t.recipe)))
+        .collect();
     format!(
         "Catalog `{}`, snapshot `{}`; {} trials per cell from seed {} (the same seeds in every \
-         row); recipe `{}`{}; Δ = {latency}; T_a = {}; {}; episodes of at most {:.0} s from \
+         row); recipe `{}`, per task: {}; Δ = {latency}; episodes of at most {:.0} s from \
          randomised starts (10 cm, ±15°) with object jitter (±2 cm, ±5°). Code {}.",
         r.catalog.display(),
         r.snapshot,
         s.trials,
         s.seed,
         s.recipe.name(),
-        s.steps
-            .map(|n| format!(", {n} steps a network"))
-            .unwrap_or_default(),
-        s.executed,
-        match s.draws {
-            1 => "one chunk drawn per observation".to_string(),
-            n => format!("the medoid of {n} chunks drawn per observation (diffusion rows)"),
-        },
+        recipes.join("; "),
         s.max_s,
         r.code_version
+    )
+}
+
+/// One task's settings in words: its training, `T_a`, draws and hand anchor.
+fn recipe_text(t: &TaskRecipe) -> String {
+    let steps = t
+        .steps
+        .map_or("the preset's epochs".into(), |n| format!("{n} steps"));
+    let dropout = match t.delta_state_dropout {
+        d if d > 0.0 => format!(", Δs_(t-1) dropped from {:.0} % of samples", 100.0 * d),
+        _ => String::new(),
+    };
+    let draws = match (t.draws, t.consensus) {
+        (1, _) => "one chunk drawn per observation".to_string(),
+        (n, Consensus::Medoid) => format!("the medoid of {n} draws"),
+        (n, Consensus::Mean) => format!("the mean of {n} draws"),
+        (n, Consensus::Coherent) => format!("the {n} draws held to the plan (coherent)"),
+    };
+    let anchor = match t.hand_anchor {
+        HandAnchor::Measured => "the measured hand",
+        HandAnchor::Commanded => "chunks rolled from the commanded hand",
+        HandAnchor::Target => "the hand target as state",
+    };
+    format!(
+        "{steps}{dropout}, T_a = {}, {draws} (diffusion rows), {anchor}",
+        t.executed
     )
 }
 

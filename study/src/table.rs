@@ -9,7 +9,7 @@ use mumi_deploy::{Matching, wilson95};
 use mumi_sim::Task;
 use serde::Serialize;
 
-use crate::config::StudyConfig;
+use crate::config::{StudyConfig, TaskRecipe};
 use crate::prepare::PinnedLabels;
 use crate::rows::{Network, PaperRow, Row};
 use crate::trials::TrialRecord;
@@ -154,6 +154,15 @@ impl TableRow {
     }
 }
 
+/// How one task was trained and run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TaskRecipeRecord {
+    /// The task.
+    pub task: Task,
+    /// Its settings.
+    pub recipe: TaskRecipe,
+}
+
 /// Everything `study.json` holds. The same snapshot and settings give the same file on one
 /// CPU: it holds no wall-clock time.
 #[derive(Debug, Clone, Serialize)]
@@ -166,6 +175,9 @@ pub struct StudyReport {
     pub snapshot: String,
     /// The settings.
     pub settings: StudyConfig,
+    /// How each task's networks were trained and its trials run (the recipe's settings
+    /// with the study's overrides), in the settings' task order.
+    pub recipes: Vec<TaskRecipeRecord>,
     /// The rows measured, as defined.
     pub rows: Vec<RowDefinition>,
     /// The networks, with their label sets and run folders.
@@ -217,11 +229,20 @@ impl StudyReport {
             .iter()
             .map(|&r| RowDefinition::of(r))
             .collect();
+        let recipes = settings
+            .tasks
+            .iter()
+            .map(|&task| TaskRecipeRecord {
+                task,
+                recipe: settings.recipe_of(task),
+            })
+            .collect();
         Self {
             code_version: STUDY_VERSION,
             catalog,
             snapshot,
             settings,
+            recipes,
             rows,
             networks,
             cells,

@@ -115,7 +115,7 @@ pub struct TrialSettings {
     pub trials: usize,
     /// The first trial's seed.
     pub seed: u64,
-    /// The robot (latency, `T_a`); each row sets its matching.
+    /// The robot (latency, `T_a`, the hand anchor); each row sets its matching.
     pub robot: RobotConfig,
     /// Episode limits and start randomisation (the protocol's).
     pub episodes: SimEpisodes,
@@ -123,8 +123,10 @@ pub struct TrialSettings {
     pub device: tch::Device,
     /// Trials at once.
     pub jobs: usize,
-    /// Chunks drawn per observation, reduced to their medoid.
+    /// Chunks drawn per observation.
     pub draws: usize,
+    /// How the draws become the executed chunk.
+    pub consensus: Consensus,
 }
 
 /// Runs the trials of `cell` not in its log yet, appending each to the log as it finishes
@@ -157,7 +159,7 @@ pub fn run_cell(
     let rig = rig_of_run(&info);
     let load = || -> Result<LearnedPolicy> {
         let mut policy = Policy::load(&cell.run, s.device, Precision::F32)?;
-        policy.set_draws(s.draws, Consensus::Medoid);
+        policy.set_draws(s.draws, s.consensus);
         Ok(LearnedPolicy::of_run(
             &cell.run,
             policy,
