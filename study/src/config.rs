@@ -58,10 +58,11 @@ impl Recipe {
 
     /// The settings of `task` (BENCHMARKS.md, "Closed loop in simulation"):
     /// - the light: 8000 steps; `T_a` 2 and the mean of 8 draws (94 % of 50);
-    /// - the tea bag: 8000 steps; `T_a` 8, the mean of 8, the target hand anchor (the arm's
-    ///   lag otherwise puts the hand 9 cm beside the bag);
-    /// - the book: as the tea bag, trained with `Δs_{t-1}` dropped from half the samples
-    ///   (its turn to table B is no longer short on average);
+    /// - the tea bag: 8000 steps, trained with `Δs_{t-1}` dropped from half the samples
+    ///   (36 % of 50 against 28 % without it, not separated); `T_a` 8, the mean of 8, the
+    ///   target hand anchor (the arm's lag otherwise puts the hand 9 cm beside the bag);
+    /// - the book: as the tea bag (with the dropout its turn to table B is no longer short
+    ///   on average);
     /// - the household: 16 000 steps (8000 see its 200 demonstrations four times and underfit
     ///   them), the same dropout, `T_a` 8 and the draws held to the plan being executed
     ///   (coherent: its presses 23 → 47 of 100), the measured hand.
@@ -88,8 +89,7 @@ impl Recipe {
                 hand_anchor: HandAnchor::Measured,
                 ..base
             },
-            (Recipe::Sim, Task::TeaBagPlacement) => base,
-            (Recipe::Sim, Task::BookPlacement) => TaskRecipe {
+            (Recipe::Sim, Task::TeaBagPlacement | Task::BookPlacement) => TaskRecipe {
                 delta_state_dropout: 0.5,
                 ..base
             },
@@ -280,7 +280,8 @@ mod tests {
         assert_eq!(dp(Task::TurnOffTheLight).steps, Some(SIM_STEPS));
         assert_eq!(dp(Task::HouseholdManipulation).steps, Some(2 * SIM_STEPS));
         assert_eq!(dp(Task::BookPlacement).delta_state_dropout, 0.5);
-        assert_eq!(dp(Task::TeaBagPlacement).delta_state_dropout, 0.0);
+        assert_eq!(dp(Task::TeaBagPlacement).delta_state_dropout, 0.5);
+        assert_eq!(dp(Task::TurnOffTheLight).delta_state_dropout, 0.0);
         // The README's table of closed-loop results, task by task.
         let light = sim(Task::TurnOffTheLight);
         assert_eq!((light.executed, light.draws), (2, 8));
