@@ -223,13 +223,27 @@ impl ResNet18Gn {
         let x = ((images.to_kind(Kind::Float) - mean) / std).to_kind(self.conv1.ws.kind());
         let mut x = self.norm1.forward(&self.conv1.forward(&x)).relu();
         if self.shape.stem_maxpool {
-            x = x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
+            x = stem_max_pool(&x);
         }
         for block in &self.layers {
             x = block.forward(&x);
         }
         x
     }
+}
+
+/// ResNet's stem max-pool (3×3, stride 2, padding 1), `(batch, c, h, w)` →
+/// `(batch, c, ⌈h/2⌉, ⌈w/2⌉)`, computed on a channels-last copy and returned contiguous.
+///
+/// libtorch's NCHW max-pool is scalar: on the 2 × 64 × 112² stem map of a 224² pair it takes
+/// ~6.5 ms, its channels-last kernel (vectorised over channels) ~0.5 ms, and the two layout
+/// copies ~0.3 ms. A maximum is exact, so the result is bit-identical.
+fn stem_max_pool(x: &Tensor) -> Tensor {
+    x.permute([0, 2, 3, 1])
+        .contiguous()
+        .permute([0, 3, 1, 2])
+        .max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false)
+        .contiguous()
 }
 
 /// `(batch, K, h, w)` maps → `(batch, 2K)`: each map's softmax over its positions, and the
@@ -339,5 +353,22 @@ mod tests {
         // Different images, different features.
         let d = (y.get(0) - y.get(1)).abs().max().double_value(&[]);
         assert!(d > 0.0);
+    }
+
+    #[test]
+    fn channels_last_stem_pool_equals_the_nchw_pool() {
+        let _rng = crate::torch_rng_lock();
+        tch::manual_seed(0);
+        // Odd and even sizes, f32 and bf16: a maximum is exact in either layout.
+        for (h, w) in [(112, 112), (33, 20)] {
+            for kind in [Kind::Float, Kind::BFloat16] {
+                let x = Tensor::randn([2, 8, h, w], (Kind::Float, tch::Device::Cpu)).to_kind(kind);
+                let want = x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
+                let got = stem_max_pool(&x);
+                assert_eq!(got.size(), want.size());
+                assert!(got.is_contiguous());
+                assert!(got.equal(&want), "{h}x{w} {kind:?}");
+            }
+        }
     }
 }
