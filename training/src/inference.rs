@@ -38,13 +38,15 @@ pub enum Precision {
     /// bfloat16 weights and activations everywhere, f32 DDIM updates.
     Bf16,
     /// bfloat16 where it pays: the image encoder (large convolutions, AMX / AVX512-BF16), and
-    /// the denoiser's convolutions run as GEMMs on bf16 weights packed at load (at batch 1
-    /// they are bound by the weight bytes each DDIM step reads; half of f32's). The
-    /// denoiser's norms, activations, FiLM and the DDIM updates stay f32; ACT keeps its f32
-    /// decoder.
+    /// the denoiser's convolutions run as GEMMs packed at load, on bf16 weights for the
+    /// layers of at least [`LOW_PRECISION_MIN_WEIGHTS`](crate::unet::LOW_PRECISION_MIN_WEIGHTS)
+    /// (at batch 1 they are bound by the weight bytes each DDIM step reads; half of f32's)
+    /// and on their f32 weights for the smaller ones (whose bf16 call costs more than their
+    /// bytes save). The denoiser's norms, activations, FiLM and the DDIM updates stay f32;
+    /// ACT keeps its f32 decoder.
     Mixed,
-    /// As [`Mixed`](Self::Mixed), with the denoiser's convolution weights quantised to int8
-    /// per output channel (a quarter of f32's bytes; bf16 activations, f32 results).
+    /// As [`Mixed`](Self::Mixed), with the large convolutions' weights quantised to int8 per
+    /// output channel (a quarter of f32's bytes; bf16 activations, f32 results).
     Int8,
 }
 

@@ -13,7 +13,7 @@ use crate::batch::Batch;
 use crate::config::PolicyConfig;
 use crate::resnet::ResNet18Gn;
 use crate::schedule::Schedule;
-use crate::unet::{ConditionalUnet1d, Weights};
+use crate::unet::{ConditionalUnet1d, LOW_PRECISION_MIN_WEIGHTS, Weights};
 
 /// A packed denoiser ([`DiffusionPolicy::pack_denoiser`]) samples the DDIM steps whose
 /// noise-to-clean-sample gain ([`Schedule::eps_to_x0_gain`]) exceeds this on the trained
@@ -186,17 +186,19 @@ impl DiffusionPolicy {
         x
     }
 
-    /// Runs the denoiser's convolutions as GEMMs on their weights in `kind` from now on
+    /// Runs the denoiser's convolutions as GEMMs from now on, on weights in `kind` for the
+    /// layers of at least [`LOW_PRECISION_MIN_WEIGHTS`] and f32 for the rest
     /// ([`ConditionalUnet1d::pack`]): inference only, on loaded weights.
     pub fn pack_denoiser(&mut self, kind: Kind) {
-        self.unet.pack(kind);
+        self.unet.pack(kind, LOW_PRECISION_MIN_WEIGHTS);
     }
 
-    /// The weights DDIM step `k` denoises with: the trained ones where the step's gain
-    /// exceeds [`PACKED_MAX_EPS_GAIN`], the packed ones (where packed) after.
+    /// The weights DDIM step `k` denoises with: the trained f32 ones (through the packed
+    /// GEMMs where packed) where the step's gain exceeds [`PACKED_MAX_EPS_GAIN`], the packed
+    /// low-precision ones after.
     fn weights_at(&self, k: usize) -> Weights {
         if self.schedule.eps_to_x0_gain(k) > PACKED_MAX_EPS_GAIN {
-            Weights::Trained
+            Weights::Full
         } else {
             Weights::Packed
         }

@@ -39,19 +39,33 @@ impl Default for UnetConfig {
 pub enum Weights {
     /// The trained weights, through libtorch's own layer (f32 as trained).
     Trained,
-    /// The packed GEMM weights where the layer was [`pack`](Conv1d::pack)ed; the trained
-    /// ones elsewhere.
+    /// The trained f32 weights through the packed GEMM where the layer was
+    /// [`pack`](Conv1d::pack)ed (the same numbers as [`Trained`](Self::Trained) to f32
+    /// rounding, with the packed path's fewer calls); the trained layer elsewhere.
+    Full,
+    /// The packed low-precision weights where the layer has them, its f32 GEMM where it was
+    /// packed without (a small layer), the trained layer elsewhere.
     Packed,
 }
 
+/// The fewest weights a layer must have for [`Conv1d::pack`] to give it a low-precision copy.
+///
+/// Below this a bf16 GEMM costs more than the f32 one at the denoiser's batch-1 sizes: its
+/// oneDNN call has a fixed ~20 µs, MKL's f32 GEMM ~4–6 µs, and the f32 weights of a layer this
+/// small (512 KiB) sit in the cache. Measured with PyTorch 2.13 on an AMD EPYC (Zen 5, 2
+/// threads), f32 against bf16 and its conversions: 320 × 64 weights 8.5 / 21 µs, 640 × 128
+/// 16–22 / 24–31 µs, 640 × 256 30.5 / 31.1 µs, 1280 × 256 60 / 30 µs (BENCHMARKS.md).
+pub const LOW_PRECISION_MIN_WEIGHTS: i64 = 1 << 17;
+
 /// A 1D convolution: libtorch's, as trained, or — once [`pack`](Self::pack)ed for
-/// inference — one GEMM on weights reshaped and converted once.
+/// inference — one GEMM on weights reshaped once (and, for a large layer, converted once).
 ///
 /// At batch 1 and horizons of 16, 8 and 4 the denoiser's convolutions are bound by the bytes
 /// of weights they read (the paper's U-Net reads 78 M of them per DDIM step), not by
-/// arithmetic: as a GEMM on bf16 weights the input is unfolded to `(horizon, c_in · kernel)`
-/// rows and multiplied by the `(c_out, c_in · kernel)` weight matrix, half the bytes of f32,
-/// on AMX / AVX512-BF16 where the CPU has them; the result is biased and returned in f32.
+/// arithmetic: as a GEMM the input is unfolded to `(horizon, c_in · kernel)` rows and
+/// multiplied by the `(c_out, c_in · kernel)` weight matrix, in bf16 (half the bytes of f32,
+/// on AMX / AVX512-BF16 where the CPU has them) or int8 where the layer is large enough for
+/// that to pay ([`LOW_PRECISION_MIN_WEIGHTS`]); the result is biased and returned in f32.
 #[derive(Debug)]
 pub struct Conv1d {
     conv: nn::Conv1D,
@@ -61,33 +75,34 @@ pub struct Conv1d {
     packed: Option<Packed>,
 }
 
-/// A layer's weights as one GEMM operand, `(rows, inner)` in the packed kind, and its f32
-/// bias. Packed as [`Kind::Int8`], the rows are quantised symmetrically per row (output
-/// channel) and `scales` holds each row's step (bf16); the activations go in as bf16.
+/// A layer's weights as one GEMM operand, `(rows, inner)`: in f32 (a view of the trained
+/// weights where their layout allows) and, for a large layer, a low-precision copy; and its
+/// f32 bias.
 #[derive(Debug)]
 struct Packed {
-    weight: Tensor,
-    scales: Option<Tensor>,
+    full: Tensor,
+    low: Option<LowPrecision>,
     bias: Option<Tensor>,
 }
 
-impl Packed {
-    /// `w` `(rows, inner)` in `kind` (f32, bf16, or int8 with per-row scales).
-    fn new(w: &Tensor, bias: Option<&Tensor>, kind: Kind) -> Self {
-        let bias = bias.map(|b| b.to_kind(Kind::Float));
-        // libtorch's int8 kernel takes inner sizes in whole 32s (it faults on others): the
-        // narrow first layer stays bf16.
+/// A layer's GEMM weights in bf16, or in int8 quantised symmetrically per row (output
+/// channel) with each row's step in `scales` (bf16); either takes bf16 activations.
+#[derive(Debug)]
+struct LowPrecision {
+    weight: Tensor,
+    scales: Option<Tensor>,
+}
+
+impl LowPrecision {
+    /// `w` `(rows, inner)` in bf16, or int8 where libtorch's int8 kernel takes its shape.
+    fn new(w: &Tensor, kind: Kind) -> Self {
+        // libtorch's int8 kernel takes inner sizes in whole 32s (it faults on others): such a
+        // layer stays bf16.
         let inner = w.size().get(1).copied().unwrap_or(0);
         if kind != Kind::Int8 || inner % 32 != 0 {
-            let kind = if kind == Kind::Int8 {
-                Kind::BFloat16
-            } else {
-                kind
-            };
             return Self {
-                weight: w.to_kind(kind).contiguous(),
+                weight: w.to_kind(Kind::BFloat16).contiguous(),
                 scales: None,
-                bias,
             };
         }
         let w = w.to_kind(Kind::Float);
@@ -99,31 +114,63 @@ impl Packed {
         Self {
             weight: q.contiguous(),
             scales: Some(scales.view([-1]).to_kind(Kind::BFloat16)),
-            bias,
         }
     }
 
     /// `x` `(batch, n, inner)` times the weight's rows: `(batch, n, rows)` in f32.
     fn apply(&self, x: &Tensor) -> Tensor {
+        let x = x.to_kind(Kind::BFloat16);
         let y = match &self.scales {
             Some(scales) => {
                 let (batch, n, inner) = x.size3().unwrap_or((1, 1, 1));
-                x.to_kind(Kind::BFloat16)
-                    .reshape([batch * n, inner])
+                // libtorch's int8 kernel wants its rows contiguous (a 1×1 layer's input is a
+                // transposed view).
+                x.reshape([batch * n, inner])
                     .contiguous()
                     .internal_weight_int8pack_mm(&self.weight, scales)
                     .view([batch, n, -1])
             }
-            None => x
-                .to_kind(self.weight.kind())
-                .linear::<Tensor>(&self.weight, None),
+            None => x.linear::<Tensor>(&self.weight, None),
         };
         y.to_kind(Kind::Float)
     }
+}
 
-    /// The f32 bias, if any.
-    fn bias(&self) -> Option<&Tensor> {
-        self.bias.as_ref()
+impl Packed {
+    /// `w` `(rows, inner)` f32; a low-precision copy in `kind` (bf16 or int8) when it has
+    /// at least `min_weights` weights and `kind` is not f32.
+    fn new(w: &Tensor, bias: Option<&Tensor>, kind: Kind, min_weights: i64) -> Self {
+        let low = (kind != Kind::Float && w.numel() as i64 >= min_weights)
+            .then(|| LowPrecision::new(w, kind));
+        Self {
+            full: w.to_kind(Kind::Float),
+            low,
+            bias: bias.map(|b| b.to_kind(Kind::Float)),
+        }
+    }
+
+    /// `x` `(batch, n, inner)` f32 times the weight's rows, biased: `(batch, n, rows)` f32,
+    /// on the low-precision weights where `weights` asks for them and the layer has them.
+    fn apply(&self, x: &Tensor, weights: Weights) -> Tensor {
+        match self.low.as_ref().filter(|_| weights == Weights::Packed) {
+            Some(low) => {
+                let y = low.apply(x);
+                match &self.bias {
+                    Some(b) => y + b,
+                    None => y,
+                }
+            }
+            None => x.linear(&self.full, self.bias.as_ref()),
+        }
+    }
+
+    /// `x` times the weight's rows without the bias (a transposed convolution adds it after
+    /// the overlap).
+    fn apply_unbiased(&self, x: &Tensor, weights: Weights) -> Tensor {
+        match self.low.as_ref().filter(|_| weights == Weights::Packed) {
+            Some(low) => low.apply(x),
+            None => x.linear::<Tensor>(&self.full, None),
+        }
     }
 }
 
@@ -144,21 +191,23 @@ impl Conv1d {
         }
     }
 
-    /// Runs this convolution as a GEMM on its weights in `kind` from now on (inference only:
-    /// the packed copy does not follow the trained weights).
-    pub fn pack(&mut self, kind: Kind) {
+    /// Runs this convolution as a GEMM from now on, on a copy of its weights in `kind` if it
+    /// has at least `min_weights` of them and on its f32 weights otherwise (inference only:
+    /// the packed weights do not follow training).
+    pub fn pack(&mut self, kind: Kind, min_weights: i64) {
         let ws = &self.conv.ws; // (c_out, c_in, kernel)
         let c_out = ws.size()[0];
         self.packed = Some(Packed::new(
             &ws.reshape([c_out, -1]),
             self.conv.bs.as_ref(),
             kind,
+            min_weights,
         ));
     }
 
     /// `(batch, c_in, horizon)` → `(batch, c_out, horizon / stride)` with the given weights.
     pub fn forward_with(&self, x: &Tensor, weights: Weights) -> Tensor {
-        let Some(p) = self.packed.as_ref().filter(|_| weights == Weights::Packed) else {
+        let Some(p) = self.packed.as_ref().filter(|_| weights != Weights::Trained) else {
             return self.conv.forward(x);
         };
         let (batch, c_in) = (x.size()[0], x.size()[1]);
@@ -171,12 +220,7 @@ impl Conv1d {
                 .permute([0, 2, 1, 3])
                 .reshape([batch, -1, c_in * self.kernel])
         };
-        let y = p.apply(&cols);
-        let y = match p.bias() {
-            Some(b) => y + b,
-            None => y,
-        };
-        y.transpose(1, 2)
+        p.apply(&cols, weights).transpose(1, 2)
     }
 
     /// The floating-point kind of the trained weights.
@@ -214,28 +258,31 @@ impl ConvTranspose1d {
         }
     }
 
-    /// Runs this layer as a GEMM on its weights in `kind` from now on (inference only).
-    pub fn pack(&mut self, kind: Kind) {
+    /// Runs this layer as a GEMM from now on, as [`Conv1d::pack`] (inference only).
+    pub fn pack(&mut self, kind: Kind, min_weights: i64) {
         let ws = &self.conv.ws; // (c_in, c_out, kernel)
         let c_in = ws.size()[0];
         self.packed = Some(Packed::new(
             &ws.reshape([c_in, -1]).tr(),
             self.conv.bs.as_ref(),
             kind,
+            min_weights,
         ));
     }
 
     /// `(batch, c_in, horizon)` → `(batch, c_out, stride · (horizon − 1) + kernel − 2 ·
     /// padding)` with the given weights.
     pub fn forward_with(&self, x: &Tensor, weights: Weights) -> Tensor {
-        let Some(p) = self.packed.as_ref().filter(|_| weights == Weights::Packed) else {
+        let Some(p) = self.packed.as_ref().filter(|_| weights != Weights::Trained) else {
             return self.conv.forward(x);
         };
         let (batch, _c_in, len) = x.size3().unwrap_or((1, 1, 1));
         let (k, s) = (self.kernel, self.stride);
-        let c_out = p.weight.size()[0] / k;
+        let c_out = p.full.size()[0] / k;
         // Every input position's contribution to its `kernel` output taps.
-        let taps = p.apply(&x.transpose(1, 2)).view([batch, len, c_out, k]);
+        let taps = p
+            .apply_unbiased(&x.transpose(1, 2), weights)
+            .view([batch, len, c_out, k]);
         let full_len = s * (len - 1) + k;
         let out = Tensor::zeros([batch, c_out, full_len], (Kind::Float, x.device()));
         for j in 0..k {
@@ -243,7 +290,7 @@ impl ConvTranspose1d {
             let _ = at.g_add_(&taps.select(3, j).transpose(1, 2));
         }
         let out = out.narrow(2, self.padding, full_len - 2 * self.padding);
-        match p.bias() {
+        match &p.bias {
             Some(b) => out + b.view([1, c_out, 1]),
             None => out,
         }
@@ -302,11 +349,11 @@ impl FilmResBlock {
     }
 
     /// Packs its convolutions ([`Conv1d::pack`]).
-    fn pack(&mut self, kind: Kind) {
-        self.block1.conv.pack(kind);
-        self.block2.conv.pack(kind);
+    fn pack(&mut self, kind: Kind, min_weights: i64) {
+        self.block1.conv.pack(kind, min_weights);
+        self.block2.conv.pack(kind, min_weights);
         if let Some(r) = &mut self.residual {
-            r.pack(kind);
+            r.pack(kind, min_weights);
         }
     }
 
@@ -382,10 +429,10 @@ impl Resample {
         }
     }
 
-    fn pack(&mut self, kind: Kind) {
+    fn pack(&mut self, kind: Kind, min_weights: i64) {
         match self {
-            Resample::Down(c) => c.pack(kind),
-            Resample::Up(c) => c.pack(kind),
+            Resample::Down(c) => c.pack(kind, min_weights),
+            Resample::Up(c) => c.pack(kind, min_weights),
         }
     }
 }
@@ -542,23 +589,24 @@ impl ConditionalUnet1d {
         self.final_conv.kind()
     }
 
-    /// Runs every convolution of the U as a GEMM on its weights in `kind` from now on
-    /// ([`Conv1d::pack`]); the norms, activations, FiLM and skips stay in the weights' own
-    /// kind. Inference only: call it on loaded, frozen weights.
-    pub fn pack(&mut self, kind: Kind) {
+    /// Runs every convolution of the U as a GEMM from now on ([`Conv1d::pack`]), on weights
+    /// in `kind` for the layers with at least `min_weights` ([`LOW_PRECISION_MIN_WEIGHTS`]
+    /// for inference) and in f32 for the rest; the norms, activations, FiLM and skips stay in
+    /// the weights' own kind. Inference only: call it on loaded, frozen weights.
+    pub fn pack(&mut self, kind: Kind, min_weights: i64) {
         let levels = self.down.iter_mut().chain(self.up.iter_mut());
         for level in levels {
             for block in [&mut level.res1, &mut level.res2] {
-                block.pack(kind);
+                block.pack(kind, min_weights);
             }
             if let Some(r) = &mut level.resample {
-                r.pack(kind);
+                r.pack(kind, min_weights);
             }
         }
-        self.mid1.pack(kind);
-        self.mid2.pack(kind);
-        self.final_block.conv.pack(kind);
-        self.final_conv.pack(kind);
+        self.mid1.pack(kind, min_weights);
+        self.mid2.pack(kind, min_weights);
+        self.final_block.conv.pack(kind, min_weights);
+        self.final_conv.pack(kind, min_weights);
     }
 
     /// The denoiser with every block's FiLM output given (`films[b]`: `(batch, 2 c_b)`, in
@@ -651,15 +699,29 @@ mod tests {
         let c = Tensor::randn([2, 10], (Kind::Float, tch::Device::Cpu));
         let want = tch::no_grad(|| net.forward(&x, &k, &c));
         let scale = want.abs().max().double_value(&[]);
+        let deviation = |net: &ConditionalUnet1d, weights: Weights| {
+            let got = tch::no_grad(|| net.forward_with(&x, &k, &c, weights));
+            (got - &want).abs().max().double_value(&[]) / scale
+        };
         for (kind, tol) in [
             (Kind::Float, 1e-5),
             (Kind::BFloat16, 2e-2),
             (Kind::Int8, 4e-2),
         ] {
-            tch::no_grad(|| net.pack(kind));
-            let got = tch::no_grad(|| net.forward(&x, &k, &c));
-            let d = (got - &want).abs().max().double_value(&[]) / scale;
+            // Every layer in `kind` (these are small), then only the large ones: none here.
+            tch::no_grad(|| net.pack(kind, 0));
+            let d = deviation(&net, Weights::Packed);
             assert!(d < tol, "{kind:?}: max |Δ| {d} of the output's range");
+            assert!(
+                kind == Kind::Float || d > 0.0,
+                "{kind:?}: the packed copy went unused"
+            );
+            // The f32 view of the same packed layers is the trained network to rounding.
+            let d = deviation(&net, Weights::Full);
+            assert!(d < 1e-5, "{kind:?} packed, f32 weights: max |Δ| {d}");
+            tch::no_grad(|| net.pack(kind, LOW_PRECISION_MIN_WEIGHTS));
+            let d = deviation(&net, Weights::Packed);
+            assert!(d < 1e-5, "{kind:?} above the size floor: max |Δ| {d}");
         }
     }
 
