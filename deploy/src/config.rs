@@ -258,6 +258,13 @@ pub struct RobotConfig {
     /// hand goes, not in the gripper, and the nearest half (`coherent_keep`) presses 26
     /// times. Default none.
     pub coherent_gripper_band: Option<f64>,
+    /// The temporal ensemble's weight of the plan (ACT's temporal ensembling, Zhao et al.
+    /// 2023, over the asynchronous splices): where a new chunk and the plan left overlap,
+    /// each waypoint is this much the plan's and the rest the new chunk's (base x, y and
+    /// heading, hand position and rotation, gripper), so every executed waypoint is an
+    /// exponentially weighted mean of all the chunks that predicted it, the newest weighted
+    /// most. In `[0, 1)`; 0 (the default): a new chunk replaces the plan.
+    pub plan_weight: f64,
 }
 
 /// Where a chunk's base waypoints are rolled out from (its base actions are SE(2)
@@ -321,6 +328,7 @@ impl Default for RobotConfig {
             base_anchor: BaseAnchor::default(),
             coherent_keep: 0.5,
             coherent_gripper_band: None,
+            plan_weight: 0.0,
         }
     }
 }
@@ -332,10 +340,17 @@ impl RobotConfig {
             source,
             path: path.to_path_buf(),
         })?;
-        toml::from_str(&text).map_err(|e| Error::Config {
+        let cfg: Self = toml::from_str(&text).map_err(|e| Error::Config {
             path: path.to_path_buf(),
             reason: e.to_string(),
-        })
+        })?;
+        if !(0.0..1.0).contains(&cfg.plan_weight) {
+            return Err(Error::Config {
+                path: path.to_path_buf(),
+                reason: format!("plan_weight {} is not in [0, 1)", cfg.plan_weight),
+            });
+        }
+        Ok(cfg)
     }
 
     /// The control period, s.

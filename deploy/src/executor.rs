@@ -117,6 +117,51 @@ pub struct Executor {
     last_rolled: Vec<State>,
 }
 
+/// `new` moved `w` of the way to `old`: base x, y and heading (on the shorter arc), hand
+/// position and rotation (slerp), gripper. A waypoint of the temporal ensemble
+/// ([`RobotConfig::plan_weight`]); both in the same frames (one executor's).
+fn blend(new: &State, old: &State, w: f64) -> State {
+    let base = mumi_kinematics::Se2::new(
+        new.base.x_m + w * (old.base.x_m - new.base.x_m),
+        new.base.y_m + w * (old.base.y_m - new.base.y_m),
+        new.base.yaw_rad + w * wrap_angle(old.base.yaw_rad - new.base.yaw_rad),
+    );
+    let pose = |s: &State| Isometry3::from_parts(Translation3::from(s.hand_p_m), s.hand_q);
+    let hand = mumi_kinematics::interpolate(&pose(new), &pose(old), w);
+    State {
+        base,
+        hand_p_m: hand.translation.vector,
+        hand_q: hand.rotation,
+        gripper: new.gripper + w * (old.gripper - new.gripper),
+    }
+}
+
+/// The temporal ensemble of a new chunk `fresh` (from the state of now on) with the `plan`
+/// left (its reference, then its waypoints), each waypoint `w` the plan's: past the plan's
+/// end, the plan is continued by the new chunk's own motion from its last waypoint, so the
+/// blend has no step where the plan runs out.
+fn blend_with_plan(fresh: &mut [State], plan: &[State], w: f64) {
+    let Some(last) = plan.len().checked_sub(1).filter(|&l| l < fresh.len()) else {
+        for (new, old) in fresh.iter_mut().zip(plan) {
+            *new = blend(new, old, w);
+        }
+        return;
+    };
+    let (new_last, old_last) = (fresh[last], plan[last]);
+    for (k, new) in fresh.iter_mut().enumerate() {
+        let old = match plan.get(k) {
+            Some(old) => *old,
+            None => State {
+                base: old_last.base * new_last.base.between(&new.base),
+                hand_p_m: old_last.hand_p_m + (new.hand_p_m - new_last.hand_p_m),
+                hand_q: new.hand_q * new_last.hand_q.inverse() * old_last.hand_q,
+                gripper: (old_last.gripper + new.gripper - new_last.gripper).clamp(0.0, 1.0),
+            },
+        };
+        *new = blend(new, &old, w);
+    }
+}
+
 impl Executor {
     /// An executor with nothing to execute yet, for states whose hand is in `variant`'s
     /// frame (the policy's label set's).
@@ -265,8 +310,16 @@ impl Executor {
             &self.cfg.weights,
         );
         let replaced = self.waypoints.len();
-        self.waypoints = rolled[i_star + 1..].iter().copied().collect();
-        self.reference = Some(rolled[i_star]);
+        // From the state of now on, blended with the plan where the two overlap.
+        let mut fresh: Vec<State> = rolled[i_star..].to_vec();
+        if let Some(reference) = self.reference.filter(|_| self.cfg.plan_weight > 0.0) {
+            let plan: Vec<State> = std::iter::once(reference)
+                .chain(self.waypoints.iter().copied())
+                .collect();
+            blend_with_plan(&mut fresh, &plan, self.cfg.plan_weight);
+        }
+        self.reference = Some(fresh[0]);
+        self.waypoints = fresh.into_iter().skip(1).collect();
         self.last_rolled = rolled;
         self.executed = 0;
         let backward = self.waypoints.front().is_some_and(|first| {
@@ -561,6 +614,38 @@ mod tests {
         ex.splice(&with_draws(0.03, 0.1), 0.1, &state(0.03));
         let next = x(ex.tick(&state(0.03), &arm));
         assert!((next - 0.06).abs() < 1e-12, "{next}");
+    }
+
+    /// The temporal ensemble: a chunk standing still spliced into a plan walking 3 cm a
+    /// step, half the plan's, walks 1.5 cm a step where the two overlap and goes on at the
+    /// same offset past the plan's end (no step back); with weight 0 it stands still.
+    #[test]
+    fn a_new_chunk_is_blended_with_the_plan_it_overlaps() {
+        let arm = Isometry3::identity();
+        for (w, second, last) in [(0.0, 0.03, 0.03), (0.5, 0.045, 0.03 + 0.5 * 0.45)] {
+            let cfg = RobotConfig {
+                matching: Matching::None,
+                plan_weight: w,
+                ..RobotConfig::default()
+            };
+            let mut ex = Executor::new(&cfg, Variant::Chest);
+            ex.requested();
+            ex.splice(&forward_chunk(0.0, 0.0), 0.0, &state(0.0));
+            ex.tick(&state(0.03), &arm);
+            ex.requested();
+            let hold = Chunk {
+                actions: vec![Action::hold(1.0); 16],
+                ..forward_chunk(0.03, 0.1)
+            };
+            ex.splice(&hold, 0.1, &state(0.03));
+            let xs: Vec<f64> = (0..16)
+                .map(|_| ex.tick(&state(0.03), &arm).target.unwrap().base.x_m)
+                .collect();
+            assert!((xs[0] - second).abs() < 1e-12, "w {w}: {xs:?}");
+            // The plan had 15 waypoints left (to 0.48 m); the last one held its offset.
+            assert!((xs[15] - last).abs() < 1e-12, "w {w}: {xs:?}");
+            assert!(xs.windows(2).all(|p| p[1] >= p[0] - 1e-12), "w {w}: {xs:?}");
+        }
     }
 
     #[test]
