@@ -141,22 +141,21 @@ fn blend(new: &State, old: &State, w: f64) -> State {
 /// end, the plan is continued by the new chunk's own motion from its last waypoint, so the
 /// blend has no step where the plan runs out.
 fn blend_with_plan(fresh: &mut [State], plan: &[State], w: f64) {
-    let Some(last) = plan.len().checked_sub(1).filter(|&l| l < fresh.len()) else {
-        for (new, old) in fresh.iter_mut().zip(plan) {
-            *new = blend(new, old, w);
-        }
+    let Some(&old_last) = plan.last() else {
         return;
     };
-    let (new_last, old_last) = (fresh[last], plan[last]);
+    // The new chunk's waypoint beside the plan's last; none when the plan outlasts it.
+    let new_last = fresh.get(plan.len() - 1).copied();
     for (k, new) in fresh.iter_mut().enumerate() {
-        let old = match plan.get(k) {
-            Some(old) => *old,
-            None => State {
+        let old = match (plan.get(k), new_last) {
+            (Some(old), _) => *old,
+            (None, Some(new_last)) => State {
                 base: old_last.base * new_last.base.between(&new.base),
                 hand_p_m: old_last.hand_p_m + (new.hand_p_m - new_last.hand_p_m),
                 hand_q: new.hand_q * new_last.hand_q.inverse() * old_last.hand_q,
                 gripper: (old_last.gripper + new.gripper - new_last.gripper).clamp(0.0, 1.0),
             },
+            (None, None) => break,
         };
         *new = blend(new, &old, w);
     }
