@@ -126,6 +126,15 @@ pub struct Operator {
     /// turn at table A then ends off table B's heading by the walk's angle, which the turn
     /// at the stand corrects. Default 0: they stand on the line they mean.
     pub table_b_side_imprecision_m: f64,
+    /// The share of demonstrations whose first close on the object slips, in `[0, 1]`: the
+    /// fingers close on the object but it stays on the table, the operator lifts the closed
+    /// gripper a few centimetres, sees it empty, opens it, goes down onto the object again
+    /// and grasps it (drawn per demonstration). Every close is made on the object, so no
+    /// demonstration teaches a close off it; the ones that slip show what to do when a close
+    /// has left the object on the table (a closed-loop policy's close that misses leaves
+    /// its gripper closed and empty, a state no demonstration visits without them). Default
+    /// 0: every close holds.
+    pub regrasp_share: f64,
 }
 
 impl Operator {
@@ -164,6 +173,12 @@ impl Operator {
     /// from `rng` (0, with no draw, without one).
     fn turn_error(&self, rng: &mut impl Rng) -> f64 {
         within(self.turn_imprecision_rad, rng)
+    }
+
+    /// Whether this demonstration's first close slips: a draw of the regrasp share from
+    /// `rng` (`false`, with no draw, without one).
+    fn slips(&self, rng: &mut impl Rng) -> bool {
+        self.regrasp_share > 0.0 && rng.random_bool(self.regrasp_share.clamp(0.0, 1.0))
     }
 }
 
@@ -205,6 +220,38 @@ fn within(a: f64, rng: &mut impl Rng) -> f64 {
 pub const STAND_IMPRECISION_M: f64 = 0.03;
 /// See [`STAND_IMPRECISION_M`]: heading, rad.
 pub const STAND_IMPRECISION_RAD: f64 = 4.0 * PI / 180.0;
+
+/// How far the operator lifts the closed gripper after a close that slipped, m: enough to
+/// see that the object stayed on the table.
+const SLIP_LIFT_M: f64 = 0.05;
+
+/// The close on `name` with the grip point at `at_m` (G, m, the fingers around the object,
+/// the hand at `yaw_rad` and pitched down by `pitch_rad`) to `aperture`, the object then
+/// moving with the hand. When `slipped`, the close first slips: the gripper closes, the
+/// object stays, the closed gripper lifts [`SLIP_LIFT_M`] and opens, the hand goes down onto
+/// the object again, and the close that holds follows.
+fn close_on(
+    name: &str,
+    at_m: [f64; 3],
+    [yaw_rad, pitch_rad]: [f64; 2],
+    aperture: f64,
+    slipped: bool,
+) -> Vec<Step> {
+    let hold = Step::wait(0.8)
+        .with_gripper(aperture)
+        .with_event(Event::Grasp(name.into()));
+    if !slipped {
+        return vec![hold];
+    }
+    let [x, y, z] = at_m;
+    vec![
+        Step::wait(0.8).with_gripper(aperture),
+        Step::hand(0.8, grip([x, y, z + SLIP_LIFT_M], yaw_rad, pitch_rad)),
+        Step::wait(0.6).with_gripper(1.0),
+        Step::hand(1.0, grip(at_m, yaw_rad, pitch_rad)),
+        hold,
+    ]
+}
 
 /// Walks from `from` to `to` as the data protocol asks (turn in place, walk forward, turn in
 /// place), at a person's pace: ~0.35 m/s and ~0.5 rad/s on average.
@@ -293,15 +340,22 @@ fn pick_and_place_on_table_b(
     // Off to the side: onto the placing heading at the stand, back onto the walk's after.
     let onto_heading = (off != 0.0).then(|| small_turn(-off).with_hand(CARRY));
     let onto_walk = (off != 0.0).then(|| small_turn(off));
+    let at_pick = at(pick, 0.0, 0.0, 0.01);
     let mut steps = vec![
         Step::hand(2.0, grip(above_pick, 0.0, pitch_rad)),
-        Step::hand(1.2, grip(at(pick, 0.0, 0.0, 0.01), 0.0, pitch_rad)),
-        Step::wait(0.8)
-            .with_gripper(grasp_aperture)
-            .with_event(Event::Grasp(name.into())),
+        Step::hand(1.2, grip(at_pick, 0.0, pitch_rad)),
+    ];
+    steps.extend(close_on(
+        name,
+        at_pick,
+        [0.0, pitch_rad],
+        grasp_aperture,
+        operator.slips(rng),
+    ));
+    steps.extend([
         Step::hand(1.0, grip(at(pick, -0.08, 0.0, 0.16), 0.0, 0.8)),
         first_turn,
-    ];
+    ]);
     steps.extend(correction);
     steps.push(Step::walk(walk_s, walk));
     steps.extend(onto_heading);
@@ -371,12 +425,19 @@ pub fn script(scene: &SceneSpec, operator: &Operator, rng: &mut impl Rng) -> Res
             steps.extend(walk_to(start, stand_a).map(|s| s.with_hand(sight(bag))));
             let above_bag = operator.aim([bag[0] - 0.02, bag[1], bag[2] + 0.08], rng);
             let above_cup = operator.aim([cup[0], cup[1], cup[2] + 0.11], rng);
+            let at_bag = [bag[0], bag[1], bag[2] + 0.005];
             steps.extend([
                 Step::hand(2.0, grip(above_bag, 0.0, 0.9)),
-                Step::hand(1.2, grip([bag[0], bag[1], bag[2] + 0.005], 0.0, 0.9)),
-                Step::wait(0.8)
-                    .with_gripper(0.2)
-                    .with_event(Event::Grasp("tea_bag".into())),
+                Step::hand(1.2, grip(at_bag, 0.0, 0.9)),
+            ]);
+            steps.extend(close_on(
+                "tea_bag",
+                at_bag,
+                [0.0, 0.9],
+                0.2,
+                operator.slips(rng),
+            ));
+            steps.extend([
                 Step::hand(
                     1.0,
                     grip([bag[0] - 0.06, bag[1] - 0.05, bag[2] + 0.15], 0.0, 0.8),
@@ -499,6 +560,59 @@ mod tests {
                 Some(*pose)
             })
             .collect()
+    }
+
+    #[test]
+    fn a_close_that_slips_is_lifted_opened_and_made_again_on_the_object() {
+        for task in [
+            Task::TeaBagPlacement,
+            Task::BookPlacement,
+            Task::HouseholdManipulation,
+        ] {
+            let held = script_for(task, 3, &Operator::default());
+            let slipped = script_for(
+                task,
+                3,
+                &Operator {
+                    regrasp_share: 1.0,
+                    ..Operator::default()
+                },
+            );
+            // Four steps more: the close that slips, the lift, the opening, the descent.
+            assert_eq!(slipped.steps.len(), held.steps.len() + 4, "{task}");
+            let grasp = |s: &TaskScript| {
+                s.steps
+                    .iter()
+                    .position(|st| matches!(st.event, Some(Event::Grasp(_))))
+                    .unwrap()
+            };
+            let (h, k) = (grasp(&held), grasp(&slipped));
+            assert_eq!(k, h + 4, "{task}");
+            let grasps = slipped
+                .steps
+                .iter()
+                .filter(|st| matches!(st.event, Some(Event::Grasp(_))))
+                .count();
+            assert_eq!(grasps, 1, "{task}: one close holds");
+            // The close that slips closes as the one that holds does, without the event.
+            let first = &slipped.steps[h];
+            assert_eq!(first.gripper, held.steps[h].gripper, "{task}");
+            assert!(first.event.is_none(), "{task}");
+            // The hand lifts straight up from the object, opens, and goes down onto it again.
+            let point = |st: &Step| match st.hand {
+                Some(HandTarget::Grip { point_m, .. }) => point_m,
+                _ => panic!("{task}: not a grip step: {st:?}"),
+            };
+            let on = point(&held.steps[h - 1]);
+            let lift = point(&slipped.steps[h + 1]);
+            assert_eq!([lift[0], lift[1]], [on[0], on[1]], "{task}");
+            assert!((lift[2] - on[2] - SLIP_LIFT_M).abs() < 1e-12, "{task}");
+            assert_eq!(slipped.steps[h + 2].gripper, Some(1.0), "{task}");
+            assert_eq!(point(&slipped.steps[h + 3]), on, "{task}");
+            // Everything else is the held script's.
+            assert_eq!(slipped.steps[..h], held.steps[..h], "{task}");
+            assert_eq!(slipped.steps[k..], held.steps[h..], "{task}");
+        }
     }
 
     /// Grip points on their marks, as aimed, and the indices where the two differ.

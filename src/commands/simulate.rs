@@ -66,6 +66,11 @@ pub struct Args {
     /// place from there. 0 (the default): they stand on the line they mean.
     #[arg(long, default_value_t = 0.0)]
     table_b_side_imprecision_m: f64,
+    /// The share of demonstrations whose first close on the object slips (tea bag, book,
+    /// household), in 0..=1: the object stays on the table, the operator lifts the closed
+    /// gripper, opens it and grasps again. 0 (the default): every close holds.
+    #[arg(long, default_value_t = 0.0)]
+    regrasp_share: f64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -115,6 +120,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         bail!("--table-b-side-imprecision-m must lie in 0..=0.2");
     }
+    if !(args.regrasp_share.is_finite() && (0.0..=1.0).contains(&args.regrasp_share)) {
+        bail!("--regrasp-share must lie in 0..=1");
+    }
     let operator = mumi_sim::Operator {
         carry_timing_jitter: args.carry_timing_jitter,
         aim_imprecision_m: args.aim_imprecision_m,
@@ -123,6 +131,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         table_b_walk_imprecision_m: args.table_b_walk_imprecision_m,
         table_b_heading_imprecision_rad: args.table_b_heading_imprecision_deg.to_radians(),
         table_b_side_imprecision_m: args.table_b_side_imprecision_m,
+        regrasp_share: args.regrasp_share,
     };
     let specs: Vec<_> = mumi_sim::plan(
         args.sessions,
