@@ -122,6 +122,12 @@ impl EpisodeSummary {
         self.goals
             .iter()
             .map(|g| match g.reached_at_s {
+                Some(t) if g.missed_closes > 0 => format!(
+                    "reached {} at {t:.1} s, after {} close{} on nothing",
+                    g.label,
+                    g.missed_closes,
+                    if g.missed_closes == 1 { "" } else { "s" }
+                ),
                 Some(t) => format!("reached {} at {t:.1} s", g.label),
                 None => format!(
                     "missed {}: closest {:.1} cm, final {:.1} cm",
@@ -163,7 +169,11 @@ pub fn failure_of(outcome: Outcome, goals: &[GoalStatus]) -> Option<String> {
                     let first = g.closed_offset_m.map_or(String::new(), |o| {
                         format!(" (first close: object {}{commanded})", xyz(o))
                     });
-                    format!("; closed {:.1} cm away at best{first}", 100.0 * c)
+                    let times = match g.missed_closes {
+                        0 | 1 => String::new(),
+                        n => format!(" {n} times,"),
+                    };
+                    format!("; closed{times} {:.1} cm away at best{first}", 100.0 * c)
                 }
                 (mumi_sim::Goal::Grasp { .. }, None) => "; never closed".to_owned(),
                 _ => String::new(),
@@ -257,6 +267,63 @@ pub struct Aggregate {
     /// lay ([`PlacementFit`]), in the order the tasks list their placements.
     #[serde(default)]
     pub placements: Vec<PlacementFit>,
+    /// For each grasp (its label, in the order the tasks list them): the episodes that
+    /// closed the gripper on nothing at least once before it ([`GoalStatus::missed_closes`]),
+    /// and of those the ones whose grasp then held. A policy that retries a missed grasp
+    /// recovers some; one that moves on with an empty gripper, none.
+    #[serde(default)]
+    pub regrasps: Vec<Regrasps>,
+}
+
+/// [`Aggregate::regrasps`] of one grasp.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Regrasps {
+    /// The grasp (its label, e.g. `grasp tea_bag`).
+    pub goal: String,
+    /// Episodes whose gripper closed on nothing at least once before the grasp held, or
+    /// ever when it never did.
+    pub missed: usize,
+    /// Of those, the episodes whose grasp then held.
+    pub recovered: usize,
+}
+
+impl Regrasps {
+    /// `grasp tea_bag: 12 episodes closed on nothing first, 5 then grasped it`.
+    pub fn describe(&self) -> String {
+        format!(
+            "{}: {} episode{} closed on nothing first, {} then grasped it",
+            self.goal,
+            self.missed,
+            if self.missed == 1 { "" } else { "s" },
+            self.recovered
+        )
+    }
+}
+
+/// [`Aggregate::regrasps`] of `episodes`.
+fn regrasps(episodes: &[EpisodeSummary]) -> Vec<Regrasps> {
+    let mut out: Vec<Regrasps> = Vec::new();
+    for g in episodes.iter().flat_map(|e| &e.goals) {
+        if !matches!(g.goal, mumi_sim::Goal::Grasp { .. }) {
+            continue;
+        }
+        let i = match out.iter().position(|r| r.goal == g.label) {
+            Some(i) => i,
+            None => {
+                out.push(Regrasps {
+                    goal: g.label.clone(),
+                    missed: 0,
+                    recovered: 0,
+                });
+                out.len() - 1
+            }
+        };
+        if g.missed_closes > 0 {
+            out[i].missed += 1;
+            out[i].recovered += usize::from(g.reached());
+        }
+    }
+    out
 }
 
 /// Where a placement's releases put the object against where its target lay, both in the
@@ -473,6 +540,7 @@ impl Aggregate {
             failure_modes: failure_modes(episodes),
             miss_offsets: miss_offsets(episodes),
             placements: placements(episodes),
+            regrasps: regrasps(episodes),
         }
     }
 }
@@ -1001,6 +1069,41 @@ mod tests {
         }
     }
 
+    /// A grasp that held after closes on nothing says so, and the aggregate counts the
+    /// episodes that missed a close and those of them that grasped after.
+    #[test]
+    fn grasps_after_a_missed_close_are_counted() {
+        let grasp = |reached: bool, missed_closes: usize| GoalStatus {
+            reached_at_s: reached.then_some(9.0),
+            missed_closes,
+            ..GoalStatus::pending(mumi_sim::Goal::Grasp {
+                object: "tea_bag".into(),
+            })
+        };
+        let e = episode(vec![grasp(true, 2)]);
+        assert_eq!(
+            e.goal_lines(),
+            ["reached grasp tea_bag at 9.0 s, after 2 closes on nothing"]
+        );
+        assert_eq!(
+            episode(vec![grasp(true, 0)]).goal_lines(),
+            ["reached grasp tea_bag at 9.0 s"]
+        );
+        let all = [
+            e,
+            episode(vec![grasp(true, 0)]),
+            episode(vec![grasp(false, 1)]),
+            episode(vec![grasp(true, 1)]),
+            episode(vec![grasp(false, 0)]),
+        ];
+        let [r] = Aggregate::of(&all).regrasps.try_into().unwrap();
+        assert_eq!((r.missed, r.recovered), (3, 2));
+        assert_eq!(
+            r.describe(),
+            "grasp tea_bag: 3 episodes closed on nothing first, 2 then grasped it"
+        );
+    }
+
     /// A missed grasp says whether the gripper closed, and how near; other goals do not.
     #[test]
     fn a_missed_grasp_names_how_near_the_gripper_closed() {
@@ -1023,6 +1126,11 @@ mod tests {
             f(status(grasp(), Some(0.072)))
                 .ends_with("; closed 7.2 cm away at best; never in reach")
         );
+        let three = GoalStatus {
+            missed_closes: 3,
+            ..status(grasp(), Some(0.072))
+        };
+        assert!(f(three).ends_with("; closed 3 times, 7.2 cm away at best; never in reach"));
         // At the bag for 1.5 s with the gripper never below 0.93: a close that never came.
         let open_at_it = GoalStatus {
             in_reach_s: 1.5,

@@ -218,6 +218,11 @@ pub struct GoalStatus {
     /// that stops short into the plan's part (this one) and the arm's lag (the difference).
     #[serde(default)]
     pub closest_command_offset_m: Option<[f64; 3]>,
+    /// For a grasp: how many times the gripper closed (fell below [`GRASP_APERTURE`])
+    /// holding nothing while the grasp was not yet reached. With the grasp reached, the
+    /// closes it took to recover from a miss; 0 for a first close that held.
+    #[serde(default)]
+    pub missed_closes: usize,
 }
 
 impl GoalStatus {
@@ -240,6 +245,7 @@ impl GoalStatus {
             closest_base: None,
             held_offset_m: None,
             closest_command_offset_m: None,
+            missed_closes: 0,
         }
     }
 
@@ -627,6 +633,9 @@ impl SimRobot {
                         };
                         let at = self.objects[i].translation.vector;
                         let g = &mut self.goals[k];
+                        if g.reached_at_s.is_none() {
+                            g.missed_closes += 1;
+                        }
                         if g.reached_at_s.is_none() && g.closed_offset_m.is_none() {
                             g.closed_offset_m = Some((body_from_world * (at - grip)).into());
                             g.command_offset_m =
@@ -1052,11 +1061,20 @@ mod tests {
             (up + 0.10).abs() < 0.03 && ahead.abs() < 0.02 && left.abs() < 0.02,
             "{g:?}"
         );
+        assert_eq!(g.missed_closes, 1, "{g:?}");
+        // Opened, taken down onto the book and closed again: it holds, after one miss.
+        hold(&mut above, h, 1.0, 1.0);
+        let h = reach(&above, book);
+        hold(&mut above, h, 1.0, 1.5);
+        hold(&mut above, h, 0.0, 1.0);
+        let g = &above.goals()[0];
+        assert!(g.reached() && g.missed_closes == 1, "{g:?}");
         let h = reach(&r, book);
         hold(&mut r, h, 1.0, 2.0);
         let h = reach(&r, book);
         hold(&mut r, h, 0.0, 1.0);
         assert!(r.goals()[0].reached(), "{:?}", r.goals());
+        assert_eq!(r.goals()[0].missed_closes, 0, "the first close held");
         let held = Vector3::from(r.goals()[0].held_offset_m.expect("held"));
         assert!(held.norm() < 0.01, "{held:?}");
         // Taken 3 cm below the grip point, the book rides there.

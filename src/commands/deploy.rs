@@ -526,6 +526,9 @@ fn print_aggregate(g: &Aggregate, tasks: &str, matching: Matching) {
     for p in &g.placements {
         println!("  {}: {}", p.goal, p.describe());
     }
+    for r in g.regrasps.iter().filter(|r| r.missed > 0) {
+        println!("  {}", r.describe());
+    }
 }
 
 fn sim(a: SimArgs) -> anyhow::Result<()> {
