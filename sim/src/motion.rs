@@ -113,6 +113,9 @@ pub enum Event {
     Grasp(String),
     /// The object stays where it is.
     Release(String),
+    /// The object falls out of the hand, back onto where it lay at the start (a grasp that
+    /// slips as the hand lifts it).
+    Drop(String),
     /// The fingertips press a switch.
     Press(String),
 }

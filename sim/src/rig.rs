@@ -428,8 +428,9 @@ pub struct Scene {
     pub motion: Motion,
     /// When the task starts and ends (the board gestures around it are not the task), s.
     pub task_span_s: [f64; 2],
-    /// (object, grasp time, release time, hand_from_object)
-    carried: Vec<(usize, f64, f64, Isometry3<f64>)>,
+    /// (object, grasp time, release or drop time, hand_from_object, dropped: back where it
+    /// lay at the start after that time)
+    carried: Vec<(usize, f64, f64, Isometry3<f64>, bool)>,
 }
 
 impl Scene {
@@ -440,15 +441,18 @@ impl Scene {
             if let Event::Grasp(name) = event
                 && let Some(i) = objects.iter().position(|o| &o.name == name)
             {
-                let release = motion
+                let (release, dropped) = motion
                     .events()
                     .iter()
-                    .find(|(tr, e)| *tr > *t && *e == Event::Release(name.clone()))
-                    .map(|(tr, _)| *tr)
-                    .unwrap_or(f64::INFINITY);
+                    .find_map(|(tr, e)| match e {
+                        Event::Release(n) if *tr > *t && n == name => Some((*tr, false)),
+                        Event::Drop(n) if *tr > *t && n == name => Some((*tr, true)),
+                        _ => None,
+                    })
+                    .unwrap_or((f64::INFINITY, false));
                 let hand_from_object =
                     motion.at(*t).world_from_hand.inverse() * objects[i].world_from_object;
-                carried.push((i, *t, release, hand_from_object));
+                carried.push((i, *t, release, hand_from_object, dropped));
             }
         }
         Self {
@@ -469,8 +473,10 @@ impl Scene {
             .iter()
             .map(|o| o.world_from_object)
             .collect();
-        for &(i, t_grasp, t_release, hand_from_object) in &self.carried {
-            if t >= t_grasp {
+        for &(i, t_grasp, t_release, hand_from_object, dropped) in &self.carried {
+            if dropped && t >= t_release {
+                poses[i] = self.stage.world.objects[i].world_from_object;
+            } else if t >= t_grasp {
                 let t_hand = t.min(t_release);
                 poses[i] = self.motion.at(t_hand).world_from_hand * hand_from_object;
             }
@@ -1196,5 +1202,52 @@ mod tests {
                 None => assert_eq!(scene.lights(t1 + 1.0), Lights::On, "{task:?}"),
             }
         }
+    }
+
+    /// A grasp that slips carries its object until the drop, then leaves it where it lay
+    /// at the start until the second grasp takes it away with the hand.
+    #[test]
+    fn a_dropped_object_lies_where_it_lay_until_it_is_grasped_again() {
+        let cfg = RigConfig::default();
+        let spec = SessionSpec {
+            operator: Operator {
+                regrasp_share: 1.0,
+                ..Operator::default()
+            },
+            ..plan(1, 3, Some(Task::TeaBagPlacement), None, None)[0].clone()
+        };
+        let (scene, _) = scene(&spec, &cfg).unwrap();
+        let i = scene
+            .stage
+            .world
+            .objects
+            .iter()
+            .position(|o| o.name == "tea_bag")
+            .unwrap();
+        let at = |t: f64| scene.object_poses(t)[i].translation.vector;
+        let rest = scene.stage.world.objects[i]
+            .world_from_object
+            .translation
+            .vector;
+        let when = |f: fn(&Event) -> bool| -> Vec<f64> {
+            let events = scene.motion.events().iter();
+            events.filter(|(_, e)| f(e)).map(|(t, _)| *t).collect()
+        };
+        let grasps = when(|e| matches!(e, Event::Grasp(_)));
+        let [drop] = when(|e| matches!(e, Event::Drop(_)))[..] else {
+            panic!("one drop")
+        };
+        assert!(
+            grasps.len() == 2 && grasps[0] < drop && drop < grasps[1],
+            "{grasps:?}"
+        );
+        // Lifted a few centimetres before the drop, back on the table from it on.
+        let carried = at(drop - 1e-3) - rest;
+        assert!((0.01..0.1).contains(&carried.norm()), "{carried:?}");
+        for t in [drop, 0.5 * (drop + grasps[1]), grasps[1] - 1e-3] {
+            assert_eq!(at(t), rest, "at {t} s");
+        }
+        // Taken up again after the second grasp.
+        assert!((at(grasps[1] + 0.9) - rest).norm() > 0.02);
     }
 }

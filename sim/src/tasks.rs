@@ -126,14 +126,15 @@ pub struct Operator {
     /// turn at table A then ends off table B's heading by the walk's angle, which the turn
     /// at the stand corrects. Default 0: they stand on the line they mean.
     pub table_b_side_imprecision_m: f64,
-    /// The share of demonstrations whose first close on the object slips, in `[0, 1]`: the
-    /// fingers close on the object but it stays on the table, the operator lifts the closed
-    /// gripper a few centimetres, sees it empty, opens it, goes down onto the object again
-    /// and grasps it (drawn per demonstration). Every close is made on the object, so no
-    /// demonstration teaches a close off it; the ones that slip show what to do when a close
-    /// has left the object on the table (a closed-loop policy's close that misses leaves
-    /// its gripper closed and empty, a state no demonstration visits without them). Default
-    /// 0: every close holds.
+    /// The share of demonstrations whose first grasp slips, in `[0, 1]` (drawn per
+    /// demonstration): the object falls out of the fingers as the hand starts to lift it,
+    /// back onto the table, and the operator opens the gripper, goes down onto it again and
+    /// grasps it. Every close is made on the object, so no demonstration teaches a close off
+    /// it, and the close and the lift's start are those of a grasp that holds, so nothing
+    /// before the drop says which it will be; the ones that slip show what to do with a
+    /// closed, empty gripper above an object on the table, where a closed-loop policy's
+    /// close that misses leaves it (a state no demonstration visits without them). Default
+    /// 0: every grasp holds.
     pub regrasp_share: f64,
 }
 
@@ -175,7 +176,7 @@ impl Operator {
         within(self.turn_imprecision_rad, rng)
     }
 
-    /// Whether this demonstration's first close slips: a draw of the regrasp share from
+    /// Whether this demonstration's first grasp slips: a draw of the regrasp share from
     /// `rng` (`false`, with no draw, without one).
     fn slips(&self, rng: &mut impl Rng) -> bool {
         self.regrasp_share > 0.0 && rng.random_bool(self.regrasp_share.clamp(0.0, 1.0))
@@ -221,35 +222,59 @@ pub const STAND_IMPRECISION_M: f64 = 0.03;
 /// See [`STAND_IMPRECISION_M`]: heading, rad.
 pub const STAND_IMPRECISION_RAD: f64 = 4.0 * PI / 180.0;
 
-/// How far the operator lifts the closed gripper after a close that slipped, m: enough to
-/// see that the object stayed on the table.
-const SLIP_LIFT_M: f64 = 0.05;
+/// How long the lift after a grasp takes, s.
+const LIFT_S: f64 = 1.0;
+
+/// How far along the lift after a grasp the object of a grasp that slips falls out, as a
+/// share of the lift: the hand has carried it a few centimetres, as a grasp that held does.
+const SLIP_AT_SHARE: f64 = 0.4;
 
 /// The close on `name` with the grip point at `at_m` (G, m, the fingers around the object,
-/// the hand at `yaw_rad` and pitched down by `pitch_rad`) to `aperture`, the object then
-/// moving with the hand. When `slipped`, the close first slips: the gripper closes, the
-/// object stays, the closed gripper lifts [`SLIP_LIFT_M`] and opens, the hand goes down onto
-/// the object again, and the close that holds follows.
-fn close_on(
+/// the hand at `yaw_rad` and pitched down by `pitch_rad`) to `aperture`, then the lift to
+/// `lift` (the grip target the hand carries the object to). When `slipped`, the object
+/// falls out [`SLIP_AT_SHARE`] of the way along the lift: the operator stops, opens the
+/// gripper, goes down onto the object again, closes, and lifts it.
+fn close_and_lift(
     name: &str,
     at_m: [f64; 3],
     [yaw_rad, pitch_rad]: [f64; 2],
     aperture: f64,
+    lift: HandTarget,
     slipped: bool,
 ) -> Vec<Step> {
-    let hold = Step::wait(0.8)
-        .with_gripper(aperture)
-        .with_event(Event::Grasp(name.into()));
+    let close = || {
+        Step::wait(0.8)
+            .with_gripper(aperture)
+            .with_event(Event::Grasp(name.into()))
+    };
+    let lifted = Step::hand(LIFT_S, lift);
     if !slipped {
-        return vec![hold];
+        return vec![close(), lifted];
     }
-    let [x, y, z] = at_m;
+    let part = match lift {
+        HandTarget::Grip {
+            point_m,
+            yaw_rad: lift_yaw,
+            pitch_rad: lift_pitch,
+        } => {
+            let k = SLIP_AT_SHARE;
+            let point = std::array::from_fn(|i| at_m[i] + k * (point_m[i] - at_m[i]));
+            grip(
+                point,
+                yaw_rad + k * (lift_yaw - yaw_rad),
+                pitch_rad + k * (lift_pitch - pitch_rad),
+            )
+        }
+        other => other,
+    };
     vec![
-        Step::wait(0.8).with_gripper(aperture),
-        Step::hand(0.8, grip([x, y, z + SLIP_LIFT_M], yaw_rad, pitch_rad)),
+        close(),
+        Step::hand(SLIP_AT_SHARE * LIFT_S, part).with_event(Event::Drop(name.into())),
+        Step::wait(0.4),
         Step::wait(0.6).with_gripper(1.0),
-        Step::hand(1.0, grip(at_m, yaw_rad, pitch_rad)),
-        hold,
+        Step::hand(1.2, grip(at_m, yaw_rad, pitch_rad)),
+        close(),
+        lifted,
     ]
 }
 
@@ -345,17 +370,15 @@ fn pick_and_place_on_table_b(
         Step::hand(2.0, grip(above_pick, 0.0, pitch_rad)),
         Step::hand(1.2, grip(at_pick, 0.0, pitch_rad)),
     ];
-    steps.extend(close_on(
+    steps.extend(close_and_lift(
         name,
         at_pick,
         [0.0, pitch_rad],
         grasp_aperture,
+        grip(at(pick, -0.08, 0.0, 0.16), 0.0, 0.8),
         operator.slips(rng),
     ));
-    steps.extend([
-        Step::hand(1.0, grip(at(pick, -0.08, 0.0, 0.16), 0.0, 0.8)),
-        first_turn,
-    ]);
+    steps.push(first_turn);
     steps.extend(correction);
     steps.push(Step::walk(walk_s, walk));
     steps.extend(onto_heading);
@@ -430,18 +453,15 @@ pub fn script(scene: &SceneSpec, operator: &Operator, rng: &mut impl Rng) -> Res
                 Step::hand(2.0, grip(above_bag, 0.0, 0.9)),
                 Step::hand(1.2, grip(at_bag, 0.0, 0.9)),
             ]);
-            steps.extend(close_on(
+            steps.extend(close_and_lift(
                 "tea_bag",
                 at_bag,
                 [0.0, 0.9],
                 0.2,
+                grip([bag[0] - 0.06, bag[1] - 0.05, bag[2] + 0.15], 0.0, 0.8),
                 operator.slips(rng),
             ));
             steps.extend([
-                Step::hand(
-                    1.0,
-                    grip([bag[0] - 0.06, bag[1] - 0.05, bag[2] + 0.15], 0.0, 0.8),
-                ),
                 Step::turn(2.0, turn).with_hand(grip(above_cup, turn, 0.9)),
                 Step::hand(1.0, grip([cup[0], cup[1], cup[2] + 0.02], turn, 0.9)),
                 Step::wait(0.8)
@@ -563,7 +583,7 @@ mod tests {
     }
 
     #[test]
-    fn a_close_that_slips_is_lifted_opened_and_made_again_on_the_object() {
+    fn a_grasp_that_slips_drops_its_object_and_is_made_again_on_it() {
         for task in [
             Task::TeaBagPlacement,
             Task::BookPlacement,
@@ -578,40 +598,56 @@ mod tests {
                     ..Operator::default()
                 },
             );
-            // Four steps more: the close that slips, the lift, the opening, the descent.
-            assert_eq!(slipped.steps.len(), held.steps.len() + 4, "{task}");
-            let grasp = |s: &TaskScript| {
+            // Five steps more: part of the lift, a look, the opening, the descent, the close.
+            assert_eq!(slipped.steps.len(), held.steps.len() + 5, "{task}");
+            let events = |s: &TaskScript| -> Vec<(usize, Event)> {
                 s.steps
                     .iter()
-                    .position(|st| matches!(st.event, Some(Event::Grasp(_))))
-                    .unwrap()
+                    .enumerate()
+                    .filter_map(|(i, st)| st.event.clone().map(|e| (i, e)))
+                    .collect()
             };
-            let (h, k) = (grasp(&held), grasp(&slipped));
-            assert_eq!(k, h + 4, "{task}");
-            let grasps = slipped
-                .steps
-                .iter()
-                .filter(|st| matches!(st.event, Some(Event::Grasp(_))))
-                .count();
-            assert_eq!(grasps, 1, "{task}: one close holds");
-            // The close that slips closes as the one that holds does, without the event.
-            let first = &slipped.steps[h];
-            assert_eq!(first.gripper, held.steps[h].gripper, "{task}");
-            assert!(first.event.is_none(), "{task}");
-            // The hand lifts straight up from the object, opens, and goes down onto it again.
+            let h = events(&held)[0].0;
+            assert!(
+                matches!(held.steps[h].event, Some(Event::Grasp(_))),
+                "{task}"
+            );
+            let name = match &held.steps[h].event {
+                Some(Event::Grasp(n)) => n.clone(),
+                _ => unreachable!(),
+            };
+            // Grasped, dropped along the lift, grasped again where it lay.
+            let e = events(&slipped);
+            assert_eq!(
+                e[..3],
+                [
+                    (h, Event::Grasp(name.clone())),
+                    (h + 1, Event::Drop(name.clone())),
+                    (h + 5, Event::Grasp(name.clone())),
+                ],
+                "{task}"
+            );
+            // Until the drop, the slipping grasp is the one that holds.
+            assert_eq!(slipped.steps[..=h], held.steps[..=h], "{task}");
             let point = |st: &Step| match st.hand {
                 Some(HandTarget::Grip { point_m, .. }) => point_m,
                 _ => panic!("{task}: not a grip step: {st:?}"),
             };
             let on = point(&held.steps[h - 1]);
-            let lift = point(&slipped.steps[h + 1]);
-            assert_eq!([lift[0], lift[1]], [on[0], on[1]], "{task}");
-            assert!((lift[2] - on[2] - SLIP_LIFT_M).abs() < 1e-12, "{task}");
-            assert_eq!(slipped.steps[h + 2].gripper, Some(1.0), "{task}");
-            assert_eq!(point(&slipped.steps[h + 3]), on, "{task}");
-            // Everything else is the held script's.
-            assert_eq!(slipped.steps[..h], held.steps[..h], "{task}");
-            assert_eq!(slipped.steps[k..], held.steps[h..], "{task}");
+            let lift = point(&held.steps[h + 1]);
+            let drop = point(&slipped.steps[h + 1]);
+            for k in 0..3 {
+                let along = on[k] + SLIP_AT_SHARE * (lift[k] - on[k]);
+                assert!((drop[k] - along).abs() < 1e-12, "{task}: {drop:?}");
+            }
+            assert_eq!(slipped.steps[h + 3].gripper, Some(1.0), "{task}: opens");
+            assert_eq!(
+                point(&slipped.steps[h + 4]),
+                on,
+                "{task}: down onto it again"
+            );
+            // From the second grasp on, the held script's.
+            assert_eq!(slipped.steps[h + 5..], held.steps[h..], "{task}");
         }
     }
 
