@@ -66,9 +66,9 @@ pub struct Args {
     /// place from there. 0 (the default): they stand on the line they mean.
     #[arg(long, default_value_t = 0.0)]
     table_b_side_imprecision_m: f64,
-    /// The share of demonstrations whose first close on the object slips (tea bag, book,
-    /// household), in 0..=1: the object stays on the table, the operator lifts the closed
-    /// gripper, opens it and grasps again. 0 (the default): every close holds.
+    /// The share of demonstrations whose first grasp slips (tea bag, book, household), in
+    /// 0..=1: the object drops back onto the table as the hand lifts it, and the operator
+    /// opens the gripper and grasps it again. 0 (the default): every grasp holds.
     #[arg(long, default_value_t = 0.0)]
     regrasp_share: f64,
 }
