@@ -633,10 +633,11 @@ impl SimRobot {
                         };
                         let at = self.objects[i].translation.vector;
                         let g = &mut self.goals[k];
-                        if g.reached_at_s.is_none() {
-                            g.missed_closes += 1;
+                        if g.reached_at_s.is_some() {
+                            continue;
                         }
-                        if g.reached_at_s.is_none() && g.closed_offset_m.is_none() {
+                        g.missed_closes += 1;
+                        if g.closed_offset_m.is_none() {
                             g.closed_offset_m = Some((body_from_world * (at - grip)).into());
                             g.command_offset_m =
                                 Some((body_from_world * (at - commanded_grip)).into());

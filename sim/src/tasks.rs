@@ -231,15 +231,15 @@ const SLIP_AT_SHARE: f64 = 0.4;
 
 /// The close on `name` with the grip point at `at_m` (G, m, the fingers around the object,
 /// the hand at `yaw_rad` and pitched down by `pitch_rad`) to `aperture`, then the lift to
-/// `lift` (the grip target the hand carries the object to). When `slipped`, the object
-/// falls out [`SLIP_AT_SHARE`] of the way along the lift: the operator stops, opens the
-/// gripper, goes down onto the object again, closes, and lifts it.
+/// `lift_m` (G, m) with the hand pitched down by `lift_pitch_rad`. When `slipped`, the
+/// object falls out [`SLIP_AT_SHARE`] of the way along the lift: the operator stops, opens
+/// the gripper, goes down onto the object again, closes, and lifts it.
 fn close_and_lift(
     name: &str,
     at_m: [f64; 3],
     [yaw_rad, pitch_rad]: [f64; 2],
     aperture: f64,
-    lift: HandTarget,
+    (lift_m, lift_pitch_rad): ([f64; 3], f64),
     slipped: bool,
 ) -> Vec<Step> {
     let close = || {
@@ -247,29 +247,19 @@ fn close_and_lift(
             .with_gripper(aperture)
             .with_event(Event::Grasp(name.into()))
     };
-    let lifted = Step::hand(LIFT_S, lift);
+    let lifted = Step::hand(LIFT_S, grip(lift_m, yaw_rad, lift_pitch_rad));
     if !slipped {
         return vec![close(), lifted];
     }
-    let part = match lift {
-        HandTarget::Grip {
-            point_m,
-            yaw_rad: lift_yaw,
-            pitch_rad: lift_pitch,
-        } => {
-            let k = SLIP_AT_SHARE;
-            let point = std::array::from_fn(|i| at_m[i] + k * (point_m[i] - at_m[i]));
-            grip(
-                point,
-                yaw_rad + k * (lift_yaw - yaw_rad),
-                pitch_rad + k * (lift_pitch - pitch_rad),
-            )
-        }
-        other => other,
-    };
+    let k = SLIP_AT_SHARE;
+    let part = grip(
+        std::array::from_fn(|i| at_m[i] + k * (lift_m[i] - at_m[i])),
+        yaw_rad,
+        pitch_rad + k * (lift_pitch_rad - pitch_rad),
+    );
     vec![
         close(),
-        Step::hand(SLIP_AT_SHARE * LIFT_S, part).with_event(Event::Drop(name.into())),
+        Step::hand(k * LIFT_S, part).with_event(Event::Drop(name.into())),
         Step::wait(0.4),
         Step::wait(0.6).with_gripper(1.0),
         Step::hand(1.2, grip(at_m, yaw_rad, pitch_rad)),
@@ -375,7 +365,7 @@ fn pick_and_place_on_table_b(
         at_pick,
         [0.0, pitch_rad],
         grasp_aperture,
-        grip(at(pick, -0.08, 0.0, 0.16), 0.0, 0.8),
+        (at(pick, -0.08, 0.0, 0.16), 0.8),
         operator.slips(rng),
     ));
     steps.push(first_turn);
@@ -458,7 +448,7 @@ pub fn script(scene: &SceneSpec, operator: &Operator, rng: &mut impl Rng) -> Res
                 at_bag,
                 [0.0, 0.9],
                 0.2,
-                grip([bag[0] - 0.06, bag[1] - 0.05, bag[2] + 0.15], 0.0, 0.8),
+                ([bag[0] - 0.06, bag[1] - 0.05, bag[2] + 0.15], 0.8),
                 operator.slips(rng),
             ));
             steps.extend([
