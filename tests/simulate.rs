@@ -6,13 +6,22 @@ fn mumi() -> Command {
     Command::new(env!("CARGO_BIN_EXE_mumi"))
 }
 
+/// `mumi simulate --out DIR ARGS…`, its output.
+fn simulate(dir: &std::path::Path, args: &[&str]) -> std::process::Output {
+    mumi()
+        .args(["simulate", "--out"])
+        .arg(dir)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn simulate_writes_sessions_and_truth() {
     let dir = tempfile::tempdir().unwrap();
-    let out = mumi()
-        .args(["simulate", "--out"])
-        .arg(dir.path())
-        .args([
+    let out = simulate(
+        dir.path(),
+        &[
             "--sessions",
             "2",
             "--seconds",
@@ -23,9 +32,8 @@ fn simulate_writes_sessions_and_truth() {
             "320",
             "--height",
             "200",
-        ])
-        .output()
-        .unwrap();
+        ],
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -53,6 +61,8 @@ fn simulate_writes_sessions_and_truth() {
     let k = rec.chest.intrinsics.unwrap();
     assert_eq!((k.width, k.height), (320, 200));
     assert!((k.fx - 190.0).abs() < 1e-9);
+    // Without --hand-fov-deg the hand camera has the chest camera's lens.
+    assert_eq!(rec.hand.intrinsics.unwrap().fx, k.fx);
     // 3 s at 30 Hz.
     assert!(
         (rec.chest.images.len() as i64 - 90).abs() <= 1,
@@ -61,13 +71,49 @@ fn simulate_writes_sessions_and_truth() {
     );
 }
 
+/// A wide hand camera (`--hand-fov-deg`) is written into the hand's `CameraInfo`, where
+/// ingest reads it; the chest camera keeps its lens.
+#[test]
+fn a_wide_hand_camera_is_recorded_in_its_camera_info() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = simulate(
+        dir.path(),
+        &[
+            "--task",
+            "tea_bag_placement",
+            "--seconds",
+            "3",
+            "--width",
+            "320",
+            "--height",
+            "200",
+            "--hand-fov-deg",
+            "120",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rec = mumi_session::read_recording(
+        &dir.path().join("sim-s0-000-tea_bag_placement.mcap"),
+        &Default::default(),
+    )
+    .unwrap();
+    let (chest, hand) = (rec.chest.intrinsics.unwrap(), rec.hand.intrinsics.unwrap());
+    assert!((chest.fx - 190.0).abs() < 1e-9);
+    // 160 px either side of the centre at 60° off the axis.
+    let half_fov_deg = (hand.cx / hand.fx).atan().to_degrees();
+    assert!((half_fov_deg - 60.0).abs() < 1e-6, "{half_fov_deg}");
+}
+
 #[test]
 fn simulate_faults_by_name() {
     let dir = tempfile::tempdir().unwrap();
-    let out = mumi()
-        .args(["simulate", "--out"])
-        .arg(dir.path())
-        .args([
+    let out = simulate(
+        dir.path(),
+        &[
             "--task",
             "book_placement",
             "--seconds",
@@ -78,9 +124,8 @@ fn simulate_faults_by_name() {
             "320",
             "--height",
             "200",
-        ])
-        .output()
-        .unwrap();
+        ],
+    );
     assert!(
         out.status.success(),
         "{}",
@@ -123,13 +168,9 @@ fn bad_arguments_are_named() {
             vec!["--table-b-side-imprecision-m", "0.5"],
             "--table-b-side-imprecision-m",
         ),
+        (vec!["--hand-fov-deg", "170"], "--hand-fov-deg"),
     ] {
-        let out = mumi()
-            .args(["simulate", "--out"])
-            .arg(dir.path())
-            .args(&args)
-            .output()
-            .unwrap();
+        let out = simulate(dir.path(), &args);
         assert!(!out.status.success(), "{args:?}");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(stderr.contains(needle), "{args:?}: {stderr}");

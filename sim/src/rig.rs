@@ -109,8 +109,14 @@ pub struct RigConfig {
     pub width: u32,
     /// Image height, px. Default 400.
     pub height: u32,
-    /// Horizontal focal length at 640 px wide, px; scaled with the width. Default 380.
+    /// The chest camera's horizontal focal length at 640 px wide, px; scaled with the
+    /// width. Default 380 (an 80° horizontal field of view).
     pub fx_at_640: f64,
+    /// The hand camera's, px at 640 px wide. Default 380, as the chest's. A wider view
+    /// (UMI's wrist GoPro has a 155° fisheye) shows what an object held in the gripper
+    /// hides from a narrow one: the cup below the tea bag it carries. See
+    /// [`RigConfig::fx_at_640_for_fov_deg`].
+    pub hand_fx_at_640: f64,
     /// Camera rate, Hz. Default 30.
     pub fps: f64,
     /// IMU rate, Hz. Default 200.
@@ -148,6 +154,7 @@ impl Default for RigConfig {
             width: 640,
             height: 400,
             fx_at_640: 380.0,
+            hand_fx_at_640: 380.0,
             fps: 30.0,
             imu_hz: 200.0,
             hand_offset_s: 0.007,
@@ -173,9 +180,19 @@ impl Default for RigConfig {
 }
 
 impl RigConfig {
-    /// The intrinsics of both cameras.
+    /// The focal length at 640 px wide of a pinhole camera with horizontal field of view
+    /// `fov_deg`, px (in `(0, 180)` degrees).
+    pub fn fx_at_640_for_fov_deg(fov_deg: f64) -> f64 {
+        320.0 / (0.5 * fov_deg.to_radians()).tan()
+    }
+
+    /// The intrinsics of a camera.
     pub fn intrinsics(&self, node: Node) -> Intrinsics {
-        let f = self.fx_at_640 * f64::from(self.width) / 640.0;
+        let fx_at_640 = match node {
+            Node::Chest => self.fx_at_640,
+            Node::Hand => self.hand_fx_at_640,
+        };
+        let f = fx_at_640 * f64::from(self.width) / 640.0;
         Intrinsics {
             width: self.width,
             height: self.height,
@@ -1176,6 +1193,29 @@ pub fn plan(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_hand_camera_can_see_wider_than_the_chest_camera() {
+        let default = RigConfig::default();
+        assert_eq!(
+            default.intrinsics(Node::Hand).fx,
+            default.intrinsics(Node::Chest).fx
+        );
+        // 80° is the default's lens, to a third of a degree; 120° about half its focal length.
+        assert!((RigConfig::fx_at_640_for_fov_deg(80.3) - 380.0).abs() < 1.0);
+        let wide = RigConfig {
+            width: 320,
+            height: 200,
+            hand_fx_at_640: RigConfig::fx_at_640_for_fov_deg(120.0),
+            ..default
+        };
+        let (chest, hand) = (wide.intrinsics(Node::Chest), wide.intrinsics(Node::Hand));
+        assert_eq!(chest.fx, 190.0);
+        assert!((hand.fx - 92.376).abs() < 1e-3, "{}", hand.fx);
+        assert_eq!((hand.fy, hand.cx, hand.cy), (hand.fx, 160.0, 100.0));
+        // The half-width sees 60° off the axis.
+        assert!(((hand.cx / hand.fx).atan().to_degrees() - 60.0).abs() < 1e-9);
+    }
 
     #[test]
     fn the_light_goes_off_at_the_operators_press_and_only_then() {

@@ -28,6 +28,13 @@ pub struct Args {
     /// Image height, px.
     #[arg(long, default_value_t = 400)]
     height: u32,
+    /// The hand camera's horizontal field of view, degrees (pinhole, in 30..=150). Without
+    /// it, the chest camera's (80°, `fx` 380 px at 640 px wide). A wider view, as UMI's wrist fisheye, shows what
+    /// an object held in the gripper hides from a narrow one; a robot deployed on these
+    /// demonstrations must see through the same lens (`deploy sim` renders the one the
+    /// run's sessions were recorded with).
+    #[arg(long)]
+    hand_fov_deg: Option<f64>,
     /// Put a fault in every session.
     #[arg(long, value_enum)]
     fault: Option<Fault>,
@@ -85,10 +92,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         bail!("--seconds must lie in 2..=3600");
     }
+    if let Some(fov) = args.hand_fov_deg
+        && !(fov.is_finite() && (30.0..=150.0).contains(&fov))
+    {
+        bail!("--hand-fov-deg must lie in 30..=150");
+    }
+    let defaults = RigConfig::default();
     let cfg = RigConfig {
         width: args.width,
         height: args.height,
-        ..RigConfig::default()
+        hand_fx_at_640: args
+            .hand_fov_deg
+            .map_or(defaults.hand_fx_at_640, RigConfig::fx_at_640_for_fov_deg),
+        ..defaults
     };
     if !(args.aim_imprecision_m.is_finite() && (0.0..=0.2).contains(&args.aim_imprecision_m)) {
         bail!("--aim-imprecision-m must lie in 0..=0.2");
