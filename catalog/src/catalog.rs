@@ -1308,6 +1308,7 @@ mod tests {
             scene: None,
             grid_period_ns: period,
             quality_limits: None,
+            focal_length_px: None,
         }
     }
 
@@ -1322,7 +1323,8 @@ mod tests {
         // `duration_s` after the identity columns.
         let spec = sessions_spec();
         let mut old = spec.clone();
-        old.columns.truncate(old.columns.len() - 2);
+        // Nor the grid period, the quality limits and the cameras' focal lengths.
+        old.columns.truncate(old.columns.len() - 4);
         old.columns.retain(|c| !c.0.starts_with("stamps_backwards"));
         let d = old
             .columns
@@ -1352,8 +1354,10 @@ mod tests {
         assert_eq!((before[0].grid_period_ns, &before[0].scene), (None, &None));
         let v = cat.versions().unwrap().sessions;
 
+        let mut new = record("new", Some(100_000_000));
+        new.focal_length_px = Some([190.0, 92.4]);
         cat.append(&[SessionBatch {
-            session: record("new", Some(100_000_000)),
+            session: new,
             frames: vec![],
             images: None,
         }])
@@ -1365,6 +1369,8 @@ mod tests {
             .map(|r| (r.session_id.as_str(), r.grid_period_ns))
             .collect();
         assert_eq!(periods, [("new", Some(100_000_000)), ("old", None)]);
+        let focal: Vec<_> = after.iter().map(|r| r.focal_length_px).collect();
+        assert_eq!(focal, [Some([190.0, 92.4]), None]);
         // Columns land by name whatever the table's order; a gained count reads as NaN.
         let durations: Vec<f64> = after.iter().map(|r| r.duration_s()).collect();
         assert_eq!(durations, [1.0, 1.0]);

@@ -93,6 +93,15 @@ impl<'a> Columns<'a> {
         Ok(ca.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
     }
 
+    /// Optional floats; a column the table does not have, and a null, read as `None`.
+    fn opt_f64s(&self, name: &str) -> Result<Vec<Option<f64>>> {
+        let Ok(c) = self.df.column(name) else {
+            return Ok(vec![None; self.df.height()]);
+        };
+        let ca = c.f64().map_err(|e| self.err(name, e.to_string()))?;
+        Ok(ca.iter().collect())
+    }
+
     fn bools(&self, name: &str) -> Result<Vec<bool>> {
         let c = self.column(name)?;
         let ca = c.bool().map_err(|e| self.err(name, e.to_string()))?;
@@ -214,6 +223,7 @@ fn session_records(df: &DataFrame) -> Result<Vec<SessionRecord>> {
             .transpose()
         })
         .collect::<Result<Vec<_>>>()?;
+    let (chest_fx, hand_fx) = (c.opt_f64s("chest_fx_px")?, c.opt_f64s("hand_fx_px")?);
     Ok((0..df.height())
         .map(|i| SessionRecord {
             session_id: ids[i].clone(),
@@ -240,6 +250,7 @@ fn session_records(df: &DataFrame) -> Result<Vec<SessionRecord>> {
             scene: scene[i].clone(),
             grid_period_ns: period[i],
             quality_limits: limits[i].clone(),
+            focal_length_px: chest_fx[i].zip(hand_fx[i]).map(|(c, h)| [c, h]),
         })
         .collect())
 }

@@ -49,6 +49,11 @@ pub struct SessionRecord {
     /// side that fails is the metric's [`crate::Check`]). Stored as a JSON object; `None` in
     /// catalogs written before it was stored.
     pub quality_limits: Option<BTreeMap<String, f64>>,
+    /// The chest and hand cameras' horizontal focal lengths at their images' width, px
+    /// (each node's first `CameraInfo`): what a simulated robot renders its cameras with to
+    /// see as the demonstrations did. `None` when the recording lacks either, and in
+    /// catalogs written before it was stored.
+    pub focal_length_px: Option<[f64; 2]>,
 }
 
 impl SessionRecord {
@@ -94,6 +99,10 @@ impl SessionRecord {
             // A map of finite floats always serialises.
             Value::Str(serde_json::to_string(l).unwrap_or_default())
         }));
+        match self.focal_length_px {
+            Some([chest, hand]) => v.extend([f(chest), f(hand)]),
+            None => v.extend([Value::Null, Value::Null]),
+        }
         v
     }
 }

@@ -434,6 +434,7 @@ mod tests {
                 scene: None,
                 grid_period_ns: None,
                 quality_limits: None,
+                focal_length_px: None,
             },
             frames: (0..frames).map(frame).collect(),
             images: None,

@@ -115,6 +115,8 @@ fn build_sessions_spec() -> TableSpec {
         ("scene", Str, true),
         ("grid_period_ns", I64, true),
         ("quality_limits", Str, true),
+        ("chest_fx_px", F64, true),
+        ("hand_fx_px", F64, true),
     ]);
     TableSpec {
         name: "sessions",

@@ -41,6 +41,7 @@ fn session(id: &str, ingest: &str, frames: usize) -> SessionBatch {
         scene: None,
         grid_period_ns: Some(100_000_000),
         quality_limits: None,
+        focal_length_px: None,
     };
     let frames = (0..frames)
         .map(|i| FrameRecord {
@@ -199,6 +200,7 @@ fn typed_reads_return_the_records_written() {
         .into_iter()
         .collect(),
     );
+    with_scene.session.focal_length_px = Some([190.0, 92.4]);
     let written = [session("aaa", "run1", 4), with_scene];
     cat.append(&written).unwrap();
 
@@ -218,6 +220,7 @@ fn typed_reads_return_the_records_written() {
         assert_eq!((r.task_segment_ns, &r.scene), (w.task_segment_ns, &w.scene));
         assert_eq!(r.grid_period_ns, w.grid_period_ns);
         assert_eq!(r.quality_limits, w.quality_limits);
+        assert_eq!(r.focal_length_px, w.focal_length_px);
         assert_eq!(r.gripper_calibration_m, w.gripper_calibration_m);
     }
 

@@ -144,12 +144,27 @@ impl SimEpisodes {
 }
 
 /// The simulated rig a run's policy sees: the default rig at the camera size the run was
-/// trained at (its images are resized the same way then).
+/// trained at (its images are resized the same way then), through the lenses its sessions
+/// were recorded with when the run knows them (a wide hand camera stays wide).
 pub fn rig_of_run(info: &RunInfo) -> RigConfig {
+    rig_seeing(info.data.camera_px, info.data.focal_length_px)
+}
+
+/// The default rig at `camera_px` (width × height, px) with the chest and hand cameras'
+/// horizontal focal lengths `focal_length_px` (px at that width); the default's where
+/// either is unknown.
+fn rig_seeing(camera_px: Option<[u32; 2]>, focal_length_px: Option<[f64; 2]>) -> RigConfig {
     let mut rig = RigConfig::default();
-    if let Some([w, h]) = info.data.camera_px {
+    if let Some([w, h]) = camera_px {
         rig.width = w;
         rig.height = h;
+        if let Some([chest, hand]) = focal_length_px
+            && [chest, hand].iter().all(|f| f.is_finite() && *f > 0.0)
+        {
+            let at_640 = 640.0 / f64::from(w.max(1));
+            rig.fx_at_640 = chest * at_640;
+            rig.hand_fx_at_640 = hand * at_640;
+        }
     }
     rig
 }
@@ -157,6 +172,23 @@ pub fn rig_of_run(info: &RunInfo) -> RigConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_sees_through_the_lenses_its_sessions_were_recorded_with() {
+        // Focal lengths at 320 px wide are twice as long at the rig's 640.
+        let wide_hand = rig_seeing(Some([320, 200]), Some([190.0, 92.4]));
+        assert_eq!((wide_hand.width, wide_hand.height), (320, 200));
+        assert_eq!(wide_hand.fx_at_640, 380.0);
+        assert!((wide_hand.hand_fx_at_640 - 184.8).abs() < 1e-9);
+        // Without the lenses (a run trained before they were recorded), the default rig's.
+        let default = RigConfig::default();
+        let old = rig_seeing(Some([320, 200]), None);
+        assert_eq!(
+            (old.fx_at_640, old.hand_fx_at_640),
+            (default.fx_at_640, default.hand_fx_at_640)
+        );
+        assert_eq!(rig_seeing(None, Some([190.0, 92.4])), default);
+    }
 
     #[test]
     fn trials_count_seeds_up_and_replays_repeat_each_session() {

@@ -91,6 +91,10 @@ pub fn to_batch(p: &mut Processed, ingest_id: &str, cfg: &IngestConfig) -> Sessi
         scene: p.scene.clone(),
         grid_period_ns: p.grid_period_ns,
         quality_limits: Some(cfg.quality.limits_by_column()),
+        focal_length_px: match &p.intrinsics {
+            [Some(chest), Some(hand)] => Some([chest.fx, hand.fx]),
+            _ => None,
+        },
     };
     let frames = p
         .frames

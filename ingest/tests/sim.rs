@@ -14,15 +14,18 @@ fn run(
     fault: Option<Fault>,
     seconds: Option<f64>,
 ) -> (Processed, Vec<(i64, Isometry3<f64>, f64)>) {
+    run_on(&RigConfig::default(), task, fault, seconds)
+}
+
+fn run_on(
+    rig: &RigConfig,
+    task: Task,
+    fault: Option<Fault>,
+    seconds: Option<f64>,
+) -> (Processed, Vec<(i64, Isometry3<f64>, f64)>) {
     let dir = tempfile::tempdir().unwrap();
     let spec = plan(1, 3, Some(task), seconds, fault).remove(0);
-    let out = simulate_session(
-        &spec,
-        &RigConfig::default(),
-        dir.path(),
-        &ProgressBar::hidden(),
-    )
-    .unwrap();
+    let out = simulate_session(&spec, rig, dir.path(), &ProgressBar::hidden()).unwrap();
     let rec = read_recording(&out.mcap, &TopicNames::default()).unwrap();
     let truth = std::fs::read_to_string(&out.truth_csv)
         .unwrap()
@@ -77,6 +80,34 @@ fn all_four_tasks_decouple_within_bounds_and_pass() {
             "{task}: the sim operator keeps lateral speed under 3 cm/s"
         );
     }
+}
+
+/// A session recorded with a wide hand camera (120°, UMI's wrist camera is wider still) at
+/// the rig's 640 × 400 is anchored and decoupled as well, and its catalog row keeps both
+/// cameras' focal lengths. (At 320 × 200 the same lens shows the board to the hand camera
+/// at half the pixels and the anchor is 2.5× worse: BENCHMARKS.md.)
+#[test]
+fn a_wide_hand_camera_decouples_and_lands_with_its_focal_length() {
+    let rig = RigConfig {
+        hand_fx_at_640: RigConfig::fx_at_640_for_fov_deg(120.0),
+        ..RigConfig::default()
+    };
+    let (mut p, truth) = run_on(&rig, Task::TeaBagPlacement, None, None);
+    let (mm, deg, grip) = errors(&p, &truth);
+    eprintln!("rel {mm:.2} mm / {deg:.3}°, gripper {grip:.3}");
+    assert!(mm <= 5.0 && deg <= 0.5, "{mm} mm, {deg}°");
+    assert!(grip < 0.05, "gripper error {grip}");
+    assert!(p.accepted(), "{:?}", p.reject_reasons);
+    let batch = mumi_ingest::to_batch(&mut p, "test", &IngestConfig::default());
+    let [chest, hand] = batch
+        .session
+        .focal_length_px
+        .expect("both cameras' CameraInfo");
+    assert!((chest - 380.0).abs() < 1e-9, "{chest}");
+    assert!(
+        (hand - 320.0 / 60f64.to_radians().tan()).abs() < 1e-9,
+        "{hand}"
+    );
 }
 
 #[test]

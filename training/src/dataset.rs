@@ -48,6 +48,12 @@ pub struct DataSource {
     /// renders at to match).
     #[serde(default)]
     pub camera_px: Option<[u32; 2]>,
+    /// The chest and hand cameras' horizontal focal lengths at `camera_px`'s width, px, in
+    /// the first session (what a simulated robot renders with to see through the same
+    /// lenses); `None` when the catalog does not have them, and in runs trained before
+    /// they were recorded.
+    #[serde(default)]
+    pub focal_length_px: Option<[f64; 2]>,
     /// The labels' frame grid period, s: one action per period (`None` in runs trained
     /// before it was recorded).
     #[serde(default)]
@@ -226,6 +232,7 @@ impl Dataset {
             labeling_version: set.header.labeling_version.clone(),
             tasks: Vec::new(),
             camera_px: None,
+            focal_length_px: None,
             grid_period_s: None,
         };
         let sessions = session_spans(&ids, &valid);
@@ -244,7 +251,7 @@ impl Dataset {
         let chunks = Tensor::from_slice(&chunk_rows).view([n as i64, horizon as i64, DIM as i64]);
         let mask = Tensor::from_slice(&mask_rows).view([n as i64, horizon as i64]);
 
-        source.tasks = tasks_of(catalog, &at, &sessions)?;
+        (source.tasks, source.focal_length_px) = tasks_and_lenses(catalog, &at, &sessions)?;
         source.grid_period_s = sessions.first().and_then(|s| {
             let stamps: Vec<i64> = set.rows[s.start..s.start + s.len]
                 .iter()
@@ -372,17 +379,28 @@ fn chunk_rows(
     (chunk_rows, mask_rows, raw_states)
 }
 
-/// The distinct tasks of `sessions`, sorted.
-fn tasks_of(catalog: &Catalog, at: &At, sessions: &[SessionSpan]) -> Result<Vec<String>, Error> {
-    let mut out: Vec<String> = catalog
-        .session_records(at)?
-        .into_iter()
+/// The distinct tasks of `sessions`, sorted, and the first session's cameras' focal lengths
+/// (px; [`DataSource::focal_length_px`]).
+fn tasks_and_lenses(
+    catalog: &Catalog,
+    at: &At,
+    sessions: &[SessionSpan],
+) -> Result<(Vec<String>, Option<[f64; 2]>), Error> {
+    let records = catalog.session_records(at)?;
+    let mut tasks: Vec<String> = records
+        .iter()
         .filter(|r| sessions.iter().any(|s| s.id == r.session_id))
-        .map(|r| r.task)
+        .map(|r| r.task.clone())
         .collect();
-    out.sort();
-    out.dedup();
-    Ok(out)
+    tasks.sort();
+    tasks.dedup();
+    let lenses = sessions.first().and_then(|first| {
+        records
+            .iter()
+            .find(|r| r.session_id == first.id)
+            .and_then(|r| r.focal_length_px)
+    });
+    Ok((tasks, lenses))
 }
 
 /// The chest camera's resolution in session `id`, from its first image.
