@@ -29,12 +29,12 @@ pub struct Args {
     #[arg(long, default_value_t = 400)]
     height: u32,
     /// The hand camera's horizontal field of view, degrees (pinhole, in 30..=150). Without
-    /// it, the chest camera's (80°, `fx` 380 px at 640 px wide). A wider view, as UMI's wrist fisheye, shows what
-    /// an object held in the gripper hides from a narrow one; a robot deployed on these
-    /// demonstrations must see through the same lens (`deploy sim` renders the one the
-    /// run's sessions were recorded with). A wider lens shows the board to the hand camera
-    /// in fewer pixels: at 120° record at 640 × 400, where it anchors as well as the
-    /// default (at 320 × 200 the hand pose is 2.5× worse; BENCHMARKS.md).
+    /// it, the chest camera's (80°, `fx` 380 px at 640 px wide). A wider view, as UMI's
+    /// wrist fisheye, shows what an object held in the gripper hides from a narrow one; a
+    /// robot deployed on these demonstrations must see through the same lens (`deploy sim`
+    /// renders the one the run's sessions were recorded with). A wider lens shows the board
+    /// to the hand camera in fewer pixels: at 120° record at 640 × 400, where it anchors as
+    /// well as the default (at 320 × 200 the hand pose is 2.5× worse; BENCHMARKS.md).
     #[arg(long)]
     hand_fov_deg: Option<f64>,
     /// Put a fault in every session.
