@@ -16,30 +16,24 @@ fn simulate(dir: &std::path::Path, args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-#[test]
-fn simulate_writes_sessions_and_truth() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = simulate(
-        dir.path(),
-        &[
-            "--sessions",
-            "2",
-            "--seconds",
-            "3",
-            "--seed",
-            "5",
-            "--width",
-            "320",
-            "--height",
-            "200",
-        ],
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
+/// `mumi simulate` of short, small sessions (3 s at 320 × 200) with `args` besides; it
+/// must succeed. Its standard output.
+fn simulate_small(dir: &std::path::Path, args: &[&str]) -> String {
+    let small = ["--seconds", "3", "--width", "320", "--height", "200"];
+    let out = simulate(dir, &[&small[..], args].concat());
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),
         "{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    stdout
+}
+
+#[test]
+fn simulate_writes_sessions_and_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let stdout = simulate_small(dir.path(), &["--sessions", "2", "--seed", "5"]);
     assert!(stdout.contains("wrote 2 session(s)"), "{stdout}");
     // Without --task the sessions cycle through the tasks.
     for name in [
@@ -76,25 +70,9 @@ fn simulate_writes_sessions_and_truth() {
 #[test]
 fn a_wide_hand_camera_is_recorded_in_its_camera_info() {
     let dir = tempfile::tempdir().unwrap();
-    let out = simulate(
+    simulate_small(
         dir.path(),
-        &[
-            "--task",
-            "tea_bag_placement",
-            "--seconds",
-            "3",
-            "--width",
-            "320",
-            "--height",
-            "200",
-            "--hand-fov-deg",
-            "120",
-        ],
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        &["--task", "tea_bag_placement", "--hand-fov-deg", "120"],
     );
     let rec = mumi_session::read_recording(
         &dir.path().join("sim-s0-000-tea_bag_placement.mcap"),
@@ -111,25 +89,9 @@ fn a_wide_hand_camera_is_recorded_in_its_camera_info() {
 #[test]
 fn simulate_faults_by_name() {
     let dir = tempfile::tempdir().unwrap();
-    let out = simulate(
+    simulate_small(
         dir.path(),
-        &[
-            "--task",
-            "book_placement",
-            "--seconds",
-            "3",
-            "--fault",
-            "time-jump",
-            "--width",
-            "320",
-            "--height",
-            "200",
-        ],
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        &["--task", "book_placement", "--fault", "time-jump"],
     );
     assert!(
         dir.path()
