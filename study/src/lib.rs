@@ -206,6 +206,7 @@ pub fn run_study(
     let mut networks = Vec::new();
     let mut timing = Timing::default();
     let mut all = Vec::new();
+    let mut report = None;
     for &task in &cfg.tasks {
         let settings = trial_settings(cfg, opts, task)?;
         for network in networks_of(&cfg.rows) {
@@ -239,20 +240,31 @@ pub fn run_study(
             })?;
             all.extend(trials);
         }
+        // Each finished task's column is on disk at once: a study that spans several
+        // sittings (hours a network on 2 cores) shows what it has measured so far.
+        timing.wall_s = started.elapsed().as_secs_f64();
+        let r = StudyReport::new(
+            catalog.to_path_buf(),
+            snapshot.to_owned(),
+            cfg.clone(),
+            networks.clone(),
+            all.clone(),
+        );
+        write_report(out, &r, &timing)?;
+        report = Some(r);
     }
-    let report = StudyReport::new(
-        catalog.to_path_buf(),
-        snapshot.to_owned(),
-        cfg.clone(),
-        networks,
-        all,
-    );
-    timing.wall_s = started.elapsed().as_secs_f64();
+    // `check` refused a study without tasks.
+    report.ok_or_else(|| Error::Settings {
+        reason: "at least one task and one row".into(),
+    })
+}
+
+/// `study.json`, `study.md` and `study.html` of `report` into `out`.
+fn write_report(out: &Path, report: &StudyReport, timing: &Timing) -> Result<()> {
     let json = out.join("study.json");
-    write(&json, &to_json(&json, &report)?)?;
-    write(&out.join("study.md"), &markdown(&report, &timing))?;
-    write(&out.join("study.html"), &html(&report, &timing)?)?;
-    Ok(report)
+    write(&json, &to_json(&json, report)?)?;
+    write(&out.join("study.md"), &markdown(report, timing))?;
+    write(&out.join("study.html"), &html(report, timing)?)
 }
 
 /// The robot and episodes every row's trials on `task` share.

@@ -49,16 +49,46 @@ fn table_cells(r: &StudyReport) -> (Vec<String>, Vec<Vec<String>>) {
         .map(|t| {
             let mut cells = vec![t.row.title().to_string()];
             cells.extend(Task::ALL.iter().map(|&task| cell_text(r, task, t.row)));
-            cells.push(format!(
-                "{:.1} [{:.0}–{:.0}] ({:.1})",
-                t.average_pct, t.average_ci95_pct[0], t.average_ci95_pct[1], t.paper_average_pct
-            ));
+            cells.push(match t.tasks_measured {
+                0 => format!("— ({:.1})", t.paper_average_pct),
+                _ => format!(
+                    "{:.1} [{:.0}–{:.0}] ({:.1})",
+                    t.average_pct,
+                    t.average_ci95_pct[0],
+                    t.average_ci95_pct[1],
+                    t.paper_average_pct
+                ),
+            });
             let paper_time = time_text(t.row.paper().average_time_s);
             cells.push(format!("{} ({paper_time})", time_text(t.average_time_s)));
             cells
         })
         .collect();
     (head, rows)
+}
+
+/// What is still to run, in words, while the study is under way: the tasks without trials
+/// in some row, over which the averages are not taken. `None` once every cell has trials.
+fn under_way(r: &StudyReport) -> Option<String> {
+    let pending: Vec<&str> = r
+        .settings
+        .tasks
+        .iter()
+        .filter(|&&task| {
+            r.settings
+                .rows
+                .iter()
+                .any(|&row| r.cell(task, row).is_none_or(|c| c.trials == 0))
+        })
+        .map(|&task| task_title(task))
+        .collect();
+    (!pending.is_empty()).then(|| {
+        format!(
+            "Under way: {} still to run. Each row's average is over the tasks it has trials \
+             on, the paper's beside it over the same tasks.",
+            pending.join(", ")
+        )
+    })
 }
 
 fn provenance(r: &StudyReport) -> String {
@@ -126,6 +156,9 @@ pub fn markdown(r: &StudyReport, timing: &Timing) -> String {
     let _ = writeln!(md, "|{}", "---|".repeat(head.len()));
     for row in rows {
         let _ = writeln!(md, "| {} |", row.join(" | "));
+    }
+    if let Some(note) = under_way(r) {
+        let _ = writeln!(md, "\n{note}");
     }
     let _ = writeln!(md, "\n{}\n", provenance(r));
     let _ = writeln!(md, "## Rows\n");
@@ -211,7 +244,11 @@ pub fn html(r: &StudyReport, timing: &Timing) -> Result<String> {
         }
         h.push_str("</tr>");
     }
-    let _ = write!(h, "</table><p>{}</p>", esc(&provenance(r)));
+    h.push_str("</table>");
+    if let Some(note) = under_way(r) {
+        let _ = write!(h, "<p><b>{}</b></p>", esc(&note));
+    }
+    let _ = write!(h, "<p>{}</p>", esc(&provenance(r)));
     h.push_str(&chart_svg(r)?);
     h.push_str("<h2>Rows</h2><ul>");
     for d in &r.rows {

@@ -126,30 +126,46 @@ impl CellSummary {
 pub struct TableRow {
     /// The row.
     pub row: Row,
-    /// Average success over the study's tasks, % (the pooled trials: every task has as many).
+    /// Average success over the tasks measured, % (the pooled trials: every task has as
+    /// many).
     pub average_pct: f64,
     /// Its 95 % Wilson interval, %.
     pub average_ci95_pct: [f64; 2],
-    /// Mean over the tasks of their successful trials' mean length, s.
+    /// Mean over the tasks measured of their successful trials' mean length, s.
     pub average_time_s: Option<f64>,
-    /// The paper's average over the same tasks, %.
+    /// The paper's average over the same tasks, %: those measured, or all of the study's
+    /// while none is.
     pub paper_average_pct: f64,
+    /// The tasks the averages are over: those with trials (fewer than the study's while a
+    /// study that runs task by task is under way).
+    pub tasks_measured: usize,
 }
 
 impl TableRow {
-    /// Of `row`'s cells.
+    /// Of `row`'s cells. The averages are over the cells with trials, so a study cut off
+    /// after some tasks compares like with like against the paper.
     pub fn of(row: Row, cells: &[&CellSummary]) -> Self {
-        let n: usize = cells.iter().map(|c| c.trials).sum();
-        let k: usize = cells.iter().map(|c| c.successes).sum();
+        let measured: Vec<&CellSummary> = cells.iter().copied().filter(|c| c.trials > 0).collect();
+        let n: usize = measured.iter().map(|c| c.trials).sum();
+        let k: usize = measured.iter().map(|c| c.successes).sum();
         let [lo, hi] = wilson95(k, n);
-        let times: Vec<f64> = cells.iter().filter_map(|c| c.mean_success_time_s).collect();
-        let paper: Vec<f64> = cells.iter().map(|c| c.paper_pct).collect();
+        let times: Vec<f64> = measured
+            .iter()
+            .filter_map(|c| c.mean_success_time_s)
+            .collect();
+        let paper_of = if measured.is_empty() {
+            cells
+        } else {
+            &measured
+        };
+        let paper: Vec<f64> = paper_of.iter().map(|c| c.paper_pct).collect();
         Self {
             row,
             average_pct: pct(k, n),
             average_ci95_pct: [100.0 * lo, 100.0 * hi],
             average_time_s: mean(&times),
             paper_average_pct: mean(&paper).unwrap_or(0.0),
+            tasks_measured: measured.len(),
         }
     }
 }
@@ -348,5 +364,36 @@ mod tests {
         assert_eq!(r.trials[0].row, Row::MobileUmi);
         assert_eq!(r.trials[4].row, Row::DpChest);
         assert_eq!(networks_of(&Row::ALL).len(), 4);
+        let md = crate::render::markdown(&r, &crate::render::Timing::default());
+        assert!(!md.contains("Under way"), "{md}");
+    }
+
+    #[test]
+    fn a_study_under_way_averages_over_the_tasks_it_measured() {
+        let settings = StudyConfig {
+            tasks: vec![Task::TurnOffTheLight, Task::BookPlacement],
+            rows: vec![Row::MobileUmi],
+            trials: 4,
+            ..StudyConfig::default()
+        };
+        // The light measured (2 of 4), the book not yet.
+        let trials = (0..4)
+            .map(|seed| trial(Task::TurnOffTheLight, Row::MobileUmi, seed, seed < 2))
+            .collect();
+        let r = StudyReport::new("c".into(), "v1".into(), settings.clone(), vec![], trials);
+        let umi = &r.table[0];
+        assert_eq!(umi.tasks_measured, 1);
+        assert_eq!(umi.average_pct, 50.0);
+        // The paper's light, not the mean of its light (90) and book (80).
+        assert_eq!(umi.paper_average_pct, 90.0);
+        assert_eq!(umi.average_time_s, Some(10.5));
+        let md = crate::render::markdown(&r, &crate::render::Timing::default());
+        assert!(
+            md.contains("Under way: Book placement still to run"),
+            "{md}"
+        );
+        let none = StudyReport::new("c".into(), "v1".into(), settings, vec![], vec![]);
+        assert_eq!(none.table[0].tasks_measured, 0);
+        assert_eq!(none.table[0].paper_average_pct, 85.0);
     }
 }
