@@ -110,6 +110,10 @@ fn bad_arguments_are_named() {
         (vec!["--seconds", "0.5"], "--seconds"),
         (vec!["--aim-imprecision-m", "0.5"], "--aim-imprecision-m"),
         (
+            vec!["--place-aim-imprecision-m", "0.3"],
+            "--place-aim-imprecision-m",
+        ),
+        (
             vec!["--aim-height-imprecision-m", "0.06"],
             "--aim-height-imprecision-m",
         ),

@@ -86,6 +86,12 @@ pub struct Operator {
     /// correction a closed-loop policy needs when its reach ends off its mark (as a person's
     /// first reach does). Default 0: every approach lands on its mark.
     pub aim_imprecision_m: f64,
+    /// The same for the approach above the place an object goes, when it differs from the
+    /// approach above the object (`None`: [`Self::aim_imprecision_m`] for both), m. A
+    /// closed-loop placement can end farther from its place than a grasp from its object
+    /// (the carried object hides the place from the wrist camera), and the demonstrations
+    /// then need corrections from that far. Default `None`.
+    pub place_aim_imprecision_m: Option<f64>,
     /// How far the same approaches land above or below their marks (uniform on the vertical
     /// of `G`, ± this), m; the descent after it still ends on the object or the place, so
     /// the descents differ in length and a policy must see where the table is to end one
@@ -157,8 +163,20 @@ impl Operator {
     /// imprecision and one of its height's from `rng` (no draw, so the rest of the stream is
     /// unchanged, without either).
     fn aim(&self, mark_m: [f64; 3], rng: &mut impl Rng) -> [f64; 3] {
+        self.aim_within(self.aim_imprecision_m, mark_m, rng)
+    }
+
+    /// [`Self::aim`] for the approach above a place, with the place's own horizontal
+    /// imprecision.
+    fn aim_place(&self, mark_m: [f64; 3], rng: &mut impl Rng) -> [f64; 3] {
+        let a = self
+            .place_aim_imprecision_m
+            .unwrap_or(self.aim_imprecision_m);
+        self.aim_within(a, mark_m, rng)
+    }
+
+    fn aim_within(&self, a: f64, mark_m: [f64; 3], rng: &mut impl Rng) -> [f64; 3] {
         let [x, y, z] = mark_m;
-        let a = self.aim_imprecision_m;
         let (x, y) = (x + within(a, rng), y + within(a, rng));
         [x, y, z + within(self.aim_height_imprecision_m, rng)]
     }
@@ -338,7 +356,7 @@ fn pick_and_place_on_table_b(
     let turn = -1.2;
     let at = |p: [f64; 3], dx: f64, dy: f64, dz: f64| [p[0] + dx, p[1] + dy, p[2] + dz];
     let above_pick = operator.aim(at(pick, -0.03, 0.0, 0.09), rng);
-    let above_place = operator.aim(at(place, 0.0, 0.0, 0.11), rng);
+    let above_place = operator.aim_place(at(place, 0.0, 0.0, 0.11), rng);
     let turn_error = operator.turn_error(rng);
     let stand_b = operator.table_b_stand(NOMINAL_WALK_M, rng);
     let (walk, left, off) = (stand_b.walk_m(), stand_b.left_rad, stand_b.walk_off_rad());
@@ -437,7 +455,7 @@ pub fn script(scene: &SceneSpec, operator: &Operator, rng: &mut impl Rng) -> Res
             // the size of a few pixels to the chest camera, and only this view resolves it.
             steps.extend(walk_to(start, stand_a).map(|s| s.with_hand(sight(bag))));
             let above_bag = operator.aim([bag[0] - 0.02, bag[1], bag[2] + 0.08], rng);
-            let above_cup = operator.aim([cup[0], cup[1], cup[2] + 0.11], rng);
+            let above_cup = operator.aim_place([cup[0], cup[1], cup[2] + 0.11], rng);
             let at_bag = [bag[0], bag[1], bag[2] + 0.005];
             steps.extend([
                 Step::hand(2.0, grip(above_bag, 0.0, 0.9)),
@@ -677,6 +695,59 @@ mod tests {
                 assert!(dx.abs() <= 0.04 && dy.abs() <= 0.04 && dz == 0.0, "{task}");
                 assert_eq!(aimed[i + 1], on_mark[i + 1], "{task}: the descent after it");
             }
+        }
+    }
+
+    #[test]
+    fn the_place_has_its_own_aim_imprecision() {
+        for task in [
+            Task::TeaBagPlacement,
+            Task::BookPlacement,
+            Task::HouseholdManipulation,
+        ] {
+            // Only the place's: the approach above the object stays on its mark.
+            let (on_mark, aimed, moved) = moved_grip_points(
+                task,
+                &Operator {
+                    place_aim_imprecision_m: Some(0.08),
+                    ..Operator::default()
+                },
+            );
+            assert_eq!(moved.len(), 1, "{task}: {moved:?}");
+            let i = moved[0];
+            let [dx, dy, dz] = std::array::from_fn(|k| aimed[i][k] - on_mark[i][k]);
+            assert!(dx.abs() <= 0.08 && dy.abs() <= 0.08 && dz == 0.0, "{task}");
+            assert!(dx.abs().max(dy.abs()) > 0.0, "{task}");
+            assert_eq!(aimed[i + 1], on_mark[i + 1], "{task}: the descent after it");
+            // With both, the object's approach keeps the shared one and the place's own
+            // stays within its own.
+            let both = Operator {
+                aim_imprecision_m: 0.02,
+                place_aim_imprecision_m: Some(0.08),
+                ..Operator::default()
+            };
+            let (_, aimed, moved) = moved_grip_points(task, &both);
+            assert_eq!(moved.len(), 2, "{task}: {moved:?}");
+            let off = |i: usize| {
+                (0..2)
+                    .map(|k| (aimed[i][k] - on_mark[i][k]).abs())
+                    .fold(0.0, f64::max)
+            };
+            assert!(off(moved[0]) <= 0.02 && off(moved[1]) <= 0.08, "{task}");
+            // `None` is the shared imprecision, draw for draw.
+            let shared = Operator {
+                aim_imprecision_m: 0.04,
+                ..Operator::default()
+            };
+            let same = Operator {
+                place_aim_imprecision_m: Some(0.04),
+                ..shared
+            };
+            assert_eq!(
+                grip_points(&script_for(task, 5, &shared)),
+                grip_points(&script_for(task, 5, &same)),
+                "{task}"
+            );
         }
     }
 

@@ -45,6 +45,10 @@ pub struct Args {
     /// 0 (the default): every approach lands on its mark.
     #[arg(long, default_value_t = 0.0)]
     aim_imprecision_m: f64,
+    /// The same for the approach above the place an object goes, when it should differ
+    /// from the approach above the object, m. Without it: --aim-imprecision-m for both.
+    #[arg(long)]
+    place_aim_imprecision_m: Option<f64>,
     /// How far the same approaches land above or below their marks (uniform, ± this), m;
     /// the descent after it still ends on the object or the place, so descents differ in
     /// length. 0 (the default): every approach at its mark's height.
@@ -111,6 +115,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(args.aim_imprecision_m.is_finite() && (0.0..=0.2).contains(&args.aim_imprecision_m)) {
         bail!("--aim-imprecision-m must lie in 0..=0.2");
     }
+    if args
+        .place_aim_imprecision_m
+        .is_some_and(|a| !(a.is_finite() && (0.0..=0.2).contains(&a)))
+    {
+        bail!("--place-aim-imprecision-m must lie in 0..=0.2");
+    }
     if !(args.aim_height_imprecision_m.is_finite()
         && (0.0..=0.05).contains(&args.aim_height_imprecision_m))
     {
@@ -144,6 +154,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let operator = mumi_sim::Operator {
         carry_timing_jitter: args.carry_timing_jitter,
         aim_imprecision_m: args.aim_imprecision_m,
+        place_aim_imprecision_m: args.place_aim_imprecision_m,
         aim_height_imprecision_m: args.aim_height_imprecision_m,
         turn_imprecision_rad: args.turn_imprecision_deg.to_radians(),
         table_b_walk_imprecision_m: args.table_b_walk_imprecision_m,
