@@ -592,11 +592,7 @@ mod tests {
 
     #[test]
     fn a_grasp_that_slips_drops_its_object_and_is_made_again_on_it() {
-        for task in [
-            Task::TeaBagPlacement,
-            Task::BookPlacement,
-            Task::HouseholdManipulation,
-        ] {
+        for task in PLACING {
             let held = script_for(task, 3, &Operator::default());
             let slipped = script_for(
                 task,
@@ -674,13 +670,16 @@ mod tests {
         (on_mark, aimed, moved)
     }
 
+    /// The tasks that pick an object up and place it.
+    const PLACING: [Task; 3] = [
+        Task::TeaBagPlacement,
+        Task::BookPlacement,
+        Task::HouseholdManipulation,
+    ];
+
     #[test]
     fn an_imprecise_aim_moves_only_the_approaches_and_the_descents_correct_it() {
-        for task in [
-            Task::TeaBagPlacement,
-            Task::BookPlacement,
-            Task::HouseholdManipulation,
-        ] {
+        for task in PLACING {
             let (on_mark, aimed, moved) = moved_grip_points(
                 task,
                 &Operator {
@@ -700,11 +699,7 @@ mod tests {
 
     #[test]
     fn the_place_has_its_own_aim_imprecision() {
-        for task in [
-            Task::TeaBagPlacement,
-            Task::BookPlacement,
-            Task::HouseholdManipulation,
-        ] {
+        for task in PLACING {
             // Only the place's: the approach above the object stays on its mark.
             let (on_mark, aimed, moved) = moved_grip_points(
                 task,
@@ -753,11 +748,7 @@ mod tests {
 
     #[test]
     fn an_imprecise_approach_height_moves_only_the_approaches_vertically() {
-        for task in [
-            Task::TeaBagPlacement,
-            Task::BookPlacement,
-            Task::HouseholdManipulation,
-        ] {
+        for task in PLACING {
             let (on_mark, aimed, moved) = moved_grip_points(
                 task,
                 &Operator {
