@@ -310,20 +310,26 @@ pub fn chart_svg(r: &StudyReport) -> Result<String> {
                     Palette99::pick(Task::ALL.iter().position(|&t| t == task).unwrap_or(j));
                 let (a, b) = (x0 + j as f64 + 0.1, x0 + j as f64 + 0.9);
                 let mid = (a + b) / 2.0;
+                // A cell still to run has no bar and no interval, only the paper's tick.
+                if c.trials > 0 {
+                    chart
+                        .draw_series([Rectangle::new(
+                            [(a, 0.0), (b, c.success_pct)],
+                            colour.filled(),
+                        )])
+                        .map_err(|e| chart_err(&e))?;
+                    chart
+                        .draw_series([PathElement::new(
+                            vec![(mid, c.ci95_pct[0]), (mid, c.ci95_pct[1])],
+                            BLACK,
+                        )])
+                        .map_err(|e| chart_err(&e))?;
+                }
                 chart
-                    .draw_series([Rectangle::new(
-                        [(a, 0.0), (b, c.success_pct)],
-                        colour.filled(),
+                    .draw_series([PathElement::new(
+                        vec![(a, c.paper_pct), (b, c.paper_pct)],
+                        BLACK.stroke_width(3),
                     )])
-                    .map_err(|e| chart_err(&e))?;
-                chart
-                    .draw_series([
-                        PathElement::new(vec![(mid, c.ci95_pct[0]), (mid, c.ci95_pct[1])], BLACK),
-                        PathElement::new(
-                            vec![(a, c.paper_pct), (b, c.paper_pct)],
-                            BLACK.stroke_width(3),
-                        ),
-                    ])
                     .map_err(|e| chart_err(&e))?;
             }
         }

@@ -392,6 +392,23 @@ mod tests {
             md.contains("Under way: Book placement still to run"),
             "{md}"
         );
+        // The chart draws the book's paper tick but no bar or interval for it.
+        let all = (0..4)
+            .flat_map(|seed| {
+                [Task::TurnOffTheLight, Task::BookPlacement]
+                    .map(|task| trial(task, Row::MobileUmi, seed, seed < 2))
+            })
+            .collect();
+        let full = StudyReport::new("c".into(), "v1".into(), settings.clone(), vec![], all);
+        let count = |r: &StudyReport, tag: &str| {
+            crate::render::chart_svg(r)
+                .unwrap_or_else(|e| panic!("{e}"))
+                .matches(tag)
+                .count()
+        };
+        for tag in ["<rect", "<polyline"] {
+            assert_eq!(count(&r, tag) + 1, count(&full, tag), "{tag}");
+        }
         let none = StudyReport::new("c".into(), "v1".into(), settings, vec![], vec![]);
         assert_eq!(none.table[0].tasks_measured, 0);
         assert_eq!(none.table[0].paper_average_pct, 85.0);
